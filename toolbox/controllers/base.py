@@ -1,0 +1,159 @@
+"""Controller interface and the wrapper base that fault-tolerant decorators build on.
+
+A control step is three hooks, so that wrappers can change one of them:
+
+1. ``observe(x)``: take the measured state (update internal models, offsets);
+2. ``solve(x, ref, params) -> Solution``: plan the input with the model
+   parameters ``params`` (one input gain per actuator), without changing state;
+3. ``commit(solution) -> u``: adopt a plan and return the input to apply.
+
+``step(x, ref)`` runs the three with ``params = model_params()``.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class Solution:
+    """One planned control step.
+
+    Attributes
+    ----------
+    u : ndarray (n_u,)
+        Input to apply now, N m.
+    params : ndarray (n_p,)
+        Model parameters (input gains) the plan was made with.
+    cost : float
+        Optimal cost (nan for controllers without one).
+    success : bool
+        Whether the optimizer converged (False: a fallback was applied).
+    status : str
+        Optimizer's status text.
+    n_evals : int
+        Cost evaluations (BOBYQA) or iterations (IPOPT) of this solve.
+    solve_time : float
+        Wall time of the solve in s.
+    plan : ndarray or None
+        The optimizer's full solution vector (for warm starts).
+    n_solves : int
+        Optimizations behind this plan (a robust wrapper runs several).
+    """
+
+    u: np.ndarray
+    params: np.ndarray
+    cost: float = float("nan")
+    success: bool = True
+    status: str = "ok"
+    n_evals: int = 0
+    solve_time: float = 0.0
+    plan: np.ndarray | None = None
+    n_solves: int = 1
+    extra: dict = field(default_factory=dict)
+
+
+class Controller(ABC):
+    """Discrete-time controller for a plant with ``n_u`` inputs and ``n_y`` outputs.
+
+    Attributes
+    ----------
+    preview : int
+        Future reference samples the controller uses: ``ref`` passed to
+        :meth:`step` has shape ``(preview + 1, n_y)``, row i being r(k + i).
+    """
+
+    preview: int = 0
+
+    @abstractmethod
+    def reset(self, x0, u0=None) -> None:
+        """Start a new run from state x0 (n_x,) with previous input u0 (n_u,), default zeros."""
+
+    def observe(self, x) -> None:  # noqa: B027 - optional hook
+        """Take the measured state x (n_x,) at the start of a step."""
+
+    @abstractmethod
+    def solve(self, x, ref, params) -> Solution:
+        """Plan the input for state x, references ref (preview + 1, n_y), model params (n_p,)."""
+
+    def commit(self, solution: Solution) -> np.ndarray:
+        """Adopt ``solution`` and return the input (n_u,) to apply."""
+        return solution.u
+
+    @abstractmethod
+    def model_params(self) -> np.ndarray:
+        """Model parameters (n_p,) the controller plans with by default."""
+
+    def diagnostics(self) -> dict[str, float | np.ndarray]:
+        """Values to record after each step (for example identified gains)."""
+        return {}
+
+    def events(self) -> list[dict]:
+        """Events raised so far in this run (for example fault alarms with their time)."""
+        return []
+
+    def step(self, x, ref) -> tuple[np.ndarray, Solution]:
+        """One control step: observe, solve with :meth:`model_params`, commit."""
+        self.observe(x)
+        solution = self.solve(x, ref, self.model_params())
+        return self.commit(solution), solution
+
+    @property
+    def unwrapped(self) -> Controller:
+        """The innermost controller."""
+        return self
+
+
+class ControllerWrapper(Controller):
+    """Holds an inner controller and forwards every hook it does not override.
+
+    Subclasses override one or two hooks and call ``self.inner`` for the rest;
+    they never touch the inner controller's private attributes. Public
+    attributes not defined on the wrapper are read from the inner controller.
+    The wrapper prints as ``Name<Inner>``.
+    """
+
+    def __init__(self, inner: Controller):
+        if not isinstance(inner, Controller):
+            raise TypeError(f"inner must be a Controller, got {type(inner).__name__}")
+        self.inner = inner
+
+    @property
+    def preview(self) -> int:
+        return self.inner.preview
+
+    def reset(self, x0, u0=None) -> None:
+        self.inner.reset(x0, u0)
+
+    def observe(self, x) -> None:
+        self.inner.observe(x)
+
+    def solve(self, x, ref, params) -> Solution:
+        return self.inner.solve(x, ref, params)
+
+    def commit(self, solution: Solution) -> np.ndarray:
+        return self.inner.commit(solution)
+
+    def model_params(self) -> np.ndarray:
+        return self.inner.model_params()
+
+    def diagnostics(self) -> dict[str, float | np.ndarray]:
+        return self.inner.diagnostics()
+
+    def events(self) -> list[dict]:
+        return self.inner.events()
+
+    @property
+    def unwrapped(self) -> Controller:
+        return self.inner.unwrapped
+
+    def __getattr__(self, name):
+        if name.startswith("_") or name == "inner":
+            raise AttributeError(name)
+        return getattr(self.inner, name)
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}<{self.inner!r}>"

@@ -1,0 +1,132 @@
+"""Abstract plant interface: a continuous-time system sampled with a zero-order hold."""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Sequence
+
+import casadi as ca
+import numpy as np
+
+from toolbox.models.faults import ActuatorFault, actuator_gains
+
+
+class Plant(ABC):
+    """A plant simulated between samples with its inputs held constant.
+
+    Subclasses define the labels and :meth:`rhs_symbolic`; the base class
+    builds the sampled step once (RK4 sub-steps in CasADi) and applies the
+    actuator faults, which controllers never see.
+
+    Parameters
+    ----------
+    dt : float
+        Sampling period in s.
+    faults : sequence of ActuatorFault
+        Loss-of-effectiveness faults applied by the plant.
+    n_substeps : int
+        RK4 sub-steps per sample.
+    """
+
+    state_labels: tuple[str, ...] = ()
+    state_units: tuple[str, ...] = ()
+    input_labels: tuple[str, ...] = ()
+    input_units: tuple[str, ...] = ()
+    output_labels: tuple[str, ...] = ()
+    output_index: tuple[int, ...] = ()
+    """Indices of the measured outputs in the state vector."""
+
+    def __init__(self, dt: float, faults: Sequence[ActuatorFault] = (), n_substeps: int = 10):
+        if not dt > 0:
+            raise ValueError(f"dt must be > 0 s, got {dt!r}")
+        if int(n_substeps) < 1:
+            raise ValueError(f"n_substeps must be >= 1, got {n_substeps!r}")
+        self.dt = float(dt)
+        self.n_substeps = int(n_substeps)
+        self.faults = tuple(faults)
+        for fault in self.faults:
+            if fault.actuator >= self.n_u:
+                raise ValueError(
+                    f"fault on actuator {fault.actuator} but the plant has {self.n_u} inputs"
+                )
+        x = ca.SX.sym("x", self.n_x)
+        u = ca.SX.sym("u", self.n_u)
+        g = ca.SX.sym("g", self.n_u)
+        self.rhs_function = ca.Function(
+            "rhs", [x, u, g], [self.rhs_symbolic(x, g * u)], ["x", "u", "g"], ["dx"]
+        )
+        self.step_function = ca.Function(
+            "plant_step",
+            [x, u, g],
+            [rk4(lambda xs, us: self.rhs_symbolic(xs, us), x, g * u, self.dt, self.n_substeps)],
+            ["x", "u", "g"],
+            ["x_next"],
+        )
+        self.t = 0.0
+        self.x = np.zeros(self.n_x)
+
+    @property
+    def n_x(self) -> int:
+        return len(self.state_labels)
+
+    @property
+    def n_u(self) -> int:
+        return len(self.input_labels)
+
+    @abstractmethod
+    def rhs_symbolic(self, x, u):
+        """Continuous-time derivative dx/dt as a CasADi expression of x (n_x,) and u (n_u,).
+
+        ``u`` is the torque that reaches the joints (after any actuator gain).
+        """
+
+    def rhs(self, x, u) -> np.ndarray:
+        """Numeric dx/dt, shape (n_x,), for healthy actuators."""
+        x, u = self._check(x, u)
+        return np.asarray(self.rhs_function(x, u, np.ones(self.n_u))).ravel()
+
+    def actuator_gains(self, t: float | None = None) -> np.ndarray:
+        """Effectiveness of each actuator at time t (default: now), shape (n_u,)."""
+        return actuator_gains(self.faults, self.t if t is None else t, self.n_u)
+
+    def reset(self, x0=None) -> np.ndarray:
+        """Set t = 0 and the state to x0 (default zeros); return the state."""
+        self.t = 0.0
+        self.x = np.zeros(self.n_x) if x0 is None else self._check(x0, np.zeros(self.n_u))[0]
+        return self.x.copy()
+
+    def step(self, u) -> np.ndarray:
+        """Hold u for one sample (faults applied at the sample start); return the new state."""
+        x, u = self._check(self.x, u)
+        gains = self.actuator_gains()
+        self.x = np.asarray(self.step_function(x, u, gains)).ravel()
+        self.t += self.dt
+        return self.x.copy()
+
+    def output(self, x) -> np.ndarray:
+        """Measured outputs of a state, shape (n_y,)."""
+        return np.asarray(x)[list(self.output_index)]
+
+    def _check(self, x, u) -> tuple[np.ndarray, np.ndarray]:
+        x = np.asarray(x, dtype=float)
+        u = np.asarray(u, dtype=float)
+        if x.shape != (self.n_x,):
+            raise ValueError(f"state must have shape ({self.n_x},), got {x.shape}")
+        if u.shape != (self.n_u,):
+            raise ValueError(f"input must have shape ({self.n_u},), got {u.shape}")
+        return x, u
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(dt={self.dt})"
+
+
+def rk4(f, x, u, dt: float, n_substeps: int):
+    """Integrate dx/dt = f(x, u) over dt with n_substeps classical RK4 steps (symbolic)."""
+    h = dt / n_substeps
+    for _ in range(n_substeps):
+        k1 = f(x, u)
+        k2 = f(x + h / 2 * k1, u)
+        k3 = f(x + h / 2 * k2, u)
+        k4 = f(x + h * k3, u)
+        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return x

@@ -1,0 +1,6 @@
+"""Predictors: discrete-time models ``x_next = f(x, u, p)`` for the NMPC."""
+
+from toolbox.predictors.analytic import AnalyticPredictor
+from toolbox.predictors.base import Predictor
+
+__all__ = ["AnalyticPredictor", "Predictor"]

@@ -1,0 +1,35 @@
+"""Predictor from a plant's own equations, discretized with RK4 sub-steps."""
+
+from __future__ import annotations
+
+from toolbox.models.base import Plant, rk4
+from toolbox.predictors.base import Predictor
+
+
+class AnalyticPredictor(Predictor):
+    """The plant's CasADi right-hand side integrated over one sample.
+
+    Parameters
+    ----------
+    plant : Plant
+        Source of the equations and labels (its faults are ignored).
+    dt : float, optional
+        Sampling period in s; the plant's by default.
+    n_substeps : int
+        RK4 sub-steps per sample (3 is accurate to about 1e-6 rad per sample).
+    """
+
+    def __init__(self, plant: Plant, dt: float | None = None, n_substeps: int = 3):
+        if int(n_substeps) < 1:
+            raise ValueError(f"n_substeps must be >= 1, got {n_substeps!r}")
+        self.plant = plant
+        self.n_substeps = int(n_substeps)
+        self.state_labels = plant.state_labels
+        self.input_labels = plant.input_labels
+        super().__init__(plant.dt if dt is None else dt)
+
+    def expression(self, x, u, p):
+        return rk4(self.plant.rhs_symbolic, x, p * u, self.dt, self.n_substeps)
+
+    def __repr__(self) -> str:
+        return f"AnalyticPredictor({type(self.plant).__name__}, dt={self.dt}, n_substeps={self.n_substeps})"

@@ -1,0 +1,92 @@
+"""Abstract predictor: a discrete-time model ``x_next = f(x, u, p)``."""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+
+import casadi as ca
+import numpy as np
+
+
+class Predictor(ABC):
+    """Discrete-time prediction model with run-time parameters.
+
+    ``p`` holds one input gain per actuator (default ones): the model sees the
+    torque ``p * u``. Fault-tolerant decorators change ``p``; the predictor
+    itself never changes.
+
+    Subclasses implement :meth:`expression`; the base class builds, once,
+
+    * :attr:`function`: CasADi ``Function`` ``(x[n_x], u[n_u], p[n_p]) -> x_next[n_x]``
+      for building optimization problems (SX, exact derivatives);
+    * :meth:`step`: a fast numeric one-step call.
+
+    Attributes
+    ----------
+    dt : float
+        Sampling period in s.
+    state_labels, input_labels : tuple of str
+        Signal names, as the plant's.
+    """
+
+    state_labels: tuple[str, ...] = ()
+    input_labels: tuple[str, ...] = ()
+
+    def __init__(self, dt: float):
+        if not dt > 0:
+            raise ValueError(f"dt must be > 0 s, got {dt!r}")
+        self.dt = float(dt)
+        x = ca.SX.sym("x", self.n_x)
+        u = ca.SX.sym("u", self.n_u)
+        p = ca.SX.sym("p", self.n_p)
+        self.function = ca.Function(
+            "predictor", [x, u, p], [self.expression(x, u, p)], ["x", "u", "p"], ["x_next"]
+        )
+        packed = ca.SX.sym("xup", self.n_x + self.n_u + self.n_p)
+        self._packed = ca.Function(
+            "predictor_packed",
+            [packed],
+            [self.function(*ca.vertsplit(packed, [0, self.n_x, self.n_x + self.n_u, packed.numel()]))],
+        )
+
+    @property
+    def n_x(self) -> int:
+        return len(self.state_labels)
+
+    @property
+    def n_u(self) -> int:
+        return len(self.input_labels)
+
+    @property
+    def n_p(self) -> int:
+        """Number of model parameters (one input gain per actuator)."""
+        return self.n_u
+
+    def default_params(self) -> np.ndarray:
+        """Healthy-actuator parameters, shape (n_p,)."""
+        return np.ones(self.n_p)
+
+    @abstractmethod
+    def expression(self, x, u, p):
+        """Next state as a CasADi SX expression of x (n_x,), u (n_u,) and p (n_p,)."""
+
+    def step(self, x, u, p=None) -> np.ndarray:
+        """Numeric next state, shape (n_x,), for x (n_x,), u (n_u,), p (n_p,) (default ones)."""
+        p = self.default_params() if p is None else p
+        packed = np.concatenate([np.asarray(x, float), np.asarray(u, float), np.asarray(p, float)])
+        if packed.shape != (self.n_x + self.n_u + self.n_p,):
+            raise ValueError(
+                f"expected x ({self.n_x},), u ({self.n_u},), p ({self.n_p},); "
+                f"got {np.shape(x)}, {np.shape(u)}, {np.shape(p)}"
+            )
+        return np.asarray(self._packed(packed)).ravel()
+
+    def simulate(self, x0, inputs, p=None) -> np.ndarray:
+        """Free-run from x0 (n_x,) under inputs (T, n_u); return states (T + 1, n_x)."""
+        states = [np.asarray(x0, float)]
+        for u in np.asarray(inputs, float):
+            states.append(self.step(states[-1], u, p))
+        return np.array(states)
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(dt={self.dt})"
