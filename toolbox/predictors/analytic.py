@@ -32,4 +32,5 @@ class AnalyticPredictor(Predictor):
         return rk4(self.plant.rhs_symbolic, x, p * u, self.dt, self.n_substeps)
 
     def __repr__(self) -> str:
-        return f"AnalyticPredictor({type(self.plant).__name__}, dt={self.dt}, n_substeps={self.n_substeps})"
+        plant = type(self.plant).__name__
+        return f"AnalyticPredictor({plant}, dt={self.dt}, n_substeps={self.n_substeps})"

@@ -43,10 +43,9 @@ class Predictor(ABC):
             "predictor", [x, u, p], [self.expression(x, u, p)], ["x", "u", "p"], ["x_next"]
         )
         packed = ca.SX.sym("xup", self.n_x + self.n_u + self.n_p)
+        splits = [0, self.n_x, self.n_x + self.n_u, packed.numel()]
         self._packed = ca.Function(
-            "predictor_packed",
-            [packed],
-            [self.function(*ca.vertsplit(packed, [0, self.n_x, self.n_x + self.n_u, packed.numel()]))],
+            "predictor_packed", [packed], [self.function(*ca.vertsplit(packed, splits))]
         )
 
     @property
