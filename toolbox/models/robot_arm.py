@@ -115,13 +115,11 @@ class RobotArm2DOF(Plant):
     def holding_torque(self, th1: float, th2: float):
         """Torques (N m), shape (2,), that hold the arm still at the given angles (rad)."""
 
-
         x = ca.DM([th1, th2, 0.0, 0.0])
         return np.asarray(ca.evalf(self.bias_torques(x))).ravel()
 
     def energy(self, x) -> float:
         """Kinetic plus potential energy in J of a numeric state (4,)."""
-
 
         p = self.params
         th1, th2, dth1, dth2 = np.asarray(x, dtype=float)
