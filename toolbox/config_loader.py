@@ -69,6 +69,8 @@ def from_dict(cls: type[T], data: Any, path: str = "") -> T:
         return cls(**values)
     except ConfigError as err:
         raise err.within(path) from None
+    except (ValueError, TypeError) as err:
+        raise ConfigError(path, str(err)) from None
 
 
 def to_dict(obj: Any) -> Any:

@@ -45,8 +45,10 @@ def test_paper_coriolis_typo_would_not_conserve_energy():
     h = arm.params.m2 * arm.params.l1 * arm.params.l2 * np.sin(x[1])
     mdot = -h * x[3] * np.array([[2, 1], [1, 0]])
     p = arm.params
-    du = p.g * ((p.m1 + p.m2) * p.l1 * np.sin(x[0]) * x[2]
-                + p.m2 * p.l2 * np.sin(x[0] + x[1]) * (x[2] + x[3]))
+    du = p.g * (
+        (p.m1 + p.m2) * p.l1 * np.sin(x[0]) * x[2]
+        + p.m2 * p.l2 * np.sin(x[0] + x[1]) * (x[2] + x[3])
+    )
     power = x[2:] @ m @ dx[2:] + 0.5 * x[2:] @ mdot @ x[2:] + du
     assert abs(power) < 1e-9
 
@@ -55,8 +57,14 @@ def test_integrator_matches_tight_cvodes_reference():
     arm = RobotArm2DOF()
     x = ca.SX.sym("x", 4)
     u = ca.SX.sym("u", 2)
-    ref = ca.integrator("ref", "cvodes", {"x": x, "p": u, "ode": arm.rhs_symbolic(x, u)},
-                        0.0, arm.dt, {"abstol": 1e-13, "reltol": 1e-13})
+    ref = ca.integrator(
+        "ref",
+        "cvodes",
+        {"x": x, "p": u, "ode": arm.rhs_symbolic(x, u)},
+        0.0,
+        arm.dt,
+        {"abstol": 1e-13, "reltol": 1e-13},
+    )
     rng = np.random.default_rng(0)
     for _ in range(20):
         x0 = np.concatenate([rng.uniform(-1, 1, 2), rng.uniform(-3, 3, 2)])
@@ -76,8 +84,9 @@ def test_faults_scale_the_torque_from_their_start_time():
     faulty = RobotArm2DOF(faults=[ActuatorFault(0, 0.5, 0.0)])
     healthy.reset()
     faulty.reset()
-    np.testing.assert_allclose(faulty.step(np.array([10.0, 2.0])),
-                               healthy.step(np.array([5.0, 2.0])), atol=1e-14)
+    np.testing.assert_allclose(
+        faulty.step(np.array([10.0, 2.0])), healthy.step(np.array([5.0, 2.0])), atol=1e-14
+    )
 
 
 def test_fault_validation():

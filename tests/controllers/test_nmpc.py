@@ -1,0 +1,134 @@
+import numpy as np
+import pytest
+
+from toolbox.config_loader import ConfigError
+from toolbox.controllers import NMPC, Bobyqa, BobyqaSettings, Ipopt, NMPCSettings, OptimizerResult
+from toolbox.models import RobotArm2DOF
+from toolbox.predictors import AnalyticPredictor
+
+
+def small_settings(**kw):
+    base = dict(
+        horizon=2,
+        control_horizon=1,
+        move_weights=(0.5, 0.25),
+        tracking_weights=(2.0, 3.0),
+        change_weights=(5.0, 7.0),
+        tracking_unit="rad",
+        change_unit="rad",
+        torque_min=(-100.0, -100.0),
+        torque_max=(100.0, 100.0),
+        move_max=(50.0, 50.0),
+    )
+    base.update(kw)
+    return NMPCSettings(**base)
+
+
+def test_cost_matches_hand_computation(toy_predictor):
+    nmpc = NMPC(toy_predictor, Bobyqa(), small_settings())
+    x = np.array([0.1, -0.2, 1.0, 0.5])
+    u_prev, z = np.array([1.0, 2.0]), np.array([3.0, -4.0])
+    offset = np.array([0.01, 0.02])
+    ref = np.array([[0.3, 0.1], [0.4, 0.0]])
+    p = np.array([1.0, 0.5])
+    # by hand: u = u_prev + z held; toy: th' = th + dt*w, w' = w + dt*p*u
+    u, dt = u_prev + z, 0.1
+    th, w, expected = x[:2], x[2:], 0.5 * 9 + 0.25 * 16
+    for i in range(2):
+        th_new, w = th + dt * w, w + dt * p * u
+        expected += np.dot([2, 3], (th_new + offset - ref[i]) ** 2)
+        expected += np.dot([5, 7], (th_new - th) ** 2)
+        th = th_new
+    assert nmpc.cost(z, x, u_prev, offset, ref, p) == pytest.approx(expected, rel=1e-12)
+
+
+def test_degree_units_scale_the_terms(toy_predictor):
+    x, u_prev, z = np.array([0.1, -0.2, 1.0, 0.5]), np.zeros(2), np.zeros(2)
+    ref = np.array([[0.3, 0.1], [0.4, 0.0]])
+    args = (z, x, u_prev, np.zeros(2), ref, np.ones(2))
+    no_change = dict(change_weights=(0.0, 0.0), move_weights=(0.0, 0.0))
+    rad = NMPC(toy_predictor, Bobyqa(), small_settings(**no_change)).cost(*args)
+    deg = NMPC(toy_predictor, Bobyqa(), small_settings(tracking_unit="deg", **no_change)).cost(
+        *args
+    )
+    assert deg == pytest.approx(rad * (180 / np.pi) ** 2, rel=1e-12)
+
+
+def test_torque_saturation_in_prediction(toy_predictor):
+    s = small_settings(torque_min=(-1.0, -1.0), torque_max=(1.0, 1.0))
+    nmpc = NMPC(toy_predictor, Bobyqa(), s)
+    x, ref = np.zeros(4), np.zeros((2, 2))
+    big = nmpc.cost(np.array([40.0, 0.0]), x, np.zeros(2), np.zeros(2), ref, np.ones(2))
+    at_bound = nmpc.cost(np.array([1.0, 0.0]), x, np.zeros(2), np.zeros(2), ref, np.ones(2))
+    # same predicted motion; only the move penalty differs
+    assert big - at_bound == pytest.approx(0.5 * (40**2 - 1), rel=1e-12)
+
+
+def test_both_optimizers_reach_nearly_the_same_optimum():
+    arm = RobotArm2DOF()
+    predictor = AnalyticPredictor(arm)
+    s = NMPCSettings()
+    bobyqa = NMPC(
+        predictor, Bobyqa(BobyqaSettings(max_evals=3000, ftol_rel=1e-12, xtol_abs=1e-7)), s
+    )
+    ipopt = NMPC(predictor, Ipopt(), s)
+    x = np.array([0.3, -0.2, 0.5, -0.4])
+    ref = np.tile(np.deg2rad([30.0, -10.0]), (s.horizon + 1, 1))
+    solutions = []
+    for nmpc in (bobyqa, ipopt):
+        nmpc.reset(x, u0=arm.holding_torque(0.3, -0.2))
+        nmpc.observe(x)
+        solutions.append(nmpc.solve(x, ref, np.ones(2)))
+    b, i = solutions
+    assert i.success
+    assert abs(b.cost - i.cost) <= 1e-4 * abs(i.cost)
+    np.testing.assert_allclose(b.u, i.u, atol=0.05)
+
+
+class FailingOptimizer:
+    """Returns NaN moves with a failure status, as a crashed solver would."""
+
+    name = "failing"
+
+    def setup(self, cost, lb, ub):
+        self.n = cost.nnz_in(0)
+
+    def solve(self, params, z0):
+        return OptimizerResult(np.full(self.n, np.nan), float("nan"), False, "error", 0, 0.0)
+
+
+def test_failed_solve_holds_a_feasible_input(toy_predictor):
+    nmpc = NMPC(toy_predictor, FailingOptimizer(), small_settings())
+    nmpc.reset(np.zeros(4), u0=np.array([3.0, -1.0]))
+    u, solution = nmpc.step(np.zeros(4), np.zeros((3, 2)))
+    assert not solution.success
+    assert np.all(np.isfinite(u)) and np.isfinite(solution.cost)
+    np.testing.assert_allclose(u, [3.0, -1.0])  # zero moves: torque held
+
+
+def test_offset_correction_uses_reference_model(toy_predictor):
+    nmpc = NMPC(toy_predictor, Bobyqa(), small_settings())
+    nmpc.reset(np.zeros(4))
+    nmpc.observe(np.zeros(4))
+    nmpc.commit(nmpc.solve(np.zeros(4), np.zeros((3, 2)), np.ones(2)))
+    measured = np.array([0.05, -0.02, 0.0, 0.0])
+    nmpc.observe(measured)
+    model = toy_predictor.step(np.zeros(4), nmpc._u_prev)
+    np.testing.assert_allclose(nmpc.diagnostics()["offset"], measured[:2] - model[:2], atol=1e-14)
+
+
+def test_settings_validation():
+    with pytest.raises(ConfigError, match="horizon: must be >= control_horizon"):
+        NMPCSettings(horizon=3, control_horizon=6)
+    with pytest.raises(ConfigError, match="torque_min: must be below torque_max"):
+        NMPCSettings(torque_min=(10.0, -1.0), torque_max=(5.0, 1.0))
+    with pytest.raises(ConfigError, match="weights must be >= 0"):
+        NMPCSettings(change_weights=(-1.0, 900.0))
+    with pytest.raises(ConfigError, match=r"move_weights: expected 2 values"):
+        NMPC(AnalyticPredictor(RobotArm2DOF()), Bobyqa(), NMPCSettings(move_weights=(0.1,)))
+
+
+def test_ref_shape_is_checked(toy_predictor):
+    nmpc = NMPC(toy_predictor, Bobyqa(), small_settings())
+    with pytest.raises(ValueError, match=r"ref must have shape \(3, 2\)"):
+        nmpc.step(np.zeros(4), np.zeros((2, 2)))

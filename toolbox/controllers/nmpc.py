@@ -1,0 +1,286 @@
+"""Nonlinear MPC on torque moves with a parallel reference model for offset correction.
+
+SPEC section 4, in its internal-model form. Decision variables
+``z = [dtau(k|k), ..., dtau(k+M-1|k)]`` (M moves of n_u torques, N m); after
+step M the torque is held. The cost of
+a candidate z, predicted from the reference model's state (or the measured
+state x(k), ``prediction_start``):
+
+    J = sum_j rho . dtau(k+j)^2
+      + sum_{i=1..N} lambda . s_t (th(k+i|k) + e(k) - r(k+i))^2
+                   + lambda_d . s_c (th(k+i|k) - th(k+i-1|k))^2
+
+where ``s_t`` and ``s_c`` are 1 for angles in rad and (180/pi)^2 for degrees
+(``tracking_unit``, ``change_unit``), and e(k) = measured angles minus the
+reference model's. The predicted torques are clipped to the torque bounds,
+as the actuators saturate; the moves are box-bounded.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Literal
+
+import casadi as ca
+import numpy as np
+
+from toolbox.config_loader import ConfigError, require
+from toolbox.controllers.base import Controller, Solution
+from toolbox.controllers.optimizers import Optimizer
+from toolbox.predictors.base import Predictor
+
+_DEG2 = (180.0 / np.pi) ** 2
+
+
+@dataclass(frozen=True)
+class NMPCSettings:
+    """Horizons, weights and bounds of the NMPC (defaults: the paper's Table 2).
+
+    Attributes
+    ----------
+    horizon : int
+        Prediction horizon N, samples.
+    control_horizon : int
+        Control horizon M <= N, samples.
+    move_weights : tuple of float
+        rho per input, on dtau^2 in (N m)^2.
+    tracking_weights : tuple of float
+        lambda per angle, on the squared tracking error.
+    change_weights : tuple of float
+        lambda_d per angle, on the squared per-step change of the prediction.
+    tracking_unit, change_unit : {"rad", "deg"}
+        Unit in which the angles enter the tracking and the change terms (SPEC A3).
+    torque_min, torque_max : tuple of float
+        Actuator bounds per input, N m.
+    move_max : tuple of float
+        Bound on |dtau| per input and sample, N m.
+    offset_correction : bool
+        Add e(k) from the parallel reference model to the predictions.
+    prediction_start : {"model", "measured"}
+        Start the predictions from the reference model's state (the consistent
+        internal-model form, default) or from the measured state (SPEC section 4
+        read literally; unstable under the paper's 50 % fault, see docs/decisions.md).
+    warm_start : bool
+        Start each solve from the previous plan shifted by one move (else zeros).
+    """
+
+    horizon: int = 15
+    control_horizon: int = 6
+    move_weights: tuple[float, ...] = (0.01, 0.01)
+    tracking_weights: tuple[float, ...] = (0.07, 1.4)
+    change_weights: tuple[float, ...] = (900.0, 900.0)
+    tracking_unit: Literal["rad", "deg"] = "deg"
+    change_unit: Literal["rad", "deg"] = "rad"
+    torque_min: tuple[float, ...] = (-120.0, -60.0)
+    torque_max: tuple[float, ...] = (120.0, 60.0)
+    move_max: tuple[float, ...] = (20.0, 20.0)
+    offset_correction: bool = True
+    prediction_start: Literal["model", "measured"] = "model"
+    warm_start: bool = True
+
+    def __post_init__(self):
+        require(
+            self.control_horizon >= 1,
+            "control_horizon",
+            f"must be >= 1, got {self.control_horizon}",
+        )
+        require(
+            self.horizon >= self.control_horizon,
+            "horizon",
+            f"must be >= control_horizon ({self.control_horizon}), got {self.horizon}",
+        )
+        for key in ("move_weights", "tracking_weights", "change_weights"):
+            values = getattr(self, key)
+            require(all(v >= 0 for v in values), key, f"weights must be >= 0, got {list(values)}")
+        require(
+            all(lo < hi for lo, hi in zip(self.torque_min, self.torque_max))
+            and len(self.torque_min) == len(self.torque_max),
+            "torque_min",
+            f"must be below torque_max entry by entry, got {list(self.torque_min)} "
+            f"and {list(self.torque_max)}",
+        )
+        require(
+            all(v > 0 for v in self.move_max), "move_max", f"must be > 0, got {list(self.move_max)}"
+        )
+
+    def check_sizes(self, n_u: int, n_y: int) -> None:
+        """Raise ConfigError if a per-input or per-angle tuple has the wrong length."""
+        for key, n in (
+            ("move_weights", n_u),
+            ("torque_min", n_u),
+            ("torque_max", n_u),
+            ("move_max", n_u),
+            ("tracking_weights", n_y),
+            ("change_weights", n_y),
+        ):
+            if len(getattr(self, key)) != n:
+                raise ConfigError(key, f"expected {n} values, got {list(getattr(self, key))}")
+
+
+class NMPC(Controller):
+    """The paper's NMPC on any predictor and any optimizer.
+
+    Parameters
+    ----------
+    predictor : Predictor
+        Prediction (and reference) model ``x_next = f(x, u, p)``.
+    optimizer : Optimizer
+        Minimizes the cost; set up once here.
+    settings : NMPCSettings
+        Horizons, weights, bounds.
+    output_index : tuple of int
+        Indices of the controlled angles in the state.
+    """
+
+    def __init__(
+        self,
+        predictor: Predictor,
+        optimizer: Optimizer,
+        settings: NMPCSettings | None = None,
+        output_index: tuple[int, ...] = (0, 1),
+    ):
+        self.settings = NMPCSettings() if settings is None else settings
+        self.predictor = predictor
+        self.optimizer = optimizer
+        self.output_index = tuple(output_index)
+        self.n_u, self.n_y = predictor.n_u, len(self.output_index)
+        self.settings.check_sizes(self.n_u, self.n_y)
+        self.preview = self.settings.horizon
+        self.cost_function = self._build_cost()
+        s = self.settings
+        move_max = np.tile(np.asarray(s.move_max, float), s.control_horizon)
+        optimizer.setup(self.cost_function, -move_max, move_max)
+        self.reset(np.zeros(predictor.n_x))
+
+    # -- problem -------------------------------------------------------------
+    @property
+    def n_z(self) -> int:
+        """Number of decision variables, M * n_u."""
+        return self.settings.control_horizon * self.n_u
+
+    def pack(self, x, u_prev, offset, ref_future, params) -> np.ndarray:
+        """Parameter vector P of the cost: [x (n_x), u_prev (n_u), e (n_y), r (N*n_y), p (n_p)]."""
+        return np.concatenate(
+            [
+                np.asarray(x, float),
+                np.asarray(u_prev, float),
+                np.asarray(offset, float),
+                np.asarray(ref_future, float).ravel(),
+                np.asarray(params, float),
+            ]
+        )
+
+    def _build_cost(self) -> ca.Function:
+        s, f = self.settings, self.predictor
+        n_x, n_u, n_y, n = f.n_x, self.n_u, self.n_y, s.horizon
+        z = ca.SX.sym("z", self.n_z)
+        big_p = ca.SX.sym("P", n_x + n_u + n_y + n * n_y + f.n_p)
+        x0, u_prev, offset, ref, params = ca.vertsplit(
+            big_p, np.cumsum([0, n_x, n_u, n_y, n * n_y, f.n_p]).tolist()
+        )
+        ref = ca.reshape(ref, n_y, n)
+        moves = ca.reshape(z, n_u, s.control_horizon)
+        lo, hi = ca.DM(s.torque_min), ca.DM(s.torque_max)
+        s_t = _DEG2 if s.tracking_unit == "deg" else 1.0
+        s_c = _DEG2 if s.change_unit == "deg" else 1.0
+        lam, lam_d, rho = ca.DM(s.tracking_weights), ca.DM(s.change_weights), ca.DM(s.move_weights)
+        cost = ca.sum1(ca.mtimes(ca.diag(rho), moves**2) @ ca.DM.ones(s.control_horizon))
+        x, u = x0, u_prev
+        angles = x0[list(self.output_index)]
+        for i in range(n):
+            if i < s.control_horizon:
+                u = u + moves[:, i]
+            x = f.function(x, ca.fmin(ca.fmax(u, lo), hi), params)
+            new_angles = x[list(self.output_index)]
+            error = new_angles + offset - ref[:, i]
+            change = new_angles - angles
+            cost += s_t * ca.dot(lam, error**2) + s_c * ca.dot(lam_d, change**2)
+            angles = new_angles
+        return ca.Function("nmpc_cost", [z, big_p], [cost], ["z", "P"], ["J"])
+
+    def cost(self, z, x, u_prev, offset, ref_future, params) -> float:
+        """Numeric cost of moves z (n_z,) for the given state, offset and future references."""
+        return float(self.cost_function(z, self.pack(x, u_prev, offset, ref_future, params)))
+
+    # -- controller hooks ----------------------------------------------------
+    def reset(self, x0, u0=None) -> None:
+        self._u_prev = np.zeros(self.n_u) if u0 is None else np.asarray(u0, float).copy()
+        self._model_state = np.asarray(x0, float).copy()
+        self._model_params = self.predictor.default_params()
+        self._offset = np.zeros(self.n_y)
+        self._plan = np.zeros(self.n_z)
+        self._started = False
+
+    def observe(self, x) -> None:
+        """Step the reference model with the last applied torque and form e(k)."""
+        x = np.asarray(x, float)
+        if self._started:
+            self._model_state = self.predictor.step(
+                self._model_state, self._u_prev, self._model_params
+            )
+        self._started = True
+        if self.settings.offset_correction:
+            self._offset = x[list(self.output_index)] - self._model_state[list(self.output_index)]
+
+    def solve(self, x, ref, params) -> Solution:
+        """Optimize the moves; ``ref`` has shape (N + 1, n_y), row i = r(k + i), in rad."""
+        start = time.perf_counter()
+        ref = np.asarray(ref, float)
+        if ref.shape != (self.preview + 1, self.n_y):
+            raise ValueError(
+                f"ref must have shape ({self.preview + 1}, {self.n_y}), got {ref.shape}"
+            )
+        params = np.asarray(params, float)
+        start_state = self._model_state if self.settings.prediction_start == "model" else x
+        packed = self.pack(start_state, self._u_prev, self._offset, ref[1:], params)
+        z0 = self._initial_guess()
+        result = self.optimizer.solve(packed, z0)
+        z, cost = result.z, result.cost
+        if not (result.success and np.isfinite(cost)):
+            z, cost = self._best_fallback(packed, [z, z0, np.zeros(self.n_z)])
+        u = np.clip(
+            self._u_prev + z[: self.n_u], self.settings.torque_min, self.settings.torque_max
+        )
+        return Solution(
+            u=u,
+            params=params,
+            cost=cost,
+            success=bool(result.success),
+            status=result.status,
+            n_evals=result.n_evals,
+            solve_time=time.perf_counter() - start,
+            plan=z,
+        )
+
+    def commit(self, solution: Solution) -> np.ndarray:
+        self._u_prev = np.asarray(solution.u, float).copy()
+        self._model_params = np.asarray(solution.params, float).copy()
+        if solution.plan is not None:
+            self._plan = np.asarray(solution.plan, float).copy()
+        return self._u_prev.copy()
+
+    def model_params(self) -> np.ndarray:
+        return self.predictor.default_params()
+
+    def diagnostics(self) -> dict:
+        return {"offset": self._offset.copy()}
+
+    def _initial_guess(self) -> np.ndarray:
+        if not self.settings.warm_start:
+            return np.zeros(self.n_z)
+        return np.concatenate([self._plan[self.n_u :], np.zeros(self.n_u)])
+
+    def _best_fallback(self, packed, candidates) -> tuple[np.ndarray, float]:
+        """Lowest-cost finite candidate within the move bounds (zeros hold the torque)."""
+        move_max = np.tile(np.asarray(self.settings.move_max, float), self.settings.control_horizon)
+        best, best_cost = np.zeros(self.n_z), float("inf")
+        for z in candidates:
+            z = np.clip(np.nan_to_num(np.asarray(z, float)), -move_max, move_max)
+            cost = float(self.cost_function(z, packed))
+            if np.isfinite(cost) and cost < best_cost:
+                best, best_cost = z, cost
+        return best, best_cost
+
+    def __repr__(self) -> str:
+        return "NMPC"

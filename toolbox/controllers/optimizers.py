@@ -1,0 +1,249 @@
+"""Optimizers behind one interface: minimize a CasADi cost ``J(z, P)`` over box-bounded ``z``.
+
+The NMPC owns the cost; an optimizer only minimizes it. ``setup`` is called
+once per controller (nothing is rebuilt per step); ``solve`` once per step
+with the step's parameter vector ``P`` and an initial guess ``z0``.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import Literal
+
+import casadi as ca
+import numpy as np
+
+from toolbox.config_loader import require
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class OptimizerResult:
+    """Answer of one solve.
+
+    Attributes
+    ----------
+    z : ndarray (n_z,)
+        Best point found (within the bounds).
+    cost : float
+        Cost at ``z``.
+    success : bool
+        Whether the optimizer reports convergence.
+    status : str
+        The optimizer's own status text.
+    n_evals : int
+        Cost evaluations (BOBYQA) or iterations (IPOPT).
+    solve_time : float
+        Wall time in s.
+    """
+
+    z: np.ndarray
+    cost: float
+    success: bool
+    status: str
+    n_evals: int
+    solve_time: float
+
+
+class Optimizer(ABC):
+    """Minimizes ``cost(z, P)`` subject to ``lb <= z <= ub``."""
+
+    name: str = ""
+
+    @abstractmethod
+    def setup(self, cost: ca.Function, lb: np.ndarray, ub: np.ndarray) -> None:
+        """Prepare for a cost Function with inputs (z[n_z], P[n_P]) and a scalar output."""
+
+    @abstractmethod
+    def solve(self, params: np.ndarray, z0: np.ndarray) -> OptimizerResult:
+        """Minimize for the parameter vector ``params`` from the initial guess ``z0``."""
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}()"
+
+
+@dataclass(frozen=True)
+class BobyqaSettings:
+    """NLopt LN_BOBYQA options.
+
+    Attributes
+    ----------
+    xtol_rel, ftol_rel : float
+        Relative stopping tolerances on the moves and on the cost (0 disables).
+    xtol_abs : float
+        Absolute stopping tolerance on each move, N m (0 disables).
+    max_evals : int
+        Cap on cost evaluations per solve.
+    initial_step : float
+        Initial trust-region radius, N m (0: NLopt's default from the bounds).
+    """
+
+    xtol_rel: float = 0.0
+    ftol_rel: float = 1e-6
+    xtol_abs: float = 1e-3
+    max_evals: int = 400
+    initial_step: float = 0.0
+
+    def __post_init__(self):
+        for key in ("xtol_rel", "ftol_rel", "xtol_abs", "initial_step"):
+            require(getattr(self, key) >= 0, key, f"must be >= 0, got {getattr(self, key)}")
+        require(self.max_evals >= 1, "max_evals", f"must be >= 1, got {self.max_evals}")
+
+
+class Bobyqa(Optimizer):
+    """Derivative-free bound-constrained optimization (NLopt LN_BOBYQA), the paper's choice.
+
+    The cost is evaluated through a CasADi function buffer: one call with
+    preallocated arrays, no per-call argument conversion.
+    """
+
+    name = "bobyqa"
+
+    def __init__(self, settings: BobyqaSettings | None = None):
+        self.settings = BobyqaSettings() if settings is None else settings
+
+    def setup(self, cost: ca.Function, lb: np.ndarray, ub: np.ndarray) -> None:
+        import nlopt
+
+        n_z = cost.nnz_in(0)
+        self._lb, self._ub = np.asarray(lb, float), np.asarray(ub, float)
+        self._z = np.zeros(n_z)
+        self._p = np.zeros(cost.nnz_in(1))
+        self._out = np.zeros(1)
+        self._buffer, self._eval = cost.buffer()
+        self._buffer.set_arg(0, memoryview(self._z))
+        self._buffer.set_arg(1, memoryview(self._p))
+        self._buffer.set_res(0, memoryview(self._out))
+        self._evals = 0
+        opt = nlopt.opt(nlopt.LN_BOBYQA, n_z)
+        opt.set_lower_bounds(self._lb)
+        opt.set_upper_bounds(self._ub)
+        opt.set_min_objective(self._objective)
+        s = self.settings
+        opt.set_xtol_rel(s.xtol_rel)
+        opt.set_ftol_rel(s.ftol_rel)
+        opt.set_xtol_abs(s.xtol_abs)
+        opt.set_maxeval(s.max_evals)
+        if s.initial_step > 0:
+            opt.set_initial_step(s.initial_step)
+        self._opt = opt
+
+    def _objective(self, z, grad):
+        self._z[:] = z
+        self._eval()
+        self._evals += 1
+        return float(self._out[0])
+
+    def evaluate(self, params: np.ndarray, z: np.ndarray) -> float:
+        """Cost at z for params, through the same fast path the optimizer uses."""
+        self._p[:] = params
+        return self._objective(z, None)
+
+    def solve(self, params: np.ndarray, z0: np.ndarray) -> OptimizerResult:
+        import nlopt
+
+        start = time.perf_counter()
+        self._p[:] = params
+        self._evals = 0
+        z0 = np.clip(z0, self._lb, self._ub)
+        try:
+            z = self._opt.optimize(z0)
+            cost = self._opt.last_optimum_value()
+            code = self._opt.last_optimize_result()
+            status = _NLOPT_STATUS.get(code, str(code))
+            success = code > 0 and code != nlopt.MAXEVAL_REACHED
+        except (nlopt.RoundoffLimited, RuntimeError, ValueError) as err:
+            # NLopt raises on round-off or internal errors; keep the initial guess
+            log.debug("BOBYQA failed: %s", err)
+            z, cost, status, success = z0, self.evaluate(params, z0), f"error: {err}", False
+        return OptimizerResult(
+            np.asarray(z, float),
+            float(cost),
+            success,
+            status,
+            self._evals,
+            time.perf_counter() - start,
+        )
+
+
+_NLOPT_STATUS = {
+    1: "success",
+    2: "stopval_reached",
+    3: "ftol_reached",
+    4: "xtol_reached",
+    5: "maxeval_reached",
+    6: "maxtime_reached",
+}
+
+
+@dataclass(frozen=True)
+class IpoptSettings:
+    """IPOPT options (through CasADi ``nlpsol``).
+
+    Attributes
+    ----------
+    max_iter : int
+        Iteration cap per solve.
+    tol : float
+        IPOPT's convergence tolerance.
+    hessian : {"exact", "limited-memory"}
+        Exact Hessian by algorithmic differentiation, or L-BFGS.
+    """
+
+    max_iter: int = 100
+    tol: float = 1e-8
+    hessian: Literal["exact", "limited-memory"] = "exact"
+
+    def __post_init__(self):
+        require(self.max_iter >= 1, "max_iter", f"must be >= 1, got {self.max_iter}")
+        require(self.tol > 0, "tol", f"must be > 0, got {self.tol}")
+
+
+class Ipopt(Optimizer):
+    """Gradient-based interior-point optimization with exact CasADi derivatives."""
+
+    name = "ipopt"
+
+    def __init__(self, settings: IpoptSettings | None = None):
+        self.settings = IpoptSettings() if settings is None else settings
+
+    def setup(self, cost: ca.Function, lb: np.ndarray, ub: np.ndarray) -> None:
+        z = ca.SX.sym("z", cost.nnz_in(0))
+        p = ca.SX.sym("P", cost.nnz_in(1))
+        s = self.settings
+        options = {
+            "print_time": False,
+            "ipopt": {
+                "print_level": 0,
+                "sb": "yes",
+                "max_iter": s.max_iter,
+                "tol": s.tol,
+                "hessian_approximation": s.hessian,
+            },
+        }
+        self._solver = ca.nlpsol("nmpc_ipopt", "ipopt", {"x": z, "p": p, "f": cost(z, p)}, options)
+        self._lb, self._ub = np.asarray(lb, float), np.asarray(ub, float)
+
+    def solve(self, params: np.ndarray, z0: np.ndarray) -> OptimizerResult:
+        start = time.perf_counter()
+        z0 = np.clip(z0, self._lb, self._ub)
+        try:
+            sol = self._solver(x0=z0, p=params, lbx=self._lb, ubx=self._ub)
+        except RuntimeError as err:
+            log.debug("IPOPT failed: %s", err)
+            return OptimizerResult(
+                z0, float("nan"), False, f"error: {err}", 0, time.perf_counter() - start
+            )
+        stats = self._solver.stats()
+        return OptimizerResult(
+            np.asarray(sol["x"]).ravel(),
+            float(sol["f"]),
+            bool(stats["success"]),
+            str(stats["return_status"]),
+            int(stats.get("iter_count", 0)),
+            time.perf_counter() - start,
+        )

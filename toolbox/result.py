@@ -1,0 +1,147 @@
+"""The result of one closed-loop run: arrays, metadata, metrics, files and figures."""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from toolbox.metrics import chi, interval_bounds, time_stats_ms
+
+_ARRAYS = ("time", "states", "inputs", "references", "actuator_gains")
+
+
+@dataclass
+class Result:
+    """Trajectories and per-step statistics of a run.
+
+    Attributes
+    ----------
+    time : ndarray (n + 1,)
+        Sample times, s.
+    states : ndarray (n + 1, n_x)
+        Measured states (rad, rad/s).
+    inputs : ndarray (n, n_u)
+        Applied torques, N m (before the actuator fault).
+    references : ndarray (n + 1, n_y)
+        Output references, rad.
+    actuator_gains : ndarray (n, n_u)
+        True actuator effectiveness during each step (the faults).
+    stats : dict of str to ndarray (n, ...)
+        Per-step records: ``step_time`` and ``solve_time`` (s), ``cost``,
+        ``success``, ``n_evals``, ``n_solves``, ``status`` and the controller's
+        diagnostics (for example ``gain_hat``).
+    events : list of dict
+        Controller events (for example ``{"type": "fault_alarm", "time": 8.6}``).
+    meta : dict
+        ``labels``, ``output_index``, ``step_samples``, ``chi_shift``,
+        ``controller``, ``config`` and ``versions``.
+    """
+
+    time: np.ndarray
+    states: np.ndarray
+    inputs: np.ndarray
+    references: np.ndarray
+    actuator_gains: np.ndarray
+    stats: dict[str, np.ndarray] = field(default_factory=dict)
+    events: list[dict] = field(default_factory=list)
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def outputs(self) -> np.ndarray:
+        """Measured angles (n + 1, n_y), rad."""
+        return self.states[:, list(self.meta["output_index"])]
+
+    def metrics(self) -> dict:
+        """Paper's chi per interval (rad^2), total squared error, step times (ms), failures."""
+        errors = self.references - self.outputs
+        bounds = interval_bounds(self.meta["step_samples"], len(errors), self.meta["chi_shift"])
+        table = chi(errors, bounds)
+        labels = self.meta["labels"]["outputs"]
+        return {
+            "chi": {name: table[:, i].tolist() for i, name in enumerate(labels)},
+            "chi_intervals_s": [
+                [float(self.time[a]), float(self.time[b - 1])] if b > a else None for a, b in bounds
+            ],
+            "total_squared_error": {
+                n: float(np.sum(errors[:, i] ** 2)) for i, n in enumerate(labels)
+            },
+            "step_time_ms": time_stats_ms(self.stats.get("step_time", [])),
+            "solve_time_ms": time_stats_ms(self.stats.get("solve_time", [])),
+            "evals_per_step": float(np.mean(self.stats["n_evals"]))
+            if "n_evals" in self.stats
+            else 0.0,
+            "solver_failures": int(np.sum(~self.stats["success"]))
+            if "success" in self.stats
+            else 0,
+            "events": self.events,
+        }
+
+    # -- files -------------------------------------------------------------
+    def save(self, path: str | Path) -> Path:
+        """Write ``path`` (.npz arrays) and its ``.json`` sibling (metadata), atomically."""
+        path = Path(path).with_suffix(".npz")
+        arrays = {name: getattr(self, name) for name in _ARRAYS}
+        arrays.update({f"stats/{k}": np.asarray(v) for k, v in self.stats.items()})
+        for name, value in arrays.items():
+            if value.dtype == object:
+                raise TypeError(f"Result field {name!r} is not a plain array (dtype object)")
+        _atomic_write(path, lambda f: np.savez_compressed(f, **arrays))
+        meta = {"events": self.events, "meta": self.meta}
+        _atomic_write(
+            path.with_suffix(".json"),
+            lambda f: f.write(json.dumps(meta, indent=2, default=_jsonable).encode()),
+        )
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> Result:
+        """Read a result written by :meth:`save` (no pickle)."""
+        path = Path(path).with_suffix(".npz")
+        for p in (path, path.with_suffix(".json")):
+            if not p.is_file():
+                raise FileNotFoundError(f"result file not found: {p}")
+        with np.load(path, allow_pickle=False) as data:
+            arrays = {k: data[k] for k in data.files}
+        meta = json.loads(path.with_suffix(".json").read_text())
+        stats = {k.split("/", 1)[1]: v for k, v in arrays.items() if k.startswith("stats/")}
+        return cls(**{n: arrays[n] for n in _ARRAYS}, stats=stats, **meta)
+
+    # -- figures -----------------------------------------------------------
+    def plot(self, path: str | Path | None = None, title: str | None = None):
+        """Angles vs references (deg), torques (N m) and step times (ms); save if path given."""
+        from toolbox.plotting import plot_result
+
+        return plot_result(self, path=path, title=title)
+
+
+def _jsonable(value):
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"not JSON serializable: {type(value).__name__}")
+
+
+def _atomic_write(path: Path, write) -> None:
+    """Write through a temporary file in the same folder, then rename over ``path``."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            write(f)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def write_json(path: str | Path, data) -> None:
+    """Write JSON atomically."""
+    _atomic_write(
+        Path(path), lambda f: f.write(json.dumps(data, indent=2, default=_jsonable).encode())
+    )
