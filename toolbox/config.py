@@ -21,8 +21,10 @@ from typing import Literal
 import yaml
 
 from toolbox.config_loader import ConfigError, from_dict, load_yaml, require, to_dict
+from toolbox.controllers.adaptive import AdaptiveSettings
 from toolbox.controllers.nmpc import NMPCSettings
 from toolbox.controllers.optimizers import BobyqaSettings, IpoptSettings
+from toolbox.controllers.robust import RobustSettings
 from toolbox.models.faults import ActuatorFault
 from toolbox.models.robot_arm import ArmParams
 from toolbox.references import StepReference
@@ -101,6 +103,9 @@ class ControllerConfig:
         Prediction model; options under the key of the same name.
     optimizer : {"bobyqa", "ipopt"}
         Optimizer; options under the key of the same name.
+    wrappers : tuple of RobustSettings or AdaptiveSettings
+        Fault-tolerant decorators, innermost first: ``[robust, adaptive]``
+        builds ``Adaptive<Robust<NMPC>>``.
     """
 
     type: Literal["nmpc"] = "nmpc"
@@ -111,6 +116,7 @@ class ControllerConfig:
     ipopt: IpoptSettings = field(default_factory=IpoptSettings)
     analytic: AnalyticConfig = field(default_factory=AnalyticConfig)
     fcc: FCCConfig = field(default_factory=FCCConfig)
+    wrappers: tuple[RobustSettings | AdaptiveSettings, ...] = ()
 
 
 @dataclass(frozen=True)

@@ -103,6 +103,14 @@ def _convert(hint: Any, value: Any, path: str) -> Any:
         options = get_args(hint)
         if value is None and type(None) in options:
             return None
+        tagged = _tagged_options(options)
+        if tagged and isinstance(value, dict):
+            if value.get("type") not in tagged:
+                expected = ", ".join(map(repr, tagged))
+                raise ConfigError(
+                    _join(path, "type"), f"expected one of {expected}, got {value.get('type')!r}"
+                )
+            return from_dict(tagged[value["type"]], value, path)
         errors = []
         for option in options:
             if option is type(None):
@@ -150,6 +158,19 @@ def _convert(hint: Any, value: Any, path: str) -> Any:
             raise ConfigError(path, f"expected a string, got {_kind(value)}")
         return value
     raise TypeError(f"{path}: unsupported config type {hint!r}")
+
+
+def _tagged_options(options) -> dict[str, type]:
+    """For a union of dataclasses that each fix ``type`` to one literal: literal -> class."""
+    tagged = {}
+    for option in options:
+        if not dataclasses.is_dataclass(option):
+            return {}
+        hint = typing.get_type_hints(option).get("type")
+        if get_origin(hint) is not Literal or len(get_args(hint)) != 1:
+            return {}
+        tagged[get_args(hint)[0]] = option
+    return tagged
 
 
 def _join(path: str, key: str) -> str:

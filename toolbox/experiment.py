@@ -10,9 +10,11 @@ import numpy as np
 
 from toolbox.config import ExperimentConfig
 from toolbox.config_loader import ConfigError
+from toolbox.controllers.adaptive import Adaptive
 from toolbox.controllers.base import Controller
 from toolbox.controllers.nmpc import NMPC
 from toolbox.controllers.optimizers import Bobyqa, Ipopt, Optimizer
+from toolbox.controllers.robust import Robust, RobustSettings
 from toolbox.models.base import Plant
 from toolbox.models.robot_arm import RobotArm2DOF
 from toolbox.predictors.analytic import AnalyticPredictor
@@ -57,9 +59,16 @@ def build_controller(config: ExperimentConfig, plant: Plant) -> Controller:
     c = config.controller
     predictor = build_predictor(config, plant)
     try:
-        return NMPC(predictor, build_optimizer(config), c.nmpc, plant.output_index)
+        controller = NMPC(predictor, build_optimizer(config), c.nmpc, plant.output_index)
     except ConfigError as err:
         raise err.within("controller.nmpc") from None
+    for i, settings in enumerate(c.wrappers):
+        wrapper = Robust if isinstance(settings, RobustSettings) else Adaptive
+        try:
+            controller = wrapper.from_settings(controller, settings)
+        except ValueError as err:
+            raise ConfigError(f"controller.wrappers[{i}]", str(err)) from None
+    return controller
 
 
 def run_closed_loop(

@@ -1,5 +1,6 @@
 """Controllers: the NMPC, its optimizers and the fault-tolerant decorators."""
 
+from toolbox.controllers.adaptive import Adaptive, AdaptiveSettings
 from toolbox.controllers.base import Controller, ControllerWrapper, Solution
 from toolbox.controllers.nmpc import NMPC, NMPCSettings
 from toolbox.controllers.optimizers import (
@@ -10,9 +11,14 @@ from toolbox.controllers.optimizers import (
     Optimizer,
     OptimizerResult,
 )
+from toolbox.controllers.robust import Robust, RobustSettings
 
 __all__ = [
     "NMPC",
+    "Adaptive",
+    "AdaptiveSettings",
+    "Robust",
+    "RobustSettings",
     "Bobyqa",
     "BobyqaSettings",
     "Controller",

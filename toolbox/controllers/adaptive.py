@@ -1,0 +1,219 @@
+"""Adaptive decorator: online search of actuator gains on the model's input (SPEC section 6)."""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+from typing import Literal
+
+import casadi as ca
+import numpy as np
+
+from toolbox.config_loader import require
+from toolbox.controllers.base import Controller, ControllerWrapper, Solution
+
+
+@dataclass(frozen=True)
+class AdaptiveSettings:
+    """Gain search and fault alarm (paper defaults).
+
+    Attributes
+    ----------
+    type : {"adaptive"}
+        Wrapper kind (for the ``wrappers`` list of the controller config).
+    actuators : tuple of int
+        Actuators whose gain is identified (0 is tau1).
+    n_samples : int
+        n_s: past samples replayed through the candidate models.
+    n_consecutive : int
+        n_c: samples a candidate must stay best before the search acts.
+    step_init : float
+        dg_init: initial (and reset) search step of the gain.
+    gain_min, gain_max : float
+        Bounds of the identified gain.
+    alarm_threshold : float
+        A fault alarm is raised when |gain - 1| exceeds this ...
+    alarm_samples : int
+        ... for this many consecutive samples.
+    """
+
+    type: Literal["adaptive"] = "adaptive"
+    actuators: tuple[int, ...] = (0,)
+    n_samples: int = 20
+    n_consecutive: int = 5
+    step_init: float = 0.02
+    gain_min: float = 0.05
+    gain_max: float = 2.0
+    alarm_threshold: float = 0.2
+    alarm_samples: int = 20
+
+    def __post_init__(self):
+        require(len(self.actuators) >= 1, "actuators", "needs at least one actuator")
+        require(
+            all(a >= 0 for a in self.actuators) and len(set(self.actuators)) == len(self.actuators),
+            "actuators",
+            f"must be distinct indices >= 0, got {list(self.actuators)}",
+        )
+        require(self.n_samples >= 1, "n_samples", f"must be >= 1, got {self.n_samples}")
+        require(self.n_consecutive >= 1, "n_consecutive", f"must be >= 1, got {self.n_consecutive}")
+        require(self.step_init > 0, "step_init", f"must be > 0, got {self.step_init}")
+        require(
+            0 < self.gain_min < 1 < self.gain_max,
+            "gain_min",
+            f"need 0 < gain_min < 1 < gain_max, got {self.gain_min} and {self.gain_max}",
+        )
+        require(self.alarm_threshold > 0, "alarm_threshold", "must be > 0")
+        require(self.alarm_samples >= 1, "alarm_samples", "must be >= 1")
+
+
+class Adaptive(ControllerWrapper):
+    """Identify actuator gains by comparing candidate models with the measured past.
+
+    Each sample, the last ``n_samples`` applied inputs are replayed from the
+    state measured ``n_samples`` ago through 1 + 2 n_a models: the current
+    gains g0, and for each identified actuator g0 -/+ dg on that actuator
+    alone. The sum of squared angle errors picks a candidate; when one stays
+    best for ``n_consecutive`` samples, the search halves dg (g0 best) or
+    moves g0 there and resets dg. The inner controller plans with its own
+    parameters times g0 (hook: :meth:`model_params`).
+
+    Uses the documented hooks ``inner.predictor`` and ``inner.output_index``.
+    """
+
+    def __init__(self, inner: Controller, settings: AdaptiveSettings | None = None):
+        super().__init__(inner)
+        self.settings = AdaptiveSettings() if settings is None else settings
+        self.predictor = inner.predictor
+        self.output_index = tuple(inner.output_index)
+        n_p = len(inner.model_params())
+        if max(self.settings.actuators) >= n_p:
+            raise ValueError(
+                f"actuators {list(self.settings.actuators)} out of range for {n_p} model gains"
+            )
+        self._sse = self._build_replay()
+        self.reset_search()
+
+    @classmethod
+    def from_settings(cls, inner: Controller, settings: AdaptiveSettings) -> Adaptive:
+        return cls(inner, settings)
+
+    # -- replay model --------------------------------------------------------
+    def _build_replay(self) -> ca.Function:
+        """SSE of angle predictions, one per candidate parameter column: (x0, U, Y, P) -> (1, m)."""
+        f, n = self.predictor, self.settings.n_samples
+        n_models = 1 + 2 * len(self.settings.actuators)
+        x0 = ca.SX.sym("x0", f.n_x)
+        inputs = ca.SX.sym("U", f.n_u, n)
+        measured = ca.SX.sym("Y", len(self.output_index), n)
+        p = ca.SX.sym("p", f.n_p)
+        x, sse = x0, 0
+        for k in range(n):
+            x = f.function(x, inputs[:, k], p)
+            sse += ca.sumsqr(x[list(self.output_index)] - measured[:, k])
+        one = ca.Function("replay_sse", [x0, inputs, measured, p], [sse])
+        return one.map(n_models)  # inputs not repeated n_models times are broadcast
+
+    # -- search state ----------------------------------------------------------
+    def reset_search(self) -> None:
+        """Gains back to 1, search steps to step_init, history and alarms cleared."""
+        s = self.settings
+        self.gains = np.ones(len(s.actuators))
+        self._dg = np.full(len(s.actuators), s.step_init)
+        self._best = np.zeros(len(s.actuators), int)
+        self._count = np.zeros(len(s.actuators), int)
+        self._states: deque = deque(maxlen=s.n_samples + 1)
+        self._inputs: deque = deque(maxlen=s.n_samples)
+        self._beyond = np.zeros(len(s.actuators), int)
+        self._alarmed = np.zeros(len(s.actuators), bool)
+        self._events: list[dict] = []
+        self._k = 0
+
+    def candidates(self, base) -> np.ndarray:
+        """Parameter vectors to compare, shape (n_p, 1 + 2 n_a): g0, then g0 -/+ dg per actuator."""
+        current = np.asarray(base, float).copy()
+        current[list(self.settings.actuators)] *= self.gains
+        columns = [current]
+        for i, a in enumerate(self.settings.actuators):
+            for sign in (-1, 1):
+                c = current.copy()
+                c[a] = np.asarray(base, float)[a] * self._gain_clip(
+                    self.gains[i] + sign * self._dg[i]
+                )
+                columns.append(c)
+        return np.array(columns).T
+
+    def _gain_clip(self, g):
+        return float(np.clip(g, self.settings.gain_min, self.settings.gain_max))
+
+    # -- hooks -----------------------------------------------------------------
+    def reset(self, x0, u0=None) -> None:
+        self.reset_search()
+        self.inner.reset(x0, u0)
+
+    def observe(self, x) -> None:
+        self._states.append(np.asarray(x, float).copy())
+        if len(self._inputs) == self.settings.n_samples:
+            self._update_search()
+        self._check_alarm()
+        self._k += 1
+        self.inner.observe(x)
+
+    def model_params(self) -> np.ndarray:
+        params = np.asarray(self.inner.model_params(), float).copy()
+        params[list(self.settings.actuators)] *= self.gains
+        return params
+
+    def commit(self, solution: Solution) -> np.ndarray:
+        u = self.inner.commit(solution)
+        self._inputs.append(np.asarray(u, float).copy())
+        return u
+
+    def diagnostics(self) -> dict:
+        return {**self.inner.diagnostics(), "gain_hat": self.gains.copy()}
+
+    def events(self) -> list[dict]:
+        return self.inner.events() + list(self._events)
+
+    # -- search ------------------------------------------------------------------
+    def _update_search(self) -> None:
+        s = self.settings
+        states = np.array(self._states)
+        measured = states[1:, list(self.output_index)].T
+        base = self.inner.model_params()
+        sse = np.asarray(
+            self._sse(states[0], np.array(self._inputs).T, measured, self.candidates(base))
+        ).ravel()
+        for i in range(len(s.actuators)):
+            # compare g0 (column 0) with this actuator's two neighbours
+            local = np.array([sse[0], sse[1 + 2 * i], sse[2 + 2 * i]])
+            best = int(np.argmin(local))
+            self._count[i] = self._count[i] + 1 if best == self._best[i] else 1
+            self._best[i] = best
+            if self._count[i] < s.n_consecutive:
+                continue
+            if best == 0:
+                self._dg[i] /= 2
+            else:
+                self.gains[i] = self._gain_clip(
+                    self.gains[i] + (-1 if best == 1 else 1) * self._dg[i]
+                )
+                self._dg[i] = s.step_init
+            self._count[i] = 0
+
+    def _check_alarm(self) -> None:
+        s = self.settings
+        beyond = np.abs(self.gains - 1) > s.alarm_threshold
+        self._beyond = np.where(beyond, self._beyond + 1, 0)
+        for i, a in enumerate(s.actuators):
+            if self._beyond[i] >= s.alarm_samples and not self._alarmed[i]:
+                self._alarmed[i] = True
+                self._events.append(
+                    {
+                        "type": "fault_alarm",
+                        "actuator": int(a),
+                        "time": round(self._k * self.predictor.dt, 9),
+                        "gain": float(self.gains[i]),
+                    }
+                )
+            if not beyond[i]:
+                self._alarmed[i] = False
