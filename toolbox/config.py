@@ -21,6 +21,7 @@ from typing import Literal
 import yaml
 
 from toolbox.config_loader import ConfigError, from_dict, load_yaml, require, to_dict
+from toolbox.controllers.lqr import LQRSettings
 from toolbox.controllers.nmpc import NMPCSettings
 from toolbox.controllers.optimizers import BobyqaSettings, IpoptSettings
 from toolbox.models.faults import ActuatorFault
@@ -95,15 +96,16 @@ class ControllerConfig:
 
     Attributes
     ----------
-    type : {"nmpc"}
-        Controller kind.
+    type : {"nmpc", "lqr"}
+        Controller kind: the NMPC, or the LQR baseline (settings under ``lqr``;
+        it ignores predictor and optimizer).
     predictor : {"analytic", "fcc"}
         Prediction model; options under the key of the same name.
     optimizer : {"bobyqa", "ipopt"}
         Optimizer; options under the key of the same name.
     """
 
-    type: Literal["nmpc"] = "nmpc"
+    type: Literal["nmpc", "lqr"] = "nmpc"
     predictor: Literal["analytic", "fcc"] = "analytic"
     optimizer: Literal["bobyqa", "ipopt"] = "bobyqa"
     nmpc: NMPCSettings = field(default_factory=NMPCSettings)
@@ -111,6 +113,7 @@ class ControllerConfig:
     ipopt: IpoptSettings = field(default_factory=IpoptSettings)
     analytic: AnalyticConfig = field(default_factory=AnalyticConfig)
     fcc: FCCConfig = field(default_factory=FCCConfig)
+    lqr: LQRSettings = field(default_factory=LQRSettings)
 
 
 @dataclass(frozen=True)

@@ -11,6 +11,7 @@ import numpy as np
 from toolbox.config import ExperimentConfig
 from toolbox.config_loader import ConfigError
 from toolbox.controllers.base import Controller
+from toolbox.controllers.lqr import LQR
 from toolbox.controllers.nmpc import NMPC
 from toolbox.controllers.optimizers import Bobyqa, Ipopt, Optimizer
 from toolbox.models.base import Plant
@@ -55,6 +56,11 @@ def build_optimizer(config: ExperimentConfig) -> Optimizer:
 def build_controller(config: ExperimentConfig, plant: Plant) -> Controller:
     """The controller stack the config describes, built once."""
     c = config.controller
+    if c.type == "lqr":
+        try:
+            return LQR(plant, c.lqr)
+        except ConfigError as err:
+            raise err.within("controller.lqr") from None
     predictor = build_predictor(config, plant)
     try:
         return NMPC(predictor, build_optimizer(config), c.nmpc, plant.output_index)

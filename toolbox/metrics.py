@@ -37,3 +37,69 @@ def time_stats_ms(seconds: np.ndarray) -> dict[str, float]:
         "p90": float(np.percentile(ms, 90)),
         "max": float(np.max(ms)),
     }
+
+
+def step_metrics(time, outputs, references, step_samples, labels=None, min_samples: int = 3):
+    """Rise time, settling time and overshoot of each reference step, via ``control.step_info``.
+
+    Interval i is the segment from ``step_samples[i]`` to the next step sample
+    (the last to the end), taken relative to the previous reference value
+    (``references[s - 1]``; for a step at sample 0, the initial output) and
+    scored against the step size ``references[s] - previous`` as ``yfinal``,
+    with the segment's times counted from 0. Rise time is 10 % to 90 %,
+    settling is to within 2 % of the step size.
+
+    Parameters
+    ----------
+    time : ndarray (n,)
+        Sample times, s.
+    outputs, references : ndarray (n, n_y)
+        Measured outputs and their references.
+    step_samples : sequence of int
+        First sample of each reference step.
+    labels : sequence of str, optional
+        Output names (default ``y0``, ``y1``, ...).
+    min_samples : int
+        Shorter segments give NaNs.
+
+    Returns
+    -------
+    dict of str to list of dict
+        Per output, one ``{"rise_time": s, "settling_time": s, "overshoot_pct": %}``
+        per interval. NaN where undefined: zero step size, too short a segment,
+        a response that never reaches 90 % of the step (its overshoot is 0) or
+        never settles.
+    """
+    import control
+
+    time = np.asarray(time, float)
+    outputs = np.atleast_2d(np.asarray(outputs, float).T).T
+    references = np.atleast_2d(np.asarray(references, float).T).T
+    n, n_y = outputs.shape
+    labels = [f"y{i}" for i in range(n_y)] if labels is None else list(labels)
+    starts = [int(s) for s in step_samples]
+    stops = starts[1:] + [n]
+    nan = float("nan")
+    table: dict[str, list[dict[str, float]]] = {name: [] for name in labels}
+    for a, b in zip(starts, stops):
+        b = min(b, n)
+        for i, name in enumerate(labels):
+            row = {"rise_time": nan, "settling_time": nan, "overshoot_pct": nan}
+            table[name].append(row)
+            if b - a < min_samples or a >= n:
+                continue
+            previous = references[a - 1, i] if a > 0 else outputs[0, i]
+            size = references[a, i] - previous
+            if not np.isfinite(size) or abs(size) < 1e-12:
+                continue
+            response = outputs[a:b, i] - previous
+            if not np.any(np.sign(size) * (response - 0.9 * size) >= 0):
+                row["overshoot_pct"] = 0.0  # never reaches 90 %: no rise, no settling
+                continue
+            info = control.step_info(response, T=time[a:b] - time[a], yfinal=size)
+            row.update(
+                rise_time=float(info["RiseTime"]),
+                settling_time=float(info["SettlingTime"]),
+                overshoot_pct=float(info["Overshoot"]),
+            )
+    return table

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from toolbox.metrics import chi, interval_bounds, time_stats_ms
+from toolbox.metrics import chi, interval_bounds, step_metrics, time_stats_ms
 
 _ARRAYS = ("time", "states", "inputs", "references", "actuator_gains")
 
@@ -57,7 +57,11 @@ class Result:
         return self.states[:, list(self.meta["output_index"])]
 
     def metrics(self) -> dict:
-        """Paper's chi per interval (rad^2), total squared error, step times (ms), failures."""
+        """Paper's chi per interval (rad^2), total squared error, step times (ms), failures.
+
+        ``step_info`` holds per output and reference step the rise time (s),
+        settling time (s) and overshoot (%) of :func:`toolbox.metrics.step_metrics`.
+        """
         errors = self.references - self.outputs
         bounds = interval_bounds(self.meta["step_samples"], len(errors), self.meta["chi_shift"])
         table = chi(errors, bounds)
@@ -79,6 +83,9 @@ class Result:
             if "success" in self.stats
             else 0,
             "events": self.events,
+            "step_info": step_metrics(
+                self.time, self.outputs, self.references, self.meta["step_samples"], labels
+            ),
         }
 
     # -- files -------------------------------------------------------------

@@ -1,6 +1,7 @@
-"""Controllers: the NMPC, its optimizers and the fault-tolerant decorators."""
+"""Controllers: the NMPC, the LQR baseline, its optimizers and the fault-tolerant decorators."""
 
 from toolbox.controllers.base import Controller, ControllerWrapper, Solution
+from toolbox.controllers.lqr import LQR, LQRSettings
 from toolbox.controllers.nmpc import NMPC, NMPCSettings
 from toolbox.controllers.optimizers import (
     Bobyqa,
@@ -12,6 +13,7 @@ from toolbox.controllers.optimizers import (
 )
 
 __all__ = [
+    "LQR",
     "NMPC",
     "Bobyqa",
     "BobyqaSettings",
@@ -19,6 +21,7 @@ __all__ = [
     "ControllerWrapper",
     "Ipopt",
     "IpoptSettings",
+    "LQRSettings",
     "NMPCSettings",
     "Optimizer",
     "OptimizerResult",

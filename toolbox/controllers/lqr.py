@@ -56,7 +56,7 @@ class LQRSettings:
 
     state_weights: tuple[float, ...] = (2000.0, 2000.0, 10.0, 10.0)
     input_weights: tuple[float, ...] = (0.01, 0.01)
-    integral_weights: tuple[float, ...] = (5000.0, 5000.0)
+    integral_weights: tuple[float, ...] = (1000.0, 1000.0)
     torque_min: tuple[float, ...] = (-120.0, -60.0)
     torque_max: tuple[float, ...] = (120.0, 60.0)
     cache_size: int = 16
