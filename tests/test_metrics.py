@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from toolbox.metrics import chi, interval_bounds, time_stats_ms
+from toolbox.metrics import chi, interval_bounds, step_metrics, time_stats_ms
 from toolbox.references import StepReference
 
 
@@ -33,3 +33,58 @@ def test_chi_sums_squared_errors_and_marks_empty_intervals():
 def test_time_stats():
     stats = time_stats_ms(np.array([0.001, 0.002, 0.003]))
     assert stats["median"] == pytest.approx(2.0) and stats["max"] == pytest.approx(3.0)
+
+
+def first_order_profile(tau=0.5, dt=0.001, seg=5.0, steps=(1.0, -2.0)):
+    """Outputs that follow each reference step as 1 - exp(-t / tau) from the previous value."""
+    n_seg = int(round(seg / dt))
+    t = np.arange(len(steps) * n_seg) * dt
+    refs, outs, previous = [], [], 0.0
+    for size in steps:
+        local = np.arange(n_seg) * dt
+        refs.append(np.full(n_seg, previous + size))
+        outs.append(previous + size * (1 - np.exp(-local / tau)))
+        previous += size
+    starts = [i * n_seg for i in range(len(steps))]
+    return t, np.concatenate(outs)[:, None], np.concatenate(refs)[:, None], starts
+
+
+def test_step_metrics_of_a_first_order_response():
+    tau, dt = 0.5, 0.001
+    t, y, r, starts = first_order_profile(tau, dt)
+    table = step_metrics(t, y, r, starts, labels=["th1"])
+    assert list(table) == ["th1"] and len(table["th1"]) == 2
+    for row in table["th1"]:  # the upward and the downward step alike
+        assert row["rise_time"] == pytest.approx(tau * np.log(9), abs=2 * dt)
+        assert row["settling_time"] == pytest.approx(tau * np.log(50), abs=2 * dt)
+        assert row["overshoot_pct"] == 0.0
+
+
+def test_step_metrics_overshoot_of_a_second_order_response():
+    zeta, wn, dt = 0.3, 4.0, 0.001
+    t = np.arange(0, 8, dt)
+    wd = wn * np.sqrt(1 - zeta**2)
+    phi = np.arccos(zeta)
+    y = 1 - np.exp(-zeta * wn * t) * np.sin(wd * t + phi) / np.sqrt(1 - zeta**2)
+    size = np.deg2rad(30.0)
+    row = step_metrics(t, (size * y)[:, None], np.full((len(t), 1), size), [0])["y0"][0]
+    expected = 100 * np.exp(-zeta * np.pi / np.sqrt(1 - zeta**2))
+    assert row["overshoot_pct"] == pytest.approx(expected, rel=1e-3)
+
+
+def test_step_metrics_degenerate_cases_give_nans_without_warnings():
+    import warnings
+
+    t, y, r, starts = first_order_profile(steps=(1.0, 0.0))
+    y = np.column_stack([y[:, 0], np.zeros(len(t))])  # second output never moves
+    r = np.column_stack([r[:, 0], np.full(len(t), 0.5)])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        table = step_metrics(t, y, r, starts + [len(t) - 1, len(t) + 10])
+    zero_step, never_reaches = table["y0"][1], table["y1"][0]
+    assert all(np.isnan(v) for v in zero_step.values())
+    assert np.isnan(never_reaches["rise_time"]) and np.isnan(never_reaches["settling_time"])
+    assert never_reaches["overshoot_pct"] == 0.0
+    assert len(table["y0"]) == 4  # one segment of 1 sample and one past the end: NaNs
+    for row in table["y0"][2:]:
+        assert all(np.isnan(v) for v in row.values())
