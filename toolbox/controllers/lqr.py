@@ -17,7 +17,9 @@ with the integral of the angle errors,
 
 The design is cached per (reference, params), so it is redone only when either
 changes. While a torque saturates the integral is held (conditional
-integration, against wind-up).
+integration, against wind-up). A design costs about 50 ms (``c2d`` about 17 ms,
+``dlqr`` about 35 ms, 2-core machine), so a wrapper that changes ``params``
+every sample would redesign every sample.
 """
 
 from __future__ import annotations
