@@ -22,6 +22,7 @@ import yaml
 
 from toolbox.config_loader import ConfigError, from_dict, load_yaml, require, to_dict
 from toolbox.controllers.adaptive import AdaptiveSettings
+from toolbox.controllers.lqr import LQRSettings
 from toolbox.controllers.nmpc import NMPCSettings
 from toolbox.controllers.optimizers import BobyqaSettings, IpoptSettings
 from toolbox.controllers.robust import RobustSettings
@@ -97,8 +98,9 @@ class ControllerConfig:
 
     Attributes
     ----------
-    type : {"nmpc"}
-        Controller kind.
+    type : {"nmpc", "lqr"}
+        Controller kind: the NMPC, or the LQR baseline (settings under ``lqr``;
+        it ignores predictor and optimizer).
     predictor : {"analytic", "fcc"}
         Prediction model; options under the key of the same name.
     optimizer : {"bobyqa", "ipopt"}
@@ -108,7 +110,7 @@ class ControllerConfig:
         builds ``Adaptive<Robust<NMPC>>``.
     """
 
-    type: Literal["nmpc"] = "nmpc"
+    type: Literal["nmpc", "lqr"] = "nmpc"
     predictor: Literal["analytic", "fcc"] = "analytic"
     optimizer: Literal["bobyqa", "ipopt"] = "bobyqa"
     nmpc: NMPCSettings = field(default_factory=NMPCSettings)
@@ -116,6 +118,7 @@ class ControllerConfig:
     ipopt: IpoptSettings = field(default_factory=IpoptSettings)
     analytic: AnalyticConfig = field(default_factory=AnalyticConfig)
     fcc: FCCConfig = field(default_factory=FCCConfig)
+    lqr: LQRSettings = field(default_factory=LQRSettings)
     wrappers: tuple[RobustSettings | AdaptiveSettings, ...] = ()
 
 

@@ -12,6 +12,7 @@ from toolbox.config import ExperimentConfig
 from toolbox.config_loader import ConfigError
 from toolbox.controllers.adaptive import Adaptive
 from toolbox.controllers.base import Controller
+from toolbox.controllers.lqr import LQR
 from toolbox.controllers.nmpc import NMPC
 from toolbox.controllers.optimizers import Bobyqa, Ipopt, Optimizer
 from toolbox.controllers.robust import Robust, RobustSettings
@@ -57,6 +58,13 @@ def build_optimizer(config: ExperimentConfig) -> Optimizer:
 def build_controller(config: ExperimentConfig, plant: Plant) -> Controller:
     """The controller stack the config describes, built once."""
     c = config.controller
+    if c.type == "lqr":
+        if c.wrappers:
+            raise ConfigError("controller.wrappers", "the fault-tolerant wrappers need type: nmpc")
+        try:
+            return LQR(plant, c.lqr)
+        except ConfigError as err:
+            raise err.within("controller.lqr") from None
     predictor = build_predictor(config, plant)
     try:
         controller = NMPC(predictor, build_optimizer(config), c.nmpc, plant.output_index)

@@ -1,7 +1,8 @@
-"""Controllers: the NMPC, its optimizers and the fault-tolerant decorators."""
+"""Controllers: the NMPC, the LQR baseline, its optimizers and the fault-tolerant decorators."""
 
 from toolbox.controllers.adaptive import Adaptive, AdaptiveSettings
 from toolbox.controllers.base import Controller, ControllerWrapper, Solution
+from toolbox.controllers.lqr import LQR, LQRSettings
 from toolbox.controllers.nmpc import NMPC, NMPCSettings
 from toolbox.controllers.optimizers import (
     Bobyqa,
@@ -14,6 +15,7 @@ from toolbox.controllers.optimizers import (
 from toolbox.controllers.robust import Robust, RobustSettings
 
 __all__ = [
+    "LQR",
     "NMPC",
     "Adaptive",
     "AdaptiveSettings",
@@ -25,6 +27,7 @@ __all__ = [
     "ControllerWrapper",
     "Ipopt",
     "IpoptSettings",
+    "LQRSettings",
     "NMPCSettings",
     "Optimizer",
     "OptimizerResult",
