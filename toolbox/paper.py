@@ -61,6 +61,18 @@ def paper_configs(
     }
 
 
+def baseline_config(duration: float = 40.0) -> ExperimentConfig:
+    """The python-control LQR baseline on the same profile and fault (a non-predictive row)."""
+    base = ExperimentConfig(duration=duration)
+    return replace(
+        base,
+        name="lqr_baseline",
+        faults=(PAPER_FAULT,),
+        controller=replace(base.controller, type="lqr"),
+        chi_shift=base.controller.nmpc.horizon,
+    )
+
+
 def _run(config: ExperimentConfig):
     from toolbox.experiment import run_experiment
 
@@ -262,6 +274,7 @@ def run_paper(
         for o in optimizers
         for name, c in paper_configs(predictor, o, duration).items()
     }
+    configs[("baseline", "lqr")] = baseline_config(duration)
     start = time.perf_counter()
     flat = run_all({f"{o}/{n}": c for (o, n), c in configs.items()}, jobs=jobs)
     wall = time.perf_counter() - start
@@ -270,6 +283,7 @@ def run_paper(
         result = flat[f"{o}/{name}"]
         write_run(out / "runs" / f"{o}_{name}", config, result)
         tables.setdefault(o, {})[name] = summarize(name, result)
+    baseline = tables.pop("baseline")
     primary = tables[optimizer]
     summary = {
         "predictor": predictor,
@@ -280,9 +294,14 @@ def run_paper(
         "paper": PAPER_TABLE3,
         "claims": check_claims(primary),
         "optimizers": tables,
+        "baseline": baseline,
     }
     write_json(out / "table.json", summary)
-    text = markdown_table(primary, f"Table 3 analogue: {predictor} predictor, {optimizer}")
+    text = markdown_table(
+        {**primary, **baseline}, f"Table 3 analogue: {predictor} predictor, {optimizer}"
+    )
+    text += "\n`lqr` is the python-control baseline (LQR with integral action and gravity\n"
+    text += "feed-forward, not predictive), with the fault.\n"
     text += "\n## The paper's claims on our runs\n\n"
     for claim in summary["claims"]:
         text += f"- {'holds' if claim['holds'] else 'DOES NOT HOLD'}: {claim['claim']}\n"

@@ -1,0 +1,63 @@
+import json
+
+import numpy as np
+import pytest
+
+from toolbox.cli import main
+from toolbox.paper import PAPER_TABLE3, check_claims, paper_configs
+
+
+def test_paper_configs_are_the_four_controllers():
+    configs = paper_configs("analytic", "ipopt")
+    assert list(configs) == ["nominal_nofault", "nominal", "robust", "adaptive"]
+    assert configs["nominal_nofault"].faults == ()
+    for name in ("nominal", "robust", "adaptive"):
+        (fault,) = configs[name].faults
+        assert (fault.actuator, fault.gain, fault.start_time) == (0, 0.5, 8.0)
+    assert [w.type for w in configs["robust"].controller.wrappers] == ["robust"]
+    assert [w.type for w in configs["adaptive"].controller.wrappers] == ["adaptive"]
+    assert all(c.controller.optimizer == "ipopt" for c in configs.values())
+    assert configs["nominal"].controller.nmpc.horizon == 15
+
+
+def entry(th1, th2, ms, before=1.0, gain=None):
+    e = {"chi": {"th1": th1, "th2": th2}, "step_time_ms": {"median": ms},
+         "chi_before_fault": {"th1": before, "th2": 0.0}}
+    if gain is not None:
+        e.update(gain_final=gain, gain_median_after_12s=gain)
+    return e
+
+
+def test_claims_are_checked_on_the_numbers():
+    table = {
+        "nominal": entry(*PAPER_TABLE3["nominal"].values(), ms=1.0, before=1.0),
+        "robust": entry(*PAPER_TABLE3["robust"].values(), ms=2.0, before=1.2),
+        "adaptive": entry(*PAPER_TABLE3["adaptive"].values(), ms=1.1, before=1.0, gain=0.51),
+    }
+    holds = [c["holds"] for c in check_claims(table)]
+    assert holds == [True, True, True, True, True, True]
+    table["adaptive"]["gain_final"] = 0.6
+    table["adaptive"]["chi"]["th1"] = [100.0] * 4
+    holds = [c["holds"] for c in check_claims(table)]
+    assert holds == [True, False, False, True, True, False]
+
+
+@pytest.mark.parametrize("optimizer", ["bobyqa"])
+def test_paper_command_writes_tables_and_figures(tmp_path, optimizer, capsys):
+    out = tmp_path / "paper"
+    code = main(["paper", "--out", str(out), "--predictor", "analytic", "--optimizer", optimizer,
+                 "--duration", "0.3", "--jobs", "1"])
+    assert code == 0
+    for name in ("table.md", "table.json", "optimizers.md", "fig5_nominal.png", "fig6_robust.png",
+                 "fig7_adaptive.png", "fig8_gain.png"):
+        assert (out / name).is_file(), name
+    table = json.loads((out / "table.json").read_text())
+    assert set(table["controllers"]) == {"nominal_nofault", "nominal", "robust", "adaptive"}
+    for e in table["controllers"].values():
+        assert len(e["chi"]["th1"]) == 4 and "median" in e["step_time_ms"]
+    assert "gain_final" in table["controllers"]["adaptive"]
+    assert "alarm_time" in table["controllers"]["adaptive"]
+    assert set(table["optimizers"]) == {"bobyqa", "ipopt"}
+    assert "lqr" in table["baseline"]
+    assert np.isfinite(table["controllers"]["nominal"]["chi"]["th1"][0])
+    assert "[24.8]" in (out / "table.md").read_text()
