@@ -2,5 +2,6 @@
 
 from toolbox.predictors.analytic import AnalyticPredictor
 from toolbox.predictors.base import Predictor
+from toolbox.predictors.fcc import FCCPredictor
 
-__all__ = ["AnalyticPredictor", "Predictor"]
+__all__ = ["AnalyticPredictor", "FCCPredictor", "Predictor"]

@@ -1,0 +1,212 @@
+"""Typed, frozen configuration of FCC data generation, training and validation."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+from toolbox.config_loader import from_dict, load_yaml, require, to_dict
+
+
+def _pair(value: tuple[float, float], key: str, positive: bool = True) -> None:
+    require(value[0] <= value[1], key, f"expected [low, high] with low <= high, got {list(value)}")
+    if positive:
+        require(value[0] >= 0, key, f"must be >= 0, got {list(value)}")
+
+
+@dataclass(frozen=True)
+class DataConfig:
+    """Open-loop excitation of the plant (see ``docs/fcc.md``).
+
+    Attributes
+    ----------
+    seed : int
+        Seed of the whole data set; train, validation and test draw from
+        independent child streams of it.
+    n_train, n_val, n_test : int
+        Number of trajectories per split.
+    duration : float
+        Length of one trajectory in s.
+    angle_limit_deg : tuple of float
+        Targets of (th1, th2) are drawn uniformly in +-limit, deg.
+    max_step_deg : float
+        Largest change of each angle from one target to the next, deg.
+    link2_limit_deg : float
+        Targets keep the absolute angle of link 2, ``|th1 + th2|``, below this
+        (deg): beyond 90 deg a constant torque cannot hold link 2 stably.
+    hold_time : tuple of float
+        Range of the time a target is held after the move, s.
+    move_time : tuple of float
+        Range of the duration of a move (accelerating then braking step), s.
+    kick_gain : tuple of float
+        Range of the random factor on the bang-bang torque of a move (0: no kick).
+    torque_limit : tuple of float
+        Largest absolute torque per joint, N m.
+    noise_torque : tuple of float
+        Standard deviation of the random offset added to the holding torque, N m.
+    n_substeps : int
+        RK4 sub-steps of the plant per sample.
+    """
+
+    seed: int = 0
+    n_train: int = 40
+    n_val: int = 8
+    n_test: int = 8
+    duration: float = 20.0
+    angle_limit_deg: tuple[float, float] = (60.0, 60.0)
+    max_step_deg: float = 80.0
+    link2_limit_deg: float = 75.0
+    hold_time: tuple[float, float] = (0.2, 1.5)
+    move_time: tuple[float, float] = (0.3, 1.0)
+    kick_gain: tuple[float, float] = (0.5, 1.3)
+    torque_limit: tuple[float, float] = (80.0, 30.0)
+    noise_torque: tuple[float, float] = (4.0, 1.5)
+    n_substeps: int = 20
+
+    def __post_init__(self):
+        for name in ("n_train", "n_val", "n_test"):
+            require(getattr(self, name) >= 1, name, f"must be >= 1, got {getattr(self, name)}")
+        require(self.duration > 0, "duration", f"must be > 0 s, got {self.duration}")
+        require(
+            all(0 < a <= 180 for a in self.angle_limit_deg),
+            "angle_limit_deg",
+            f"must be in (0, 180] deg, got {list(self.angle_limit_deg)}",
+        )
+        require(self.max_step_deg > 0, "max_step_deg", "must be > 0 deg")
+        require(
+            0 < self.link2_limit_deg < 90, "link2_limit_deg", "must be in (0, 90) deg"
+        )
+        _pair(self.hold_time, "hold_time")
+        require(self.hold_time[0] > 0, "hold_time", "low must be > 0 s")
+        _pair(self.move_time, "move_time")
+        require(self.move_time[0] > 0, "move_time", "low must be > 0 s")
+        _pair(self.kick_gain, "kick_gain")
+        require(all(t > 0 for t in self.torque_limit), "torque_limit", "must be > 0")
+        require(all(t >= 0 for t in self.noise_torque), "noise_torque", "must be >= 0")
+        require(self.n_substeps >= 1, "n_substeps", f"must be >= 1, got {self.n_substeps}")
+
+
+@dataclass(frozen=True)
+class NetworkConfig:
+    """FCC topology and input/output form.
+
+    Attributes
+    ----------
+    n_hidden : int
+        Hidden tanh neurons in the cascade.
+    output_activation : {"linear", "tanh"}
+        Activation of the output neurons.
+    output_form : {"increment", "state"}
+        The network predicts ``x_next - x`` (increment) or ``x_next`` (state).
+    """
+
+    n_hidden: int = 12
+    output_activation: Literal["linear", "tanh"] = "linear"
+    output_form: Literal["increment", "state"] = "increment"
+
+    def __post_init__(self):
+        require(self.n_hidden >= 0, "n_hidden", f"must be >= 0, got {self.n_hidden}")
+
+
+@dataclass(frozen=True)
+class OptimConfig:
+    """Training: full-batch LBFGS, one-step loss, optional rollout fine-tuning.
+
+    Attributes
+    ----------
+    seed : int
+        Seed of the weight initialization.
+    max_epochs : int
+        Outer LBFGS steps of the one-step phase (each ``lbfgs_iters`` iterations).
+    lbfgs_iters : int
+        LBFGS iterations per epoch.
+    history_size : int
+        LBFGS memory.
+    patience : int
+        Stop when the validation loss has not improved for this many epochs.
+    rollout_steps : int
+        Horizon of the multi-step fine-tuning loss; 0 disables fine-tuning.
+    rollout_epochs : int
+        Outer LBFGS steps of the fine-tuning phase.
+    rollout_stride : int
+        Samples between the starts of consecutive rollout windows.
+    """
+
+    seed: int = 0
+    max_epochs: int = 150
+    lbfgs_iters: int = 20
+    history_size: int = 50
+    patience: int = 15
+    rollout_steps: int = 15
+    rollout_epochs: int = 40
+    rollout_stride: int = 4
+
+    def __post_init__(self):
+        require(self.max_epochs >= 1, "max_epochs", f"must be >= 1, got {self.max_epochs}")
+        require(self.lbfgs_iters >= 1, "lbfgs_iters", f"must be >= 1, got {self.lbfgs_iters}")
+        require(self.history_size >= 1, "history_size", f"must be >= 1, got {self.history_size}")
+        require(self.patience >= 1, "patience", f"must be >= 1, got {self.patience}")
+        require(self.rollout_steps >= 0, "rollout_steps", "must be >= 0 (0 disables)")
+        require(self.rollout_epochs >= 0, "rollout_epochs", "must be >= 0")
+        require(self.rollout_stride >= 1, "rollout_stride", "must be >= 1")
+
+
+@dataclass(frozen=True)
+class ValidationConfig:
+    """Free-run accuracy measures.
+
+    Attributes
+    ----------
+    horizon : int
+        Steps of the short free run (the NMPC's prediction horizon).
+    long_horizon : float
+        Length of the long free run, s.
+    stride : int
+        Samples between the starts of consecutive free runs.
+    figure_duration : float
+        Length of the free run shown in the figures, s.
+    """
+
+    horizon: int = 15
+    long_horizon: float = 1.0
+    stride: int = 5
+    figure_duration: float = 10.0
+
+    def __post_init__(self):
+        require(self.horizon >= 1, "horizon", f"must be >= 1, got {self.horizon}")
+        require(self.long_horizon > 0, "long_horizon", f"must be > 0 s, got {self.long_horizon}")
+        require(self.stride >= 1, "stride", f"must be >= 1, got {self.stride}")
+        require(self.figure_duration > 0, "figure_duration", "must be > 0 s")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything that reproduces one trained FCC model.
+
+    Attributes
+    ----------
+    data : DataConfig
+    network : NetworkConfig
+    training : OptimConfig
+    validation : ValidationConfig
+    """
+
+    data: DataConfig = field(default_factory=DataConfig)
+    network: NetworkConfig = field(default_factory=NetworkConfig)
+    training: OptimConfig = field(default_factory=OptimConfig)
+    validation: ValidationConfig = field(default_factory=ValidationConfig)
+
+    @classmethod
+    def from_dict(cls, data) -> TrainConfig:
+        """Build from plain data, rejecting unknown keys (errors name the key path)."""
+        return from_dict(cls, data)
+
+    @classmethod
+    def load(cls, path: str | Path) -> TrainConfig:
+        """Read a YAML file; errors name the file or the key path."""
+        return from_dict(cls, load_yaml(path))
+
+    def to_dict(self) -> dict:
+        """Plain data; ``TrainConfig.from_dict(c.to_dict()) == c``."""
+        return to_dict(self)

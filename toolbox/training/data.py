@@ -1,0 +1,213 @@
+"""Training data for the FCC predictor: open-loop simulation of the arm under torque steps.
+
+Each trajectory is a sequence of segments. A segment draws a random target
+(th1, th2) in +-``angle_limit_deg`` and a random hold time; its torque is the
+gravity-compensating torque of the target plus a random offset, preceded by
+an accelerating kick towards the new target and a braking kick against it
+(random magnitudes and durations). All torques are piecewise constant and
+fixed before the simulation starts (open loop). The network only ever sees
+the resulting samples ``(x, u, x_next)``.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from toolbox.config_loader import to_dict
+from toolbox.models import RobotArm2DOF
+from toolbox.training.config import DataConfig
+
+logger = logging.getLogger(__name__)
+
+SPLITS = ("train", "val", "test")
+FORMAT = "ftnmpc-fcc-data"
+
+
+@dataclass(frozen=True)
+class Trajectories:
+    """Sampled trajectories of one split.
+
+    Attributes
+    ----------
+    states : ndarray, shape (n_traj, T + 1, n_x)
+    inputs : ndarray, shape (n_traj, T, n_u)
+        Torque held over each sample (healthy actuators, so ``p = 1``).
+    dt : float
+    """
+
+    states: np.ndarray
+    inputs: np.ndarray
+    dt: float
+
+    @property
+    def n_samples(self) -> int:
+        return self.inputs.shape[0] * self.inputs.shape[1]
+
+    def one_step(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Flattened one-step samples ``x (n, n_x), u (n, n_u), x_next (n, n_x)``."""
+        n_x, n_u = self.states.shape[-1], self.inputs.shape[-1]
+        return (
+            self.states[:, :-1].reshape(-1, n_x),
+            self.inputs.reshape(-1, n_u),
+            self.states[:, 1:].reshape(-1, n_x),
+        )
+
+
+@dataclass(frozen=True)
+class Dataset:
+    """Train, validation and test trajectories plus the settings that made them."""
+
+    train: Trajectories
+    val: Trajectories
+    test: Trajectories
+    config: DataConfig
+
+    def save(self, path: str | Path) -> Path:
+        """Write an ``.npz`` (no pickled objects; settings as a JSON string)."""
+        path = Path(path)
+        arrays = {}
+        for name in SPLITS:
+            split = getattr(self, name)
+            arrays[f"{name}_states"] = split.states
+            arrays[f"{name}_inputs"] = split.inputs
+        meta = {"format": FORMAT, "version": 1, "dt": self.train.dt, "config": to_dict(self.config)}
+        np.savez(path, settings=np.array(json.dumps(meta)), **arrays)
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> Dataset:
+        """Read a file written by :meth:`save` (``allow_pickle=False``)."""
+        from toolbox.config_loader import from_dict
+
+        path = Path(path)
+        try:
+            with np.load(path, allow_pickle=False) as f:
+                meta = json.loads(str(f["settings"]))
+                if meta.get("format") != FORMAT:
+                    raise ValueError(f"{path}: not an FCC data set (format {meta.get('format')!r})")
+                splits = {
+                    name: Trajectories(f[f"{name}_states"], f[f"{name}_inputs"], float(meta["dt"]))
+                    for name in SPLITS
+                }
+        except (OSError, KeyError, json.JSONDecodeError) as err:
+            raise ValueError(f"{path}: cannot read FCC data set ({err})") from None
+        return cls(config=from_dict(DataConfig, meta["config"]), **splits)
+
+
+def random_target(
+    config: DataConfig, rng: np.random.Generator, previous: np.ndarray | None = None
+) -> np.ndarray:
+    """Random angles (rad) in +-angle_limit_deg with ``|th1 + th2| < link2_limit_deg``.
+
+    With ``previous``, each angle moves by at most ``max_step_deg`` from it.
+    """
+    limits = np.deg2rad(np.asarray(config.angle_limit_deg))
+    link2 = np.deg2rad(config.link2_limit_deg)
+    step = np.deg2rad(config.max_step_deg)
+    low, high = -limits, limits
+    if previous is not None:
+        low, high = np.maximum(low, previous - step), np.minimum(high, previous + step)
+    while True:
+        target = rng.uniform(low, high)
+        if abs(target[0] + target[1]) < link2:
+            return target
+
+
+def torque_sequence(
+    config: DataConfig,
+    plant: RobotArm2DOF,
+    n_steps: int,
+    rng: np.random.Generator,
+    start: np.ndarray,
+) -> np.ndarray:
+    """Piecewise-constant open-loop torques, shape (n_steps, 2), for one trajectory.
+
+    ``start`` holds the initial angles (rad); the first move starts from there.
+    """
+    dt = plant.dt
+    noise = np.asarray(config.noise_torque)
+    torques = np.empty((n_steps, 2))
+    previous = np.asarray(start, float)
+    tau_max = np.asarray(config.torque_limit)
+    k = 0
+    while k < n_steps:
+        target = random_target(config, rng, previous)
+        hold = max(1, round(rng.uniform(*config.hold_time) / dt))
+        move = rng.uniform(*config.move_time)
+        half = max(1, round(move / 2 / dt))
+        # bang-bang acceleration that would cover the distance in `move` seconds
+        accel = 4.0 * (target - previous) / move**2
+        inertia = np.asarray(ca.evalf(plant.mass_matrix(target[1])))
+        kick = rng.uniform(*config.kick_gain) * (inertia @ accel)
+        hold_tau = plant.holding_torque(*target)
+        pieces = [
+            (half, hold_tau + kick),
+            (half, hold_tau - kick),
+            (hold, hold_tau + noise * rng.standard_normal(2)),
+        ]
+        for length, tau in pieces:
+            end = min(n_steps, k + length)
+            torques[k:end] = np.clip(tau, -tau_max, tau_max)
+            k = end
+        previous = target
+    return torques
+
+
+def simulate(plant: RobotArm2DOF, x0: np.ndarray, torques: np.ndarray) -> np.ndarray:
+    """Simulate many trajectories at once: x0 (n, n_x), torques (n, T, n_u) -> (n, T + 1, n_x)."""
+    n, n_steps, n_u = torques.shape
+    step = plant.step_function.map(n)
+    gains = np.ones((n_u, n))
+    states = np.empty((n, n_steps + 1, plant.n_x))
+    states[:, 0] = x0
+    x = ca.DM(x0.T)
+    for k in range(n_steps):
+        x = step(x, torques[:, k].T, gains)
+        states[:, k + 1] = np.asarray(x).T
+    return states
+
+
+def generate_split(
+    config: DataConfig, n_traj: int, seed: np.random.SeedSequence, plant: RobotArm2DOF
+) -> Trajectories:
+    """``n_traj`` trajectories of ``config.duration`` s from one seed, starting at rest."""
+    rng = np.random.default_rng(seed)
+    n_steps = round(config.duration / plant.dt)
+    x0 = np.zeros((n_traj, plant.n_x))
+    x0[:, :2] = [random_target(config, rng) for _ in range(n_traj)]
+    torques = np.stack(
+        [torque_sequence(config, plant, n_steps, rng, start) for start in x0[:, :2]]
+    )
+    return Trajectories(simulate(plant, x0, torques), torques, plant.dt)
+
+
+def generate(config: DataConfig, dt: float = 0.015) -> Dataset:
+    """Train, validation and test trajectories, deterministic for ``config.seed``."""
+    plant = RobotArm2DOF(dt=dt, n_substeps=config.n_substeps)
+    seeds = np.random.SeedSequence(config.seed).spawn(len(SPLITS))
+    sizes = {"train": config.n_train, "val": config.n_val, "test": config.n_test}
+    splits = {
+        name: generate_split(config, sizes[name], seed, plant)
+        for name, seed in zip(SPLITS, seeds)
+    }
+    logger.info("generated %s", {k: v.n_samples for k, v in splits.items()})
+    return Dataset(config=config, **splits)
+
+
+def coverage(traj: Trajectories) -> dict[str, list[float]]:
+    """1st/99th percentile and extremes of each state (deg, deg/s) and torque (N m)."""
+    out = {}
+    states = np.rad2deg(traj.states.reshape(-1, traj.states.shape[-1]))
+    inputs = traj.inputs.reshape(-1, traj.inputs.shape[-1])
+    names = ("th1", "th2", "dth1", "dth2")
+    for i, name in enumerate(names):
+        out[name] = [float(v) for v in np.percentile(states[:, i], [0, 1, 99, 100])]
+    for i, name in enumerate(("tau1", "tau2")):
+        out[name] = [float(v) for v in np.percentile(inputs[:, i], [0, 1, 99, 100])]
+    return out
