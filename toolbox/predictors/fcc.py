@@ -1,7 +1,10 @@
 """Fully connected cascade (FCC) neural network predictor, loaded from plain JSON.
 
 The network maps the scaled inputs ``(x, p * u)`` to the scaled state increment
-``x_next - x`` (or to ``x_next``, per the file). Hidden neuron ``k`` sees a bias,
+``x_next - x`` (``increment``), to ``x_next`` (``state``), or, for mechanical
+states ``x = [q, dq]``, to the rate increment ``dq' - dq`` and the angles'
+deviation from trapezoidal integration ``q' - q - dt/2 (dq + dq')``
+(``trapezoid``; then ``dq' = dq + out_rate`` and ``q' = q + dt/2 (dq + dq') + out_angle``). Hidden neuron ``k`` sees a bias,
 all inputs and hidden neurons ``0 .. k-1``; every output neuron sees a bias, all
 inputs and all hidden neurons. This module needs only numpy and CasADi; training
 lives in :mod:`toolbox.training` (PyTorch).
@@ -39,7 +42,7 @@ from toolbox.predictors.base import Predictor
 FORMAT = "ftnmpc-fcc"
 VERSION = 1
 ACTIVATIONS = ("linear", "tanh")
-OUTPUT_FORMS = ("increment", "state")
+OUTPUT_FORMS = ("increment", "state", "trapezoid")
 PRETRAINED = "fcc_arm.json"
 
 
@@ -126,8 +129,16 @@ class FCCPredictor(Predictor):
         y = ca.mtimes(ca.DM(self.output), a)
         if self.output_activation == "tanh":
             y = ca.tanh(y)
-        out = self.output_offset + self.output_scale * y
-        return x + out if self.output_form == "increment" else out
+        return self._combine(x, self.output_offset + self.output_scale * y, ca.vertcat)
+
+    def _combine(self, x, out, cat):
+        if self.output_form == "state":
+            return out
+        if self.output_form == "increment":
+            return x + out
+        n = self.n_x // 2
+        rates = x[n:] + out[n:]
+        return cat(x[:n] + self.dt / 2 * (x[n:] + rates) + out[:n], rates)
 
     def step_many(self, x, u, p=None) -> np.ndarray:
         """Vectorized numpy step: x (n, n_x), u (n, n_u), p (n_p,) or (n, n_p) -> (n, n_x)."""
@@ -146,7 +157,8 @@ class FCCPredictor(Predictor):
         if self.output_activation == "tanh":
             y = np.tanh(y)
         out = self.output_offset + self.output_scale * y
-        return x + out if self.output_form == "increment" else out
+        combined = self._combine(x.T, out.T, lambda a, b: np.concatenate([a, b]))
+        return combined.T
 
     # -- (de)serialization ------------------------------------------------------------------
 
@@ -315,6 +327,19 @@ class FCCPredictor(Predictor):
         )
 
 
+def trapezoid_target(x, x_next, dt: float):
+    """Targets of the trapezoid form: angle deviation from trapezoidal integration, rate step.
+
+    For states ``[q, dq]`` (n_x even): ``[q' - q - dt/2 (dq + dq'), dq' - dq]``,
+    arrays of shape (..., n_x).
+    """
+    n = x.shape[-1] // 2
+    q, dq, q1, dq1 = x[..., :n], x[..., n:], x_next[..., :n], x_next[..., n:]
+    angles = q1 - q - dt / 2 * (dq + dq1)
+    rates = dq1 - dq
+    return np.concatenate([angles, rates], axis=-1)
+
+
 def _get(mapping: Any, key: str, source: str, parent: str = "") -> Any:
     where = f"{parent}.{key}" if parent else key
     if not isinstance(mapping, dict):
@@ -361,3 +386,5 @@ def _check_arrays(net: FCCPredictor, source: str) -> None:
         raise ValueError(f"{source}: output_activation must be one of {ACTIVATIONS}")
     if net.output_form not in OUTPUT_FORMS:
         raise ValueError(f"{source}: output_form must be one of {OUTPUT_FORMS}")
+    if net.output_form == "trapezoid" and net.n_x % 2:
+        raise ValueError(f"{source}: output_form 'trapezoid' needs an even number of states")

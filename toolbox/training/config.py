@@ -45,6 +45,9 @@ class DataConfig:
         Largest absolute torque per joint, N m.
     noise_torque : tuple of float
         Standard deviation of the random offset added to the holding torque, N m.
+    reject_beyond_deg : float
+        A trajectory in which ``|th1|``, ``|th2|`` or ``|th1 + th2|`` exceeds this
+        (deg) is discarded and redrawn (the open-loop arm can swing over the top).
     n_substeps : int
         RK4 sub-steps of the plant per sample.
     """
@@ -62,6 +65,7 @@ class DataConfig:
     kick_gain: tuple[float, float] = (0.5, 1.3)
     torque_limit: tuple[float, float] = (80.0, 30.0)
     noise_torque: tuple[float, float] = (4.0, 1.5)
+    reject_beyond_deg: float = 100.0
     n_substeps: int = 20
 
     def __post_init__(self):
@@ -84,6 +88,11 @@ class DataConfig:
         _pair(self.kick_gain, "kick_gain")
         require(all(t > 0 for t in self.torque_limit), "torque_limit", "must be > 0")
         require(all(t >= 0 for t in self.noise_torque), "noise_torque", "must be >= 0")
+        require(
+            self.reject_beyond_deg > max(self.angle_limit_deg),
+            "reject_beyond_deg",
+            "must exceed the target limits angle_limit_deg",
+        )
         require(self.n_substeps >= 1, "n_substeps", f"must be >= 1, got {self.n_substeps}")
 
 
@@ -97,13 +106,15 @@ class NetworkConfig:
         Hidden tanh neurons in the cascade.
     output_activation : {"linear", "tanh"}
         Activation of the output neurons.
-    output_form : {"increment", "state"}
-        The network predicts ``x_next - x`` (increment) or ``x_next`` (state).
+    output_form : {"trapezoid", "increment", "state"}
+        The network predicts ``x_next - x`` (increment), ``x_next`` (state), or the
+        rate increments plus the angles' deviation from trapezoidal integration of
+        the rates (trapezoid; see ``docs/fcc.md``).
     """
 
     n_hidden: int = 12
     output_activation: Literal["linear", "tanh"] = "linear"
-    output_form: Literal["increment", "state"] = "increment"
+    output_form: Literal["trapezoid", "increment", "state"] = "trapezoid"
 
     def __post_init__(self):
         require(self.n_hidden >= 0, "n_hidden", f"must be >= 0, got {self.n_hidden}")

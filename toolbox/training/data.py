@@ -176,28 +176,56 @@ def simulate(plant: RobotArm2DOF, x0: np.ndarray, torques: np.ndarray) -> np.nda
 def generate_split(
     config: DataConfig, n_traj: int, seed: np.random.SeedSequence, plant: RobotArm2DOF
 ) -> Trajectories:
-    """``n_traj`` trajectories of ``config.duration`` s from one seed, starting at rest."""
+    """``n_traj`` trajectories of ``config.duration`` s from one seed, starting at rest.
+
+    Trajectories that leave ``reject_beyond_deg`` are redrawn from the same stream.
+    """
     rng = np.random.default_rng(seed)
     n_steps = round(config.duration / plant.dt)
-    x0 = np.zeros((n_traj, plant.n_x))
-    x0[:, :2] = [random_target(config, rng) for _ in range(n_traj)]
-    torques = np.stack(
-        [torque_sequence(config, plant, n_steps, rng, start) for start in x0[:, :2]]
+    bound = np.deg2rad(config.reject_beyond_deg)
+    states = np.empty((0, n_steps + 1, plant.n_x))
+    inputs = np.empty((0, n_steps, plant.n_u))
+    for _attempt in range(20):
+        missing = n_traj - len(states)
+        x0 = np.zeros((missing, plant.n_x))
+        x0[:, :2] = [random_target(config, rng) for _ in range(missing)]
+        torques = np.stack(
+            [torque_sequence(config, plant, n_steps, rng, start) for start in x0[:, :2]]
+        )
+        sim = simulate(plant, x0, torques)
+        angles = np.concatenate([sim[..., :2], sim[..., :1] + sim[..., 1:2]], axis=-1)
+        keep = np.all(np.isfinite(sim), axis=(1, 2)) & (np.abs(angles).max(axis=(1, 2)) <= bound)
+        logger.debug("kept %d of %d trajectories", keep.sum(), missing)
+        states = np.concatenate([states, sim[keep]])
+        inputs = np.concatenate([inputs, torques[keep]])
+        if len(states) == n_traj:
+            return Trajectories(states, inputs, plant.dt)
+    raise RuntimeError(
+        f"could not draw {n_traj} trajectories within +-{config.reject_beyond_deg} deg; "
+        "lower kick_gain or angle_limit_deg"
     )
-    return Trajectories(simulate(plant, x0, torques), torques, plant.dt)
+
+
+def _split_seeds(config: DataConfig) -> dict[str, np.random.SeedSequence]:
+    return dict(zip(SPLITS, np.random.SeedSequence(config.seed).spawn(len(SPLITS))))
 
 
 def generate(config: DataConfig, dt: float = 0.015) -> Dataset:
     """Train, validation and test trajectories, deterministic for ``config.seed``."""
     plant = RobotArm2DOF(dt=dt, n_substeps=config.n_substeps)
-    seeds = np.random.SeedSequence(config.seed).spawn(len(SPLITS))
     sizes = {"train": config.n_train, "val": config.n_val, "test": config.n_test}
     splits = {
         name: generate_split(config, sizes[name], seed, plant)
-        for name, seed in zip(SPLITS, seeds)
+        for name, seed in _split_seeds(config).items()
     }
     logger.info("generated %s", {k: v.n_samples for k, v in splits.items()})
     return Dataset(config=config, **splits)
+
+
+def generate_test(config: DataConfig, dt: float = 0.015) -> Trajectories:
+    """Only the test split of :func:`generate` (identical to ``generate(config).test``)."""
+    plant = RobotArm2DOF(dt=dt, n_substeps=config.n_substeps)
+    return generate_split(config, config.n_test, _split_seeds(config)["test"], plant)
 
 
 def coverage(traj: Trajectories) -> dict[str, list[float]]:

@@ -12,7 +12,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from toolbox.predictors.fcc import FCCPredictor
+from toolbox.predictors.fcc import OUTPUT_FORMS, FCCPredictor
 
 
 class FCCNet(nn.Module):
@@ -29,10 +29,13 @@ class FCCNet(nn.Module):
     n_hidden : int
         Hidden neurons.
     output_activation : {"linear", "tanh"}
-    output_form : {"increment", "state"}
-        Predict ``x_next - x`` or ``x_next``.
+    output_form : {"increment", "state", "trapezoid"}
+        Predict ``x_next - x``, ``x_next``, or (trapezoid) the rate increments and
+        the angles' deviation from trapezoidal integration of the rates.
     generator : torch.Generator, optional
         Source of the random initial weights.
+    dt : float, optional
+        Sampling period in s; required by the trapezoid form.
     """
 
     def __init__(
@@ -43,12 +46,16 @@ class FCCNet(nn.Module):
         output_activation: str = "linear",
         output_form: str = "increment",
         generator: torch.Generator | None = None,
+        dt: float | None = None,
     ):
         super().__init__()
         if output_activation not in ("linear", "tanh"):
             raise ValueError(f"output_activation must be 'linear' or 'tanh', got {output_activation!r}")
-        if output_form not in ("increment", "state"):
-            raise ValueError(f"output_form must be 'increment' or 'state', got {output_form!r}")
+        if output_form not in OUTPUT_FORMS:
+            raise ValueError(f"output_form must be one of {OUTPUT_FORMS}, got {output_form!r}")
+        if output_form == "trapezoid" and (n_x % 2 or dt is None):
+            raise ValueError("output_form 'trapezoid' needs an even n_x (angles, rates) and dt")
+        self.dt = None if dt is None else float(dt)
         self.n_x, self.n_u, self.n_hidden = int(n_x), int(n_u), int(n_hidden)
         self.output_activation = output_activation
         self.output_form = output_form
@@ -90,12 +97,28 @@ class FCCNet(nn.Module):
     def forward(self, x: torch.Tensor, tau: torch.Tensor) -> torch.Tensor:
         """Next state, shape (n, n_x), from x (n, n_x) and the effective torque tau (n, n_u)."""
         out = self.output_offset + self.output_scale * self.scaled_output(x, tau)
-        return x + out if self.output_form == "increment" else out
+        if self.output_form == "state":
+            return out
+        if self.output_form == "increment":
+            return x + out
+        n = self.n_x // 2
+        rates = x[..., n:] + out[..., n:]
+        angles = x[..., :n] + self.dt / 2 * (x[..., n:] + rates) + out[..., :n]
+        return torch.cat([angles, rates], dim=-1)
+
+    def raw_target(self, x, x_next):
+        """Unscaled output targets for samples (x, x_next) (arrays or tensors)."""
+        if self.output_form == "state":
+            return x_next
+        if self.output_form == "increment":
+            return x_next - x
+        n = self.n_x // 2
+        q, dq, q1, dq1 = x[..., :n], x[..., n:], x_next[..., :n], x_next[..., n:]
+        return torch.cat([q1 - q - self.dt / 2 * (dq + dq1), dq1 - dq], dim=-1)
 
     def target(self, x: torch.Tensor, x_next: torch.Tensor) -> torch.Tensor:
         """Scaled training target of :meth:`scaled_output` for samples (x, x_next)."""
-        raw = x_next - x if self.output_form == "increment" else x_next
-        return (raw - self.output_offset) / self.output_scale
+        return (self.raw_target(x, x_next) - self.output_offset) / self.output_scale
 
     def set_scaling(self, inputs: np.ndarray, outputs: np.ndarray) -> None:
         """Offsets and scales from data: mean and standard deviation per column."""
@@ -137,6 +160,7 @@ class FCCNet(nn.Module):
             predictor.n_hidden,
             predictor.output_activation,
             predictor.output_form,
+            dt=predictor.dt,
         )
         with torch.no_grad():
             for w, v in zip(net.hidden, predictor.hidden):
