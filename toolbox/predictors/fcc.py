@@ -4,10 +4,10 @@ The network maps the scaled inputs ``(x, p * u)`` to the scaled state increment
 ``x_next - x`` (``increment``), to ``x_next`` (``state``), or, for mechanical
 states ``x = [q, dq]``, to the rate increment ``dq' - dq`` and the angles'
 deviation from trapezoidal integration ``q' - q - dt/2 (dq + dq')``
-(``trapezoid``; then ``dq' = dq + out_rate`` and ``q' = q + dt/2 (dq + dq') + out_angle``). Hidden neuron ``k`` sees a bias,
-all inputs and hidden neurons ``0 .. k-1``; every output neuron sees a bias, all
-inputs and all hidden neurons. This module needs only numpy and CasADi; training
-lives in :mod:`toolbox.training` (PyTorch).
+(``trapezoid``; then ``dq' = dq + out_rate`` and ``q' = q + dt/2 (dq + dq') + out_angle``).
+Hidden neuron ``k`` sees a bias, all inputs and hidden neurons ``0 .. k-1``;
+every output neuron sees a bias, all inputs and all hidden neurons. This module
+needs only numpy and CasADi; training lives in :mod:`toolbox.training` (PyTorch).
 
 File format (``format: "ftnmpc-fcc"``, ``version: 1``)::
 
@@ -198,9 +198,7 @@ class FCCPredictor(Predictor):
         return path
 
     @classmethod
-    def from_dict(
-        cls, data: Any, dt: float | None = None, source: str = "<dict>"
-    ) -> FCCPredictor:
+    def from_dict(cls, data: Any, dt: float | None = None, source: str = "<dict>") -> FCCPredictor:
         """Build from the plain data of the file format.
 
         Parameters
@@ -277,7 +275,9 @@ class FCCPredictor(Predictor):
             ("output_offset", n_out),
             ("output_scale", n_out),
         ):
-            arrays[key] = _array(_get(scaling, key, source, "scaling"), (size,), f"scaling.{key}", source)
+            arrays[key] = _array(
+                _get(scaling, key, source, "scaling"), (size,), f"scaling.{key}", source
+            )
             if key.endswith("scale") and not np.all(arrays[key] > 0):
                 fail(f"scaling.{key} must be > 0, got {arrays[key].tolist()}")
         file_dt = _get(data, "dt", source)
@@ -371,7 +371,9 @@ def _check_arrays(net: FCCPredictor, source: str) -> None:
     n_in, n_h, n_out = net.n_x + net.n_u, len(net.hidden), net.n_x
     for k, w in enumerate(net.hidden):
         if w.shape != (1 + n_in + k,):
-            raise ValueError(f"{source}: hidden[{k}] has shape {w.shape}, expected {(1 + n_in + k,)}")
+            raise ValueError(
+                f"{source}: hidden[{k}] has shape {w.shape}, expected {(1 + n_in + k,)}"
+            )
     if net.output.shape != (n_out, 1 + n_in + n_h):
         raise ValueError(
             f"{source}: output has shape {net.output.shape}, expected {(n_out, 1 + n_in + n_h)}"

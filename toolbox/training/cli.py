@@ -36,8 +36,12 @@ def add_subcommands(subparsers) -> None:
         "trajectories; write figures and validation.json.",
     )
     validate.add_argument("model", help="model JSON file, or 'pretrained' for the shipped model")
-    validate.add_argument("--out", default="fcc_validation", metavar="DIR",
-                          help="output directory (default: %(default)s)")
+    validate.add_argument(
+        "--out",
+        default="fcc_validation",
+        metavar="DIR",
+        help="output directory (default: %(default)s)",
+    )
     validate.add_argument(
         "--config",
         default=None,

@@ -78,9 +78,7 @@ class DataConfig:
             f"must be in (0, 180] deg, got {list(self.angle_limit_deg)}",
         )
         require(self.max_step_deg > 0, "max_step_deg", "must be > 0 deg")
-        require(
-            0 < self.link2_limit_deg < 90, "link2_limit_deg", "must be in (0, 90) deg"
-        )
+        require(0 < self.link2_limit_deg < 90, "link2_limit_deg", "must be in (0, 90) deg")
         _pair(self.hold_time, "hold_time")
         require(self.hold_time[0] > 0, "hold_time", "low must be > 0 s")
         _pair(self.move_time, "move_time")
@@ -145,13 +143,13 @@ class OptimConfig:
     """
 
     seed: int = 0
-    max_epochs: int = 150
+    max_epochs: int = 100
     lbfgs_iters: int = 20
     history_size: int = 50
     patience: int = 15
     rollout_steps: int = 15
-    rollout_epochs: int = 40
-    rollout_stride: int = 4
+    rollout_epochs: int = 30
+    rollout_stride: int = 6
 
     def __post_init__(self):
         require(self.max_epochs >= 1, "max_epochs", f"must be >= 1, got {self.max_epochs}")

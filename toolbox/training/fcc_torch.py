@@ -50,7 +50,9 @@ class FCCNet(nn.Module):
     ):
         super().__init__()
         if output_activation not in ("linear", "tanh"):
-            raise ValueError(f"output_activation must be 'linear' or 'tanh', got {output_activation!r}")
+            raise ValueError(
+                f"output_activation must be 'linear' or 'tanh', got {output_activation!r}"
+            )
         if output_form not in OUTPUT_FORMS:
             raise ValueError(f"output_form must be one of {OUTPUT_FORMS}, got {output_form!r}")
         if output_form == "trapezoid" and (n_x % 2 or dt is None):
@@ -63,7 +65,9 @@ class FCCNet(nn.Module):
         opts = {"dtype": torch.float64}
         self.hidden = nn.ParameterList(
             [
-                nn.Parameter(torch.randn(1 + n_in + k, generator=generator, **opts) / np.sqrt(1 + n_in + k))
+                nn.Parameter(
+                    torch.randn(1 + n_in + k, generator=generator, **opts) / np.sqrt(1 + n_in + k)
+                )
                 for k in range(self.n_hidden)
             ]
         )

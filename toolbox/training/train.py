@@ -136,6 +136,15 @@ def train(
     plant = RobotArm2DOF(n_substeps=config.data.n_substeps)
     if dataset is None:
         dataset = generate(config.data, dt=plant.dt)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # deterministic, and faster than 2 for a net this small
+    try:
+        return _train(config, dataset, plant, progress)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _train(config: TrainConfig, dataset: Dataset, plant: RobotArm2DOF, progress: bool):
     opt = config.training
     start = time.perf_counter()
     torch.manual_seed(opt.seed)

@@ -97,8 +97,12 @@ def evaluate(
 
 
 def plot_free_run(
-    predictor: Predictor, traj: Trajectories, out_dir: str | Path, duration: float = 10.0,
-    index: int = 0, label: str = "FCC",
+    predictor: Predictor,
+    traj: Trajectories,
+    out_dir: str | Path,
+    duration: float = 10.0,
+    index: int = 0,
+    label: str = "FCC",
 ) -> list[Path]:
     """Paper figs 3 and 4: free-run angles of the predictor vs the plant, and their errors.
 

@@ -1,0 +1,203 @@
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from toolbox.predictors import FCCPredictor, Predictor
+from toolbox.training.config import DataConfig, ValidationConfig
+from toolbox.training.data import generate_test
+from toolbox.training.validate import evaluate
+
+N_IN, N_HIDDEN, N_OUT = 6, 12, 4
+
+
+@pytest.fixture(scope="module")
+def pretrained():
+    return FCCPredictor.pretrained()
+
+
+def random_predictor(form="trapezoid", seed=0, n_hidden=N_HIDDEN, activation="linear"):
+    rng = np.random.default_rng(seed)
+    return FCCPredictor(
+        hidden=[rng.normal(size=1 + N_IN + k) / 3 for k in range(n_hidden)],
+        output=rng.normal(size=(N_OUT, 1 + N_IN + n_hidden)),
+        input_offset=rng.normal(size=N_IN),
+        input_scale=rng.uniform(0.5, 20, N_IN),
+        output_offset=rng.normal(size=N_OUT) * 0.01,
+        output_scale=rng.uniform(0.01, 0.1, N_OUT),
+        dt=0.015,
+        state_labels=("th1", "th2", "dth1", "dth2"),
+        input_labels=("tau1", "tau2"),
+        output_activation=activation,
+        output_form=form,
+    )
+
+
+def random_inputs(n, seed=1):
+    rng = np.random.default_rng(seed)
+    x = rng.normal(size=(n, 4)) * [1, 1, 3, 3]
+    u = rng.normal(size=(n, 2)) * [40, 15]
+    return x, u, rng.uniform(0.5, 1.0, 2)
+
+
+@pytest.mark.parametrize("form", ["trapezoid", "increment", "state"])
+@pytest.mark.parametrize("activation", ["linear", "tanh"])
+def test_torch_and_casadi_agree(form, activation):
+    torch = pytest.importorskip("torch")
+    from toolbox.training.fcc_torch import FCCNet
+
+    predictor = random_predictor(form, activation=activation)
+    net = FCCNet.from_predictor(predictor)
+    x, u, p = random_inputs(40)
+    expected = net(torch.as_tensor(x), torch.as_tensor(u * p)).detach().numpy()
+    casadi = np.array([np.asarray(predictor.function(xi, ui, p)).ravel() for xi, ui in zip(x, u)])
+    np.testing.assert_allclose(casadi, expected, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(predictor.step_many(x, u, p), expected, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(predictor.step(x[0], u[0], p), expected[0], rtol=0, atol=1e-9)
+    # and back: exporting the torch copy gives the same numbers
+    again = net.to_predictor(predictor.dt, predictor.state_labels, predictor.input_labels)
+    np.testing.assert_allclose(again.step_many(x, u, p), expected, rtol=0, atol=1e-12)
+
+
+def test_gain_parameter_scales_the_torque(pretrained):
+    x, u, p = random_inputs(5)
+    np.testing.assert_allclose(
+        pretrained.step(x[0], u[0], p), pretrained.step(x[0], u[0] * p), atol=1e-14
+    )
+    assert not np.allclose(pretrained.step(x[0], u[0], p), pretrained.step(x[0], u[0]))
+
+
+def test_json_round_trip(tmp_path, pretrained):
+    path = pretrained.save(tmp_path / "model.json")
+    data = json.loads(path.read_text())
+    assert data["format"] == "ftnmpc-fcc" and data["version"] == 1
+    loaded = FCCPredictor.load(path)
+    assert loaded.to_dict() == pretrained.to_dict()
+    x, u, p = random_inputs(20)
+    np.testing.assert_array_equal(loaded.step_many(x, u, p), pretrained.step_many(x, u, p))
+    again = FCCPredictor.from_dict(loaded.to_dict())
+    assert again.to_dict() == data
+
+
+def test_fcc_connectivity(pretrained):
+    assert isinstance(pretrained, Predictor)
+    assert (pretrained.n_inputs, pretrained.n_hidden, pretrained.n_outputs) == (6, 12, 4)
+    # hidden neuron k: bias + 6 inputs + k earlier hidden neurons
+    assert [w.size for w in pretrained.hidden] == [1 + N_IN + k for k in range(N_HIDDEN)]
+    # each output: bias + 6 inputs + 12 hidden neurons
+    assert pretrained.output.shape == (N_OUT, 1 + N_IN + N_HIDDEN)
+    assert pretrained.n_weights == 12 * 7 + 66 + 4 * 19 == 226
+    topo = pretrained.to_dict()["topology"]
+    assert topo == {
+        "n_inputs": 6,
+        "n_hidden": 12,
+        "n_outputs": 4,
+        "hidden_activation": "tanh",
+        "output_activation": "linear",
+    }
+
+
+def test_cascade_links_are_used():
+    """The last hidden neuron's weight on the first one changes the output: it is a cascade."""
+    base = random_predictor(seed=3)
+    x, u, p = random_inputs(10)
+    d = base.to_dict()
+    d["weights"]["hidden"][-1][-N_HIDDEN + 1] += 1.0  # weight of hidden 11 on hidden 0
+    changed = FCCPredictor.from_dict(d)
+    assert np.max(np.abs(changed.step_many(x, u, p) - base.step_many(x, u, p))) > 1e-6
+    d = base.to_dict()
+    d["weights"]["hidden"][-1][-N_HIDDEN + 1] += 1e-3
+    d["weights"]["output"][0][1 + N_IN] = 0.0  # output 0 on hidden 0
+    assert FCCPredictor.from_dict(d).n_weights == base.n_weights
+
+
+def _write(tmp_path, data, name="bad.json"):
+    path = tmp_path / name
+    path.write_text(json.dumps(data))
+    return path
+
+
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        (lambda d: d.pop("weights"), r"missing key 'weights'"),
+        (lambda d: d["scaling"].pop("input_scale"), r"missing key 'scaling.input_scale'"),
+        (lambda d: d.__setitem__("version", 2), r"unsupported format version 2"),
+        (lambda d: d.__setitem__("format", "other"), r"format must be 'ftnmpc-fcc'"),
+        (
+            lambda d: d["weights"]["hidden"][3].pop(),
+            r"weights.hidden\[3\] has shape \(9,\), "
+            r"expected \(10,\)",
+        ),
+        (
+            lambda d: d["weights"]["output"].pop(),
+            r"weights.output has shape \(3, 19\), "
+            r"expected \(4, 19\)",
+        ),
+        (lambda d: d["weights"]["hidden"].pop(), r"weights.hidden must list 12 neurons"),
+        (lambda d: d["topology"].__setitem__("n_inputs", 5), r"topology.n_inputs is 5"),
+        (lambda d: d["scaling"]["output_scale"].__setitem__(0, 0.0), r"must be > 0"),
+        (lambda d: d["weights"]["output"][0].__setitem__(0, "x"), r"weights.output must be"),
+        (lambda d: d.__setitem__("dt", -1), r"dt must be a number > 0"),
+    ],
+)
+def test_bad_files_are_rejected_with_clear_messages(tmp_path, pretrained, edit, message):
+    data = pretrained.to_dict()
+    edit(data)
+    path = _write(tmp_path, data)
+    with pytest.raises(ValueError, match=message) as err:
+        FCCPredictor.load(path)
+    assert str(path) in str(err.value)
+
+
+def test_unreadable_and_mismatched_files(tmp_path, pretrained):
+    missing = tmp_path / "nope.json"
+    with pytest.raises(ValueError, match=r"nope.json: cannot read FCC model file"):
+        FCCPredictor.load(missing)
+    broken = tmp_path / "broken.json"
+    broken.write_text("{not json")
+    with pytest.raises(ValueError, match=r"broken.json: not valid JSON"):
+        FCCPredictor.load(broken)
+    good = pretrained.save(tmp_path / "good.json")
+    assert FCCPredictor.load(good, dt=0.015).dt == 0.015
+    with pytest.raises(ValueError, match=r"good.json: dt mismatch: .* 0.015 s, required 0.01 s"):
+        FCCPredictor.load(good, dt=0.01)
+    with pytest.raises(ValueError, match=r"<dict>: expected a JSON object"):
+        FCCPredictor.from_dict([1, 2])
+
+
+def test_runtime_path_does_not_need_torch():
+    code = (
+        "import sys; sys.modules['torch'] = None\n"
+        "from toolbox.predictors import FCCPredictor\n"
+        "import toolbox.training.validate, toolbox.training.data, toolbox.training.cli\n"
+        "p = FCCPredictor.pretrained()\n"
+        "print(p.step([0.1, 0.2, 0.0, 0.0], [10.0, 2.0]).shape)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "(4,)"
+
+
+def test_pretrained_meets_accuracy_bars_on_fresh_data(pretrained):
+    """Fresh test trajectories (a seed never used in training): 15-step RMS <= 0.2 deg,
+    1 s free-run max <= 2 deg, for both angles."""
+    fresh = generate_test(DataConfig(seed=20240607, n_test=4, n_train=1, n_val=1))
+    report = evaluate(pretrained, fresh, ValidationConfig(horizon=15, long_horizon=1.0, stride=5))
+    assert report["free_run_steps"] == 15 and report["long_free_run_steps"] == 67
+    for name in ("th1", "th2"):
+        m = report["angles"][name]
+        assert m["free_run_rmse_deg"] <= 0.2, (name, m)
+        assert m["long_free_run_max_deg"] <= 2.0, (name, m)
+        assert m["one_step_rmse_deg"] < m["free_run_rmse_deg"]
+
+
+def test_metrics_detect_a_bad_model(pretrained):
+    """The accuracy test can fail: a perturbed network misses the bars."""
+    d = pretrained.to_dict()
+    d["weights"]["output"][2][0] += 0.5  # bias on the dth1 increment
+    bad = FCCPredictor.from_dict(d)
+    fresh = generate_test(DataConfig(seed=7, n_test=2, n_train=1, n_val=1, duration=5.0))
+    report = evaluate(bad, fresh)
+    assert report["angles"]["th1"]["long_free_run_max_deg"] > 2.0
