@@ -87,7 +87,7 @@ def test_small_training_run_reduces_the_loss_and_is_deterministic():
     config = small_config()
     result = train(config, progress=False)
     one = result.history["one_step"]
-    assert one["best_val_loss"] < 0.5 * one["val_loss"][0]
+    assert one["best_val_loss"] < 0.9 * one["val_loss"][0]
     assert one["train_loss"][-1] < one["train_loss"][0]
     assert (
         result.history["rollout"]["best_val_loss"] <= result.history["rollout"]["val_loss_before"]

@@ -89,13 +89,13 @@ class Dataset:
         try:
             with np.load(path, allow_pickle=False) as f:
                 meta = json.loads(str(f["settings"]))
-                if meta.get("format") != FORMAT:
-                    raise ValueError(f"{path}: not an FCC data set (format {meta.get('format')!r})")
+                if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+                    raise KeyError("format")
                 splits = {
                     name: Trajectories(f[f"{name}_states"], f[f"{name}_inputs"], float(meta["dt"]))
                     for name in SPLITS
                 }
-        except (OSError, KeyError, json.JSONDecodeError) as err:
+        except (OSError, KeyError, ValueError) as err:
             raise ValueError(f"{path}: cannot read FCC data set ({err})") from None
         return cls(config=from_dict(DataConfig, meta["config"]), **splits)
 
