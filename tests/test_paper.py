@@ -21,8 +21,11 @@ def test_paper_configs_are_the_four_controllers():
 
 
 def entry(th1, th2, ms, before=1.0, gain=None):
-    e = {"chi": {"th1": th1, "th2": th2}, "step_time_ms": {"median": ms},
-         "chi_before_fault": {"th1": before, "th2": 0.0}}
+    e = {
+        "chi": {"th1": th1, "th2": th2},
+        "step_time_ms": {"median": ms},
+        "chi_before_fault": {"th1": before, "th2": 0.0},
+    }
     if gain is not None:
         e.update(gain_final=gain, gain_median_after_12s=gain)
     return e
@@ -45,11 +48,31 @@ def test_claims_are_checked_on_the_numbers():
 @pytest.mark.parametrize("optimizer", ["bobyqa"])
 def test_paper_command_writes_tables_and_figures(tmp_path, optimizer, capsys):
     out = tmp_path / "paper"
-    code = main(["paper", "--out", str(out), "--predictor", "analytic", "--optimizer", optimizer,
-                 "--duration", "0.3", "--jobs", "1"])
+    code = main(
+        [
+            "paper",
+            "--out",
+            str(out),
+            "--predictor",
+            "analytic",
+            "--optimizer",
+            optimizer,
+            "--duration",
+            "0.3",
+            "--jobs",
+            "1",
+        ]
+    )
     assert code == 0
-    for name in ("table.md", "table.json", "optimizers.md", "fig5_nominal.png", "fig6_robust.png",
-                 "fig7_adaptive.png", "fig8_gain.png"):
+    for name in (
+        "table.md",
+        "table.json",
+        "optimizers.md",
+        "fig5_nominal.png",
+        "fig6_robust.png",
+        "fig7_adaptive.png",
+        "fig8_gain.png",
+    ):
         assert (out / name).is_file(), name
     table = json.loads((out / "table.json").read_text())
     assert set(table["controllers"]) == {"nominal_nofault", "nominal", "robust", "adaptive"}
