@@ -18,6 +18,7 @@ import numpy as np
 
 from toolbox.config import ControllerConfig, ExperimentConfig
 from toolbox.controllers.adaptive import AdaptiveSettings
+from toolbox.controllers.nmpc import NMPCSettings
 from toolbox.controllers.robust import RobustSettings
 from toolbox.models.faults import ActuatorFault
 
@@ -26,6 +27,15 @@ log = logging.getLogger(__name__)
 PAPER_FAULT = ActuatorFault(actuator=0, gain=0.5, start_time=8.0)
 CONTROLLERS = ("nominal_nofault", "nominal", "robust", "adaptive")
 OPTIMIZERS = ("bobyqa", "ipopt")
+
+#: NMPC settings presets. ``table2``: the paper's Table 2 as printed, with the
+#: tracking error in degrees and the per-step change in radians (SPEC A3).
+#: ``tuned``: the same with lambda_d ten times larger, which removes the
+#: 11-12 % overshoot of the large th1 steps (docs/decisions.md).
+PRESETS = {
+    "table2": NMPCSettings(),
+    "tuned": NMPCSettings(change_weights=(9000.0, 9000.0)),
+}
 
 #: The paper's Table 3, chi per interval (a, b, c, d), fault at 8 s.
 PAPER_TABLE3 = {
@@ -36,12 +46,17 @@ PAPER_TABLE3 = {
 
 
 def paper_configs(
-    predictor: str = "fcc", optimizer: str = "bobyqa", duration: float = 40.0
+    predictor: str = "fcc",
+    optimizer: str = "bobyqa",
+    duration: float = 40.0,
+    preset: str = "table2",
 ) -> dict[str, ExperimentConfig]:
-    """The four experiments of the paper on the shipped defaults (Table 2, SPEC A2/A3)."""
+    """The four experiments of the paper on the shipped defaults (SPEC A2/A3)."""
+    if preset not in PRESETS:
+        raise ValueError(f"preset must be one of {', '.join(PRESETS)}, got {preset!r}")
     base = ExperimentConfig(
         duration=duration,
-        controller=ControllerConfig(predictor=predictor, optimizer=optimizer),
+        controller=ControllerConfig(predictor=predictor, optimizer=optimizer, nmpc=PRESETS[preset]),
     )
     fault = (PAPER_FAULT,)
     with_wrappers = {
@@ -263,6 +278,7 @@ def run_paper(
     compare: bool = True,
     duration: float = 40.0,
     jobs: int = 1,
+    preset: str = "table2",
 ) -> dict:
     """Run the paper's experiment and write tables, figures and runs into ``out``."""
     from toolbox.cli import write_run
@@ -272,7 +288,7 @@ def run_paper(
     configs = {
         (o, name): c
         for o in optimizers
-        for name, c in paper_configs(predictor, o, duration).items()
+        for name, c in paper_configs(predictor, o, duration, preset).items()
     }
     configs[("baseline", "lqr")] = baseline_config(duration)
     start = time.perf_counter()
@@ -288,6 +304,7 @@ def run_paper(
     summary = {
         "predictor": predictor,
         "optimizer": optimizer,
+        "preset": preset,
         "duration_s": duration,
         "wall_time_s": wall,
         "controllers": primary,
@@ -298,7 +315,8 @@ def run_paper(
     }
     write_json(out / "table.json", summary)
     text = markdown_table(
-        {**primary, **baseline}, f"Table 3 analogue: {predictor} predictor, {optimizer}"
+        {**primary, **baseline},
+        f"Table 3 analogue: {predictor} predictor, {optimizer}, preset {preset}",
     )
     text += "\n`lqr` is the python-control baseline (LQR with integral action and gravity\n"
     text += "feed-forward, not predictive), with the fault.\n"
@@ -338,6 +356,12 @@ def add_subcommands(subparsers) -> None:
     p.add_argument("--out", default="runs/paper", help="output folder (default runs/paper)")
     p.add_argument("--predictor", choices=("fcc", "analytic"), default="fcc")
     p.add_argument("--optimizer", choices=OPTIMIZERS, default="bobyqa")
+    p.add_argument(
+        "--preset",
+        choices=tuple(PRESETS),
+        default="table2",
+        help="NMPC weights: Table 2 as printed, or tuned (no overshoot)",
+    )
     p.add_argument("--duration", type=float, default=40.0, help="simulated time, s")
     p.add_argument("--jobs", type=int, default=0, help="processes (default: up to 2)")
     p.add_argument("--no-compare", action="store_true", help="skip the other optimizer")
