@@ -84,3 +84,23 @@ def test_paper_command_writes_tables_and_figures(tmp_path, optimizer, capsys):
     assert "lqr" in table["baseline"]
     assert np.isfinite(table["controllers"]["nominal"]["chi"]["th1"][0])
     assert "[24.8]" in (out / "table.md").read_text()
+
+
+def test_compare_command_runs_configs_and_rejects_duplicates(tmp_path, capsys):
+    import yaml
+
+    paths = []
+    for name, optimizer in (("a_bobyqa", "bobyqa"), ("b_ipopt", "ipopt")):
+        path = tmp_path / f"{name}.yaml"
+        path.write_text(
+            yaml.safe_dump({"name": name, "duration": 0.2, "controller": {"optimizer": optimizer}})
+        )
+        paths.append(str(path))
+    out = tmp_path / "cmp"
+    assert main(["compare", *paths, "--out", str(out), "--jobs", "1"]) == 0
+    entries = json.loads((out / "compare.json").read_text())["runs"]
+    assert set(entries) == {"a_bobyqa", "b_ipopt"}
+    assert (out / "compare.png").is_file() and (out / "runs" / "a_bobyqa" / "result.npz").is_file()
+    assert "a_bobyqa" in (out / "compare.md").read_text()
+    assert main(["compare", paths[0], paths[0], "--out", str(out)]) == 2
+    assert "names must be unique" in capsys.readouterr().err

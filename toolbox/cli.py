@@ -59,7 +59,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--duration", type=float, help="override the simulated time, s")
     run.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     run.set_defaults(func=_run)
-    for module in ("toolbox.training.cli", "toolbox.paper"):
+    for module in ("toolbox.training.cli", "toolbox.paper", "toolbox.compare"):
         try:
             register = __import__(module, fromlist=["add_subcommands"]).add_subcommands
         except ImportError:

@@ -193,19 +193,10 @@ def check_claims(table: dict) -> list[dict]:
 
 def markdown_table(table: dict, title: str) -> str:
     """Table 3 analogue: ours beside the paper's, then step times."""
-    lines = [f"## {title}", "", "chi (rad^2) per interval; paper's Table 3 in brackets.", ""]
-    header = "| controller | " + " | ".join(f"{k} ({i})" for i in "abcd" for k in ("th1", "th2"))
-    lines += [header + " | step ms (median) |", "|---" * 10 + "|"]
-    for name, entry in table.items():
-        paper = PAPER_TABLE3.get(name)
-        cells = []
-        for i in range(4):
-            for k in ("th1", "th2"):
-                ours = f"{entry['chi'][k][i]:.2f}"
-                cells.append(f"{ours} [{paper[k][i]}]" if paper else ours)
-        st = entry["step_time_ms"]["median"]
-        lines.append(f"| {name} | " + " | ".join(cells) + f" | {st:.3f} |")
-    return "\n".join(lines) + "\n"
+    from toolbox.compare import chi_table
+
+    intro = f"## {title}\n\nchi (rad^2) per interval; paper's Table 3 in brackets.\n\n"
+    return intro + chi_table(table, reference=PAPER_TABLE3)
 
 
 def markdown_optimizers(tables: dict[str, dict]) -> str:
