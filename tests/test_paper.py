@@ -2,6 +2,7 @@ import json
 
 import numpy as np
 import pytest
+import yaml
 
 from toolbox.cli import main
 from toolbox.paper import PAPER_TABLE3, check_claims, paper_configs
@@ -84,6 +85,9 @@ def test_paper_command_writes_tables_and_figures(tmp_path, optimizer, capsys):
     assert "lqr" in table["baseline"]
     assert np.isfinite(table["controllers"]["nominal"]["chi"]["th1"][0])
     assert "[24.8]" in (out / "table.md").read_text()
+    assert table["preset"] == "tuned"
+    config = yaml.safe_load((out / "runs" / f"{optimizer}_nominal" / "config.yaml").read_text())
+    assert config["controller"]["nmpc"]["change_weights"] == [9000.0, 9000.0]
 
 
 def test_compare_command_runs_configs_and_rejects_duplicates(tmp_path, capsys):

@@ -333,6 +333,7 @@ def _command(args) -> int:
         compare=not args.no_compare,
         duration=args.duration,
         jobs=jobs,
+        preset=args.preset,
     )
     print((Path(args.out) / "table.md").read_text())
     if not args.no_compare:
