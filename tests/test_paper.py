@@ -62,6 +62,8 @@ def test_paper_command_writes_tables_and_figures(tmp_path, optimizer, capsys):
             "0.3",
             "--jobs",
             "1",
+            "--preset",
+            "tuned",
         ]
     )
     assert code == 0
