@@ -17,6 +17,7 @@ import casadi as ca
 import numpy as np
 
 from toolbox.config_loader import require
+from toolbox.controllers.codegen import compile_function
 
 log = logging.getLogger(__name__)
 
@@ -80,6 +81,10 @@ class BobyqaSettings:
         Cap on cost evaluations per solve.
     initial_step : float
         Initial trust-region radius, N m (0: NLopt's default from the bounds).
+    compile : bool
+        Evaluate the cost through C code compiled with the system's compiler
+        (cached on disk, see :mod:`toolbox.controllers.codegen`); falls back to
+        CasADi's virtual machine, with a warning, when no compiler works.
     """
 
     xtol_rel: float = 0.0
@@ -87,6 +92,7 @@ class BobyqaSettings:
     xtol_abs: float = 1e-3
     max_evals: int = 400
     initial_step: float = 0.0
+    compile: bool = True
 
     def __post_init__(self):
         for key in ("xtol_rel", "ftol_rel", "xtol_abs", "initial_step"):
@@ -114,7 +120,8 @@ class Bobyqa(Optimizer):
         self._z = np.zeros(n_z)
         self._p = np.zeros(cost.nnz_in(1))
         self._out = np.zeros(1)
-        self._buffer, self._eval = cost.buffer()
+        self.function_ = compile_function(cost) if self.settings.compile else cost
+        self._buffer, self._eval = self.function_.buffer()
         self._buffer.set_arg(0, memoryview(self._z))
         self._buffer.set_arg(1, memoryview(self._p))
         self._buffer.set_res(0, memoryview(self._out))
