@@ -1,7 +1,14 @@
+import os
+
 import numpy as np
 import pytest
 
 from toolbox.predictors.base import Predictor
+
+
+def pytest_configure(config):
+    """Tests run on CasADi's VM (fast, no compiler needed); compile tests opt in."""
+    os.environ["FTNMPC_COMPILE"] = "0"
 
 
 class LinearToy(Predictor):

@@ -150,6 +150,8 @@ class NMPC(Controller):
         self.cost_function = self._build_cost()
         s = self.settings
         move_max = np.tile(np.asarray(s.move_max, float), s.control_horizon)
+        if getattr(optimizer, "wants_residuals", False):  # least-squares form (Gauss-Newton)
+            optimizer.set_residuals(self.residual_function())
         optimizer.setup(self.cost_function, -move_max, move_max)
         self.reset(np.zeros(predictor.n_x))
 
@@ -198,6 +200,40 @@ class NMPC(Controller):
             cost += s_t * ca.dot(lam, error**2) + s_c * ca.dot(lam_d, change**2)
             angles = new_angles
         return ca.Function("nmpc_cost", [z, big_p], [cost], ["z", "P"], ["J"])
+
+    def residual_function(self) -> ca.Function:
+        """Residuals ``r(z, P)`` with ``J(z, P) = sum(r**2)``, the cost as least squares.
+
+        Rows: sqrt(rho) dtau per move, then per prediction step sqrt(lambda s_t)
+        times the tracking errors and sqrt(lambda_d s_c) times the changes. Used
+        by Gauss-Newton optimizers (Hessian ``2 dr/dz' dr/dz``).
+        """
+        s, f = self.settings, self.predictor
+        n_x, n_u, n_y, n = f.n_x, self.n_u, self.n_y, s.horizon
+        z = ca.SX.sym("z", self.n_z)
+        big_p = ca.SX.sym("P", n_x + n_u + n_y + n * n_y + f.n_p)
+        x0, u_prev, offset, ref, params = ca.vertsplit(
+            big_p, np.cumsum([0, n_x, n_u, n_y, n * n_y, f.n_p]).tolist()
+        )
+        ref = ca.reshape(ref, n_y, n)
+        moves = ca.reshape(z, n_u, s.control_horizon)
+        lo, hi = ca.DM(s.torque_min), ca.DM(s.torque_max)
+        s_t = _DEG2 if s.tracking_unit == "deg" else 1.0
+        s_c = _DEG2 if s.change_unit == "deg" else 1.0
+        w_t = ca.DM(np.sqrt(s_t * np.asarray(s.tracking_weights, float)))
+        w_c = ca.DM(np.sqrt(s_c * np.asarray(s.change_weights, float)))
+        w_r = ca.DM(np.sqrt(np.asarray(s.move_weights, float)))
+        rows = [ca.vec(w_r * moves)]
+        x, u = x0, u_prev
+        angles = x0[list(self.output_index)]
+        for i in range(n):
+            if i < s.control_horizon:
+                u = u + moves[:, i]
+            x = f.function(x, ca.fmin(ca.fmax(u, lo), hi), params)
+            new_angles = x[list(self.output_index)]
+            rows += [w_t * (new_angles + offset - ref[:, i]), w_c * (new_angles - angles)]
+            angles = new_angles
+        return ca.Function("nmpc_residuals", [z, big_p], [ca.vertcat(*rows)], ["z", "P"], ["r"])
 
     def cost(self, z, x, u_prev, offset, ref_future, params) -> float:
         """Numeric cost of moves z (n_z,) for the given state, offset and future references."""

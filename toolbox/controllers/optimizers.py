@@ -54,6 +54,12 @@ class Optimizer(ABC):
     """Minimizes ``cost(z, P)`` subject to ``lb <= z <= ub``."""
 
     name: str = ""
+    wants_residuals: bool = False
+    """True if the optimizer uses the least-squares form: the NMPC then calls
+    :meth:`set_residuals` before :meth:`setup`."""
+
+    def set_residuals(self, residuals: ca.Function) -> None:  # noqa: B027 - optional hook
+        """Take residuals ``r(z, P)`` with ``cost(z, P) == sum(r**2)`` (optional hook)."""
 
     @abstractmethod
     def setup(self, cost: ca.Function, lb: np.ndarray, ub: np.ndarray) -> None:
@@ -80,7 +86,9 @@ class BobyqaSettings:
     max_evals : int
         Cap on cost evaluations per solve.
     initial_step : float
-        Initial trust-region radius, N m (0: NLopt's default from the bounds).
+        Initial trust-region radius, N m (0: NLopt's default from the bounds,
+        which is far too large for warm-started solves: slower and farther
+        from the optimum, docs/performance.md).
     compile : bool
         Evaluate the cost through C code compiled with the system's compiler
         (cached on disk, see :mod:`toolbox.controllers.codegen`); falls back to
@@ -89,9 +97,9 @@ class BobyqaSettings:
 
     xtol_rel: float = 0.0
     ftol_rel: float = 1e-6
-    xtol_abs: float = 1e-3
+    xtol_abs: float = 1e-2
     max_evals: int = 400
-    initial_step: float = 0.0
+    initial_step: float = 0.3
     compile: bool = True
 
     def __post_init__(self):
@@ -177,6 +185,20 @@ class Bobyqa(Optimizer):
         )
 
 
+def _gauss_newton_hessian(residuals: ca.Function, z: ca.SX, p: ca.SX) -> ca.Function:
+    """IPOPT's Hessian of the Lagrangian, ``lam_f 2 J'J`` (upper triangle), for ``sum(r**2)``."""
+    jac = ca.jacobian(residuals(z, p), z)
+    lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", 0)
+    hessian = ca.triu(lam_f * 2 * ca.mtimes(jac.T, jac))
+    return ca.Function(
+        "nlp_hess_l",
+        [z, p, lam_f, lam_g],
+        [hessian],
+        ["x", "p", "lam_f", "lam_g"],
+        ["triu_hess_gamma_x_x"],
+    )
+
+
 _NLOPT_STATUS = {
     1: "success",
     2: "stopval_reached",
@@ -197,13 +219,15 @@ class IpoptSettings:
         Iteration cap per solve.
     tol : float
         IPOPT's convergence tolerance.
-    hessian : {"exact", "limited-memory"}
-        Exact Hessian by algorithmic differentiation, or L-BFGS.
+    hessian : {"gauss-newton", "exact", "limited-memory"}
+        Gauss-Newton ``2 J'J`` from the Jacobian ``J`` of the cost's residuals
+        (the cost is a sum of squares; needs an NMPC, which provides them),
+        the exact Hessian by algorithmic differentiation, or L-BFGS.
     """
 
     max_iter: int = 100
     tol: float = 1e-8
-    hessian: Literal["exact", "limited-memory"] = "exact"
+    hessian: Literal["gauss-newton", "exact", "limited-memory"] = "gauss-newton"
 
     def __post_init__(self):
         require(self.max_iter >= 1, "max_iter", f"must be >= 1, got {self.max_iter}")
@@ -217,6 +241,14 @@ class Ipopt(Optimizer):
 
     def __init__(self, settings: IpoptSettings | None = None):
         self.settings = IpoptSettings() if settings is None else settings
+        self._residuals = None
+
+    @property
+    def wants_residuals(self) -> bool:
+        return self.settings.hessian == "gauss-newton"
+
+    def set_residuals(self, residuals: ca.Function) -> None:
+        self._residuals = residuals
 
     def setup(self, cost: ca.Function, lb: np.ndarray, ub: np.ndarray) -> None:
         z = ca.SX.sym("z", cost.nnz_in(0))
@@ -229,9 +261,18 @@ class Ipopt(Optimizer):
                 "sb": "yes",
                 "max_iter": s.max_iter,
                 "tol": s.tol,
-                "hessian_approximation": s.hessian,
+                "hessian_approximation": (
+                    "limited-memory" if s.hessian == "limited-memory" else "exact"
+                ),
             },
         }
+        if s.hessian == "gauss-newton":
+            if self._residuals is None:
+                raise ValueError(
+                    "IPOPT with hessian='gauss-newton' needs the cost's residuals "
+                    "(set_residuals, done by the NMPC); got none"
+                )
+            options["hess_lag"] = _gauss_newton_hessian(self._residuals, z, p)
         self._solver = ca.nlpsol("nmpc_ipopt", "ipopt", {"x": z, "p": p, "f": cost(z, p)}, options)
         self._lb, self._ub = np.asarray(lb, float), np.asarray(ub, float)
 
