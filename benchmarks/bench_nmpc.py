@@ -1,0 +1,250 @@
+"""Benchmark of the NMPC step time: predictors x optimizers x controllers, and the horizon.
+
+Runs the paper profile (reference steps at 0, 10, 20, 30 s, 50 % tau1 fault
+at 8 s) in closed loop for ``--warmup + --steps`` samples and reports, per
+variant, the wall time per control step (median, p90, max over the steps after
+the warm-up), the optimizer's evaluations (BOBYQA) or iterations (IPOPT) per
+step, and the run's chi (sum over intervals and angles, rad^2). All variants
+run in the same process, one after the other, so that their ratios are
+comparable even on a loaded machine. Variants whose code is not importable
+(FCC predictor, Robust and Adaptive decorators) are reported as "not available".
+
+Usage::
+
+    PYTHONPATH=. python benchmarks/bench_nmpc.py [--steps 600] [--out bench.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from toolbox.config import ExperimentConfig  # noqa: E402
+from toolbox.experiment import (  # noqa: E402
+    build_controller,
+    build_plant,
+    run_closed_loop,
+    versions,
+)
+from toolbox.result import write_json  # noqa: E402
+
+PREDICTORS = ("analytic", "fcc")
+OPTIMIZERS = ("bobyqa", "ipopt")
+CONTROLLERS = ("nominal", "robust", "adaptive")
+ROBUST_SCENARIOS = [[1.0, 1.0], [0.5, 1.0]]
+
+# The settings before the speed work (issue 5): VM evaluation, NLopt's default
+# initial radius, exact IPOPT Hessian. Run on the same problem for comparison.
+SLOW_PATH = {
+    "bobyqa": {"bobyqa": {"compile": False, "initial_step": 0.0, "xtol_abs": 1e-3}},
+    "ipopt": {"ipopt": {"hessian": "exact"}},
+}
+
+
+def availability() -> dict[str, str | None]:
+    """None if a variant's code imports, else the reason it does not."""
+    status: dict[str, str | None] = {"analytic": None, "nominal": None}
+    try:
+        from toolbox.predictors.fcc import FCCPredictor
+
+        FCCPredictor.pretrained()
+        status["fcc"] = None
+    except Exception as err:  # noqa: BLE001 - any failure means "not available"
+        status["fcc"] = f"{type(err).__name__}: {err}"
+    for name, attr in (("robust", "Robust"), ("adaptive", "Adaptive")):
+        import toolbox.controllers as controllers
+
+        status[name] = None if hasattr(controllers, attr) else f"toolbox.controllers.{attr} missing"
+    return status
+
+
+def make_config(predictor: str, optimizer: str, n_samples: int, dt: float, extra=None, nmpc=None):
+    controller = {"predictor": predictor, "optimizer": optimizer, **(extra or {})}
+    if nmpc:
+        controller["nmpc"] = nmpc
+    return ExperimentConfig.from_dict(
+        {
+            "name": f"bench_{predictor}_{optimizer}",
+            "duration": n_samples * dt,
+            "faults": [{"actuator": 0, "gain": 0.5, "start_time": 8.0}],
+            "controller": controller,
+        }
+    )
+
+
+def wrap(controller, kind: str):
+    import toolbox.controllers as controllers
+
+    if kind == "robust":
+        return controllers.Robust(controller, scenarios=ROBUST_SCENARIOS)
+    if kind == "adaptive":
+        return controllers.Adaptive(controller)
+    return controller
+
+
+def run_variant(predictor, optimizer, kind, steps, warmup, extra=None, nmpc=None) -> dict:
+    dt = 0.015
+    config = make_config(predictor, optimizer, warmup + steps, dt, extra, nmpc)
+    plant = build_plant(config)
+    start = time.perf_counter()
+    controller = wrap(build_controller(config, plant), kind)
+    build_s = time.perf_counter() - start
+    result = run_closed_loop(
+        plant,
+        controller,
+        config.reference,
+        config.duration,
+        x0=np.asarray(config.plant.initial_state),
+    )
+    step_ms = np.asarray(result.stats["step_time"][warmup:], float) * 1e3
+    evals = np.asarray(result.stats["n_evals"][warmup:], float)
+    metrics = result.metrics()
+    chi = float(np.nansum([np.nansum(v) for v in metrics["chi"].values()]))
+    return {
+        "predictor": predictor,
+        "optimizer": optimizer,
+        "controller": kind,
+        "repr": repr(controller),
+        "horizon": config.controller.nmpc.horizon,
+        "control_horizon": config.controller.nmpc.control_horizon,
+        "steps": int(step_ms.size),
+        "build_s": build_s,
+        "step_ms": {
+            "median": float(np.median(step_ms)),
+            "p90": float(np.percentile(step_ms, 90)),
+            "max": float(np.max(step_ms)),
+        },
+        "evals_median": float(np.median(evals)),
+        "evals_mean": float(np.mean(evals)),
+        "failures": int(np.sum(~np.asarray(result.stats["success"][warmup:], bool))),
+        "chi": chi,
+    }
+
+
+def fmt_row(label: str, r: dict) -> str:
+    s = r["step_ms"]
+    return (
+        f"{label:34s} {s['median']:8.3f} {s['p90']:8.3f} {s['max']:8.2f} "
+        f"{r['evals_median']:6.0f} {r['evals_mean']:7.1f} {r['failures']:5d} {r['chi']:10.5f}"
+    )
+
+
+HEADER = (
+    f"{'variant':34s} {'med ms':>8s} {'p90 ms':>8s} {'max ms':>8s} "
+    f"{'ev med':>6s} {'ev mean':>7s} {'fails':>5s} {'chi':>10s}"
+)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--steps", type=int, default=600, help="timed steps per variant")
+    parser.add_argument("--warmup", type=int, default=20, help="untimed steps first")
+    parser.add_argument("--out", default="benchmarks/bench_nmpc.json", help="JSON file")
+    parser.add_argument("--horizons", default="15,30,60", help="N values of the horizon sweep")
+    parser.add_argument("--no-slow", action="store_true", help="skip the pre-speed-up variants")
+    args = parser.parse_args(argv)
+
+    status = availability()
+    out: dict = {
+        "steps": args.steps,
+        "warmup": args.warmup,
+        "machine": {
+            "platform": platform.platform(),
+            "cpus": os.cpu_count(),
+            "loadavg_start": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
+        },
+        "versions": versions(),
+        "availability": {k: (v or "available") for k, v in status.items()},
+        "variants": [],
+        "slow_path": [],
+        "horizon_sweep": [],
+        "ratios": {},
+    }
+    for name, reason in status.items():
+        if reason:
+            print(f"{name}: not available ({reason})")
+
+    print(HEADER)
+    nominal = {}
+    for predictor in PREDICTORS:
+        for optimizer in OPTIMIZERS:
+            for kind in CONTROLLERS:
+                label = f"{predictor}/{optimizer}/{kind}"
+                reason = status[predictor] or status[kind]
+                if reason:
+                    out["variants"].append(
+                        {"predictor": predictor, "optimizer": optimizer, "controller": kind,
+                         "status": "not available", "reason": reason}
+                    )  # fmt: skip
+                    print(f"{label:34s} not available")
+                    continue
+                r = run_variant(predictor, optimizer, kind, args.steps, args.warmup)
+                r["status"] = "ok"
+                out["variants"].append(r)
+                print(fmt_row(label, r), flush=True)
+                if kind == "nominal":
+                    nominal[(predictor, optimizer)] = r
+                else:
+                    base = nominal[(predictor, optimizer)]
+                    ratio = r["step_ms"]["median"] / base["step_ms"]["median"]
+                    out["ratios"][f"{label} / nominal"] = ratio
+
+    if not args.no_slow:
+        print("\nslow path (settings before the speed-ups), same problem:")
+        for optimizer in OPTIMIZERS:
+            label = f"analytic/{optimizer}/nominal slow"
+            r = run_variant(
+                "analytic", optimizer, "nominal", args.steps, args.warmup, SLOW_PATH[optimizer]
+            )
+            r["settings"] = SLOW_PATH[optimizer]
+            out["slow_path"].append(r)
+            print(fmt_row(label, r), flush=True)
+            fast = nominal[("analytic", optimizer)]
+            out["ratios"][f"analytic/{optimizer} slow / fast"] = (
+                r["step_ms"]["median"] / fast["step_ms"]["median"]
+            )
+            out["ratios"][f"analytic/{optimizer} chi fast / slow"] = fast["chi"] / r["chi"]
+
+    print("\nhorizon sweep (M = 6, nominal):")
+    horizons = [int(n) for n in args.horizons.split(",")]
+    for predictor in PREDICTORS:
+        if status[predictor]:
+            continue
+        for optimizer in OPTIMIZERS:
+            base = None
+            for n in horizons:
+                label = f"{predictor}/{optimizer}/N={n}"
+                r = run_variant(
+                    predictor,
+                    optimizer,
+                    "nominal",
+                    args.steps,
+                    args.warmup,
+                    nmpc={"horizon": n, "control_horizon": 6},
+                )
+                out["horizon_sweep"].append(r)
+                print(fmt_row(label, r), flush=True)
+                base = base or r
+                out["ratios"][f"{label} / N={horizons[0]}"] = (
+                    r["step_ms"]["median"] / base["step_ms"]["median"]
+                )
+
+    print("\nratios of medians:")
+    for key, value in out["ratios"].items():
+        print(f"  {key:45s} {value:6.2f}")
+    out["machine"]["loadavg_end"] = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
+    write_json(args.out, out)
+    print(f"\nwritten {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
