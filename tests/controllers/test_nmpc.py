@@ -2,7 +2,15 @@ import numpy as np
 import pytest
 
 from toolbox.config_loader import ConfigError
-from toolbox.controllers import NMPC, Bobyqa, BobyqaSettings, Ipopt, NMPCSettings, OptimizerResult
+from toolbox.controllers import (
+    NMPC,
+    Bobyqa,
+    BobyqaSettings,
+    Ipopt,
+    IpoptSettings,
+    NMPCSettings,
+    OptimizerResult,
+)
 from toolbox.models import RobotArm2DOF
 from toolbox.predictors import AnalyticPredictor
 
@@ -132,3 +140,47 @@ def test_ref_shape_is_checked(toy_predictor):
     nmpc = NMPC(toy_predictor, Bobyqa(), small_settings())
     with pytest.raises(ValueError, match=r"ref must have shape \(3, 2\)"):
         nmpc.step(np.zeros(4), np.zeros((2, 2)))
+
+
+def test_residuals_square_to_the_cost(rng):
+    arm = RobotArm2DOF()
+    nmpc = NMPC(AnalyticPredictor(arm), Bobyqa(), NMPCSettings())
+    residuals = nmpc.residual_function()
+    for _ in range(5):
+        z = rng.uniform(-20, 20, nmpc.n_z)
+        ref = rng.uniform(-1, 1, (nmpc.settings.horizon, 2))
+        packed = nmpc.pack(rng.normal(size=4), rng.normal(size=2) * 10, [0.01, -0.02], ref, [1, 1])
+        cost = float(nmpc.cost_function(z, packed))
+        r = np.asarray(residuals(z, packed)).ravel()
+        assert np.sum(r**2) == pytest.approx(cost, rel=1e-12)
+
+
+@pytest.mark.parametrize("hessian", ["gauss-newton", "exact"])
+def test_ipopt_hessians_reach_the_bobyqa_optimum(hessian):
+    arm = RobotArm2DOF()
+    predictor = AnalyticPredictor(arm)
+    s = NMPCSettings()
+    bobyqa = NMPC(
+        predictor, Bobyqa(BobyqaSettings(max_evals=3000, ftol_rel=1e-12, xtol_abs=1e-7)), s
+    )
+    ipopt = NMPC(predictor, Ipopt(IpoptSettings(hessian=hessian)), s)
+    x = np.array([-0.2, 0.4, -0.3, 0.2])
+    ref = np.tile(np.deg2rad([-30.0, 20.0]), (s.horizon + 1, 1))
+    solutions = []
+    for nmpc in (bobyqa, ipopt):
+        nmpc.reset(x, u0=arm.holding_torque(-0.2, 0.4))
+        nmpc.observe(x)
+        solutions.append(nmpc.solve(x, ref, np.ones(2)))
+    b, i = solutions
+    assert i.success
+    assert abs(b.cost - i.cost) <= 1e-4 * abs(i.cost)
+    np.testing.assert_allclose(b.u, i.u, atol=0.05)
+
+
+def test_gauss_newton_needs_residuals(toy_predictor):
+    ipopt = Ipopt(IpoptSettings(hessian="gauss-newton"))
+    assert ipopt.wants_residuals
+    cost = NMPC(toy_predictor, Bobyqa(), small_settings()).cost_function
+    with pytest.raises(ValueError, match="needs the cost's residuals"):
+        ipopt.setup(cost, -np.ones(2), np.ones(2))
+    assert not Ipopt(IpoptSettings(hessian="exact")).wants_residuals
