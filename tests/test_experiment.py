@@ -46,7 +46,8 @@ def test_save_load_round_trip(short_result, tmp_path):
     np.testing.assert_array_equal(loaded.states, short_result.states)
     np.testing.assert_array_equal(loaded.stats["status"], short_result.stats["status"])
     assert loaded.meta["config"] == short_result.meta["config"]
-    assert loaded.metrics()["chi"] == pytest.approx(short_result.metrics()["chi"], nan_ok=True)
+    for angle, values in short_result.metrics()["chi"].items():
+        np.testing.assert_allclose(loaded.metrics()["chi"][angle], values)
 
 
 def test_failed_save_leaves_no_partial_file(short_result, tmp_path):
