@@ -184,3 +184,29 @@ def test_gauss_newton_needs_residuals(toy_predictor):
     with pytest.raises(ValueError, match="needs the cost's residuals"):
         ipopt.setup(cost, -np.ones(2), np.ones(2))
     assert not Ipopt(IpoptSettings(hessian="exact")).wants_residuals
+
+
+def test_each_scenario_keeps_its_own_reference_model(toy_predictor):
+    nmpc = NMPC(toy_predictor, Bobyqa(), small_settings())
+    nmpc.reset(np.zeros(4))
+    x, ref, applied = np.zeros(4), np.full((3, 2), 0.1), []
+    half = np.array([0.5, 1.0])
+    for _ in range(4):
+        nmpc.observe(x)
+        healthy = nmpc.solve(x, ref, np.ones(2))
+        nmpc.solve(x, ref, half)
+        applied.append(nmpc.commit(healthy))
+        x = x + 0.01  # a measured state the models do not explain
+    nmpc.observe(x)
+    np.testing.assert_allclose(
+        nmpc.reference_state(half),
+        toy_predictor.simulate(np.zeros(4), applied, half)[-1],
+        atol=1e-14,
+    )
+    np.testing.assert_allclose(
+        nmpc.reference_state(np.ones(2)),
+        toy_predictor.simulate(np.zeros(4), applied, np.ones(2))[-1],
+        atol=1e-14,
+    )
+    # a parameter vector not planned with last step starts from the committed model
+    np.testing.assert_allclose(nmpc.reference_state([0.7, 1.0]), nmpc.reference_state([1.0, 1.0]))

@@ -30,7 +30,7 @@ class CostIsGain(Controller):
     def reset(self, x0, u0=None):
         self.committed = []
 
-    def solve(self, x, ref, params):
+    def solve(self, x, ref, params, warm_plan=None):
         return Solution(
             u=np.array(params), params=np.array(params), cost=10 * params[0] - params[1], n_evals=3
         )
@@ -58,7 +58,7 @@ def test_robust_applies_the_worst_cost_scenario():
 
 def test_robust_never_picks_a_failed_scenario():
     class NanFirst(CostIsGain):
-        def solve(self, x, ref, params):
+        def solve(self, x, ref, params, warm_plan=None):
             s = super().solve(x, ref, params)
             s.cost = float("nan") if params[0] == 1.0 else s.cost
             return s
@@ -174,3 +174,25 @@ def test_wrapper_config_errors_name_the_entry():
         ConfigError, match=r"controller.wrappers\[0\]: actuators \[3\] out of range"
     ):
         build_controller(config, build_plant(config))
+
+
+def test_robust_warm_starts_each_scenario_from_its_own_plan():
+    class RecordsWarmStart(CostIsGain):
+        def __init__(self):
+            super().__init__()
+            self.warm = []
+
+        def solve(self, x, ref, params, warm_plan=None):
+            self.warm.append(warm_plan)
+            s = super().solve(x, ref, params)
+            s.plan = np.array(params) * 100
+            return s
+
+    inner = RecordsWarmStart()
+    robust = Robust(inner, scenarios=[[1.0, 1.0], [0.5, 1.0]])
+    robust.reset(np.zeros(4))
+    robust.step(np.zeros(4), np.zeros((1, 2)))
+    robust.step(np.zeros(4), np.zeros((1, 2)))
+    assert inner.warm[:2] == [None, None]
+    np.testing.assert_allclose(inner.warm[2], [100.0, 100.0])
+    np.testing.assert_allclose(inner.warm[3], [50.0, 100.0])

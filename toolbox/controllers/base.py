@@ -76,8 +76,12 @@ class Controller(ABC):
         """Take the measured state x (n_x,) at the start of a step."""
 
     @abstractmethod
-    def solve(self, x, ref, params) -> Solution:
-        """Plan the input for state x, references ref (preview + 1, n_y), model params (n_p,)."""
+    def solve(self, x, ref, params, warm_plan=None) -> Solution:
+        """Plan the input for state x, references ref (preview + 1, n_y), model params (n_p,).
+
+        ``warm_plan``: a previous :attr:`Solution.plan` to start from (shifted by one
+        step) instead of the committed one; controllers without plans ignore it.
+        """
 
     def commit(self, solution: Solution) -> np.ndarray:
         """Adopt ``solution`` and return the input (n_u,) to apply."""
@@ -131,8 +135,8 @@ class ControllerWrapper(Controller):
     def observe(self, x) -> None:
         self.inner.observe(x)
 
-    def solve(self, x, ref, params) -> Solution:
-        return self.inner.solve(x, ref, params)
+    def solve(self, x, ref, params, warm_plan=None) -> Solution:
+        return self.inner.solve(x, ref, params, warm_plan)
 
     def commit(self, solution: Solution) -> np.ndarray:
         return self.inner.commit(solution)

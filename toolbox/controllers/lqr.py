@@ -203,7 +203,7 @@ class LQR(Controller):
     def reset(self, x0, u0=None) -> None:
         self._integral = np.zeros(self.n_y)
 
-    def solve(self, x, ref, params) -> Solution:
+    def solve(self, x, ref, params, warm_plan=None) -> Solution:
         """Torque for state x (n_x,), reference ref (1, n_y) in rad, assumed input gains params.
 
         Does not change the controller's state: the next integral travels in

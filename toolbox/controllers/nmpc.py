@@ -242,24 +242,43 @@ class NMPC(Controller):
     # -- controller hooks ----------------------------------------------------
     def reset(self, x0, u0=None) -> None:
         self._u_prev = np.zeros(self.n_u) if u0 is None else np.asarray(u0, float).copy()
-        self._model_state = np.asarray(x0, float).copy()
-        self._model_params = self.predictor.default_params()
+        params = self.predictor.default_params()
+        # reference models: one per parameter vector planned with in the last step
+        self._models = {params.tobytes(): (params, np.asarray(x0, float).copy())}
+        self._committed = params.tobytes()
+        self._solved: set[bytes] = set()
         self._offset = np.zeros(self.n_y)
         self._plan = np.zeros(self.n_z)
         self._started = False
 
     def observe(self, x) -> None:
-        """Step the reference model with the last applied torque and form e(k)."""
-        x = np.asarray(x, float)
+        """Step the reference models with the last applied torque and form e(k)."""
+        self._x = np.asarray(x, float)
         if self._started:
-            self._model_state = self.predictor.step(
-                self._model_state, self._u_prev, self._model_params
-            )
+            self._models = {
+                key: (p, self.predictor.step(state, self._u_prev, p))
+                for key, (p, state) in self._models.items()
+            }
         self._started = True
-        if self.settings.offset_correction:
-            self._offset = x[list(self.output_index)] - self._model_state[list(self.output_index)]
+        self._offset = self._offset_of(self._models[self._committed][1])
 
-    def solve(self, x, ref, params) -> Solution:
+    def reference_state(self, params) -> np.ndarray:
+        """State (n_x,) of the reference model for ``params``.
+
+        Each parameter vector planned with keeps its own parallel model while it
+        is used every step (a robust wrapper's scenarios); a new one starts from
+        the model of the committed plan (an adaptive wrapper's updated gain).
+        """
+        entry = self._models.get(np.asarray(params, float).tobytes())
+        return (entry or self._models[self._committed])[1]
+
+    def _offset_of(self, model_state) -> np.ndarray:
+        if not self.settings.offset_correction:
+            return np.zeros(self.n_y)
+        index = list(self.output_index)
+        return self._x[index] - model_state[index]
+
+    def solve(self, x, ref, params, warm_plan=None) -> Solution:
         """Optimize the moves; ``ref`` has shape (N + 1, n_y), row i = r(k + i), in rad."""
         start = time.perf_counter()
         ref = np.asarray(ref, float)
@@ -268,9 +287,11 @@ class NMPC(Controller):
                 f"ref must have shape ({self.preview + 1}, {self.n_y}), got {ref.shape}"
             )
         params = np.asarray(params, float)
-        start_state = self._model_state if self.settings.prediction_start == "model" else x
-        packed = self.pack(start_state, self._u_prev, self._offset, ref[1:], params)
-        z0 = self._initial_guess()
+        model_state = self.reference_state(params)
+        start_state = model_state if self.settings.prediction_start == "model" else x
+        offset = self._offset_of(model_state)
+        packed = self.pack(start_state, self._u_prev, offset, ref[1:], params)
+        z0 = self._initial_guess(self._plan if warm_plan is None else warm_plan)
         result = self.optimizer.solve(packed, z0)
         z, cost = result.z, result.cost
         if not (result.success and np.isfinite(cost)):
@@ -278,6 +299,7 @@ class NMPC(Controller):
         u = np.clip(
             self._u_prev + z[: self.n_u], self.settings.torque_min, self.settings.torque_max
         )
+        self._solved.add(params.tobytes())
         return Solution(
             u=u,
             params=params,
@@ -287,11 +309,20 @@ class NMPC(Controller):
             n_evals=result.n_evals,
             solve_time=time.perf_counter() - start,
             plan=z,
+            extra={"offset": offset},
         )
 
     def commit(self, solution: Solution) -> np.ndarray:
         self._u_prev = np.asarray(solution.u, float).copy()
-        self._model_params = np.asarray(solution.params, float).copy()
+        params = np.asarray(solution.params, float)
+        key = params.tobytes()
+        keep = self._solved | {key}
+        self._models = {
+            k: (p, self.reference_state(p)) for k, p in ((k, np.frombuffer(k)) for k in keep)
+        }
+        self._committed = key
+        self._solved = set()
+        self._offset = solution.extra.get("offset", self._offset)
         if solution.plan is not None:
             self._plan = np.asarray(solution.plan, float).copy()
         return self._u_prev.copy()
@@ -302,10 +333,11 @@ class NMPC(Controller):
     def diagnostics(self) -> dict:
         return {"offset": self._offset.copy()}
 
-    def _initial_guess(self) -> np.ndarray:
+    def _initial_guess(self, plan: np.ndarray) -> np.ndarray:
+        """The plan shifted by one move with a zero move appended (zeros without warm start)."""
         if not self.settings.warm_start:
             return np.zeros(self.n_z)
-        return np.concatenate([self._plan[self.n_u :], np.zeros(self.n_u)])
+        return np.concatenate([np.asarray(plan, float)[self.n_u :], np.zeros(self.n_u)])
 
     def _best_fallback(self, packed, candidates) -> tuple[np.ndarray, float]:
         """Lowest-cost finite candidate within the move bounds (zeros hold the torque)."""

@@ -69,14 +69,25 @@ class Robust(ControllerWrapper):
             )
         self._chosen = -1
         self._costs = np.full(len(self.scenarios), np.nan)
+        self._plans = self._pending = [None] * len(self.scenarios)
 
     @classmethod
     def from_settings(cls, inner: Controller, settings: RobustSettings) -> Robust:
         return cls(inner, settings.scenarios)
 
-    def solve(self, x, ref, params) -> Solution:
+    def reset(self, x0, u0=None) -> None:
+        self._plans = [None] * len(self.scenarios)
+        self._pending = self._plans
+        self.inner.reset(x0, u0)
+
+    def solve(self, x, ref, params, warm_plan=None) -> Solution:
+        # each scenario starts from its own previous plan: their optima differ
         params = np.asarray(params, float)
-        solutions = [self.inner.solve(x, ref, params * s) for s in self.scenarios]
+        solutions = [
+            self.inner.solve(x, ref, params * s, plan)
+            for s, plan in zip(self.scenarios, self._plans)
+        ]
+        self._pending = [s.plan for s in solutions]
         costs = np.array([s.cost for s in solutions])
         # a non-finite cost means that scenario's solve failed; never pick it as the worst
         ranked = np.where(np.isfinite(costs), costs, -np.inf)
@@ -88,6 +99,10 @@ class Robust(ControllerWrapper):
         chosen.solve_time = sum(s.solve_time for s in solutions)
         chosen.success = all(s.success for s in solutions)
         return chosen
+
+    def commit(self, solution: Solution) -> np.ndarray:
+        self._plans = self._pending
+        return self.inner.commit(solution)
 
     def diagnostics(self) -> dict:
         return {
