@@ -108,9 +108,13 @@ def summarize(name: str, result) -> dict:
     metrics = result.metrics()
     before = result.time < PAPER_FAULT.start_time
     errors = result.references[before] - result.outputs[before]
+    ends = [b - 1 for b in result.meta["step_samples"][1:]] + [len(result.time) - 1]
+    end_errors = np.rad2deg(np.abs(result.references[ends] - result.outputs[ends]))
     entry = {
         "controller": result.meta["controller"],
         "chi": metrics["chi"],
+        "step_info": metrics["step_info"],
+        "end_error_deg_max": float(np.max(end_errors)),
         "chi_before_fault": {
             label: float(np.sum(errors[:, i] ** 2))
             for i, label in enumerate(result.meta["labels"]["outputs"])
@@ -178,6 +182,26 @@ def check_claims(table: dict) -> list[dict]:
             "numbers": before,
         }
     )
+    if "nominal_nofault" in c:
+        info = c["nominal_nofault"]["step_info"]
+        overshoot = float(np.nanmax([v["overshoot_pct"] for s in info.values() for v in s]))
+        settling = [v["settling_time"] for series in info.values() for v in series[1:]]
+        claims.append(
+            {
+                "claim": "without the fault, nominal tracks every step fast (2 % settling <= 1 s) "
+                "and without overshoot (<= 2 %), with zero steady-state error (< 0.05 deg)",
+                "holds": bool(
+                    overshoot <= 2.0
+                    and np.all(np.array(settling) <= 1.0)
+                    and c["nominal_nofault"]["end_error_deg_max"] < 0.05
+                ),
+                "numbers": {
+                    "max_overshoot_pct": overshoot,
+                    "settling_s_b_c_d": settling,
+                    "end_error_deg_max": c["nominal_nofault"]["end_error_deg_max"],
+                },
+            }
+        )
     gain = c["adaptive"].get("gain_median_after_12s")
     claims.append(
         {
@@ -269,7 +293,7 @@ def run_paper(
     compare: bool = True,
     duration: float = 40.0,
     jobs: int = 1,
-    preset: str = "table2",
+    preset: str = "tuned",
 ) -> dict:
     """Run the paper's experiment and write tables, figures and runs into ``out``."""
     from toolbox.cli import write_run
@@ -351,7 +375,7 @@ def add_subcommands(subparsers) -> None:
     p.add_argument(
         "--preset",
         choices=tuple(PRESETS),
-        default="table2",
+        default="tuned",
         help="NMPC weights: Table 2 as printed, or tuned (no overshoot)",
     )
     p.add_argument("--duration", type=float, default=40.0, help="simulated time, s")
