@@ -39,11 +39,14 @@ def time_stats_ms(seconds: np.ndarray) -> dict[str, float]:
     }
 
 
-def step_metrics(time, outputs, references, step_samples, labels=None, min_samples: int = 3):
+def step_metrics(
+    time, outputs, references, step_samples, labels=None, shift: int = 0, min_samples: int = 3
+):
     """Rise time, settling time and overshoot of each reference step, via ``control.step_info``.
 
-    Interval i is the segment from ``step_samples[i]`` to the next step sample
-    (the last to the end), taken relative to the previous reference value
+    Interval i is the scoring interval of step i (``shift`` samples before the
+    step to ``shift`` samples before the next one, the last to the end), taken
+    relative to the previous reference value
     (``references[s - 1]``; for a step at sample 0, the initial output) and
     scored against the step size ``references[s] - previous`` as ``yfinal``,
     with the segment's times counted from 0. Rise time is 10 % to 90 %,
@@ -59,6 +62,10 @@ def step_metrics(time, outputs, references, step_samples, labels=None, min_sampl
         First sample of each reference step.
     labels : sequence of str, optional
         Output names (default ``y0``, ``y1``, ...).
+    shift : int
+        Segments are the scoring intervals of :func:`interval_bounds`: they
+        start ``shift`` samples before each step (the NMPC's anticipation) and
+        times are counted from the segment's start.
     min_samples : int
         Shorter segments give NaNs.
 
@@ -77,19 +84,17 @@ def step_metrics(time, outputs, references, step_samples, labels=None, min_sampl
     references = np.atleast_2d(np.asarray(references, float).T).T
     n, n_y = outputs.shape
     labels = [f"y{i}" for i in range(n_y)] if labels is None else list(labels)
-    starts = [int(s) for s in step_samples]
-    stops = starts[1:] + [n]
     nan = float("nan")
     table: dict[str, list[dict[str, float]]] = {name: [] for name in labels}
-    for a, b in zip(starts, stops):
-        b = min(b, n)
+    for step, (a, b) in zip(step_samples, interval_bounds(step_samples, n, shift)):
+        step = int(step)
         for i, name in enumerate(labels):
             row = {"rise_time": nan, "settling_time": nan, "overshoot_pct": nan}
             table[name].append(row)
-            if b - a < min_samples or a >= n:
+            if b - a < min_samples or step >= n:
                 continue
-            previous = references[a - 1, i] if a > 0 else outputs[0, i]
-            size = references[a, i] - previous
+            previous = references[step - 1, i] if step > 0 else outputs[0, i]
+            size = references[step, i] - previous
             if not np.isfinite(size) or abs(size) < 1e-12:
                 continue
             response = outputs[a:b, i] - previous

@@ -109,7 +109,8 @@ def summarize(name: str, result) -> dict:
     before = result.time < PAPER_FAULT.start_time
     errors = result.references[before] - result.outputs[before]
     n = len(result.time)
-    ends = [b - 1 for b in result.meta["step_samples"][1:] if b <= n] + [n - 1]
+    shift = result.meta["chi_shift"]  # the NMPC starts moving this early
+    ends = [b - shift - 1 for b in result.meta["step_samples"][1:] if b <= n] + [n - 1]
     end_errors = np.rad2deg(np.abs(result.references[ends] - result.outputs[ends]))
     entry = {
         "controller": result.meta["controller"],

@@ -84,7 +84,12 @@ class Result:
             else 0,
             "events": self.events,
             "step_info": step_metrics(
-                self.time, self.outputs, self.references, self.meta["step_samples"], labels
+                self.time,
+                self.outputs,
+                self.references,
+                self.meta["step_samples"],
+                labels,
+                shift=self.meta["chi_shift"],
             ),
         }
 
