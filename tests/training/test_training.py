@@ -80,18 +80,29 @@ def test_example_config_loads_and_round_trips():
         TrainConfig.from_dict({"data": {"hold_time": [2.0, 1.0]}})
 
 
+def test_rollout_curriculum_config():
+    config = small_config(rollout_steps=[5, 12], rollout_epochs=[2, 3], rollout_stride=4)
+    assert config.training.rollout_stages() == [(5, 2, 4), (12, 3, 4)]
+    assert small_config().training.rollout_stages() == [(5, 2, 6)]
+    assert small_config(rollout_steps=0).training.rollout_stages() == []
+    assert TrainConfig.from_dict(config.to_dict()) == config
+    with pytest.raises(ConfigError, match=r"^training.rollout_epochs: needs 1 or 2 entries"):
+        small_config(rollout_steps=[5, 12], rollout_epochs=[1, 2, 3])
+    with pytest.raises(ConfigError, match=r"^training.rollout_stride: must be >= 1"):
+        small_config(rollout_stride=[2, 0])
+
+
 def test_small_training_run_reduces_the_loss_and_is_deterministic():
     pytest.importorskip("torch")
     from toolbox.training.train import train
 
-    config = small_config()
+    config = small_config(rollout_steps=[3, 8], rollout_epochs=[2, 1])
     result = train(config, progress=False)
     one = result.history["one_step"]
     assert one["best_val_loss"] < 0.9 * one["val_loss"][0]
     assert one["train_loss"][-1] < one["train_loss"][0]
-    assert (
-        result.history["rollout"]["best_val_loss"] <= result.history["rollout"]["val_loss_before"]
-    )
+    for stage in result.history["rollout"]:
+        assert stage["best_val_loss"] <= stage["val_loss_before"]
     again = train(config, dataset=result.dataset, progress=False)
     assert again.predictor.to_dict()["weights"] == result.predictor.to_dict()["weights"]
 

@@ -68,6 +68,19 @@ def _summary(report: dict) -> str:
     return "; ".join(parts)
 
 
+def _history_summary(history: dict) -> dict:
+    def one(v):
+        out = {"best_epoch": v["best_epoch"], "epochs": len(v["val_loss"])}
+        if "steps" in v:
+            out["steps"] = v["steps"]
+        return out
+
+    summary = {"one_step": one(history["one_step"])}
+    if "rollout" in history:
+        summary["rollout"] = [one(v) for v in history["rollout"]]
+    return summary
+
+
 def run_train(args: argparse.Namespace) -> int:
     """``train CONFIG --out DIR``."""
     from toolbox.config_loader import ConfigError
@@ -101,10 +114,7 @@ def run_train(args: argparse.Namespace) -> int:
             "model": ONE_STEP_MODEL_FILE,
             "angles": evaluate(result.one_step_predictor, test, config.validation)["angles"],
         },
-        "history": {
-            k: {"best_epoch": v["best_epoch"], "epochs": len(v["val_loss"])}
-            for k, v in result.history.items()
-        },
+        "history": _history_summary(result.history),
     }
     report = validate(result.predictor, test, out, config.validation, extra=extra)
     print(f"trained in {result.wall_time:.1f} s; {_summary(report)}")

@@ -15,6 +15,10 @@ def _pair(value: tuple[float, float], key: str, positive: bool = True) -> None:
         require(value[0] >= 0, key, f"must be >= 0, got {list(value)}")
 
 
+def _ints(value: int | tuple[int, ...]) -> tuple[int, ...]:
+    return (value,) if isinstance(value, int) else tuple(value)
+
+
 @dataclass(frozen=True)
 class DataConfig:
     """Open-loop excitation of the plant (see ``docs/fcc.md``).
@@ -134,12 +138,16 @@ class OptimConfig:
         LBFGS memory.
     patience : int
         Stop when the validation loss has not improved for this many epochs.
-    rollout_steps : int
-        Horizon of the multi-step fine-tuning loss; 0 disables fine-tuning.
-    rollout_epochs : int
-        Outer LBFGS steps of the fine-tuning phase.
-    rollout_stride : int
-        Samples between the starts of consecutive rollout windows.
+    rollout_steps : int or tuple of int
+        Horizon of the multi-step (free-run) fine-tuning loss; 0 disables
+        fine-tuning. A list is a curriculum: one fine-tuning stage per entry,
+        in order (e.g. ``[15, 67]``: 15 steps, then 1 s).
+    rollout_epochs : int or tuple of int
+        Outer LBFGS steps of each fine-tuning stage (one value for all stages,
+        or one per stage).
+    rollout_stride : int or tuple of int
+        Samples between the starts of consecutive rollout windows (one value
+        for all stages, or one per stage).
     """
 
     seed: int = 0
@@ -147,18 +155,37 @@ class OptimConfig:
     lbfgs_iters: int = 20
     history_size: int = 50
     patience: int = 15
-    rollout_steps: int = 15
-    rollout_epochs: int = 30
-    rollout_stride: int = 6
+    rollout_steps: int | tuple[int, ...] = 15
+    rollout_epochs: int | tuple[int, ...] = 30
+    rollout_stride: int | tuple[int, ...] = 6
 
     def __post_init__(self):
         require(self.max_epochs >= 1, "max_epochs", f"must be >= 1, got {self.max_epochs}")
         require(self.lbfgs_iters >= 1, "lbfgs_iters", f"must be >= 1, got {self.lbfgs_iters}")
         require(self.history_size >= 1, "history_size", f"must be >= 1, got {self.history_size}")
         require(self.patience >= 1, "patience", f"must be >= 1, got {self.patience}")
-        require(self.rollout_steps >= 0, "rollout_steps", "must be >= 0 (0 disables)")
-        require(self.rollout_epochs >= 0, "rollout_epochs", "must be >= 0")
-        require(self.rollout_stride >= 1, "rollout_stride", "must be >= 1")
+        require(
+            all(s >= 0 for s in _ints(self.rollout_steps)),
+            "rollout_steps",
+            "must be >= 0 (0 disables)",
+        )
+        require(all(e >= 0 for e in _ints(self.rollout_epochs)), "rollout_epochs", "must be >= 0")
+        require(all(s >= 1 for s in _ints(self.rollout_stride)), "rollout_stride", "must be >= 1")
+        n = len(_ints(self.rollout_steps))
+        require(n >= 1, "rollout_steps", "needs at least one entry")
+        for name in ("rollout_epochs", "rollout_stride"):
+            k = len(_ints(getattr(self, name)))
+            require(k in (1, n), name, f"needs 1 or {n} entries (one per rollout stage), got {k}")
+
+    def rollout_stages(self) -> list[tuple[int, int, int]]:
+        """Fine-tuning stages ``(steps, epochs, stride)`` in order; stages with 0 steps
+        or 0 epochs are dropped."""
+        steps = _ints(self.rollout_steps)
+        epochs, stride = (
+            _ints(v) * (len(steps) if len(_ints(v)) == 1 else 1)
+            for v in (self.rollout_epochs, self.rollout_stride)
+        )
+        return [(h, e, s) for h, e, s in zip(steps, epochs, stride) if h > 0 and e > 0]
 
 
 @dataclass(frozen=True)

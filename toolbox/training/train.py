@@ -32,12 +32,15 @@ class TrainResult:
     Attributes
     ----------
     predictor : FCCPredictor
-        The selected model (fine-tuned if fine-tuning improved the validation
-        rollout loss, else the one-step model).
+        The selected model (fine-tuned if a fine-tuning stage improved its
+        validation rollout loss, else the one-step model). Each stage keeps its
+        best-validation weights, so a stage never makes its own loss worse.
     one_step_predictor : FCCPredictor
         The model after the one-step phase only.
     history : dict
-        Per-epoch losses of both phases (lists of floats) and their epochs.
+        ``"one_step"``: per-epoch losses (lists of floats), best epoch and loss of
+        the one-step phase; ``"rollout"``: a list with the same per fine-tuning
+        stage (plus its ``steps``, ``stride`` and ``val_loss_before``).
     wall_time : float
         Seconds spent in training (data generation excluded).
     dataset : Dataset
@@ -195,33 +198,42 @@ def _train(config: TrainConfig, dataset: Dataset, plant: RobotArm2DOF, progress:
     one_step = net.to_predictor(plant.dt, *labels, metadata=dict(meta))
     final = one_step
 
-    if opt.rollout_steps > 0 and opt.rollout_epochs > 0:
+    stages = opt.rollout_stages()
+    if stages:
         state_scale = torch.as_tensor(
             dataset.train.states.reshape(-1, plant.n_x).std(axis=0), dtype=torch.float64
         )
-        w = _windows(dataset.train, opt.rollout_steps, opt.rollout_stride)
-        vw = _windows(dataset.val, opt.rollout_steps, opt.rollout_stride)
-        with torch.no_grad():
-            start_val = float(rollout_loss(net, *vw, state_scale))
-        r_losses, r_val, r_best, r_best_val = _lbfgs_phase(
-            net,
-            lambda: rollout_loss(net, *w, state_scale),
-            lambda: rollout_loss(net, *vw, state_scale),
-            opt.rollout_epochs,
-            opt.lbfgs_iters,
-            opt.history_size,
-            opt.patience,
-            f"{opt.rollout_steps}-step rollout LBFGS",
-            progress,
-        )
-        history["rollout"] = {
-            "train_loss": r_losses,
-            "val_loss": r_val,
-            "best_epoch": r_best,
-            "best_val_loss": r_best_val,
-            "val_loss_before": start_val,
-        }
-        if r_best > 0:
+        history["rollout"] = []
+        improved = False
+        for steps, epochs, stride in stages:
+            w = _windows(dataset.train, steps, stride)
+            vw = _windows(dataset.val, steps, stride)
+            with torch.no_grad():
+                start_val = float(rollout_loss(net, *vw, state_scale))
+            r_losses, r_val, r_best, r_best_val = _lbfgs_phase(
+                net,
+                lambda w=w: rollout_loss(net, *w, state_scale),
+                lambda vw=vw: rollout_loss(net, *vw, state_scale),
+                epochs,
+                opt.lbfgs_iters,
+                opt.history_size,
+                opt.patience,
+                f"{steps}-step rollout LBFGS",
+                progress,
+            )
+            history["rollout"].append(
+                {
+                    "steps": steps,
+                    "stride": stride,
+                    "train_loss": r_losses,
+                    "val_loss": r_val,
+                    "best_epoch": r_best,
+                    "best_val_loss": r_best_val,
+                    "val_loss_before": start_val,
+                }
+            )
+            improved = improved or r_best > 0
+        if improved:
             final = net.to_predictor(plant.dt, *labels, metadata={**meta, "phase": "rollout"})
     wall = time.perf_counter() - start
     for pred in (one_step, final):
