@@ -193,15 +193,8 @@ def test_pretrained_meets_the_15_step_bar_on_fresh_data(fresh_report):
         m = fresh_report["angles"][name]
         assert m["free_run_rmse_deg"] <= 0.2, (name, m)
         assert m["one_step_rmse_deg"] < m["free_run_rmse_deg"]
-        # regression guard at the level the shipped model reaches (see docs/fcc.md)
-        assert m["long_free_run_max_deg"] <= 6.0, (name, m)
 
 
-@pytest.mark.xfail(
-    reason="target not reached yet: the shipped model's 1 s free-run max error is "
-    "about 3-5 deg (docs/fcc.md)",
-    strict=False,
-)
 def test_pretrained_meets_the_1s_bar_on_fresh_data(fresh_report):
     for name in ("th1", "th2"):
         m = fresh_report["angles"][name]
