@@ -23,13 +23,13 @@ network:
   output_form: trapezoid
 training:
   seed: 0
-  max_epochs: 100
+  max_epochs: 25
   lbfgs_iters: 20
   history_size: 50
   patience: 15
-  rollout_steps: 15
-  rollout_epochs: 30
-  rollout_stride: 6
+  rollout_steps: [15, 67]
+  rollout_epochs: [5, 130]
+  rollout_stride: [6, 80]
 validation:
   horizon: 15
   long_horizon: 1.0
