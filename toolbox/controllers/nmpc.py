@@ -147,6 +147,7 @@ class NMPC(Controller):
         self.n_u, self.n_y = predictor.n_u, len(self.output_index)
         self.settings.check_sizes(self.n_u, self.n_y)
         self.preview = self.settings.horizon
+        self._residuals = self._build_residuals()
         self.cost_function = self._build_cost()
         s = self.settings
         move_max = np.tile(np.asarray(s.move_max, float), s.control_horizon)
@@ -174,34 +175,18 @@ class NMPC(Controller):
         )
 
     def _build_cost(self) -> ca.Function:
-        s, f = self.settings, self.predictor
-        n_x, n_u, n_y, n = f.n_x, self.n_u, self.n_y, s.horizon
-        z = ca.SX.sym("z", self.n_z)
-        big_p = ca.SX.sym("P", n_x + n_u + n_y + n * n_y + f.n_p)
-        x0, u_prev, offset, ref, params = ca.vertsplit(
-            big_p, np.cumsum([0, n_x, n_u, n_y, n * n_y, f.n_p]).tolist()
-        )
-        ref = ca.reshape(ref, n_y, n)
-        moves = ca.reshape(z, n_u, s.control_horizon)
-        lo, hi = ca.DM(s.torque_min), ca.DM(s.torque_max)
-        s_t = _DEG2 if s.tracking_unit == "deg" else 1.0
-        s_c = _DEG2 if s.change_unit == "deg" else 1.0
-        lam, lam_d, rho = ca.DM(s.tracking_weights), ca.DM(s.change_weights), ca.DM(s.move_weights)
-        cost = ca.sum1(ca.mtimes(ca.diag(rho), moves**2) @ ca.DM.ones(s.control_horizon))
-        x, u = x0, u_prev
-        angles = x0[list(self.output_index)]
-        for i in range(n):
-            if i < s.control_horizon:
-                u = u + moves[:, i]
-            x = f.function(x, ca.fmin(ca.fmax(u, lo), hi), params)
-            new_angles = x[list(self.output_index)]
-            error = new_angles + offset - ref[:, i]
-            change = new_angles - angles
-            cost += s_t * ca.dot(lam, error**2) + s_c * ca.dot(lam_d, change**2)
-            angles = new_angles
+        """The cost J(z, P) as the sum of squares of :meth:`residual_function`."""
+        residuals = self._residuals
+        z = ca.SX.sym("z", residuals.nnz_in(0))
+        big_p = ca.SX.sym("P", residuals.nnz_in(1))
+        cost = ca.sumsqr(residuals(z, big_p))
         return ca.Function("nmpc_cost", [z, big_p], [cost], ["z", "P"], ["J"])
 
     def residual_function(self) -> ca.Function:
+        """The residuals Function, built once in the constructor."""
+        return self._residuals
+
+    def _build_residuals(self) -> ca.Function:
         """Residuals ``r(z, P)`` with ``J(z, P) = sum(r**2)``, the cost as least squares.
 
         Rows: sqrt(rho) dtau per move, then per prediction step sqrt(lambda s_t)
