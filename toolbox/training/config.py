@@ -54,6 +54,18 @@ class DataConfig:
         (deg) is discarded and redrawn (the open-loop arm can swing over the top).
     n_substeps : int
         RK4 sub-steps of the plant per sample.
+    fast_fraction : float
+        Probability that a move is a fast, closed-loop-like one (0: none): its
+        duration is drawn from ``fast_move_time`` and its torques are clipped
+        to ``fast_torque_limit`` instead of ``torque_limit``.
+    fast_move_time : tuple of float
+        Range of the duration of a fast move, s.
+    fast_torque_limit : tuple of float
+        Largest absolute torque per joint during a fast move, N m (the NMPC's
+        actuator bounds by default).
+    torque_rate_limit : tuple of float
+        Largest torque change per sample per joint, N m (0: unlimited, the
+        torques are then piecewise constant); the NMPC's move bound is 20 N m.
     """
 
     seed: int = 0
@@ -71,8 +83,17 @@ class DataConfig:
     noise_torque: tuple[float, float] = (4.0, 1.5)
     reject_beyond_deg: float = 100.0
     n_substeps: int = 20
+    fast_fraction: float = 0.0
+    fast_move_time: tuple[float, float] = (0.15, 0.35)
+    fast_torque_limit: tuple[float, float] = (120.0, 60.0)
+    torque_rate_limit: tuple[float, float] = (0.0, 0.0)
 
     def __post_init__(self):
+        require(0 <= self.fast_fraction <= 1, "fast_fraction", "must be in [0, 1]")
+        _pair(self.fast_move_time, "fast_move_time")
+        require(self.fast_move_time[0] > 0, "fast_move_time", "low must be > 0 s")
+        require(all(t > 0 for t in self.fast_torque_limit), "fast_torque_limit", "must be > 0")
+        require(all(t >= 0 for t in self.torque_rate_limit), "torque_rate_limit", "must be >= 0")
         for name in ("n_train", "n_val", "n_test"):
             require(getattr(self, name) >= 1, name, f"must be >= 1, got {getattr(self, name)}")
         require(self.duration > 0, "duration", f"must be > 0 s, got {self.duration}")

@@ -135,11 +135,14 @@ def torque_sequence(
     torques = np.empty((n_steps, 2))
     previous = np.asarray(start, float)
     tau_max = np.asarray(config.torque_limit)
+    fast_max = np.asarray(config.fast_torque_limit)
     k = 0
     while k < n_steps:
         target = random_target(config, rng, previous)
         hold = max(1, round(rng.uniform(*config.hold_time) / dt))
-        move = rng.uniform(*config.move_time)
+        # draw order kept as before when fast moves are off (same data for old configs)
+        fast = config.fast_fraction > 0 and rng.uniform() < config.fast_fraction
+        move = rng.uniform(*(config.fast_move_time if fast else config.move_time))
         half = max(1, round(move / 2 / dt))
         # bang-bang acceleration that would cover the distance in `move` seconds
         accel = 4.0 * (target - previous) / move**2
@@ -147,15 +150,21 @@ def torque_sequence(
         kick = rng.uniform(*config.kick_gain) * (inertia @ accel)
         hold_tau = plant.holding_torque(*target)
         pieces = [
-            (half, hold_tau + kick),
-            (half, hold_tau - kick),
-            (hold, hold_tau + noise * rng.standard_normal(2)),
+            (half, hold_tau + kick, fast_max if fast else tau_max),
+            (half, hold_tau - kick, fast_max if fast else tau_max),
+            (hold, hold_tau + noise * rng.standard_normal(2), tau_max),
         ]
-        for length, tau in pieces:
+        for length, tau, bound in pieces:
             end = min(n_steps, k + length)
-            torques[k:end] = np.clip(tau, -tau_max, tau_max)
+            torques[k:end] = np.clip(tau, -bound, bound)
             k = end
         previous = target
+    rate = np.asarray(config.torque_rate_limit, float)
+    if np.any(rate > 0):
+        # closed-loop-like ramps: the NMPC moves each torque by at most `rate` per sample
+        rate = np.where(rate > 0, rate, np.inf)
+        for k in range(1, n_steps):
+            torques[k] = torques[k - 1] + np.clip(torques[k] - torques[k - 1], -rate, rate)
     return torques
 
 

@@ -175,3 +175,37 @@ def validate(
     (out_dir / "validation.json").write_text(json.dumps(report, indent=2) + "\n")
     logger.info("validation written to %s", out_dir)
     return report
+
+
+def closed_loop_trajectories(duration: float = 20.0, faults: tuple[bool, ...] = (False, True)):
+    """Closed-loop trajectories of the plant: analytic-model NMPC (IPOPT, ``tuned``
+    preset) on the paper profile, without and with the 50 % tau1 fault at 8 s.
+
+    The inputs are the effective torques ``p * u``, so a predictor driven by them
+    with healthy gains sees what the plant saw. These are the fast, large torque
+    transients (20 N m per sample, up to the actuator bounds) that the open-loop
+    data design rarely produces (``docs/fcc.md``, "Closed loop").
+
+    Returns
+    -------
+    Trajectories
+        One trajectory per entry of ``faults``.
+    """
+    from toolbox.config import ControllerConfig, ExperimentConfig
+    from toolbox.experiment import run_experiment
+    from toolbox.paper import PAPER_FAULT, PRESETS
+
+    states, inputs, dt = [], [], None
+    for fault in faults:
+        config = ExperimentConfig(
+            duration=duration,
+            faults=(PAPER_FAULT,) if fault else (),
+            controller=ControllerConfig(
+                predictor="analytic", optimizer="ipopt", nmpc=PRESETS["tuned"]
+            ),
+        )
+        result = run_experiment(config)
+        states.append(result.states)
+        inputs.append(result.inputs * result.actuator_gains)
+        dt = float(result.meta["dt"])
+    return Trajectories(np.stack(states), np.stack(inputs), dt)
