@@ -68,6 +68,33 @@ def test_data_covers_the_working_range():
     assert x.shape == xn.shape == (data.train.n_samples, 4) and u.shape[1] == 2
 
 
+def test_fast_closed_loop_like_moves():
+    plain = generate(DataConfig(**SMALL_DATA))
+    config = DataConfig(**SMALL_DATA, fast_fraction=1.0, torque_rate_limit=(20.0, 20.0))
+    fast = generate(config)
+    u = fast.train.inputs
+    assert np.abs(np.diff(u, axis=1)).max() <= 20.0 + 1e-9  # the NMPC's move bound
+    assert np.abs(u[..., 0]).max() <= 120.0 + 1e-9 and np.abs(u[..., 1]).max() <= 60.0 + 1e-9
+    assert np.abs(u[..., 1]).max() > 30.0  # beyond the slow moves' torque_limit
+    rate = lambda d: np.abs(d.train.states[..., 2:]).max()  # noqa: E731
+    assert rate(fast) > rate(plain)
+    # zero fast_fraction and rate limit reproduce the original design exactly
+    same = generate(DataConfig(**SMALL_DATA, fast_fraction=0.0, torque_rate_limit=(0.0, 0.0)))
+    np.testing.assert_array_equal(same.train.inputs, plain.train.inputs)
+    with pytest.raises(ConfigError, match=r"^data.fast_fraction: must be in \[0, 1\]"):
+        TrainConfig.from_dict({"data": {"fast_fraction": 1.5}}).data
+
+
+def test_closed_loop_trajectories_feed_the_accuracy_measures():
+    from toolbox.predictors import FCCPredictor
+    from toolbox.training.validate import closed_loop_trajectories, evaluate
+
+    traj = closed_loop_trajectories(duration=1.0)
+    assert traj.states.shape == (2, 68, 4) and traj.inputs.shape == (2, 67, 2)
+    report = evaluate(FCCPredictor.pretrained(), traj)
+    assert all(np.isfinite(v["long_free_run_max_deg"]) for v in report["angles"].values())
+
+
 def test_example_config_loads_and_round_trips():
     config = TrainConfig.load(EXAMPLE)
     assert config.network.n_hidden == 12
