@@ -82,7 +82,7 @@ def test_fast_closed_loop_like_moves():
     same = generate(DataConfig(**SMALL_DATA, fast_fraction=0.0, torque_rate_limit=(0.0, 0.0)))
     np.testing.assert_array_equal(same.train.inputs, plain.train.inputs)
     with pytest.raises(ConfigError, match=r"^data.fast_fraction: must be in \[0, 1\]"):
-        TrainConfig.from_dict({"data": {"fast_fraction": 1.5}}).data
+        TrainConfig.from_dict({"data": {"fast_fraction": 1.5}})
 
 
 def test_closed_loop_trajectories_feed_the_accuracy_measures():
