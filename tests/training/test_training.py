@@ -160,6 +160,20 @@ def test_cli_validate_pretrained(tmp_path):
     assert report["n_trajectories"] == 1
 
 
+def test_cli_validate_closed_loop(tmp_path, monkeypatch):
+    import toolbox.training.validate as val
+
+    short = val.closed_loop_trajectories
+    monkeypatch.setattr(val, "closed_loop_trajectories", lambda: short(duration=1.5))
+    cfg = tmp_path / "small.yaml"
+    cfg.write_text("data: {n_test: 1, duration: 3.0}\nvalidation: {figure_duration: 2.0}\n")
+    out = tmp_path / "v"
+    args = ["validate", "pretrained", "--out", str(out), "--config", str(cfg), "--closed-loop"]
+    assert cli(args) == 0
+    report = json.loads((out / "validation.json").read_text())
+    assert set(report["closed_loop"]["angles"]) == {"th1", "th2"}
+
+
 def test_cli_bad_input_returns_2(tmp_path, capsys):
     assert cli(["validate", str(tmp_path / "missing.json")]) == 2
     err = capsys.readouterr().err

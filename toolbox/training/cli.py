@@ -48,6 +48,12 @@ def add_subcommands(subparsers) -> None:
         help="training config YAML whose data section defines the test set "
         "(default: the one stored in the model file)",
     )
+    validate.add_argument(
+        "--closed-loop",
+        action="store_true",
+        help="also measure the errors on closed-loop trajectories (analytic NMPC on the "
+        "paper profile, 20 s, without and with the fault; about 15 s extra)",
+    )
     validate.set_defaults(func=run_validate)
 
 
@@ -128,7 +134,7 @@ def run_validate(args: argparse.Namespace) -> int:
     from toolbox.predictors.fcc import FCCPredictor
     from toolbox.training.config import DataConfig, TrainConfig
     from toolbox.training.data import generate_test
-    from toolbox.training.validate import validate
+    from toolbox.training.validate import closed_loop_trajectories, evaluate, validate
 
     try:
         if args.model == "pretrained":
@@ -148,11 +154,22 @@ def run_validate(args: argparse.Namespace) -> int:
         return _error(f"{where}: {err}")
     test = generate_test(config.data, dt=predictor.dt)
     out = Path(args.out)
+    extra = {"model": args.model}
+    if getattr(args, "closed_loop", False):
+        report = evaluate(predictor, closed_loop_trajectories(), config.validation)
+        extra["closed_loop"] = {
+            "trajectories": "analytic NMPC (IPOPT, tuned), paper profile 20 s, no fault / "
+            "50 % tau1 fault at 8 s; effective torques",
+            **{k: report[k] for k in ("free_run_steps", "long_free_run_s", "stride")},
+            "angles": report["angles"],
+        }
     try:
-        report = validate(predictor, test, out, config.validation, extra={"model": args.model})
+        report = validate(predictor, test, out, config.validation, extra=extra)
     except OSError as err:
         return _error(f"cannot write to {out}: {err.strerror}")
     print(_summary(report))
+    if "closed_loop" in report:
+        print(f"closed loop: {_summary(report['closed_loop'])}")
     print(f"wrote {out / 'validation.json'}")
     return 0
 
