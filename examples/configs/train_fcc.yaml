@@ -17,13 +17,6 @@ data:
   torque_limit: [80.0, 30.0]  # N m
   reject_beyond_deg: 100.0 # redraw trajectories that swing beyond this
   n_substeps: 20
-  # closed-loop-like moves (docs/fcc.md, "Closed loop"): half of the moves take
-  # 0.15-0.35 s with torques up to the NMPC's bounds, and every torque ramps by
-  # at most the NMPC's move bound per sample
-  fast_fraction: 0.5
-  fast_move_time: [0.15, 0.35]
-  fast_torque_limit: [120.0, 60.0]
-  torque_rate_limit: [20.0, 20.0]
 network:
   n_hidden: 12
   output_activation: linear
