@@ -1,4 +1,4 @@
-# Reproduces the shipped FCC model toolbox/data/fcc_arm.json:
+# Reproduces the shipped FCC model toolbox/data/fcc_arm.json (docs/fcc.md, "Closed loop"):
 #   toolbox train examples/configs/train_fcc.yaml --out runs/fcc
 # Every key is optional (defaults in toolbox/training/config.py); unknown keys are errors.
 data:
@@ -17,12 +17,18 @@ data:
   torque_limit: [80.0, 30.0]  # N m
   reject_beyond_deg: 100.0 # redraw trajectories that swing beyond this
   n_substeps: 20
+  # closed-loop-like moves: half of the moves take 0.15-0.35 s with torques up to
+  # the NMPC's bounds, and every torque ramps by at most the NMPC's move bound per sample
+  fast_fraction: 0.5
+  fast_move_time: [0.15, 0.35]
+  fast_torque_limit: [120.0, 60.0]
+  torque_rate_limit: [20.0, 20.0]
 network:
   n_hidden: 12
   output_activation: linear
   output_form: trapezoid
 training:
-  seed: 0
+  seed: 1                  # see docs/fcc.md: seed 0 gave a less accurate closed-loop model
   max_epochs: 25
   lbfgs_iters: 20
   history_size: 50
