@@ -37,7 +37,7 @@ from toolbox.experiment import (  # noqa: E402
 from toolbox.result import write_json  # noqa: E402
 
 PREDICTORS = ("analytic", "fcc")
-OPTIMIZERS = ("bobyqa", "ipopt")
+OPTIMIZERS = ("bobyqa", "ipopt", "sqp")
 CONTROLLERS = ("nominal", "robust", "adaptive")
 ROBUST_SCENARIOS = [[1.0, 1.0], [0.5, 1.0]]
 
@@ -199,7 +199,7 @@ def main(argv=None) -> int:
 
     if not args.no_slow:
         print("\nslow path (settings before the speed-ups), same problem:")
-        for optimizer in OPTIMIZERS:
+        for optimizer in SLOW_PATH:
             label = f"analytic/{optimizer}/nominal slow"
             r = run_variant(
                 "analytic", optimizer, "nominal", args.steps, args.warmup, SLOW_PATH[optimizer]

@@ -8,7 +8,7 @@ Example (``examples/configs/nominal_bobyqa.yaml``)::
     faults: []
     controller:
       predictor: analytic     # or fcc
-      optimizer: bobyqa       # or ipopt
+      optimizer: bobyqa       # or ipopt, sqp
       nmpc: {horizon: 15, control_horizon: 6}
 """
 
@@ -24,7 +24,7 @@ from toolbox.config_loader import ConfigError, from_dict, load_yaml, require, to
 from toolbox.controllers.adaptive import AdaptiveSettings
 from toolbox.controllers.lqr import LQRSettings
 from toolbox.controllers.nmpc import NMPCSettings
-from toolbox.controllers.optimizers import BobyqaSettings, IpoptSettings
+from toolbox.controllers.optimizers import BobyqaSettings, IpoptSettings, SqpSettings
 from toolbox.controllers.robust import RobustSettings
 from toolbox.models.faults import ActuatorFault
 from toolbox.models.robot_arm import ArmParams
@@ -103,8 +103,9 @@ class ControllerConfig:
         it ignores predictor and optimizer).
     predictor : {"analytic", "fcc"}
         Prediction model; options under the key of the same name.
-    optimizer : {"bobyqa", "ipopt"}
-        Optimizer; options under the key of the same name.
+    optimizer : {"bobyqa", "ipopt", "sqp"}
+        Optimizer; options under the key of the same name (``sqp``: Gauss-Newton
+        SQP, the fast gradient-based path).
     wrappers : tuple of RobustSettings or AdaptiveSettings
         Fault-tolerant decorators, innermost first: ``[robust, adaptive]``
         builds ``Adaptive<Robust<NMPC>>``.
@@ -112,10 +113,11 @@ class ControllerConfig:
 
     type: Literal["nmpc", "lqr"] = "nmpc"
     predictor: Literal["analytic", "fcc"] = "analytic"
-    optimizer: Literal["bobyqa", "ipopt"] = "bobyqa"
+    optimizer: Literal["bobyqa", "ipopt", "sqp"] = "bobyqa"
     nmpc: NMPCSettings = field(default_factory=NMPCSettings)
     bobyqa: BobyqaSettings = field(default_factory=BobyqaSettings)
     ipopt: IpoptSettings = field(default_factory=IpoptSettings)
+    sqp: SqpSettings = field(default_factory=SqpSettings)
     analytic: AnalyticConfig = field(default_factory=AnalyticConfig)
     fcc: FCCConfig = field(default_factory=FCCConfig)
     lqr: LQRSettings = field(default_factory=LQRSettings)

@@ -14,7 +14,7 @@ from toolbox.controllers.adaptive import Adaptive
 from toolbox.controllers.base import Controller
 from toolbox.controllers.lqr import LQR
 from toolbox.controllers.nmpc import NMPC
-from toolbox.controllers.optimizers import Bobyqa, Ipopt, Optimizer
+from toolbox.controllers.optimizers import Bobyqa, Ipopt, Optimizer, Sqp
 from toolbox.controllers.robust import Robust, RobustSettings
 from toolbox.models.base import Plant
 from toolbox.models.robot_arm import RobotArm2DOF
@@ -52,6 +52,8 @@ def build_predictor(config: ExperimentConfig, plant: Plant) -> Predictor:
 
 def build_optimizer(config: ExperimentConfig) -> Optimizer:
     c = config.controller
+    if c.optimizer == "sqp":
+        return Sqp(c.sqp)
     return Bobyqa(c.bobyqa) if c.optimizer == "bobyqa" else Ipopt(c.ipopt)
 
 

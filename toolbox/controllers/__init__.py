@@ -9,6 +9,8 @@ from toolbox.controllers.optimizers import (
     BobyqaSettings,
     Ipopt,
     IpoptSettings,
+    Sqp,
+    SqpSettings,
     Optimizer,
     OptimizerResult,
 )
@@ -27,6 +29,8 @@ __all__ = [
     "ControllerWrapper",
     "Ipopt",
     "IpoptSettings",
+    "Sqp",
+    "SqpSettings",
     "LQRSettings",
     "NMPCSettings",
     "Optimizer",

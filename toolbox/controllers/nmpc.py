@@ -152,6 +152,8 @@ class NMPC(Controller):
         move_max = np.tile(np.asarray(s.move_max, float), s.control_horizon)
         if getattr(optimizer, "wants_residuals", False):  # least-squares form (Gauss-Newton)
             optimizer.set_residuals(self.residual_function())
+        if getattr(optimizer, "wants_gauss_newton", False):  # structure-aware J, D'r, D'D
+            optimizer.set_gauss_newton(self.gauss_newton_function())
         optimizer.setup(self.cost_function, -move_max, move_max)
         self.reset(np.zeros(predictor.n_x))
 
@@ -235,6 +237,86 @@ class NMPC(Controller):
             angles = new_angles
         return ca.Function("nmpc_residuals", [z, big_p], [ca.vertcat(*rows)], ["z", "P"], ["r"])
 
+    def gauss_newton_function(self) -> ca.Function:
+        """Cost, gradient and Gauss-Newton Hessian ``(z, P) -> (J, g, H)``, structure-aware.
+
+        With ``r`` the residuals (:meth:`residual_function`) and ``D = dr/dz``:
+        ``J = r'r``, ``g = D'r`` (half the gradient) and ``H = D'D`` (half the
+        Gauss-Newton Hessian). ``D`` comes from forward sensitivities
+        ``S(k+1) = A S(k) + B dtau/dz`` chained over the horizon by one small SX
+        function per prediction step (the predictor, its Jacobians ``A``, ``B``
+        and the step's residual rows), called N times from an MX function: the
+        generated C code holds that step function once, so it compiles in
+        seconds (the fully expanded Jacobian of the rollout takes minutes of gcc,
+        docs/performance.md).
+        """
+        s, f = self.settings, self.predictor
+        n_x, n_u, n_y, n, m = f.n_x, self.n_u, self.n_y, s.horizon, s.control_horizon
+        n_z, idx = self.n_z, list(self.output_index)
+        lo, hi = ca.DM(s.torque_min), ca.DM(s.torque_max)
+        s_t = _DEG2 if s.tracking_unit == "deg" else 1.0
+        s_c = _DEG2 if s.change_unit == "deg" else 1.0
+        w_t = np.sqrt(s_t * np.asarray(s.tracking_weights, float))
+        w_c = np.sqrt(s_c * np.asarray(s.change_weights, float))
+        w_r = np.sqrt(np.asarray(s.move_weights, float))
+
+        # one prediction step with sensitivities: (x, S, u, Su, move, dmove/dz, p, e, r)
+        x, sens = ca.SX.sym("x", n_x), ca.SX.sym("S", n_x, n_z)
+        u, sens_u = ca.SX.sym("u", n_u), ca.SX.sym("Su", n_u, n_z)
+        move, dmove = ca.SX.sym("move", n_u), ca.SX.sym("dmove", n_u, n_z)
+        p, e, r = ca.SX.sym("p", f.n_p), ca.SX.sym("e", n_y), ca.SX.sym("r", n_y)
+        u_new = ca.SX.sym("u_new", n_u)
+        x_next = f.function(x, ca.fmin(ca.fmax(u_new, lo), hi), p)
+        jac_x, jac_u = ca.jacobian(x_next, x), ca.jacobian(x_next, u_new)
+        x_next, jac_x, jac_u = ca.substitute([x_next, jac_x, jac_u], [u_new], [u + move])
+        sens_u_next = sens_u + dmove
+        sens_next = ca.mtimes(jac_x, sens) + ca.mtimes(jac_u, sens_u_next)
+        angles, d_angles = x_next[idx], sens_next[idx, :]
+        rows = ca.vertcat(w_t * (angles + e - r), w_c * (angles - x[idx]))
+        d_rows = ca.vertcat(
+            ca.mtimes(ca.diag(w_t), d_angles), ca.mtimes(ca.diag(w_c), d_angles - sens[idx, :])
+        )
+        step = ca.Function(
+            "nmpc_sens_step",
+            [x, sens, u, sens_u, move, dmove, p, e, r],
+            [x_next, sens_next, u + move, sens_u_next, rows, d_rows],
+        )
+
+        z = ca.MX.sym("z", n_z)
+        big_p = ca.MX.sym("P", n_x + n_u + n_y + n * n_y + f.n_p)
+        x0, u_prev, offset, ref, params = ca.vertsplit(
+            big_p, np.cumsum([0, n_x, n_u, n_y, n * n_y, f.n_p]).tolist()
+        )
+        ref = ca.reshape(ref, n_y, n)
+        moves = ca.reshape(z, n_u, m)
+        xs, ss, us, sus = x0, ca.MX.zeros(n_x, n_z), u_prev, ca.MX.zeros(n_u, n_z)
+        res, d_res = [ca.vec(ca.DM(w_r) * moves)], [ca.DM(np.kron(np.eye(m), np.diag(w_r)))]
+        zero_move, zero_dmove = ca.DM.zeros(n_u), ca.DM.zeros(n_u, n_z)
+        for i in range(n):
+            if i < m:
+                select = np.zeros((n_u, n_z))
+                select[:, i * n_u : (i + 1) * n_u] = np.eye(n_u)
+                mv, dmv = moves[:, i], ca.DM(select)
+            else:
+                mv, dmv = zero_move, zero_dmove
+            xs, ss, us, sus, rows_i, d_rows_i = step(
+                xs, ss, us, sus, mv, dmv, params, offset, ref[:, i]
+            )
+            res.append(rows_i)
+            d_res.append(d_rows_i)
+        res, d_res = ca.vertcat(*res), ca.vertcat(*d_res)
+        return ca.Function(
+            "nmpc_gauss_newton",
+            [z, big_p],
+            [
+                ca.sumsqr(res),
+                ca.densify(ca.mtimes(d_res.T, res)),
+                ca.densify(ca.mtimes(d_res.T, d_res)),
+            ],
+            ["z", "P"],
+            ["J", "g", "H"],
+        )
+
     def cost(self, z, x, u_prev, offset, ref_future, params) -> float:
         """Numeric cost of moves z (n_z,) for the given state, offset and future references."""
         return float(self.cost_function(z, self.pack(x, u_prev, offset, ref_future, params)))
@@ -246,6 +328,9 @@ class NMPC(Controller):
         self._model_params = self.predictor.default_params()
         self._offset = np.zeros(self.n_y)
         self._plan = np.zeros(self.n_z)
+        # last step's plan and first torque per model parameters (robust scenarios)
+        self._plans: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
+        self._pending: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
         self._started = False
 
     def observe(self, x) -> None:
@@ -270,7 +355,7 @@ class NMPC(Controller):
         params = np.asarray(params, float)
         start_state = self._model_state if self.settings.prediction_start == "model" else x
         packed = self.pack(start_state, self._u_prev, self._offset, ref[1:], params)
-        z0 = self._initial_guess()
+        z0 = self._initial_guess(params)
         result = self.optimizer.solve(packed, z0)
         z, cost = result.z, result.cost
         if not (result.success and np.isfinite(cost)):
@@ -278,6 +363,7 @@ class NMPC(Controller):
         u = np.clip(
             self._u_prev + z[: self.n_u], self.settings.torque_min, self.settings.torque_max
         )
+        self._pending[params.tobytes()] = (np.asarray(z, float).copy(), u.copy())
         return Solution(
             u=u,
             params=params,
@@ -294,6 +380,9 @@ class NMPC(Controller):
         self._model_params = np.asarray(solution.params, float).copy()
         if solution.plan is not None:
             self._plan = np.asarray(solution.plan, float).copy()
+        # a wrapper solving several problems per step (robust scenarios) warm-starts
+        # each from its own last plan, not from the one it applied
+        self._plans, self._pending = self._pending, {}
         return self._u_prev.copy()
 
     def model_params(self) -> np.ndarray:
@@ -302,10 +391,21 @@ class NMPC(Controller):
     def diagnostics(self) -> dict:
         return {"offset": self._offset.copy()}
 
-    def _initial_guess(self) -> np.ndarray:
+    def _initial_guess(self, params=None) -> np.ndarray:
+        """Last plan shifted by one move.
+
+        With several problems per step (robust scenarios), each starts from its own
+        last plan (same model parameters), its first move corrected so that its
+        planned torques are kept although another plan's torque was applied.
+        """
         if not self.settings.warm_start:
             return np.zeros(self.n_z)
-        return np.concatenate([self._plan[self.n_u :], np.zeros(self.n_u)])
+        plan, u_own = self._plan, self._u_prev
+        if params is not None:
+            plan, u_own = self._plans.get(np.asarray(params, float).tobytes(), (plan, u_own))
+        guess = np.concatenate([plan[self.n_u :], np.zeros(self.n_u)])
+        guess[: self.n_u] += u_own - self._u_prev
+        return guess
 
     def _best_fallback(self, packed, candidates) -> tuple[np.ndarray, float]:
         """Lowest-cost finite candidate within the move bounds (zeros hold the torque)."""

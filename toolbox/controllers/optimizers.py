@@ -295,3 +295,198 @@ class Ipopt(Optimizer):
             int(stats.get("iter_count", 0)),
             time.perf_counter() - start,
         )
+
+
+@dataclass(frozen=True)
+class SqpSettings:
+    """Gauss-Newton SQP options (``optimizer: sqp``).
+
+    Attributes
+    ----------
+    max_iter : int
+        Iteration cap per solve (one Gauss-Newton QP per iteration).
+    xtol : float
+        Converged when the largest move of a full step is below this, N m.
+    ftol_rel : float
+        ... or when a step lowers the cost by less than this fraction of it.
+    compile : bool
+        Evaluate the cost and the Gauss-Newton function through C code compiled
+        with the system's compiler (cached on disk, see
+        :mod:`toolbox.controllers.codegen`); falls back to CasADi's virtual
+        machine, with a warning, when no compiler works.
+    """
+
+    max_iter: int = 30
+    xtol: float = 1e-4
+    ftol_rel: float = 1e-10
+    compile: bool = True
+
+    def __post_init__(self):
+        require(self.max_iter >= 1, "max_iter", f"must be >= 1, got {self.max_iter}")
+        require(self.xtol > 0, "xtol", f"must be > 0, got {self.xtol}")
+        require(self.ftol_rel >= 0, "ftol_rel", f"must be >= 0, got {self.ftol_rel}")
+
+
+class Sqp(Optimizer):
+    """Gauss-Newton SQP with box constraints for least-squares costs (fast gradient-based path).
+
+    Each iteration minimizes the Gauss-Newton model ``|r + D d|^2`` within the
+    bounds (a dense box-constrained QP of n_z variables, solved by a primal
+    active-set method in numpy) and backtracks along the step until the cost
+    decreases enough (Armijo). Needs the cost's residuals: the NMPC hands over
+    a structure-aware function of cost, gradient and Gauss-Newton Hessian
+    (:meth:`toolbox.controllers.nmpc.NMPC.gauss_newton_function`); given only
+    residuals (:meth:`set_residuals`), it differentiates them itself.
+    ``n_evals`` counts iterations.
+    """
+
+    name = "sqp"
+    wants_residuals = True
+    wants_gauss_newton = True
+
+    def __init__(self, settings: SqpSettings | None = None):
+        self.settings = SqpSettings() if settings is None else settings
+        self._residuals = None
+        self._gauss_newton = None
+
+    def set_residuals(self, residuals: ca.Function) -> None:
+        self._residuals = residuals
+
+    def set_gauss_newton(self, function: ca.Function) -> None:
+        """Take ``(z, P) -> (J, g, H)``: cost ``r'r``, ``D'r`` and ``D'D`` with ``D = dr/dz``."""
+        self._gauss_newton = function
+
+    def setup(self, cost: ca.Function, lb: np.ndarray, ub: np.ndarray) -> None:
+        n_z, n_p = cost.nnz_in(0), cost.nnz_in(1)
+        gn = self._gauss_newton
+        if gn is None:
+            if self._residuals is None:
+                raise ValueError(
+                    "the sqp optimizer needs the cost's residuals (set_residuals or "
+                    "set_gauss_newton, done by the NMPC); got none"
+                )
+            gn = _gauss_newton_function(self._residuals)
+        compile_ = compile_function if self.settings.compile else (lambda f: f)
+        self.cost_function_ = compile_(cost)
+        self.gauss_newton_function_ = compile_(gn)
+        self._lb, self._ub = np.asarray(lb, float), np.asarray(ub, float)
+        self._z, self._p = np.zeros(n_z), np.zeros(n_p)
+        self._c, self._g, self._h = np.zeros(1), np.zeros(n_z), np.zeros(n_z * n_z)
+        self._j = np.zeros(1)
+        self._cost_buffer, self._cost_eval = self.cost_function_.buffer()
+        self._cost_buffer.set_arg(0, memoryview(self._z))
+        self._cost_buffer.set_arg(1, memoryview(self._p))
+        self._cost_buffer.set_res(0, memoryview(self._j))
+        self._gn_buffer, self._gn_eval = self.gauss_newton_function_.buffer()
+        self._gn_buffer.set_arg(0, memoryview(self._z))
+        self._gn_buffer.set_arg(1, memoryview(self._p))
+        for i, out in enumerate((self._c, self._g, self._h)):
+            self._gn_buffer.set_res(i, memoryview(out))
+        # CasADi stores matrices column-major; H is symmetric, so the flat order does not matter
+        self._hess = self._h.reshape(n_z, n_z)
+
+    def _cost(self, z) -> float:
+        self._z[:] = z
+        self._cost_eval()
+        return float(self._j[0])
+
+    def _linearize(self, z) -> float:
+        self._z[:] = z
+        self._gn_eval()
+        return float(self._c[0])
+
+    def solve(self, params: np.ndarray, z0: np.ndarray) -> OptimizerResult:
+        start = time.perf_counter()
+        s = self.settings
+        self._p[:] = params
+        lb, ub = self._lb, self._ub
+        z = np.clip(np.asarray(z0, float), lb, ub)
+        cost = self._linearize(z)
+        success, status, iters = False, "max_iter_reached", 0
+        for iters in range(1, s.max_iter + 1):  # noqa: B007 - iters is reported
+            if not np.isfinite(cost):
+                status = "non-finite cost"
+                break
+            g, h = self._g.copy(), self._hess.copy()
+            d = box_qp(h, g, lb - z, ub - z)
+            slope = float(g @ d)  # half the directional derivative of the cost
+            decrease = -(2 * slope + float(d @ h @ d))  # Gauss-Newton model decrease
+            if np.max(np.abs(d)) <= s.xtol or decrease <= 0:
+                success, status = True, "xtol_reached"
+                break
+            alpha, trial = 1.0, self._linearize(z + d)
+            while not (np.isfinite(trial) and trial <= cost + 1e-4 * alpha * 2 * slope):
+                alpha *= 0.5
+                if alpha < 1e-6:
+                    break
+                trial = self._cost(z + alpha * d)
+            if alpha < 1e-6:
+                self._linearize(z)  # restore the linearization at z
+                success, status = True, "no further decrease"  # stationary to round-off
+                break
+            z_new = np.clip(z + alpha * d, lb, ub)
+            if alpha < 1.0:
+                trial = self._linearize(z_new)
+            small = cost - trial <= s.ftol_rel * abs(cost)
+            z, cost = z_new, trial
+            if small:
+                success, status = True, "ftol_reached"
+                break
+        return OptimizerResult(z, cost, success, status, iters, time.perf_counter() - start)
+
+
+def _gauss_newton_function(residuals: ca.Function) -> ca.Function:
+    """``(z, P) -> (r'r, D'r, D'D)`` by differentiating SX residuals (generic, not compiled fast)."""
+    z = ca.SX.sym("z", residuals.nnz_in(0))
+    p = ca.SX.sym("P", residuals.nnz_in(1))
+    r = residuals(z, p)
+    d = ca.jacobian(r, z)
+    return ca.Function(
+        "gauss_newton",
+        [z, p],
+        [ca.sumsqr(r), ca.densify(ca.mtimes(d.T, r)), ca.densify(ca.mtimes(d.T, d))],
+    )
+
+
+def box_qp(h: np.ndarray, g: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Minimize ``d'Hd / 2 + g'd`` subject to ``lo <= d <= hi`` (``lo <= 0 <= hi``).
+
+    Primal active-set method from the feasible point 0, for a small dense
+    symmetric positive-definite H (a tiny ridge is added if it is not).
+    """
+    n = g.size
+    ridge = 1e-12 * max(1.0, float(np.trace(h)) / n)
+    h = h + ridge * np.eye(n)
+    d = np.zeros(n)
+    # -1: at the lower bound, +1: at the upper bound, 0: free
+    active = np.zeros(n, int)
+    active[(lo >= 0) & (g > 0)] = -1
+    active[(hi <= 0) & (g < 0)] = 1
+    for _ in range(4 * n + 10):
+        free = active == 0
+        target = d.copy()
+        if free.any():
+            rhs = -(g[free] + h[np.ix_(free, ~free)] @ d[~free])
+            target[free] = np.linalg.solve(h[np.ix_(free, free)], rhs)
+        step = target - d
+        # longest feasible fraction of the step
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t_lo = np.where(step < 0, (lo - d) / step, np.inf)
+            t_hi = np.where(step > 0, (hi - d) / step, np.inf)
+        t_bound = np.minimum(t_lo, t_hi)
+        t_bound[~free] = np.inf
+        blocking = int(np.argmin(t_bound))
+        if t_bound[blocking] < 1.0:
+            d = d + max(t_bound[blocking], 0.0) * step
+            active[blocking] = -1 if step[blocking] < 0 else 1
+            d[blocking] = lo[blocking] if step[blocking] < 0 else hi[blocking]
+            continue
+        d = target
+        grad = h @ d + g
+        # multipliers: at a lower bound the gradient must be >= 0, at an upper one <= 0
+        wrong = np.where(active == -1, -grad, np.where(active == 1, grad, 0.0))
+        worst = int(np.argmax(wrong))
+        if wrong[worst] <= 1e-12 * (1.0 + np.abs(g).max()):
+            return np.clip(d, lo, hi)
+        active[worst] = 0
+    return np.clip(d, lo, hi)
