@@ -9,10 +9,10 @@ from toolbox.controllers.optimizers import (
     BobyqaSettings,
     Ipopt,
     IpoptSettings,
-    Sqp,
-    SqpSettings,
     Optimizer,
     OptimizerResult,
+    Sqp,
+    SqpSettings,
 )
 from toolbox.controllers.robust import Robust, RobustSettings
 

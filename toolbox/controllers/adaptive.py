@@ -11,6 +11,7 @@ import numpy as np
 
 from toolbox.config_loader import require
 from toolbox.controllers.base import Controller, ControllerWrapper, Solution
+from toolbox.controllers.codegen import compile_function
 
 
 @dataclass(frozen=True)
@@ -35,6 +36,10 @@ class AdaptiveSettings:
         A fault alarm is raised when |gain - 1| exceeds this ...
     alarm_samples : int
         ... for this many consecutive samples.
+    compile : bool
+        Evaluate the replay of the candidate models through C code compiled with
+        the system's compiler (cached on disk, see :mod:`toolbox.controllers.codegen`);
+        CasADi's virtual machine, with a warning, when no compiler works.
     """
 
     type: Literal["adaptive"] = "adaptive"
@@ -46,6 +51,7 @@ class AdaptiveSettings:
     gain_max: float = 2.0
     alarm_threshold: float = 0.2
     alarm_samples: int = 20
+    compile: bool = True
 
     def __post_init__(self):
         require(len(self.actuators) >= 1, "actuators", "needs at least one actuator")
@@ -91,6 +97,21 @@ class Adaptive(ControllerWrapper):
                 f"actuators {list(self.settings.actuators)} out of range for {n_p} model gains"
             )
         self._sse = self._build_replay()
+        if self.settings.compile:
+            self._sse = compile_function(self._sse)
+        # one buffered call per sample, no argument conversion (docs/performance.md)
+        n, n_models = self.settings.n_samples, 1 + 2 * len(self.settings.actuators)
+        self._replay_args = [
+            np.zeros(self.predictor.n_x),
+            np.zeros(n * self.predictor.n_u),
+            np.zeros(n * len(self.output_index)),
+            np.zeros(self.predictor.n_p * n_models),
+        ]
+        self._replay_out = np.zeros(n_models)
+        self._replay_buffer, self._replay_eval = self._sse.buffer()
+        for i, arg in enumerate(self._replay_args):
+            self._replay_buffer.set_arg(i, memoryview(arg))
+        self._replay_buffer.set_res(0, memoryview(self._replay_out))
         self.reset_search()
 
     @classmethod
@@ -111,7 +132,12 @@ class Adaptive(ControllerWrapper):
             x = f.function(x, inputs[:, k], p)
             sse += ca.sumsqr(x[list(self.output_index)] - measured[:, k])
         one = ca.Function("replay_sse", [x0, inputs, measured, p], [sse])
-        return one.map(n_models)  # inputs not repeated n_models times are broadcast
+        mapped = one.map(n_models)
+        # broadcast x0, U and Y to every candidate inside the function (one buffered call)
+        args = [ca.MX.sym(name, one.size_in(i)) for i, name in enumerate(("x0", "U", "Y"))]
+        params = ca.MX.sym("P", f.n_p, n_models)
+        out = mapped(*[ca.repmat(a, 1, n_models) for a in args], params)
+        return ca.Function("replay_sse_map", [*args, params], [out])
 
     # -- search state ----------------------------------------------------------
     def reset_search(self) -> None:
@@ -130,17 +156,18 @@ class Adaptive(ControllerWrapper):
 
     def candidates(self, base) -> np.ndarray:
         """Parameter vectors to compare, shape (n_p, 1 + 2 n_a): g0, then g0 -/+ dg per actuator."""
-        current = np.asarray(base, float).copy()
-        current[list(self.settings.actuators)] *= self.gains
-        columns = [current]
-        for i, a in enumerate(self.settings.actuators):
-            for sign in (-1, 1):
-                c = current.copy()
-                c[a] = np.asarray(base, float)[a] * self._gain_clip(
-                    self.gains[i] + sign * self._dg[i]
-                )
-                columns.append(c)
-        return np.array(columns).T
+        s = self.settings
+        base = np.asarray(base, float)
+        actuators = list(s.actuators)
+        current = base.copy()
+        current[actuators] *= self.gains
+        columns = np.repeat(current[:, None], 1 + 2 * len(actuators), axis=1)
+        steps = np.clip(
+            np.stack([self.gains - self._dg, self.gains + self._dg], axis=1), s.gain_min, s.gain_max
+        )  # (n_a, 2)
+        for i, a in enumerate(actuators):
+            columns[a, 1 + 2 * i : 3 + 2 * i] = base[a] * steps[i]
+        return columns
 
     def _gain_clip(self, g):
         return float(np.clip(g, self.settings.gain_min, self.settings.gain_max))
@@ -180,9 +207,7 @@ class Adaptive(ControllerWrapper):
         states = np.array(self._states)
         measured = states[1:, list(self.output_index)].T
         base = self.inner.model_params()
-        sse = np.asarray(
-            self._sse(states[0], np.array(self._inputs).T, measured, self.candidates(base))
-        ).ravel()
+        sse = self._replay(states[0], np.array(self._inputs).T, measured, self.candidates(base))
         for i in range(len(s.actuators)):
             # compare g0 (column 0) with this actuator's two neighbours
             local = np.array([sse[0], sse[1 + 2 * i], sse[2 + 2 * i]])
@@ -199,6 +224,16 @@ class Adaptive(ControllerWrapper):
                 )
                 self._dg[i] = s.step_init
             self._count[i] = 0
+
+    def _replay(self, x0, inputs, measured, candidates) -> np.ndarray:
+        """SSE per candidate column: x0 (n_x,), inputs (n_u, n), measured (n_y, n), (n_p, m)."""
+        x0_arg, u_arg, y_arg, p_arg = self._replay_args
+        x0_arg[:] = x0
+        u_arg[:] = np.asarray(inputs, float).ravel(order="F")  # CasADi is column-major
+        y_arg[:] = np.asarray(measured, float).ravel(order="F")
+        p_arg[:] = np.asarray(candidates, float).ravel(order="F")
+        self._replay_eval()
+        return self._replay_out.copy()
 
     def _check_alarm(self) -> None:
         s = self.settings

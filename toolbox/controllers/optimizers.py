@@ -436,7 +436,7 @@ class Sqp(Optimizer):
 
 
 def _gauss_newton_function(residuals: ca.Function) -> ca.Function:
-    """``(z, P) -> (r'r, D'r, D'D)`` by differentiating SX residuals (generic, not compiled fast)."""
+    """``(z, P) -> (r'r, D'r, D'D)`` by differentiating SX residuals (generic, slow to compile)."""
     z = ca.SX.sym("z", residuals.nnz_in(0))
     p = ca.SX.sym("P", residuals.nnz_in(1))
     r = residuals(z, p)
