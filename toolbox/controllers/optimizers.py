@@ -306,9 +306,15 @@ class SqpSettings:
     max_iter : int
         Iteration cap per solve (one Gauss-Newton QP per iteration).
     xtol : float
-        Converged when the largest move of a full step is below this, N m.
+        Converged when the largest move of a full Gauss-Newton step is below
+        this, N m; that last step is taken if it lowers the cost.
     ftol_rel : float
         ... or when a step lowers the cost by less than this fraction of it.
+    model_tol : float
+        ... or after a full step whose cost decrease matched the Gauss-Newton
+        model's prediction to this fraction (the model is accurate there, so
+        the step landed on its minimizer, the optimum; saves the confirming
+        linearization). 0 disables.
     compile : bool
         Evaluate the cost and the Gauss-Newton function through C code compiled
         with the system's compiler (cached on disk, see
@@ -319,12 +325,14 @@ class SqpSettings:
     max_iter: int = 30
     xtol: float = 1e-4
     ftol_rel: float = 1e-10
+    model_tol: float = 1e-3
     compile: bool = True
 
     def __post_init__(self):
         require(self.max_iter >= 1, "max_iter", f"must be >= 1, got {self.max_iter}")
         require(self.xtol > 0, "xtol", f"must be > 0, got {self.xtol}")
         require(self.ftol_rel >= 0, "ftol_rel", f"must be >= 0, got {self.ftol_rel}")
+        require(self.model_tol >= 0, "model_tol", f"must be >= 0, got {self.model_tol}")
 
 
 class Sqp(Optimizer):
@@ -410,28 +418,34 @@ class Sqp(Optimizer):
             g, h = self._g.copy(), self._hess.copy()
             d = box_qp(h, g, lb - z, ub - z)
             slope = float(g @ d)  # half the directional derivative of the cost
-            decrease = -(2 * slope + float(d @ h @ d))  # Gauss-Newton model decrease
-            if np.max(np.abs(d)) <= s.xtol or decrease <= 0:
-                success, status = True, "xtol_reached"
+            predicted = -(2 * slope + float(d @ h @ d))  # decrease of the Gauss-Newton model
+            if predicted <= 0:
+                success, status = True, "stationary"
                 break
-            alpha, trial = 1.0, self._linearize(z + d)
+            small_step = np.max(np.abs(d)) <= s.xtol
+            alpha, trial = 1.0, self._cost(np.clip(z + d, lb, ub))
             while not (np.isfinite(trial) and trial <= cost + 1e-4 * alpha * 2 * slope):
                 alpha *= 0.5
-                if alpha < 1e-6:
+                if alpha < 1e-6 or small_step:
                     break
-                trial = self._cost(z + alpha * d)
-            if alpha < 1e-6:
-                self._linearize(z)  # restore the linearization at z
+                trial = self._cost(np.clip(z + alpha * d, lb, ub))
+            if alpha < 1e-6 or (small_step and alpha < 1.0):
                 success, status = True, "no further decrease"  # stationary to round-off
                 break
             z_new = np.clip(z + alpha * d, lb, ub)
-            if alpha < 1.0:
-                trial = self._linearize(z_new)
-            small = cost - trial <= s.ftol_rel * abs(cost)
+            actual = cost - trial
             z, cost = z_new, trial
-            if small:
+            if small_step:
+                success, status = True, "xtol_reached"
+                break
+            if alpha == 1.0 and abs(actual - predicted) <= s.model_tol * predicted:
+                # the model predicted the full step's decrease: it landed on the optimum
+                success, status = True, "model_converged"
+                break
+            if actual <= s.ftol_rel * abs(cost + actual):
                 success, status = True, "ftol_reached"
                 break
+            cost = self._linearize(z)
         return OptimizerResult(z, cost, success, status, iters, time.perf_counter() - start)
 
 
@@ -457,6 +471,9 @@ def box_qp(h: np.ndarray, g: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.n
     n = g.size
     ridge = 1e-12 * max(1.0, float(np.trace(h)) / n)
     h = h + ridge * np.eye(n)
+    d = np.linalg.solve(h, -g)  # fast path: the unconstrained minimizer is feasible
+    if np.all(d >= lo) and np.all(d <= hi):
+        return d
     d = np.zeros(n)
     # -1: at the lower bound, +1: at the upper bound, 0: free
     active = np.zeros(n, int)
