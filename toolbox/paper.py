@@ -27,6 +27,8 @@ log = logging.getLogger(__name__)
 PAPER_FAULT = ActuatorFault(actuator=0, gain=0.5, start_time=8.0)
 CONTROLLERS = ("nominal_nofault", "nominal", "robust", "adaptive")
 OPTIMIZERS = ("bobyqa", "ipopt")
+#: ``--optimizer`` choices: also ``sqp``, the fast Gauss-Newton path (compared with OPTIMIZERS)
+OPTIMIZER_CHOICES = (*OPTIMIZERS, "sqp")
 
 #: NMPC settings presets. ``table2``: the paper's Table 2 as printed, with the
 #: tracking error in degrees and the per-step change in radians (SPEC A3).
@@ -347,7 +349,7 @@ def add_subcommands(subparsers) -> None:
     p = subparsers.add_parser("paper", help="reproduce the paper's experiment (Table 3, figs 5-8)")
     p.add_argument("--out", default="runs/paper", help="output folder (default runs/paper)")
     p.add_argument("--predictor", choices=("fcc", "analytic"), default="fcc")
-    p.add_argument("--optimizer", choices=OPTIMIZERS, default="bobyqa")
+    p.add_argument("--optimizer", choices=OPTIMIZER_CHOICES, default="bobyqa")
     p.add_argument(
         "--preset",
         choices=tuple(PRESETS),

@@ -1,0 +1,270 @@
+"""The Gauss-Newton SQP optimizer: box QP, structure-aware derivatives, optimum, fallbacks."""
+
+import logging
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from toolbox.config import ExperimentConfig
+from toolbox.config_loader import ConfigError
+from toolbox.controllers import (
+    NMPC,
+    Adaptive,
+    Bobyqa,
+    BobyqaSettings,
+    Ipopt,
+    IpoptSettings,
+    NMPCSettings,
+    Sqp,
+    SqpSettings,
+    codegen,
+)
+from toolbox.controllers.optimizers import box_qp
+from toolbox.experiment import build_optimizer
+from toolbox.models import RobotArm2DOF
+from toolbox.predictors import AnalyticPredictor
+
+needs_compiler = pytest.mark.skipif(codegen.find_compiler() is None, reason="no C compiler")
+
+
+@pytest.fixture(scope="module")
+def arm_predictor():
+    return AnalyticPredictor(RobotArm2DOF())
+
+
+def kkt_violation(h, g, lo, hi, d):
+    """Largest violation of the box QP's optimality conditions at d."""
+    grad = h @ d + g
+    at_lo, at_hi = d <= lo + 1e-10, d >= hi - 1e-10
+    free = ~(at_lo | at_hi)
+    return max(
+        np.max(np.abs(grad[free]), initial=0.0),
+        np.max(-grad[at_lo], initial=0.0),  # at a lower bound the gradient must be >= 0
+        np.max(grad[at_hi], initial=0.0),
+        np.max(lo - d, initial=0.0),
+        np.max(d - hi, initial=0.0),
+    )
+
+
+def test_box_qp_meets_the_optimality_conditions(rng):
+    for trial in range(200):
+        n = rng.integers(1, 13)
+        a = rng.normal(size=(2 * n, n))
+        h = a.T @ a + 1e-3 * np.eye(n)
+        g = rng.normal(size=n) * (10 if trial % 2 else 0.1)
+        lo, hi = -rng.uniform(0, 1, n), rng.uniform(0, 1, n)
+        lo[rng.uniform(size=n) < 0.2] = 0.0  # some variables start on a bound
+        d = box_qp(h, g, lo, hi)
+        assert kkt_violation(h, g, lo, hi, d) <= 1e-8 * (1 + np.abs(g).max())
+
+
+def test_box_qp_unconstrained_is_the_newton_step(rng):
+    a = rng.normal(size=(8, 4))
+    h, g = a.T @ a, rng.normal(size=4) * 1e-3
+    d = box_qp(h, g, -np.ones(4), np.ones(4))
+    np.testing.assert_allclose(d, np.linalg.solve(h, -g), rtol=1e-10)
+
+
+def test_gauss_newton_function_matches_the_residual_jacobian(arm_predictor, rng):
+    s = NMPCSettings(horizon=8, control_horizon=3, torque_min=(-30, -30), torque_max=(30, 30))
+    nmpc = NMPC(arm_predictor, Bobyqa(), s)
+    gn = nmpc.gauss_newton_function()
+    residuals = nmpc.residual_function()
+    z_sym, p_sym = ca.SX.sym("z", nmpc.n_z), ca.SX.sym("p", residuals.nnz_in(1))
+    jac = ca.Function("residual_jac", [z_sym, p_sym], [ca.jacobian(residuals(z_sym, p_sym), z_sym)])
+    for _ in range(5):
+        z = rng.uniform(-15, 15, nmpc.n_z)  # some torques saturate
+        packed = nmpc.pack(
+            rng.normal(size=4), rng.normal(size=2) * 20, [0.01, -0.02], rng.normal(size=(8, 2)),
+            rng.uniform(0.5, 1.0, 2),
+        )  # fmt: skip
+        r = np.asarray(residuals(z, packed)).ravel()
+        d = np.asarray(jac(z, packed))
+        cost, g, h = (np.asarray(v) for v in gn(z, packed))
+        assert cost.item() == pytest.approx(r @ r, rel=1e-12)
+        np.testing.assert_allclose(g.ravel(), d.T @ r, rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(h, d.T @ d, rtol=1e-9, atol=1e-9)
+
+
+def solve_all(predictor, optimizers, x, ref, u0, params=(1.0, 1.0)):
+    s = NMPCSettings()
+    solutions = []
+    for optimizer in optimizers:
+        nmpc = NMPC(predictor, optimizer, s)
+        nmpc.reset(x, u0=u0)
+        nmpc.observe(x)
+        solutions.append(nmpc.solve(x, np.tile(ref, (s.horizon + 1, 1)), np.asarray(params)))
+    return solutions
+
+
+@pytest.mark.parametrize(
+    "x, ref_deg, params",
+    [
+        ([0.3, -0.2, 0.5, -0.4], [30.0, -10.0], (1.0, 1.0)),
+        ([-0.2, 0.4, -0.3, 0.2], [-30.0, 20.0], (0.5, 1.0)),
+    ],
+)
+def test_sqp_reaches_the_ipopt_and_bobyqa_optimum(arm_predictor, x, ref_deg, params):
+    arm = RobotArm2DOF()
+    x = np.asarray(x)
+    u0 = arm.holding_torque(x[0], x[1])
+    sqp, sqp_default, ipopt, bobyqa = solve_all(
+        arm_predictor,
+        [
+            Sqp(SqpSettings(xtol=1e-9, ftol_rel=0.0, model_tol=0.0)),
+            Sqp(),
+            Ipopt(IpoptSettings(tol=1e-12)),
+            Bobyqa(BobyqaSettings(max_evals=3000, ftol_rel=1e-12, xtol_abs=1e-7)),
+        ],
+        x,
+        np.deg2rad(ref_deg),
+        u0,
+        params,
+    )
+    assert sqp.success and ipopt.success and sqp_default.success
+    assert sqp.cost == pytest.approx(ipopt.cost, rel=1e-8)
+    np.testing.assert_allclose(sqp.plan, ipopt.plan, atol=1e-4)
+    # the fast defaults stop a little earlier, on the same optimum
+    assert sqp_default.cost == pytest.approx(ipopt.cost, rel=1e-6)
+    np.testing.assert_allclose(sqp_default.u, ipopt.u, atol=1e-2)
+    assert abs(bobyqa.cost - sqp.cost) <= 1e-4 * sqp.cost
+    np.testing.assert_allclose(bobyqa.u, sqp.u, atol=0.05)
+
+
+def test_sqp_from_residuals_only(toy_predictor):
+    """Without the NMPC's structure-aware function, it differentiates the residuals itself."""
+    s = NMPCSettings(horizon=5, control_horizon=2, torque_min=(-5, -5), torque_max=(5, 5))
+    nmpc = NMPC(toy_predictor, Bobyqa(), s)
+    generic = Sqp(SqpSettings(xtol=1e-9, ftol_rel=0.0, model_tol=0.0))
+    generic.set_residuals(nmpc.residual_function())
+    move_max = np.tile(np.asarray(s.move_max), s.control_horizon)
+    generic.setup(nmpc.cost_function, -move_max, move_max)
+    structured = NMPC(toy_predictor, Sqp(SqpSettings(xtol=1e-9, ftol_rel=0.0, model_tol=0.0)), s)
+    packed = nmpc.pack([0.1, -0.1, 0.0, 0.2], [1.0, -1.0], [0.0, 0.0], np.full((5, 2), 0.4), [1, 1])
+    a = generic.solve(packed, np.zeros(nmpc.n_z))
+    b = structured.optimizer.solve(packed, np.zeros(nmpc.n_z))
+    assert a.success and b.success
+    assert a.cost == pytest.approx(b.cost, rel=1e-10)
+    np.testing.assert_allclose(a.z, b.z, atol=1e-6)
+
+
+def test_sqp_needs_residuals(toy_predictor):
+    cost = NMPC(toy_predictor, Bobyqa(), NMPCSettings(horizon=2, control_horizon=1)).cost_function
+    with pytest.raises(ValueError, match="needs the cost's residuals"):
+        Sqp().setup(cost, -np.ones(2), np.ones(2))
+
+
+def test_sqp_respects_the_move_bounds(toy_predictor):
+    s = NMPCSettings(horizon=4, control_horizon=2, move_max=(0.5, 0.5))
+    nmpc = NMPC(toy_predictor, Sqp(), s)
+    nmpc.reset(np.zeros(4))
+    nmpc.observe(np.zeros(4))
+    solution = nmpc.solve(np.zeros(4), np.full((5, 2), 1.0), np.ones(2))
+    assert solution.success
+    assert np.all(np.abs(solution.plan) <= 0.5 + 1e-12)
+    assert np.any(np.isclose(np.abs(solution.plan), 0.5))  # a far reference: bounds active
+
+
+@pytest.mark.parametrize(
+    "data, message",
+    [
+        ({"controller": {"sqp": {"max_iter": 0}}}, "controller.sqp.max_iter: must be >= 1"),
+        ({"controller": {"sqp": {"xtol": 0.0}}}, "controller.sqp.xtol: must be > 0"),
+        ({"controller": {"sqp": {"model_tol": -1.0}}}, "controller.sqp.model_tol: must be >= 0"),
+        ({"controller": {"optimizer": "sqpp"}}, "controller.optimizer"),
+    ],
+)
+def test_sqp_config_errors_name_the_key(data, message):
+    with pytest.raises(ConfigError, match=message):
+        ExperimentConfig.from_dict(data)
+
+
+def test_config_selects_sqp():
+    config = ExperimentConfig.from_dict(
+        {"controller": {"optimizer": "sqp", "sqp": {"max_iter": 7, "compile": False}}}
+    )
+    optimizer = build_optimizer(config)
+    assert isinstance(optimizer, Sqp) and optimizer.name == "sqp"
+    assert optimizer.settings == SqpSettings(max_iter=7, compile=False)
+    assert ExperimentConfig().controller.sqp == SqpSettings()
+
+
+def test_paper_command_accepts_sqp():
+    import argparse
+
+    from toolbox.paper import OPTIMIZERS, add_subcommands
+
+    parser = argparse.ArgumentParser()
+    add_subcommands(parser.add_subparsers())
+    assert parser.parse_args(["paper", "--optimizer", "sqp"]).optimizer == "sqp"
+    assert OPTIMIZERS == ("bobyqa", "ipopt")  # compared with, unchanged
+
+
+@pytest.fixture
+def compiling(monkeypatch, tmp_path):
+    monkeypatch.setenv("FTNMPC_COMPILE", "1")
+    monkeypatch.setenv("FTNMPC_CACHE", str(tmp_path / "cache"))
+
+
+def test_sqp_without_compiler_falls_back_to_the_vm(compiling, toy_predictor, monkeypatch, caplog):
+    monkeypatch.setattr(codegen.shutil, "which", lambda name: None)
+    s = NMPCSettings(horizon=4, control_horizon=2)
+    with caplog.at_level(logging.WARNING, logger="toolbox.controllers.codegen"):
+        nmpc = NMPC(toy_predictor, Sqp(), s)
+    assert "no C compiler" in caplog.text
+    assert not nmpc.optimizer.gauss_newton_function_.is_a("External")
+    nmpc.reset(np.zeros(4))
+    u, solution = nmpc.step(np.zeros(4), np.full((5, 2), 0.1))
+    assert solution.success and np.all(np.isfinite(u))
+
+
+@needs_compiler
+def test_sqp_compiled_matches_the_vm(compiling, toy_predictor):
+    s = NMPCSettings(horizon=6, control_horizon=3)
+    compiled = NMPC(toy_predictor, Sqp(), s)
+    vm = NMPC(toy_predictor, Sqp(SqpSettings(compile=False)), s)
+    assert compiled.optimizer.gauss_newton_function_.is_a("External")
+    assert compiled.optimizer.cost_function_.is_a("External")
+    packed = vm.pack([0.2, -0.1, 0.0, 0.1], [3.0, -2.0], [0.0, 0.01], np.full((6, 2), 0.5), [1, 1])
+    a = compiled.optimizer.solve(packed, np.zeros(6))
+    b = vm.optimizer.solve(packed, np.zeros(6))
+    assert a.n_evals == b.n_evals
+    assert a.cost == pytest.approx(b.cost, rel=1e-12)
+    np.testing.assert_allclose(a.z, b.z, atol=1e-10)
+
+
+@needs_compiler
+def test_adaptive_compiled_replay_matches_the_vm(compiling, toy_predictor, rng):
+    s = NMPCSettings(horizon=3, control_horizon=1)
+    compiled = Adaptive(NMPC(toy_predictor, Bobyqa(), s))
+    assert compiled._sse.is_a("External")
+    n = compiled.settings.n_samples
+    x0, inputs = rng.normal(size=4), rng.normal(size=(2, n))
+    measured, candidates = rng.normal(size=(2, n)), rng.uniform(0.5, 1.5, (2, 3))
+    got = compiled._replay(x0, inputs, measured, candidates)
+    expected = []
+    for column in candidates.T:
+        states = toy_predictor.simulate(x0, inputs.T, column)[1:, :2]
+        expected.append(np.sum((states - measured.T) ** 2))
+    np.testing.assert_allclose(got, expected, rtol=1e-12)
+
+
+def test_robust_scenarios_warm_start_from_their_own_plans(toy_predictor):
+    """Each scenario starts from its own last plan, its torques kept."""
+    s = NMPCSettings(horizon=4, control_horizon=2)
+    nmpc = NMPC(toy_predictor, Bobyqa(), s)
+    nmpc.reset(np.zeros(4))
+    nmpc.observe(np.zeros(4))
+    ref = np.full((5, 2), 0.3)
+    healthy = nmpc.solve(np.zeros(4), ref, np.array([1.0, 1.0]))
+    faulty = nmpc.solve(np.zeros(4), ref, np.array([0.5, 1.0]))
+    nmpc.commit(healthy)
+    guess = nmpc._initial_guess(np.array([0.5, 1.0]))
+    # first planned torque of the faulty plan after the applied (healthy) one
+    expected_first = faulty.u + faulty.plan[2:4] - healthy.u
+    np.testing.assert_allclose(guess[:2], expected_first, atol=1e-12)
+    np.testing.assert_allclose(guess[2:], 0.0)
+    np.testing.assert_allclose(
+        nmpc._initial_guess(np.array([1.0, 1.0])), [*healthy.plan[2:], 0.0, 0.0]
+    )
