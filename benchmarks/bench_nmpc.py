@@ -42,10 +42,15 @@ CONTROLLERS = ("nominal", "robust", "adaptive")
 ROBUST_SCENARIOS = [[1.0, 1.0], [0.5, 1.0]]
 
 # The settings before the speed work (issue 5): VM evaluation, NLopt's default
-# initial radius, exact IPOPT Hessian. Run on the same problem for comparison.
+# initial radius, exact IPOPT Hessian; and IPOPT's defaults before speed2 (Gauss-
+# Newton Hessian on the VM, cold interior point). Run on the same problem.
 SLOW_PATH = {
-    "bobyqa": {"bobyqa": {"compile": False, "initial_step": 0.0, "xtol_abs": 1e-3}},
-    "ipopt": {"ipopt": {"hessian": "exact"}},
+    "bobyqa": ("bobyqa", {"bobyqa": {"compile": False, "initial_step": 0.0, "xtol_abs": 1e-3}}),
+    "ipopt": (
+        "ipopt",
+        {"ipopt": {"hessian": "exact", "compile": False, "warm_start": False}},
+    ),
+    "ipopt-gn-vm": ("ipopt", {"ipopt": {"compile": False, "warm_start": False}}),
 }
 
 
@@ -199,19 +204,23 @@ def main(argv=None) -> int:
 
     if not args.no_slow:
         print("\nslow path (settings before the speed-ups), same problem:")
-        for optimizer in SLOW_PATH:
-            label = f"analytic/{optimizer}/nominal slow"
-            r = run_variant(
-                "analytic", optimizer, "nominal", args.steps, args.warmup, SLOW_PATH[optimizer]
-            )
-            r["settings"] = SLOW_PATH[optimizer]
+        for key, (optimizer, settings) in SLOW_PATH.items():
+            label = f"analytic/{key}/nominal slow"
+            r = run_variant("analytic", optimizer, "nominal", args.steps, args.warmup, settings)
+            r["settings"] = settings
+            r["label"] = key
             out["slow_path"].append(r)
             print(fmt_row(label, r), flush=True)
             fast = nominal[("analytic", optimizer)]
-            out["ratios"][f"analytic/{optimizer} slow / fast"] = (
+            out["ratios"][f"analytic/{key} slow / fast"] = (
                 r["step_ms"]["median"] / fast["step_ms"]["median"]
             )
-            out["ratios"][f"analytic/{optimizer} chi fast / slow"] = fast["chi"] / r["chi"]
+            out["ratios"][f"analytic/{key} chi fast / slow"] = fast["chi"] / r["chi"]
+            if optimizer != "sqp" and ("analytic", "sqp") in nominal:
+                sqp = nominal[("analytic", "sqp")]
+                out["ratios"][f"analytic/{key} slow / sqp"] = (
+                    r["step_ms"]["median"] / sqp["step_ms"]["median"]
+                )
 
     print("\nhorizon sweep (M = 6, nominal):")
     horizons = [int(n) for n in args.horizons.split(",")]
@@ -237,6 +246,12 @@ def main(argv=None) -> int:
                     r["step_ms"]["median"] / base["step_ms"]["median"]
                 )
 
+    ipopt, sqp = nominal.get(("analytic", "ipopt")), nominal.get(("analytic", "sqp"))
+    if ipopt and sqp:
+        out["ratios"]["analytic/ipopt / sqp"] = (
+            ipopt["step_ms"]["median"] / sqp["step_ms"]["median"]
+        )
+        out["ratios"]["analytic/sqp chi / ipopt chi"] = sqp["chi"] / ipopt["chi"]
     print("\nratios of medians:")
     for key, value in out["ratios"].items():
         print(f"  {key:45s} {value:6.2f}")

@@ -72,6 +72,7 @@ def compile_function(
     function: ca.Function,
     flags: tuple[str, ...] = DEFAULT_FLAGS,
     directory: str | Path | None = None,
+    options: dict | None = None,
 ) -> ca.Function:
     """A C-compiled copy of ``function``, from the cache if it was compiled before.
 
@@ -83,6 +84,8 @@ def compile_function(
         Optimization flags passed to the compiler.
     directory : path, optional
         Cache folder; :func:`cache_dir` by default.
+    options : dict, optional
+        Options of the loaded ``casadi.external`` (for example ``enable_fd``).
 
     Returns
     -------
@@ -102,7 +105,7 @@ def compile_function(
         return function
     try:
         library = _build(function, compiler, tuple(flags), Path(directory or cache_dir()))
-        return ca.external(function.name(), str(library))
+        return ca.external(function.name(), str(library), dict(options or {}))
     except (OSError, RuntimeError, subprocess.SubprocessError) as err:
         log.warning(
             "compiling %s failed (%s): it runs on CasADi's virtual machine (slower)",

@@ -223,11 +223,22 @@ class IpoptSettings:
         Gauss-Newton ``2 J'J`` from the Jacobian ``J`` of the cost's residuals
         (the cost is a sum of squares; needs an NMPC, which provides them),
         the exact Hessian by algorithmic differentiation, or L-BFGS.
+    compile : bool
+        With ``gauss-newton`` and an NMPC: cost, gradient and Hessian from the
+        NMPC's structure-aware Gauss-Newton function, compiled to C (fast to
+        compile, cached on disk; CasADi's virtual machine when no compiler works).
+        Else IPOPT differentiates the expanded cost on the VM.
+    warm_start : bool
+        Start the interior point close to the initial guess (the NMPC's shifted
+        plan): ``warm_start_init_point``, ``mu_init`` 1e-4 and bound pushes 1e-6;
+        2 instead of 5 iterations per step, same optimum (docs/performance.md).
     """
 
     max_iter: int = 100
     tol: float = 1e-8
     hessian: Literal["gauss-newton", "exact", "limited-memory"] = "gauss-newton"
+    compile: bool = True
+    warm_start: bool = True
 
     def __post_init__(self):
         require(self.max_iter >= 1, "max_iter", f"must be >= 1, got {self.max_iter}")
@@ -242,13 +253,22 @@ class Ipopt(Optimizer):
     def __init__(self, settings: IpoptSettings | None = None):
         self.settings = IpoptSettings() if settings is None else settings
         self._residuals = None
+        self._gauss_newton = None
 
     @property
     def wants_residuals(self) -> bool:
         return self.settings.hessian == "gauss-newton"
 
+    @property
+    def wants_gauss_newton(self) -> bool:
+        return self.settings.hessian == "gauss-newton" and self.settings.compile
+
     def set_residuals(self, residuals: ca.Function) -> None:
         self._residuals = residuals
+
+    def set_gauss_newton(self, function: ca.Function) -> None:
+        """Take ``(z, P) -> (J, g, H)`` (see :class:`Sqp`), used with ``compile``."""
+        self._gauss_newton = function
 
     def setup(self, cost: ca.Function, lb: np.ndarray, ub: np.ndarray) -> None:
         z = ca.SX.sym("z", cost.nnz_in(0))
@@ -266,6 +286,19 @@ class Ipopt(Optimizer):
                 ),
             },
         }
+        if s.warm_start:
+            options["ipopt"].update(
+                {
+                    "warm_start_init_point": "yes",
+                    "mu_init": 1e-4,
+                    "warm_start_bound_push": 1e-6,
+                    "warm_start_mult_bound_push": 1e-6,
+                }
+            )
+        self._lb, self._ub = np.asarray(lb, float), np.asarray(ub, float)
+        if self.wants_gauss_newton and self._gauss_newton is not None:
+            self._setup_compiled(cost, options)
+            return
         if s.hessian == "gauss-newton":
             if self._residuals is None:
                 raise ValueError(
@@ -274,7 +307,31 @@ class Ipopt(Optimizer):
                 )
             options["hess_lag"] = _gauss_newton_hessian(self._residuals, z, p)
         self._solver = ca.nlpsol("nmpc_ipopt", "ipopt", {"x": z, "p": p, "f": cost(z, p)}, options)
-        self._lb, self._ub = np.asarray(lb, float), np.asarray(ub, float)
+
+    def _setup_compiled(self, cost: ca.Function, options: dict) -> None:
+        """IPOPT on compiled cost, gradient ``2 D'r`` and Gauss-Newton Hessian ``2 D'D``."""
+        # finite differences only so that CasADi can build (unused) derivative functions
+        fd = {"enable_fd": True}
+        cost_c = compile_function(cost, options=fd)
+        gn = compile_function(self._gauss_newton, options=fd)
+        z, p = ca.MX.sym("z", cost.nnz_in(0)), ca.MX.sym("P", cost.nnz_in(1))
+        lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", 0)
+        value, half_grad, half_hess = gn(z, p)
+        options["grad_f"] = ca.Function(
+            "nlp_grad_f", [z, p], [value, 2 * half_grad], ["x", "p"], ["f", "grad_f_x"]
+        )
+        options["hess_lag"] = ca.Function(
+            "nlp_hess_l",
+            [z, p, lam_f, lam_g],
+            [ca.triu(2 * lam_f * half_hess)],
+            ["x", "p", "lam_f", "lam_g"],
+            ["triu_hess_gamma_x_x"],
+        )
+        self.functions_ = (cost_c, gn)
+        options["calc_lam_p"] = False  # would differentiate the compiled cost
+        self._solver = ca.nlpsol(
+            "nmpc_ipopt", "ipopt", {"x": z, "p": p, "f": cost_c(z, p)}, options
+        )
 
     def solve(self, params: np.ndarray, z0: np.ndarray) -> OptimizerResult:
         start = time.perf_counter()
