@@ -125,9 +125,10 @@ def test_sqp_reaches_the_ipopt_and_bobyqa_optimum(arm_predictor, x, ref_deg, par
     assert sqp.success and ipopt.success and sqp_default.success
     assert sqp.cost == pytest.approx(ipopt.cost, rel=1e-8)
     np.testing.assert_allclose(sqp.plan, ipopt.plan, atol=1e-4)
-    # the fast defaults stop a little earlier, on the same optimum
-    assert sqp_default.cost == pytest.approx(ipopt.cost, rel=1e-6)
-    np.testing.assert_allclose(sqp_default.u, ipopt.u, atol=1e-2)
+    # the fast defaults (model_tol) may stop after one step from a cold start, within
+    # about model_tol of the optimal cost
+    assert ipopt.cost * (1 - 1e-9) <= sqp_default.cost <= ipopt.cost * (1 + 1e-2)
+    np.testing.assert_allclose(sqp_default.u, ipopt.u, atol=0.5)
     assert abs(bobyqa.cost - sqp.cost) <= 1e-4 * sqp.cost
     np.testing.assert_allclose(bobyqa.u, sqp.u, atol=0.05)
 
@@ -234,19 +235,26 @@ def test_sqp_compiled_matches_the_vm(compiling, toy_predictor):
     np.testing.assert_allclose(a.z, b.z, atol=1e-10)
 
 
-@needs_compiler
-def test_adaptive_compiled_replay_matches_the_vm(compiling, toy_predictor, rng):
+@pytest.mark.parametrize("compile_", [False, pytest.param(True, marks=needs_compiler)])
+def test_adaptive_replay_matches_a_numpy_replay(compiling, toy_predictor, rng, compile_):
+    from toolbox.controllers import AdaptiveSettings
+
     s = NMPCSettings(horizon=3, control_horizon=1)
-    compiled = Adaptive(NMPC(toy_predictor, Bobyqa(), s))
-    assert compiled._sse.is_a("External")
-    n = compiled.settings.n_samples
-    x0, inputs = rng.normal(size=4), rng.normal(size=(2, n))
-    measured, candidates = rng.normal(size=(2, n)), rng.uniform(0.5, 1.5, (2, 3))
-    got = compiled._replay(x0, inputs, measured, candidates)
+    adaptive = Adaptive(
+        NMPC(toy_predictor, Bobyqa(), s), AdaptiveSettings(actuators=(0, 1), compile=compile_)
+    )
+    assert adaptive._sse.is_a("External") == compile_
+    n = adaptive.settings.n_samples
+    adaptive._x_hist[:] = rng.normal(size=(n + 1, 4))
+    adaptive._u_hist[:] = rng.normal(size=(n, 2))
+    adaptive.gains[:] = [0.6, 1.95]
+    adaptive._dg[:] = [0.1, 0.2]  # the second actuator's upper neighbour is clipped
+    base = np.array([0.9, 1.1])
+    got = adaptive._replay(base)
     expected = []
-    for column in candidates.T:
-        states = toy_predictor.simulate(x0, inputs.T, column)[1:, :2]
-        expected.append(np.sum((states - measured.T) ** 2))
+    for column in adaptive.candidates(base).T:
+        states = toy_predictor.simulate(adaptive._x_hist[0], adaptive._u_hist, column)
+        expected.append(np.sum((states[1:, :2] - adaptive._x_hist[1:, :2]) ** 2))
     np.testing.assert_allclose(got, expected, rtol=1e-12)
 
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from collections import deque
 from dataclasses import dataclass
 from typing import Literal
 
@@ -11,7 +10,7 @@ import numpy as np
 
 from toolbox.config_loader import require
 from toolbox.controllers.base import Controller, ControllerWrapper, Solution
-from toolbox.controllers.codegen import compile_function
+from toolbox.controllers.codegen import FAST_FLAGS, compile_function
 
 
 @dataclass(frozen=True)
@@ -98,20 +97,23 @@ class Adaptive(ControllerWrapper):
             )
         self._sse = self._build_replay()
         if self.settings.compile:
-            self._sse = compile_function(self._sse)
-        # one buffered call per sample, no argument conversion (docs/performance.md)
-        n, n_models = self.settings.n_samples, 1 + 2 * len(self.settings.actuators)
-        self._replay_args = [
-            np.zeros(self.predictor.n_x),
-            np.zeros(n * self.predictor.n_u),
-            np.zeros(n * len(self.output_index)),
-            np.zeros(self.predictor.n_p * n_models),
+            self._sse = compile_function(self._sse, flags=FAST_FLAGS)
+        # one buffered call per sample on preallocated arrays (docs/performance.md)
+        n, n_a = self.settings.n_samples, len(self.settings.actuators)
+        self._x_hist = np.zeros((n + 1, self.predictor.n_x))  # rows: x(k - n) ... x(k)
+        self._u_hist = np.zeros((n, self.predictor.n_u))  # rows: u(k - n) ... u(k - 1)
+        self._search_args = [
+            self._x_hist,
+            self._u_hist,
+            np.zeros(n_p),
+            np.zeros(n_a),
+            np.zeros(n_a),
         ]
-        self._replay_out = np.zeros(n_models)
+        self._sse_out = np.zeros(1 + 2 * n_a)
         self._replay_buffer, self._replay_eval = self._sse.buffer()
-        for i, arg in enumerate(self._replay_args):
-            self._replay_buffer.set_arg(i, memoryview(arg))
-        self._replay_buffer.set_res(0, memoryview(self._replay_out))
+        for i, arg in enumerate(self._search_args):  # row-major (n, m) is CasADi's (m, n)
+            self._replay_buffer.set_arg(i, memoryview(arg.reshape(-1)))
+        self._replay_buffer.set_res(0, memoryview(self._sse_out))
         self.reset_search()
 
     @classmethod
@@ -120,24 +122,52 @@ class Adaptive(ControllerWrapper):
 
     # -- replay model --------------------------------------------------------
     def _build_replay(self) -> ca.Function:
-        """SSE of angle predictions, one per candidate parameter column: (x0, U, Y, P) -> (1, m)."""
-        f, n = self.predictor, self.settings.n_samples
-        n_models = 1 + 2 * len(self.settings.actuators)
+        """SSE of angle predictions per candidate: (X, U, base, gains, dg) -> (1, 1 + 2 n_a).
+
+        X (n_x, n + 1) holds the states x(k - n) ... x(k), U (n_u, n) the inputs
+        applied in between; the candidates are those of :meth:`candidates`, built
+        inside the function, and replayed from x(k - n) by a mapped predictor.
+        """
+        f, s = self.predictor, self.settings
+        n, actuators = s.n_samples, list(s.actuators)
+        n_models = 1 + 2 * len(actuators)
+        idx = list(self.output_index)
         x0 = ca.SX.sym("x0", f.n_x)
         inputs = ca.SX.sym("U", f.n_u, n)
-        measured = ca.SX.sym("Y", len(self.output_index), n)
+        measured = ca.SX.sym("Y", len(idx), n)
         p = ca.SX.sym("p", f.n_p)
         x, sse = x0, 0
         for k in range(n):
             x = f.function(x, inputs[:, k], p)
-            sse += ca.sumsqr(x[list(self.output_index)] - measured[:, k])
+            sse += ca.sumsqr(x[idx] - measured[:, k])
         one = ca.Function("replay_sse", [x0, inputs, measured, p], [sse])
-        mapped = one.map(n_models)
-        # broadcast x0, U and Y to every candidate inside the function (one buffered call)
-        args = [ca.MX.sym(name, one.size_in(i)) for i, name in enumerate(("x0", "U", "Y"))]
-        params = ca.MX.sym("P", f.n_p, n_models)
-        out = mapped(*[ca.repmat(a, 1, n_models) for a in args], params)
-        return ca.Function("replay_sse_map", [*args, params], [out])
+
+        states = ca.MX.sym("X", f.n_x, n + 1)
+        applied = ca.MX.sym("U", f.n_u, n)
+        base = ca.MX.sym("base", f.n_p)
+        gains = ca.MX.sym("gains", len(actuators))
+        steps = ca.MX.sym("dg", len(actuators))
+        scale = ca.MX.ones(f.n_p)
+        for i, a in enumerate(actuators):
+            scale[a] = gains[i]
+        current = base * scale
+        columns = [current]
+        for i, a in enumerate(actuators):
+            for sign in (-1, 1):
+                gain = ca.fmin(ca.fmax(gains[i] + sign * steps[i], s.gain_min), s.gain_max)
+                column = ca.MX(current)
+                column[a] = base[a] * gain
+                columns.append(column)
+        sse_all = one.map(n_models)(
+            ca.repmat(states[:, 0], 1, n_models),
+            ca.repmat(applied, 1, n_models),
+            ca.repmat(states[idx, 1:], 1, n_models),
+            ca.horzcat(*columns),
+        )
+        return ca.Function(
+            "adaptive_replay", [states, applied, base, gains, steps], [sse_all],
+            ["X", "U", "base", "gains", "dg"], ["sse"],
+        )  # fmt: skip
 
     # -- search state ----------------------------------------------------------
     def reset_search(self) -> None:
@@ -147,8 +177,10 @@ class Adaptive(ControllerWrapper):
         self._dg = np.full(len(s.actuators), s.step_init)
         self._best = np.zeros(len(s.actuators), int)
         self._count = np.zeros(len(s.actuators), int)
-        self._states: deque = deque(maxlen=s.n_samples + 1)
-        self._inputs: deque = deque(maxlen=s.n_samples)
+        self._n_states = 0  # samples held in _x_hist / _u_hist (up to n + 1 / n)
+        self._n_inputs = 0
+        self._x_hist[:] = 0.0
+        self._u_hist[:] = 0.0
         self._beyond = np.zeros(len(s.actuators), int)
         self._alarmed = np.zeros(len(s.actuators), bool)
         self._events: list[dict] = []
@@ -178,8 +210,10 @@ class Adaptive(ControllerWrapper):
         self.inner.reset(x0, u0)
 
     def observe(self, x) -> None:
-        self._states.append(np.asarray(x, float).copy())
-        if len(self._inputs) == self.settings.n_samples:
+        self._x_hist[:-1] = self._x_hist[1:]
+        self._x_hist[-1] = x
+        self._n_states = min(self._n_states + 1, self.settings.n_samples + 1)
+        if self._n_inputs == self.settings.n_samples:
             self._update_search()
         self._check_alarm()
         self._k += 1
@@ -192,7 +226,9 @@ class Adaptive(ControllerWrapper):
 
     def commit(self, solution: Solution) -> np.ndarray:
         u = self.inner.commit(solution)
-        self._inputs.append(np.asarray(u, float).copy())
+        self._u_hist[:-1] = self._u_hist[1:]
+        self._u_hist[-1] = u
+        self._n_inputs = min(self._n_inputs + 1, self.settings.n_samples)
         return u
 
     def diagnostics(self) -> dict:
@@ -204,10 +240,7 @@ class Adaptive(ControllerWrapper):
     # -- search ------------------------------------------------------------------
     def _update_search(self) -> None:
         s = self.settings
-        states = np.array(self._states)
-        measured = states[1:, list(self.output_index)].T
-        base = self.inner.model_params()
-        sse = self._replay(states[0], np.array(self._inputs).T, measured, self.candidates(base))
+        sse = self._replay(self.inner.model_params())
         for i in range(len(s.actuators)):
             # compare g0 (column 0) with this actuator's two neighbours
             local = np.array([sse[0], sse[1 + 2 * i], sse[2 + 2 * i]])
@@ -225,15 +258,14 @@ class Adaptive(ControllerWrapper):
                 self._dg[i] = s.step_init
             self._count[i] = 0
 
-    def _replay(self, x0, inputs, measured, candidates) -> np.ndarray:
-        """SSE per candidate column: x0 (n_x,), inputs (n_u, n), measured (n_y, n), (n_p, m)."""
-        x0_arg, u_arg, y_arg, p_arg = self._replay_args
-        x0_arg[:] = x0
-        u_arg[:] = np.asarray(inputs, float).ravel(order="F")  # CasADi is column-major
-        y_arg[:] = np.asarray(measured, float).ravel(order="F")
-        p_arg[:] = np.asarray(candidates, float).ravel(order="F")
+    def _replay(self, base) -> np.ndarray:
+        """SSE per candidate (columns of :meth:`candidates`) over the held history."""
+        _, _, base_arg, gains_arg, dg_arg = self._search_args
+        base_arg[:] = base
+        gains_arg[:] = self.gains
+        dg_arg[:] = self._dg
         self._replay_eval()
-        return self._replay_out.copy()
+        return self._sse_out.copy()
 
     def _check_alarm(self) -> None:
         s = self.settings

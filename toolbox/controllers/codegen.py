@@ -40,6 +40,10 @@ DEFAULT_FLAGS: tuple[str, ...] = ("-O1",)
 """Compiler flags. ``-O1`` compiles the N = 15 cost in about 1.5 s and runs as
 fast as ``-O3`` (measured, docs/performance.md)."""
 
+FAST_FLAGS: tuple[str, ...] = ("-O2",)
+"""Flags for the small looped functions (Gauss-Newton sensitivities, adaptive replay):
+``-O2`` runs them 1.7 to 1.9x faster than ``-O1`` and still compiles in about 1 s."""
+
 _COMPILE_TIMEOUT_S = 300.0
 
 

@@ -17,7 +17,7 @@ import casadi as ca
 import numpy as np
 
 from toolbox.config_loader import require
-from toolbox.controllers.codegen import compile_function
+from toolbox.controllers.codegen import FAST_FLAGS, compile_function
 
 log = logging.getLogger(__name__)
 
@@ -313,7 +313,7 @@ class Ipopt(Optimizer):
         # finite differences only so that CasADi can build (unused) derivative functions
         fd = {"enable_fd": True}
         cost_c = compile_function(cost, options=fd)
-        gn = compile_function(self._gauss_newton, options=fd)
+        gn = compile_function(self._gauss_newton, flags=FAST_FLAGS, options=fd)
         z, p = ca.MX.sym("z", cost.nnz_in(0)), ca.MX.sym("P", cost.nnz_in(1))
         lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", 0)
         value, half_grad, half_hess = gn(z, p)
@@ -369,9 +369,10 @@ class SqpSettings:
         ... or when a step lowers the cost by less than this fraction of it.
     model_tol : float
         ... or after a full step whose cost decrease matched the Gauss-Newton
-        model's prediction to this fraction (the model is accurate there, so
-        the step landed on its minimizer, the optimum; saves the confirming
-        linearization). 0 disables.
+        model's prediction to this fraction of the new cost (the model is
+        accurate there, so the step landed on its minimizer, the optimum, to
+        about that fraction of the cost; saves the confirming linearization,
+        which robust scenarios need every step). 0 disables.
     compile : bool
         Evaluate the cost and the Gauss-Newton function through C code compiled
         with the system's compiler (cached on disk, see
@@ -382,7 +383,7 @@ class SqpSettings:
     max_iter: int = 30
     xtol: float = 1e-4
     ftol_rel: float = 1e-10
-    model_tol: float = 1e-3
+    model_tol: float = 1e-2
     compile: bool = True
 
     def __post_init__(self):
@@ -431,9 +432,11 @@ class Sqp(Optimizer):
                     "set_gauss_newton, done by the NMPC); got none"
                 )
             gn = _gauss_newton_function(self._residuals)
-        compile_ = compile_function if self.settings.compile else (lambda f: f)
-        self.cost_function_ = compile_(cost)
-        self.gauss_newton_function_ = compile_(gn)
+        if self.settings.compile:
+            self.cost_function_ = compile_function(cost)
+            self.gauss_newton_function_ = compile_function(gn, flags=FAST_FLAGS)
+        else:
+            self.cost_function_, self.gauss_newton_function_ = cost, gn
         self._lb, self._ub = np.asarray(lb, float), np.asarray(ub, float)
         self._z, self._p = np.zeros(n_z), np.zeros(n_p)
         self._c, self._g, self._h = np.zeros(1), np.zeros(n_z), np.zeros(n_z * n_z)
@@ -495,8 +498,9 @@ class Sqp(Optimizer):
             if small_step:
                 success, status = True, "xtol_reached"
                 break
-            if alpha == 1.0 and abs(actual - predicted) <= s.model_tol * predicted:
-                # the model predicted the full step's decrease: it landed on the optimum
+            if alpha == 1.0 and abs(actual - predicted) <= s.model_tol * min(predicted, trial):
+                # the model predicted the full step's decrease to a small fraction of
+                # the remaining cost: the step landed on the optimum to about that fraction
                 success, status = True, "model_converged"
                 break
             if actual <= s.ftol_rel * abs(cost + actual):
