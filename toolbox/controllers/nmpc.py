@@ -238,11 +238,12 @@ class NMPC(Controller):
         return ca.Function("nmpc_residuals", [z, big_p], [ca.vertcat(*rows)], ["z", "P"], ["r"])
 
     def gauss_newton_function(self) -> ca.Function:
-        """Cost, gradient and Gauss-Newton Hessian ``(z, P) -> (J, g, H)``, structure-aware.
+        """Cost, gradient, Gauss-Newton Hessian and step ``(z, P) -> (J, g, H, d)``.
 
         With ``r`` the residuals (:meth:`residual_function`) and ``D = dr/dz``:
-        ``J = r'r``, ``g = D'r`` (half the gradient) and ``H = D'D`` (half the
-        Gauss-Newton Hessian). ``D`` comes from forward sensitivities
+        ``J = r'r``, ``g = D'r`` (half the gradient), ``H = D'D`` (half the
+        Gauss-Newton Hessian) and ``d = -H^-1 g``, the unconstrained Gauss-Newton
+        step (a small QR solve in the same C call). ``D`` comes from forward sensitivities
         ``S(k+1) = A S(k) + B dtau/dz`` chained over the horizon by one small SX
         function per prediction step (the predictor, its Jacobians ``A``, ``B``
         and the step's residual rows), called N times from an MX function: the
@@ -305,17 +306,10 @@ class NMPC(Controller):
             res.append(rows_i)
             d_res.append(d_rows_i)
         res, d_res = ca.vertcat(*res), ca.vertcat(*d_res)
-        return ca.Function(
-            "nmpc_gauss_newton",
-            [z, big_p],
-            [
-                ca.sumsqr(res),
-                ca.densify(ca.mtimes(d_res.T, res)),
-                ca.densify(ca.mtimes(d_res.T, d_res)),
-            ],
-            ["z", "P"],
-            ["J", "g", "H"],
-        )
+        return _with_newton_step(
+            "nmpc_gauss_newton", z, big_p, ca.sumsqr(res), ca.mtimes(d_res.T, res),
+            ca.mtimes(d_res.T, d_res),
+        )  # fmt: skip
 
     def cost(self, z, x, u_prev, offset, ref_future, params) -> float:
         """Numeric cost of moves z (n_z,) for the given state, offset and future references."""
@@ -420,3 +414,18 @@ class NMPC(Controller):
 
     def __repr__(self) -> str:
         return "NMPC"
+
+
+def _with_newton_step(name, z, p, cost, half_grad, half_hess) -> ca.Function:
+    """``(z, P) -> (J, g, H, d)`` with the Gauss-Newton step ``d = -(H + eps I)^-1 g``."""
+    n = z.numel()
+    half_grad, half_hess = ca.densify(half_grad), ca.densify(half_hess)
+    ridge = 1e-12 * ca.fmax(1.0, ca.trace(half_hess) / n)  # as in optimizers.box_qp
+    matrix = half_hess + ridge * ca.DM.eye(n)
+    if isinstance(z, ca.MX):
+        step = -ca.solve(matrix, half_grad, "qr", {})  # a linear-solver node, generated as C
+    else:
+        step = -ca.solve(matrix, half_grad)  # symbolic QR
+    return ca.Function(
+        name, [z, p], [cost, half_grad, half_hess, step], ["z", "P"], ["J", "g", "H", "d"]
+    )

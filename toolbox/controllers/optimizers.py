@@ -8,6 +8,7 @@ with the step's parameter vector ``P`` and an initial guess ``z0``.
 from __future__ import annotations
 
 import logging
+import math
 import time
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
@@ -267,7 +268,7 @@ class Ipopt(Optimizer):
         self._residuals = residuals
 
     def set_gauss_newton(self, function: ca.Function) -> None:
-        """Take ``(z, P) -> (J, g, H)`` (see :class:`Sqp`), used with ``compile``."""
+        """Take ``(z, P) -> (J, g, H, d)`` (see :class:`Sqp`), used with ``compile``."""
         self._gauss_newton = function
 
     def setup(self, cost: ca.Function, lb: np.ndarray, ub: np.ndarray) -> None:
@@ -316,7 +317,7 @@ class Ipopt(Optimizer):
         gn = compile_function(self._gauss_newton, flags=FAST_FLAGS, options=fd)
         z, p = ca.MX.sym("z", cost.nnz_in(0)), ca.MX.sym("P", cost.nnz_in(1))
         lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", 0)
-        value, half_grad, half_hess = gn(z, p)
+        value, half_grad, half_hess, _ = gn(z, p)
         options["grad_f"] = ca.Function(
             "nlp_grad_f", [z, p], [value, 2 * half_grad], ["x", "p"], ["f", "grad_f_x"]
         )
@@ -419,7 +420,8 @@ class Sqp(Optimizer):
         self._residuals = residuals
 
     def set_gauss_newton(self, function: ca.Function) -> None:
-        """Take ``(z, P) -> (J, g, H)``: cost ``r'r``, ``D'r`` and ``D'D`` with ``D = dr/dz``."""
+        """Take ``(z, P) -> (J, g, H, d)``: cost ``r'r``, ``D'r``, ``D'D`` with ``D = dr/dz``,
+        and the unconstrained step ``d = -H^-1 g`` (:meth:`NMPC.gauss_newton_function`)."""
         self._gauss_newton = function
 
     def setup(self, cost: ca.Function, lb: np.ndarray, ub: np.ndarray) -> None:
@@ -440,6 +442,7 @@ class Sqp(Optimizer):
         self._lb, self._ub = np.asarray(lb, float), np.asarray(ub, float)
         self._z, self._p = np.zeros(n_z), np.zeros(n_p)
         self._c, self._g, self._h = np.zeros(1), np.zeros(n_z), np.zeros(n_z * n_z)
+        self._newton = np.zeros(n_z)
         self._j = np.zeros(1)
         self._cost_buffer, self._cost_eval = self.cost_function_.buffer()
         self._cost_buffer.set_arg(0, memoryview(self._z))
@@ -448,7 +451,7 @@ class Sqp(Optimizer):
         self._gn_buffer, self._gn_eval = self.gauss_newton_function_.buffer()
         self._gn_buffer.set_arg(0, memoryview(self._z))
         self._gn_buffer.set_arg(1, memoryview(self._p))
-        for i, out in enumerate((self._c, self._g, self._h)):
+        for i, out in enumerate((self._c, self._g, self._h, self._newton)):
             self._gn_buffer.set_res(i, memoryview(out))
         # CasADi stores matrices column-major; H is symmetric, so the flat order does not matter
         self._hess = self._h.reshape(n_z, n_z)
@@ -471,28 +474,36 @@ class Sqp(Optimizer):
         z = np.clip(np.asarray(z0, float), lb, ub)
         cost = self._linearize(z)
         success, status, iters = False, "max_iter_reached", 0
+        # g, H and the Newton step are read from the output buffers before the next
+        # linearization overwrites them (no copies: about 1 us per numpy call counts here)
+        g, h = self._g, self._hess
         for iters in range(1, s.max_iter + 1):  # noqa: B007 - iters is reported
-            if not np.isfinite(cost):
+            if not math.isfinite(cost):
                 status = "non-finite cost"
                 break
-            g, h = self._g.copy(), self._hess.copy()
-            d = box_qp(h, g, lb - z, ub - z)
+            d, lo, hi = self._newton, lb - z, ub - z
             slope = float(g @ d)  # half the directional derivative of the cost
-            predicted = -(2 * slope + float(d @ h @ d))  # decrease of the Gauss-Newton model
+            if np.all(d >= lo) and np.all(d <= hi):  # the Newton step solves the QP
+                predicted = -slope  # decrease of the Gauss-Newton model, d'Hd = -g'd
+            else:
+                d = box_qp(h, g, lo, hi)
+                slope = float(g @ d)
+                predicted = -(2 * slope + float(d @ h @ d))
             if predicted <= 0:
                 success, status = True, "stationary"
                 break
-            small_step = np.max(np.abs(d)) <= s.xtol
-            alpha, trial = 1.0, self._cost(np.clip(z + d, lb, ub))
-            while not (np.isfinite(trial) and trial <= cost + 1e-4 * alpha * 2 * slope):
+            small_step = float(np.max(np.abs(d))) <= s.xtol
+            alpha, z_new = 1.0, np.clip(z + d, lb, ub)
+            trial = self._cost(z_new)
+            while not (math.isfinite(trial) and trial <= cost + 1e-4 * alpha * 2 * slope):
                 alpha *= 0.5
                 if alpha < 1e-6 or small_step:
                     break
-                trial = self._cost(np.clip(z + alpha * d, lb, ub))
+                z_new = np.clip(z + alpha * d, lb, ub)
+                trial = self._cost(z_new)
             if alpha < 1e-6 or (small_step and alpha < 1.0):
                 success, status = True, "no further decrease"  # stationary to round-off
                 break
-            z_new = np.clip(z + alpha * d, lb, ub)
             actual = cost - trial
             z, cost = z_new, trial
             if small_step:
@@ -511,16 +522,14 @@ class Sqp(Optimizer):
 
 
 def _gauss_newton_function(residuals: ca.Function) -> ca.Function:
-    """``(z, P) -> (r'r, D'r, D'D)`` by differentiating SX residuals (generic, slow to compile)."""
+    """``(z, P) -> (r'r, D'r, D'D, d)`` from SX residuals (generic, slow to compile)."""
     z = ca.SX.sym("z", residuals.nnz_in(0))
     p = ca.SX.sym("P", residuals.nnz_in(1))
+    from toolbox.controllers.nmpc import _with_newton_step
+
     r = residuals(z, p)
     d = ca.jacobian(r, z)
-    return ca.Function(
-        "gauss_newton",
-        [z, p],
-        [ca.sumsqr(r), ca.densify(ca.mtimes(d.T, r)), ca.densify(ca.mtimes(d.T, d))],
-    )
+    return _with_newton_step("gauss_newton", z, p, ca.sumsqr(r), d.T @ r, d.T @ d)
 
 
 def box_qp(h: np.ndarray, g: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
