@@ -277,3 +277,47 @@ def test_robust_scenarios_warm_start_from_their_own_plans(toy_predictor):
     np.testing.assert_allclose(
         nmpc._initial_guess(np.array([1.0, 1.0])), [*healthy.plan[2:], 0.0, 0.0]
     )
+
+
+@pytest.mark.parametrize(
+    "settings",
+    [
+        IpoptSettings(compile=False, warm_start=False),
+        IpoptSettings(compile=True, warm_start=False),
+        IpoptSettings(compile=True, warm_start=True),
+    ],
+)
+def test_ipopt_variants_reach_the_sqp_optimum(toy_predictor, settings):
+    """Structure-aware derivatives and the warm start change the path, not the optimum."""
+    s = NMPCSettings(horizon=6, control_horizon=3)  # torques far from saturation: smooth
+    ipopt = NMPC(toy_predictor, Ipopt(settings), s)
+    sqp = NMPC(toy_predictor, Sqp(SqpSettings(xtol=1e-9, ftol_rel=0.0, model_tol=0.0)), s)
+    packed = sqp.pack([0.2, -0.1, 0.0, 0.1], [1.0, -2.0], [0.0, 0.01], np.full((6, 2), 0.5), [1, 1])
+    z0 = np.full(sqp.n_z, 0.1)
+    a, b = ipopt.optimizer.solve(packed, z0), sqp.optimizer.solve(packed, z0)
+    assert a.success and b.success
+    assert a.cost == pytest.approx(b.cost, rel=1e-7)
+    np.testing.assert_allclose(a.z, b.z, atol=1e-4)
+
+
+@needs_compiler
+def test_ipopt_uses_the_compiled_gauss_newton_function(compiling, toy_predictor):
+    nmpc = NMPC(toy_predictor, Ipopt(), NMPCSettings(horizon=4, control_horizon=2))
+    assert all(f.is_a("External") for f in nmpc.optimizer.functions_)
+    nmpc.reset(np.zeros(4))
+    u, solution = nmpc.step(np.zeros(4), np.full((5, 2), 0.1))
+    assert solution.success and np.all(np.isfinite(u))
+
+
+def test_predictor_step_buffer_matches_the_function_and_pickles(toy_predictor, rng):
+    import pickle
+
+    for _ in range(3):
+        x, u, p = rng.normal(size=4), rng.normal(size=2), rng.uniform(0.5, 1, 2)
+        expected = np.asarray(toy_predictor.function(x, u, p)).ravel()
+        first = toy_predictor.step(x, u, p)
+        np.testing.assert_allclose(first, expected, rtol=1e-14)
+        toy_predictor.step(x + 1, u, p)  # the returned array is a copy, not the buffer
+        np.testing.assert_allclose(first, expected, rtol=1e-14)
+    clone = pickle.loads(pickle.dumps(toy_predictor))
+    np.testing.assert_allclose(clone.step(x, u, p), toy_predictor.step(x, u, p), rtol=1e-14)
