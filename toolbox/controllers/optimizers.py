@@ -59,8 +59,15 @@ class Optimizer(ABC):
     """True if the optimizer uses the least-squares form: the NMPC then calls
     :meth:`set_residuals` before :meth:`setup`."""
 
+    wants_gauss_newton: bool = False
+    """True if the optimizer uses the NMPC's structure-aware Gauss-Newton function: the
+    NMPC then calls :meth:`set_gauss_newton` (after :meth:`set_residuals`) before :meth:`setup`."""
+
     def set_residuals(self, residuals: ca.Function) -> None:  # noqa: B027 - optional hook
         """Take residuals ``r(z, P)`` with ``cost(z, P) == sum(r**2)`` (optional hook)."""
+
+    def set_gauss_newton(self, function: ca.Function) -> None:  # noqa: B027 - optional hook
+        """Take ``(z, P) -> (J, g, H, d)`` (:meth:`NMPC.gauss_newton_function`, optional hook)."""
 
     @abstractmethod
     def setup(self, cost: ca.Function, lb: np.ndarray, ub: np.ndarray) -> None:
