@@ -259,26 +259,6 @@ def test_adaptive_replay_matches_a_numpy_replay(compiling, toy_predictor, rng, c
     np.testing.assert_allclose(got, expected, rtol=1e-12)
 
 
-def test_robust_scenarios_warm_start_from_their_own_plans(toy_predictor):
-    """Each scenario starts from its own last plan, its torques kept."""
-    s = NMPCSettings(horizon=4, control_horizon=2)
-    nmpc = NMPC(toy_predictor, Bobyqa(), s)
-    nmpc.reset(np.zeros(4))
-    nmpc.observe(np.zeros(4))
-    ref = np.full((5, 2), 0.3)
-    healthy = nmpc.solve(np.zeros(4), ref, np.array([1.0, 1.0]))
-    faulty = nmpc.solve(np.zeros(4), ref, np.array([0.5, 1.0]))
-    nmpc.commit(healthy)
-    guess = nmpc._initial_guess(np.array([0.5, 1.0]))
-    # first planned torque of the faulty plan after the applied (healthy) one
-    expected_first = faulty.u + faulty.plan[2:4] - healthy.u
-    np.testing.assert_allclose(guess[:2], expected_first, atol=1e-12)
-    np.testing.assert_allclose(guess[2:], 0.0)
-    np.testing.assert_allclose(
-        nmpc._initial_guess(np.array([1.0, 1.0])), [*healthy.plan[2:], 0.0, 0.0]
-    )
-
-
 @pytest.mark.parametrize(
     "settings",
     [

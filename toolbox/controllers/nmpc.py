@@ -147,6 +147,7 @@ class NMPC(Controller):
         self.n_u, self.n_y = predictor.n_u, len(self.output_index)
         self.settings.check_sizes(self.n_u, self.n_y)
         self.preview = self.settings.horizon
+        self._residuals = self._build_residuals()
         self.cost_function = self._build_cost()
         s = self.settings
         move_max = np.tile(np.asarray(s.move_max, float), s.control_horizon)
@@ -176,34 +177,18 @@ class NMPC(Controller):
         )
 
     def _build_cost(self) -> ca.Function:
-        s, f = self.settings, self.predictor
-        n_x, n_u, n_y, n = f.n_x, self.n_u, self.n_y, s.horizon
-        z = ca.SX.sym("z", self.n_z)
-        big_p = ca.SX.sym("P", n_x + n_u + n_y + n * n_y + f.n_p)
-        x0, u_prev, offset, ref, params = ca.vertsplit(
-            big_p, np.cumsum([0, n_x, n_u, n_y, n * n_y, f.n_p]).tolist()
-        )
-        ref = ca.reshape(ref, n_y, n)
-        moves = ca.reshape(z, n_u, s.control_horizon)
-        lo, hi = ca.DM(s.torque_min), ca.DM(s.torque_max)
-        s_t = _DEG2 if s.tracking_unit == "deg" else 1.0
-        s_c = _DEG2 if s.change_unit == "deg" else 1.0
-        lam, lam_d, rho = ca.DM(s.tracking_weights), ca.DM(s.change_weights), ca.DM(s.move_weights)
-        cost = ca.sum1(ca.mtimes(ca.diag(rho), moves**2) @ ca.DM.ones(s.control_horizon))
-        x, u = x0, u_prev
-        angles = x0[list(self.output_index)]
-        for i in range(n):
-            if i < s.control_horizon:
-                u = u + moves[:, i]
-            x = f.function(x, ca.fmin(ca.fmax(u, lo), hi), params)
-            new_angles = x[list(self.output_index)]
-            error = new_angles + offset - ref[:, i]
-            change = new_angles - angles
-            cost += s_t * ca.dot(lam, error**2) + s_c * ca.dot(lam_d, change**2)
-            angles = new_angles
+        """The cost J(z, P) as the sum of squares of :meth:`residual_function`."""
+        residuals = self._residuals
+        z = ca.SX.sym("z", residuals.nnz_in(0))
+        big_p = ca.SX.sym("P", residuals.nnz_in(1))
+        cost = ca.sumsqr(residuals(z, big_p))
         return ca.Function("nmpc_cost", [z, big_p], [cost], ["z", "P"], ["J"])
 
     def residual_function(self) -> ca.Function:
+        """The residuals Function, built once in the constructor."""
+        return self._residuals
+
+    def _build_residuals(self) -> ca.Function:
         """Residuals ``r(z, P)`` with ``J(z, P) = sum(r**2)``, the cost as least squares.
 
         Rows: sqrt(rho) dtau per move, then per prediction step sqrt(lambda s_t)
@@ -318,27 +303,43 @@ class NMPC(Controller):
     # -- controller hooks ----------------------------------------------------
     def reset(self, x0, u0=None) -> None:
         self._u_prev = np.zeros(self.n_u) if u0 is None else np.asarray(u0, float).copy()
-        self._model_state = np.asarray(x0, float).copy()
-        self._model_params = self.predictor.default_params()
+        params = self.predictor.default_params()
+        # reference models: one per parameter vector planned with in the last step
+        self._models = {params.tobytes(): (params, np.asarray(x0, float).copy())}
+        self._committed = params.tobytes()
+        self._solved: set[bytes] = set()
         self._offset = np.zeros(self.n_y)
         self._plan = np.zeros(self.n_z)
-        # last step's plan and first torque per model parameters (robust scenarios)
-        self._plans: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
-        self._pending: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
         self._started = False
 
     def observe(self, x) -> None:
-        """Step the reference model with the last applied torque and form e(k)."""
-        x = np.asarray(x, float)
+        """Step the reference models with the last applied torque and form e(k)."""
+        self._x = np.asarray(x, float)
         if self._started:
-            self._model_state = self.predictor.step(
-                self._model_state, self._u_prev, self._model_params
-            )
+            self._models = {
+                key: (p, self.predictor.step(state, self._u_prev, p))
+                for key, (p, state) in self._models.items()
+            }
         self._started = True
-        if self.settings.offset_correction:
-            self._offset = x[list(self.output_index)] - self._model_state[list(self.output_index)]
+        self._offset = self._offset_of(self._models[self._committed][1])
 
-    def solve(self, x, ref, params) -> Solution:
+    def reference_state(self, params) -> np.ndarray:
+        """State (n_x,) of the reference model for ``params``.
+
+        Each parameter vector planned with keeps its own parallel model while it
+        is used every step (a robust wrapper's scenarios); a new one starts from
+        the model of the committed plan (an adaptive wrapper's updated gain).
+        """
+        entry = self._models.get(np.asarray(params, float).tobytes())
+        return (entry or self._models[self._committed])[1]
+
+    def _offset_of(self, model_state) -> np.ndarray:
+        if not self.settings.offset_correction:
+            return np.zeros(self.n_y)
+        index = list(self.output_index)
+        return self._x[index] - model_state[index]
+
+    def solve(self, x, ref, params, warm_plan=None) -> Solution:
         """Optimize the moves; ``ref`` has shape (N + 1, n_y), row i = r(k + i), in rad."""
         start = time.perf_counter()
         ref = np.asarray(ref, float)
@@ -347,9 +348,11 @@ class NMPC(Controller):
                 f"ref must have shape ({self.preview + 1}, {self.n_y}), got {ref.shape}"
             )
         params = np.asarray(params, float)
-        start_state = self._model_state if self.settings.prediction_start == "model" else x
-        packed = self.pack(start_state, self._u_prev, self._offset, ref[1:], params)
-        z0 = self._initial_guess(params)
+        model_state = self.reference_state(params)
+        start_state = model_state if self.settings.prediction_start == "model" else x
+        offset = self._offset_of(model_state)
+        packed = self.pack(start_state, self._u_prev, offset, ref[1:], params)
+        z0 = self._initial_guess(self._plan if warm_plan is None else warm_plan)
         result = self.optimizer.solve(packed, z0)
         z, cost = result.z, result.cost
         if not (result.success and np.isfinite(cost)):
@@ -357,7 +360,7 @@ class NMPC(Controller):
         u = np.clip(
             self._u_prev + z[: self.n_u], self.settings.torque_min, self.settings.torque_max
         )
-        self._pending[params.tobytes()] = (np.asarray(z, float).copy(), u.copy())
+        self._solved.add(params.tobytes())
         return Solution(
             u=u,
             params=params,
@@ -367,16 +370,22 @@ class NMPC(Controller):
             n_evals=result.n_evals,
             solve_time=time.perf_counter() - start,
             plan=z,
+            extra={"offset": offset},
         )
 
     def commit(self, solution: Solution) -> np.ndarray:
         self._u_prev = np.asarray(solution.u, float).copy()
-        self._model_params = np.asarray(solution.params, float).copy()
+        params = np.asarray(solution.params, float)
+        key = params.tobytes()
+        keep = self._solved | {key}
+        self._models = {
+            k: (p, self.reference_state(p)) for k, p in ((k, np.frombuffer(k)) for k in keep)
+        }
+        self._committed = key
+        self._solved = set()
+        self._offset = solution.extra.get("offset", self._offset)
         if solution.plan is not None:
             self._plan = np.asarray(solution.plan, float).copy()
-        # a wrapper solving several problems per step (robust scenarios) warm-starts
-        # each from its own last plan, not from the one it applied
-        self._plans, self._pending = self._pending, {}
         return self._u_prev.copy()
 
     def model_params(self) -> np.ndarray:
@@ -385,21 +394,11 @@ class NMPC(Controller):
     def diagnostics(self) -> dict:
         return {"offset": self._offset.copy()}
 
-    def _initial_guess(self, params=None) -> np.ndarray:
-        """Last plan shifted by one move.
-
-        With several problems per step (robust scenarios), each starts from its own
-        last plan (same model parameters), its first move corrected so that its
-        planned torques are kept although another plan's torque was applied.
-        """
+    def _initial_guess(self, plan: np.ndarray) -> np.ndarray:
+        """The plan shifted by one move with a zero move appended (zeros without warm start)."""
         if not self.settings.warm_start:
             return np.zeros(self.n_z)
-        plan, u_own = self._plan, self._u_prev
-        if params is not None:
-            plan, u_own = self._plans.get(np.asarray(params, float).tobytes(), (plan, u_own))
-        guess = np.concatenate([plan[self.n_u :], np.zeros(self.n_u)])
-        guess[: self.n_u] += u_own - self._u_prev
-        return guess
+        return np.concatenate([np.asarray(plan, float)[self.n_u :], np.zeros(self.n_u)])
 
     def _best_fallback(self, packed, candidates) -> tuple[np.ndarray, float]:
         """Lowest-cost finite candidate within the move bounds (zeros hold the torque)."""
