@@ -11,6 +11,8 @@ from toolbox.controllers.optimizers import (
     IpoptSettings,
     Optimizer,
     OptimizerResult,
+    Sqp,
+    SqpSettings,
 )
 from toolbox.controllers.robust import Robust, RobustSettings
 
@@ -27,6 +29,8 @@ __all__ = [
     "ControllerWrapper",
     "Ipopt",
     "IpoptSettings",
+    "Sqp",
+    "SqpSettings",
     "LQRSettings",
     "NMPCSettings",
     "Optimizer",
