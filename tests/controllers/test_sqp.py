@@ -164,8 +164,10 @@ def test_sqp_respects_the_move_bounds(toy_predictor):
     nmpc.observe(np.zeros(4))
     solution = nmpc.solve(np.zeros(4), np.full((5, 2), 1.0), np.ones(2))
     assert solution.success
-    assert np.all(np.abs(solution.plan) <= 0.5 + 1e-12)
-    assert np.any(np.isclose(np.abs(solution.plan), 0.5))  # a far reference: bounds active
+    # the plan holds torques from u_prev = 0; its moves are the differences
+    moves = np.diff(np.vstack([np.zeros(2), solution.plan.reshape(-1, 2)]), axis=0)
+    assert np.all(np.abs(moves) <= 0.5 + 1e-12)
+    assert np.any(np.isclose(np.abs(moves), 0.5))  # a far reference: bounds active
 
 
 @pytest.mark.parametrize(

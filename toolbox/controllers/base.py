@@ -39,7 +39,8 @@ class Solution:
     solve_time : float
         Wall time of the solve in s.
     plan : ndarray or None
-        The optimizer's full solution vector (for warm starts).
+        The planned torques over the control horizon, (M * n_u,) in N m, for
+        warm starts.
     n_solves : int
         Optimizations behind this plan (a robust wrapper runs several).
     """

@@ -309,7 +309,7 @@ class NMPC(Controller):
         self._committed = params.tobytes()
         self._solved: set[bytes] = set()
         self._offset = np.zeros(self.n_y)
-        self._plan = np.zeros(self.n_z)
+        self._plan = np.tile(self._u_prev, self.settings.control_horizon)
         self._started = False
 
     def observe(self, x) -> None:
@@ -369,7 +369,7 @@ class NMPC(Controller):
             status=result.status,
             n_evals=result.n_evals,
             solve_time=time.perf_counter() - start,
-            plan=z,
+            plan=(self._u_prev + np.cumsum(z.reshape(-1, self.n_u), axis=0)).ravel(),
             extra={"offset": offset},
         )
 
@@ -395,10 +395,18 @@ class NMPC(Controller):
         return {"offset": self._offset.copy()}
 
     def _initial_guess(self, plan: np.ndarray) -> np.ndarray:
-        """The plan shifted by one move with a zero move appended (zeros without warm start)."""
+        """Moves that follow a plan's torques one step on from the current torque.
+
+        ``plan`` holds the planned torques (M x n_u, flattened) of an earlier
+        solve; shifting them in torque, not in moves, keeps a warm start right
+        when another plan was applied in between (a robust wrapper's scenarios).
+        Zeros without warm start.
+        """
         if not self.settings.warm_start:
             return np.zeros(self.n_z)
-        return np.concatenate([np.asarray(plan, float)[self.n_u :], np.zeros(self.n_u)])
+        torques = np.asarray(plan, float).reshape(-1, self.n_u)
+        shifted = np.vstack([torques[1:], torques[-1:]])
+        return np.diff(np.vstack([self._u_prev, shifted]), axis=0).ravel()
 
     def _best_fallback(self, packed, candidates) -> tuple[np.ndarray, float]:
         """Lowest-cost finite candidate within the move bounds (zeros hold the torque)."""
