@@ -25,8 +25,8 @@ def format_metrics(name: str, metrics: dict) -> str:
     return "\n".join(lines)
 
 
-def write_run(out: Path, config, result) -> dict:
-    """Write result.npz/.json, config.yaml, metrics.json and the figure into ``out``."""
+def write_run(out: Path, config, result, figure: bool = True) -> dict:
+    """Write result.npz/.json, config.yaml, metrics.json and (if ``figure``) a PNG into ``out``."""
     from toolbox.result import _atomic_write, write_json
 
     out.mkdir(parents=True, exist_ok=True)
@@ -34,7 +34,9 @@ def write_run(out: Path, config, result) -> dict:
     _atomic_write(out / "config.yaml", lambda f: f.write(config.to_yaml().encode()))
     metrics = result.metrics()
     write_json(out / "metrics.json", metrics)
-    result.plot(out / "trajectories.png", title=f"{config.name}: {result.meta['controller']}")
+    if figure:
+        title = f"{config.name}: {result.meta['controller']}"
+        result.plot(out / "trajectories.png", title=title)
     return metrics
 
 

@@ -316,7 +316,8 @@ def run_paper(
     tables: dict[str, dict] = {}
     for (o, name), config in configs.items():
         result = flat[f"{o}/{name}"]
-        write_run(out / "runs" / f"{o}_{name}", config, result)
+        # figures 5 to 8 overlay these runs; no figure per run
+        write_run(out / "runs" / f"{o}_{name}", config, result, figure=False)
         tables.setdefault(o, {})[name] = summarize(name, result)
     baseline = tables.pop("baseline")
     primary = tables[optimizer]
