@@ -92,3 +92,15 @@ def test_cli_bad_config_exits_nonzero_with_one_line(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "controller.optimizer" in err
     assert main(["run", str(tmp_path / "missing.yaml")]) == 2
+
+
+def test_api_demo_example_runs(tmp_path):
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).parent.parent / "examples" / "api_demo.py"
+    spec = importlib.util.spec_from_file_location("api_demo", path)
+    demo = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(demo)
+    demo.main(out=tmp_path, duration=0.15)
+    assert (tmp_path / "result.npz").is_file() and (tmp_path / "trajectories.png").is_file()
