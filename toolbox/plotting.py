@@ -86,7 +86,11 @@ def plot_overlay(
         for tf in fault_times(first):
             ax.axvline(tf, color="tab:red", lw=0.8, ls=":")
         ax.grid(alpha=0.3)
-    axes[0].legend(loc="upper right", fontsize=8, ncol=min(4, len(results) + 1))
+    if len(results) <= 3:
+        axes[0].legend(loc="upper right", fontsize=8, ncol=len(results) + 1)
+    else:  # many runs: one legend below the panels, off the curves
+        handles, names = axes[0].get_legend_handles_labels()
+        fig.legend(handles, names, loc="lower center", fontsize=8, ncol=4, frameon=False)
     for tf in fault_times(first):
         axes[0].annotate(
             "fault",
@@ -100,7 +104,7 @@ def plot_overlay(
     axes[-1].set_xlabel("time (s)")
     if title:
         fig.suptitle(title)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.06 if len(results) > 3 else 0, 1, 1))
     if path is not None:
         Path(path).parent.mkdir(parents=True, exist_ok=True)
         fig.savefig(path, dpi=110)
