@@ -31,6 +31,7 @@ def plot_overlay(
 ):
     """Overlay several results (label -> Result) on shared panels; save if ``path``."""
     first = next(iter(results.values()))
+    faults = sorted({t for res in results.values() for t in fault_times(res)})
     labels = first.meta["labels"]
     n_y = len(labels["outputs"])
     rows = []
@@ -83,7 +84,7 @@ def plot_overlay(
                 ls="--",
                 label="reference",
             )
-        for tf in fault_times(first):
+        for tf in faults:
             ax.axvline(tf, color="tab:red", lw=0.8, ls=":")
         ax.grid(alpha=0.3)
     if len(results) <= 3:
@@ -91,7 +92,7 @@ def plot_overlay(
     else:  # many runs: one legend below the panels, off the curves
         handles, names = axes[0].get_legend_handles_labels()
         fig.legend(handles, names, loc="lower center", fontsize=8, ncol=4, frameon=False)
-    for tf in fault_times(first):
+    for tf in faults:
         axes[0].annotate(
             "fault",
             (tf, 1.0),
