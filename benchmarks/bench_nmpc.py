@@ -6,8 +6,8 @@ variant, the wall time per control step (median, p90, max over the steps after
 the warm-up), the optimizer's evaluations (BOBYQA) or iterations (IPOPT) per
 step, and the run's chi (sum over intervals and angles, rad^2). All variants
 run in the same process, one after the other, so that their ratios are
-comparable even on a loaded machine. Variants whose code is not importable
-(FCC predictor, Robust and Adaptive decorators) are reported as "not available".
+comparable even on a loaded machine. Robust and adaptive variants are built
+from the controller config's ``wrappers``, as any run is.
 
 Usage::
 
@@ -54,25 +54,23 @@ SLOW_PATH = {
 }
 
 
-def availability() -> dict[str, str | None]:
-    """None if a variant's code imports, else the reason it does not."""
-    status: dict[str, str | None] = {"analytic": None, "nominal": None}
-    try:
-        from toolbox.predictors.fcc import FCCPredictor
-
-        FCCPredictor.pretrained()
-        status["fcc"] = None
-    except Exception as err:  # noqa: BLE001 - any failure means "not available"
-        status["fcc"] = f"{type(err).__name__}: {err}"
-    for name, attr in (("robust", "Robust"), ("adaptive", "Adaptive")):
-        import toolbox.controllers as controllers
-
-        status[name] = None if hasattr(controllers, attr) else f"toolbox.controllers.{attr} missing"
-    return status
+WRAPPERS = {
+    "nominal": [],
+    "robust": [{"type": "robust", "scenarios": ROBUST_SCENARIOS}],
+    "adaptive": [{"type": "adaptive"}],
+}
 
 
-def make_config(predictor: str, optimizer: str, n_samples: int, dt: float, extra=None, nmpc=None):
-    controller = {"predictor": predictor, "optimizer": optimizer, **(extra or {})}
+def make_config(
+    predictor: str, optimizer: str, n_samples: int, dt: float, extra=None, nmpc=None,
+    kind: str = "nominal",
+):  # fmt: skip
+    controller = {
+        "predictor": predictor,
+        "optimizer": optimizer,
+        "wrappers": WRAPPERS[kind],
+        **(extra or {}),
+    }
     if nmpc:
         controller["nmpc"] = nmpc
     return ExperimentConfig.from_dict(
@@ -85,22 +83,12 @@ def make_config(predictor: str, optimizer: str, n_samples: int, dt: float, extra
     )
 
 
-def wrap(controller, kind: str):
-    import toolbox.controllers as controllers
-
-    if kind == "robust":
-        return controllers.Robust(controller, scenarios=ROBUST_SCENARIOS)
-    if kind == "adaptive":
-        return controllers.Adaptive(controller)
-    return controller
-
-
 def run_variant(predictor, optimizer, kind, steps, warmup, extra=None, nmpc=None) -> dict:
     dt = 0.015
-    config = make_config(predictor, optimizer, warmup + steps, dt, extra, nmpc)
+    config = make_config(predictor, optimizer, warmup + steps, dt, extra, nmpc, kind)
     plant = build_plant(config)
     start = time.perf_counter()
-    controller = wrap(build_controller(config, plant), kind)
+    controller = build_controller(config, plant)
     build_s = time.perf_counter() - start
     result = run_closed_loop(
         plant,
@@ -157,7 +145,6 @@ def main(argv=None) -> int:
     parser.add_argument("--no-slow", action="store_true", help="skip the pre-speed-up variants")
     args = parser.parse_args(argv)
 
-    status = availability()
     out: dict = {
         "steps": args.steps,
         "warmup": args.warmup,
@@ -167,32 +154,18 @@ def main(argv=None) -> int:
             "loadavg_start": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
         },
         "versions": versions(),
-        "availability": {k: (v or "available") for k, v in status.items()},
         "variants": [],
         "slow_path": [],
         "horizon_sweep": [],
         "ratios": {},
     }
-    for name, reason in status.items():
-        if reason:
-            print(f"{name}: not available ({reason})")
-
     print(HEADER)
     nominal = {}
     for predictor in PREDICTORS:
         for optimizer in OPTIMIZERS:
             for kind in CONTROLLERS:
                 label = f"{predictor}/{optimizer}/{kind}"
-                reason = status[predictor] or status[kind]
-                if reason:
-                    out["variants"].append(
-                        {"predictor": predictor, "optimizer": optimizer, "controller": kind,
-                         "status": "not available", "reason": reason}
-                    )  # fmt: skip
-                    print(f"{label:34s} not available")
-                    continue
                 r = run_variant(predictor, optimizer, kind, args.steps, args.warmup)
-                r["status"] = "ok"
                 out["variants"].append(r)
                 print(fmt_row(label, r), flush=True)
                 if kind == "nominal":
@@ -225,8 +198,6 @@ def main(argv=None) -> int:
     print("\nhorizon sweep (M = 6, nominal):")
     horizons = [int(n) for n in args.horizons.split(",")]
     for predictor in PREDICTORS:
-        if status[predictor]:
-            continue
         for optimizer in OPTIMIZERS:
             base = None
             for n in horizons:

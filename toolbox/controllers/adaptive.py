@@ -177,8 +177,7 @@ class Adaptive(ControllerWrapper):
         self._dg = np.full(len(s.actuators), s.step_init)
         self._best = np.zeros(len(s.actuators), int)
         self._count = np.zeros(len(s.actuators), int)
-        self._n_states = 0  # samples held in _x_hist / _u_hist (up to n + 1 / n)
-        self._n_inputs = 0
+        self._n_inputs = 0  # inputs held in _u_hist (up to n); _x_hist then holds n + 1 states
         self._x_hist[:] = 0.0
         self._u_hist[:] = 0.0
         self._beyond = np.zeros(len(s.actuators), int)
@@ -212,7 +211,6 @@ class Adaptive(ControllerWrapper):
     def observe(self, x) -> None:
         self._x_hist[:-1] = self._x_hist[1:]
         self._x_hist[-1] = x
-        self._n_states = min(self._n_states + 1, self.settings.n_samples + 1)
         if self._n_inputs == self.settings.n_samples:
             self._update_search()
         self._check_alarm()
