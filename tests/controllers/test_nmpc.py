@@ -80,11 +80,15 @@ def test_both_optimizers_reach_nearly_the_same_optimum():
         predictor, Bobyqa(BobyqaSettings(max_evals=3000, ftol_rel=1e-12, xtol_abs=1e-7)), s
     )
     ipopt = NMPC(predictor, Ipopt(), s)
-    x = np.array([0.3, -0.2, 0.5, -0.4])
-    ref = np.tile(np.deg2rad([30.0, -10.0]), (s.horizon + 1, 1))
+    assert_same_optimum(bobyqa, ipopt, arm, np.array([0.3, -0.2, 0.5, -0.4]), [30.0, -10.0])
+
+
+def assert_same_optimum(bobyqa, other, arm, x, ref_deg):
+    """One solve of each from state x (at rest torque), same cost and first torque."""
+    ref = np.tile(np.deg2rad(ref_deg), (bobyqa.settings.horizon + 1, 1))
     solutions = []
-    for nmpc in (bobyqa, ipopt):
-        nmpc.reset(x, u0=arm.holding_torque(0.3, -0.2))
+    for nmpc in (bobyqa, other):
+        nmpc.reset(x, u0=arm.holding_torque(x[0], x[1]))
         nmpc.observe(x)
         solutions.append(nmpc.solve(x, ref, np.ones(2)))
     b, i = solutions
@@ -164,17 +168,7 @@ def test_ipopt_hessians_reach_the_bobyqa_optimum(hessian):
         predictor, Bobyqa(BobyqaSettings(max_evals=3000, ftol_rel=1e-12, xtol_abs=1e-7)), s
     )
     ipopt = NMPC(predictor, Ipopt(IpoptSettings(hessian=hessian)), s)
-    x = np.array([-0.2, 0.4, -0.3, 0.2])
-    ref = np.tile(np.deg2rad([-30.0, 20.0]), (s.horizon + 1, 1))
-    solutions = []
-    for nmpc in (bobyqa, ipopt):
-        nmpc.reset(x, u0=arm.holding_torque(-0.2, 0.4))
-        nmpc.observe(x)
-        solutions.append(nmpc.solve(x, ref, np.ones(2)))
-    b, i = solutions
-    assert i.success
-    assert abs(b.cost - i.cost) <= 1e-4 * abs(i.cost)
-    np.testing.assert_allclose(b.u, i.u, atol=0.05)
+    assert_same_optimum(bobyqa, ipopt, arm, np.array([-0.2, 0.4, -0.3, 0.2]), [-30.0, 20.0])
 
 
 def test_gauss_newton_needs_residuals(toy_predictor):
