@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 from toolbox.config import ExperimentConfig
@@ -75,8 +74,9 @@ def run_compare(paths: list[str], out: Path, duration: float | None = None, jobs
 
 
 def _command(args) -> int:
-    jobs = args.jobs or min(2, os.cpu_count() or 1)
-    run_compare(args.configs, Path(args.out), duration=args.duration, jobs=jobs)
+    from toolbox.paper import default_jobs
+
+    run_compare(args.configs, Path(args.out), duration=args.duration, jobs=default_jobs(args.jobs))
     print((Path(args.out) / "compare.md").read_text())
     print(f"wrote {args.out}/")
     return 0

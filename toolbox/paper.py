@@ -96,6 +96,11 @@ def _run(config: ExperimentConfig):
     return run_experiment(config)
 
 
+def default_jobs(requested: int = 0) -> int:
+    """Processes to use: ``requested`` if > 0, else up to 2 (the machines have 2 cores)."""
+    return requested if requested > 0 else min(2, os.cpu_count() or 1)
+
+
 def run_all(configs: dict[str, ExperimentConfig], jobs: int = 1) -> dict:
     """Run configs (name -> config), in ``jobs`` processes; returns name -> Result."""
     if jobs <= 1:
@@ -354,7 +359,7 @@ def run_paper(
 
 
 def _command(args) -> int:
-    jobs = args.jobs or min(2, os.cpu_count() or 1)
+    jobs = default_jobs(args.jobs)
     summary = run_paper(
         Path(args.out),
         predictor=args.predictor,
