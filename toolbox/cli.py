@@ -27,11 +27,11 @@ def format_metrics(name: str, metrics: dict) -> str:
 
 def write_run(out: Path, config, result, figure: bool = True) -> dict:
     """Write result.npz/.json, config.yaml, metrics.json and (if ``figure``) a PNG into ``out``."""
-    from toolbox.result import _atomic_write, write_json
+    from toolbox.result import atomic_write, write_json
 
     out.mkdir(parents=True, exist_ok=True)
     result.save(out / "result.npz")
-    _atomic_write(out / "config.yaml", lambda f: f.write(config.to_yaml().encode()))
+    atomic_write(out / "config.yaml", lambda f: f.write(config.to_yaml().encode()))
     metrics = result.metrics()
     write_json(out / "metrics.json", metrics)
     if figure:

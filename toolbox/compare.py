@@ -38,7 +38,7 @@ def run_compare(paths: list[str], out: Path, duration: float | None = None, jobs
     from toolbox.cli import write_run
     from toolbox.paper import run_all
     from toolbox.plotting import plot_overlay
-    from toolbox.result import _atomic_write, write_json
+    from toolbox.result import atomic_write, write_json
 
     configs = {}
     for path in paths:
@@ -63,7 +63,7 @@ def run_compare(paths: list[str], out: Path, duration: float | None = None, jobs
         }
     write_json(out / "compare.json", {"runs": entries})
     text = "## Comparison\n\nchi (rad^2) per interval.\n\n" + chi_table(entries)
-    _atomic_write(out / "compare.md", lambda f: f.write(text.encode()))
+    atomic_write(out / "compare.md", lambda f: f.write(text.encode()))
     plot_overlay(
         results,
         path=out / "compare.png",

@@ -306,7 +306,7 @@ def run_paper(
 ) -> dict:
     """Run the paper's experiment and write tables, figures and runs into ``out``."""
     from toolbox.cli import write_run
-    from toolbox.result import _atomic_write, write_json
+    from toolbox.result import atomic_write, write_json
 
     optimizers = [optimizer] + ([o for o in OPTIMIZERS if o != optimizer] if compare else [])
     configs = {
@@ -349,11 +349,9 @@ def run_paper(
     for claim in summary["claims"]:
         text += f"- {'holds' if claim['holds'] else 'DOES NOT HOLD'}: {claim['claim']}\n"
     text += f"\nWall time of all runs: {wall:.1f} s ({jobs} process(es)).\n"
-    _atomic_write(out / "table.md", lambda f: f.write(text.encode()))
+    atomic_write(out / "table.md", lambda f: f.write(text.encode()))
     if len(tables) > 1:
-        _atomic_write(
-            out / "optimizers.md", lambda f: f.write(markdown_optimizers(tables).encode())
-        )
+        atomic_write(out / "optimizers.md", lambda f: f.write(markdown_optimizers(tables).encode()))
     draw_figures({name: flat[f"{optimizer}/{name}"] for name in CONTROLLERS}, out)
     return summary
 

@@ -102,9 +102,9 @@ class Result:
         for name, value in arrays.items():
             if value.dtype == object:
                 raise TypeError(f"Result field {name!r} is not a plain array (dtype object)")
-        _atomic_write(path, lambda f: np.savez_compressed(f, **arrays))
+        atomic_write(path, lambda f: np.savez_compressed(f, **arrays))
         meta = {"events": self.events, "meta": self.meta}
-        _atomic_write(
+        atomic_write(
             path.with_suffix(".json"),
             lambda f: f.write(json.dumps(meta, indent=2, default=_jsonable).encode()),
         )
@@ -139,7 +139,7 @@ def _jsonable(value):
     raise TypeError(f"not JSON serializable: {type(value).__name__}")
 
 
-def _atomic_write(path: Path, write) -> None:
+def atomic_write(path: Path, write) -> None:
     """Write through a temporary file in the same folder, then rename over ``path``."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
@@ -154,6 +154,6 @@ def _atomic_write(path: Path, write) -> None:
 
 def write_json(path: str | Path, data) -> None:
     """Write JSON atomically."""
-    _atomic_write(
+    atomic_write(
         Path(path), lambda f: f.write(json.dumps(data, indent=2, default=_jsonable).encode())
     )
