@@ -38,6 +38,7 @@ import casadi as ca
 import numpy as np
 
 from toolbox.predictors.base import Predictor
+from toolbox.result import atomic_write
 
 FORMAT = "ftnmpc-fcc"
 VERSION = 1
@@ -192,9 +193,10 @@ class FCCPredictor(Predictor):
         }
 
     def save(self, path: str | Path) -> Path:
-        """Write the plain JSON file; return its path."""
+        """Write the plain JSON file atomically; return its path."""
         path = Path(path)
-        path.write_text(json.dumps(self.to_dict(), indent=1) + "\n")
+        text = json.dumps(self.to_dict(), indent=1) + "\n"
+        atomic_write(path, lambda f: f.write(text.encode()))
         return path
 
     @classmethod

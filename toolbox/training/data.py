@@ -21,6 +21,7 @@ import numpy as np
 
 from toolbox.config_loader import to_dict
 from toolbox.models import RobotArm2DOF
+from toolbox.result import atomic_write
 from toolbox.training.config import DataConfig
 
 logger = logging.getLogger(__name__)
@@ -69,7 +70,7 @@ class Dataset:
     config: DataConfig
 
     def save(self, path: str | Path) -> Path:
-        """Write an ``.npz`` (no pickled objects; settings as a JSON string)."""
+        """Write an ``.npz`` atomically (no pickled objects; settings as a JSON string)."""
         path = Path(path)
         arrays = {}
         for name in SPLITS:
@@ -77,7 +78,8 @@ class Dataset:
             arrays[f"{name}_states"] = split.states
             arrays[f"{name}_inputs"] = split.inputs
         meta = {"format": FORMAT, "version": 1, "dt": self.train.dt, "config": to_dict(self.config)}
-        np.savez(path, settings=np.array(json.dumps(meta)), **arrays)
+        settings = np.array(json.dumps(meta))
+        atomic_write(path, lambda f: np.savez(f, settings=settings, **arrays))
         return path
 
     @classmethod

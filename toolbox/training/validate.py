@@ -5,13 +5,13 @@ Needs numpy, CasADi and matplotlib only (no torch).
 
 from __future__ import annotations
 
-import json
 import logging
 from pathlib import Path
 
 import numpy as np
 
 from toolbox.predictors.base import Predictor
+from toolbox.result import write_json
 from toolbox.training.config import ValidationConfig
 from toolbox.training.data import Trajectories
 
@@ -172,7 +172,7 @@ def validate(
         report.update(extra)
     figures = plot_free_run(predictor, traj, out_dir, config.figure_duration)
     report["figures"] = [p.name for p in figures]
-    (out_dir / "validation.json").write_text(json.dumps(report, indent=2) + "\n")
+    write_json(out_dir / "validation.json", report)
     logger.info("validation written to %s", out_dir)
     return report
 
