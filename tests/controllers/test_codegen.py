@@ -1,11 +1,18 @@
 import logging
+import os
+import shutil
+import subprocess
+import time
+from pathlib import Path
 
+import casadi as ca
 import numpy as np
 import pytest
 
 from toolbox.controllers import NMPC, Bobyqa, BobyqaSettings, NMPCSettings, codegen
 
 needs_compiler = pytest.mark.skipif(codegen.find_compiler() is None, reason="no C compiler")
+posix_only = pytest.mark.skipif(not hasattr(os, "getuid"), reason="file modes and owners: POSIX")
 
 
 @pytest.fixture
@@ -44,7 +51,7 @@ def test_cache_hit_reuses_the_library(compiling, toy_predictor, monkeypatch):
     codegen.compile_function(vm)
     libraries = list(compiling.glob("*.so")) + list(compiling.glob("*.dll"))
     assert len(libraries) == 1
-    mtime = libraries[0].stat().st_mtime_ns
+    inode = libraries[0].stat().st_ino  # a rebuild renames a new file into place
 
     def no_compiler(*args, **kwargs):
         raise AssertionError("compiled again despite the cache")
@@ -52,7 +59,7 @@ def test_cache_hit_reuses_the_library(compiling, toy_predictor, monkeypatch):
     monkeypatch.setattr(codegen.subprocess, "run", no_compiler)
     again = codegen.compile_function(vm)
     assert again.is_a("External")
-    assert libraries[0].stat().st_mtime_ns == mtime
+    assert libraries[0].stat().st_ino == inode
     assert codegen.library_path(vm) == libraries[0]
 
 
@@ -72,7 +79,7 @@ def test_no_compiler_falls_back_to_the_vm(compiling, toy_predictor, monkeypatch,
 
 def test_failing_compiler_falls_back_to_the_vm(compiling, toy_predictor, monkeypatch, caplog):
     class Done:
-        returncode, stderr = 1, "error: broken compiler"
+        returncode, stdout, stderr = 1, "", "error: broken compiler"
 
     monkeypatch.setattr(codegen.subprocess, "run", lambda *a, **k: Done())
     monkeypatch.setattr(codegen.shutil, "which", lambda name: "/usr/bin/" + name)
@@ -103,3 +110,233 @@ def test_bobyqa_uses_the_compiled_cost(compiling, toy_predictor):
         results.append(nmpc.solve(x, ref, np.ones(2)))
     # same arithmetic, same deterministic optimizer: the same answer
     np.testing.assert_allclose(results[0].plan, results[1].plan, atol=1e-9)
+
+
+# --- the cache looks after itself (issue 11, item 2) ---
+
+
+def tiny(scale=1.0):
+    """A two-input function that compiles in a fraction of a second; ``scale`` changes its code."""
+    x = ca.SX.sym("x", 2)
+    return ca.Function("tiny", [x], [scale * ca.sin(x[0]) * x[1] + x[0]])
+
+
+def agrees(compiled, function):
+    for z in ([0.3, -1.2], [2.0, 0.5]):
+        assert abs(float(compiled(z)) - float(function(z))) <= 1e-12
+
+
+def count_builds(monkeypatch):
+    """Replace subprocess.run by a wrapper that counts the compiler runs (not ``--version``)."""
+    builds = []
+    real_run = subprocess.run
+
+    def run(command, *args, **kwargs):
+        if "-shared" in command:
+            builds.append(command)
+        return real_run(command, *args, **kwargs)
+
+    monkeypatch.setattr(codegen.subprocess, "run", run)
+    return builds
+
+
+def plant(path, content):
+    path.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
+    path.write_bytes(content)
+
+
+@needs_compiler
+def test_a_corrupt_cached_library_is_removed_and_rebuilt(compiling, caplog):
+    f = tiny()
+    library = codegen.library_path(f)
+    plant(library, b"\x7fELF truncated by a full disk")
+    with caplog.at_level(logging.WARNING, logger="toolbox.controllers.codegen"):
+        compiled = codegen.compile_function(f)
+    assert compiled.is_a("External")
+    agrees(compiled, f)
+    assert "does not load" in caplog.text and "file too short" in caplog.text
+    assert library.stat().st_size > 1000
+    # the next process finds a good library
+    assert codegen.compile_function(f).is_a("External")
+
+
+@needs_compiler
+def test_a_library_that_keeps_failing_to_load_is_rebuilt_only_once(compiling, monkeypatch, caplog):
+    def broken_loader(name, path, options):
+        raise RuntimeError(f"Cannot load\n  Error code: {path}: wrong ELF class: ELFCLASS32")
+
+    builds = count_builds(monkeypatch)
+    monkeypatch.setattr(codegen.ca, "external", broken_loader)
+    cached = tiny()
+    plant(codegen.library_path(cached), b"built on another machine")
+    with caplog.at_level(logging.WARNING, logger="toolbox.controllers.codegen"):
+        assert codegen.compile_function(cached) is cached
+    assert len(builds) == 1
+    assert "does not load" in caplog.text and "virtual machine" in caplog.text
+    assert "wrong ELF class" in caplog.text
+    # a library that fails right after its own build is not built again
+    fresh = tiny(scale=3.0)
+    assert codegen.compile_function(fresh) is fresh
+    assert len(builds) == 2
+
+
+def test_the_cache_key_includes_compiler_version_and_platform(compiling, monkeypatch):
+    f = tiny()
+    base = codegen.library_path(f)
+    assert codegen.library_path(f) == base
+    with monkeypatch.context() as m:
+        m.setattr(codegen, "_compiler_version", lambda compiler: "gcc (Other) 99.1.0")
+        assert codegen.library_path(f) != base
+    with monkeypatch.context() as m:
+        m.setattr(codegen.platform, "machine", lambda: "riscv64")
+        assert codegen.library_path(f) != base
+    with monkeypatch.context() as m:
+        m.setattr(codegen.sys, "platform", "freebsd14")
+        assert codegen.library_path(f) != base
+    assert codegen.library_path(f) == base
+
+
+@needs_compiler
+def test_the_compiler_version_is_asked_once_per_process(monkeypatch):
+    compiler = codegen.find_compiler()
+    expected = subprocess.run([compiler, "--version"], capture_output=True, text=True).stdout
+    codegen._compiler_version.cache_clear()
+    asked = []
+    real_run = subprocess.run
+
+    def run(command, *args, **kwargs):
+        asked.append(command)
+        return real_run(command, *args, **kwargs)
+
+    monkeypatch.setattr(codegen.subprocess, "run", run)
+    try:
+        assert codegen._compiler_version(compiler) == expected.splitlines()[0].strip()
+        assert codegen._compiler_version(compiler) == expected.splitlines()[0].strip()
+        assert asked == [[compiler, "--version"]]
+        assert codegen._compiler_version("/nonexistent/cc") == "unknown"
+    finally:
+        codegen._compiler_version.cache_clear()
+
+
+@needs_compiler
+def test_leftover_build_folders_are_removed_but_not_a_running_build(compiling):
+    now = time.time()
+    killed, running = compiling / ".build-killed", compiling / ".build-running"
+    for folder, age_s in ((killed, 3600.0), (running, 60.0)):
+        folder.mkdir(parents=True)
+        (folder / "half.c").write_text("int x;")
+        os.utime(folder, (now - age_s, now - age_s))
+    assert codegen.compile_function(tiny()).is_a("External")
+    assert not killed.exists()
+    assert (running / "half.c").is_file()
+
+
+@needs_compiler
+def test_least_recently_used_libraries_are_evicted_down_to_the_bound(compiling, monkeypatch):
+    monkeypatch.setenv("FTNMPC_CACHE_MAX_MB", "0.25")
+    compiling.mkdir(mode=0o700)
+    now = time.time()
+    fakes = [compiling / f"{i:032x}.so" for i in range(4)]  # oldest first
+    for age_h, fake in zip((4, 3, 2, 1), fakes):
+        fake.write_bytes(b"\0" * 100_000)
+        os.utime(fake, (now - 3600 * age_h,) * 2)
+    foreign = compiling / "not-ours.so"
+    foreign.write_bytes(b"\0" * 300_000)
+    os.utime(foreign, (now - 86400,) * 2)
+    f = tiny()
+    assert codegen.compile_function(f).is_a("External")
+    new = codegen.library_path(f)
+    assert new.stat().st_size < 50_000
+    # new + two newest = at most 250 kB; one more would be over
+    assert [fake.exists() for fake in fakes] == [False, False, True, True]
+    assert new.is_file() and foreign.is_file()
+    # eviction runs once per process: the next build leaves the cache as it is
+    fakes[0].write_bytes(b"\0" * 100_000)
+    assert codegen.compile_function(tiny(scale=2.0)).is_a("External")
+    assert fakes[0].is_file()
+
+
+@needs_compiler
+def test_a_cache_hit_marks_the_library_as_recently_used(compiling):
+    f = tiny()
+    codegen.compile_function(f)
+    library = codegen.library_path(f)
+    old = time.time() - 86400
+    os.utime(library, (old, old))
+    inode = library.stat().st_ino
+    assert codegen.compile_function(f).is_a("External")
+    assert library.stat().st_mtime > old + 3600
+    assert library.stat().st_ino == inode  # loaded, not rebuilt
+
+
+def test_a_bad_cache_bound_warns_and_uses_the_default(monkeypatch, caplog):
+    monkeypatch.delenv("FTNMPC_CACHE_MAX_MB", raising=False)
+    assert codegen._cache_limit_mb() == 500.0
+    monkeypatch.setenv("FTNMPC_CACHE_MAX_MB", "12.5")
+    assert codegen._cache_limit_mb() == 12.5
+    for bad in ("lots", "-1", "nan"):
+        monkeypatch.setenv("FTNMPC_CACHE_MAX_MB", bad)
+        caplog.clear()
+        with caplog.at_level(logging.WARNING, logger="toolbox.controllers.codegen"):
+            assert codegen._cache_limit_mb() == 500.0
+        assert f"FTNMPC_CACHE_MAX_MB='{bad}'" in caplog.text
+
+
+def loaded_paths(monkeypatch):
+    """Record the library paths that casadi.external loads."""
+    paths = []
+    real_external = ca.external
+
+    def external(name, path, *args):
+        paths.append(Path(path))
+        return real_external(name, path, *args)
+
+    monkeypatch.setattr(codegen.ca, "external", external)
+    return paths
+
+
+@needs_compiler
+@posix_only
+def test_a_library_planted_in_a_world_writable_cache_is_not_loaded(
+    compiling, tmp_path, monkeypatch, caplog
+):
+    f, impostor = tiny(), tiny(scale=-7.0)  # same name and signature, other values
+    forged = codegen.compile_function(impostor, directory=tmp_path / "attacker")
+    compiling.mkdir()
+    compiling.chmod(0o777)
+    target = codegen.library_path(f)
+    shutil.copyfile(codegen.library_path(impostor, directory=tmp_path / "attacker"), target)
+    assert float(forged([0.3, -1.2])) != pytest.approx(float(f([0.3, -1.2])))
+    paths = loaded_paths(monkeypatch)
+    with caplog.at_level(logging.WARNING, logger="toolbox.controllers.codegen"):
+        compiled = codegen.compile_function(f)
+    assert compiled.is_a("External")
+    agrees(compiled, f)
+    assert "writable by group or others (mode 0o777)" in caplog.text
+    assert "chmod 700" in caplog.text
+    assert paths and all(path.parent != compiling for path in paths)
+    folder = paths[-1].parent.stat()
+    assert folder.st_mode & 0o777 == 0o700 and folder.st_uid == os.getuid()
+    assert sorted(p.name for p in compiling.iterdir()) == [target.name]  # nothing built there
+
+
+@needs_compiler
+@posix_only
+def test_a_cache_folder_owned_by_another_user_is_not_loaded_from(compiling, monkeypatch, caplog):
+    compiling.mkdir(mode=0o700)
+    real_uid = os.getuid()
+    monkeypatch.setattr(codegen.os, "getuid", lambda: real_uid + 1)
+    paths = loaded_paths(monkeypatch)
+    with caplog.at_level(logging.WARNING, logger="toolbox.controllers.codegen"):
+        assert codegen.compile_function(tiny()).is_a("External")
+    assert f"owned by user id {real_uid}, not by this user ({real_uid + 1})" in caplog.text
+    assert paths and all(path.parent != compiling for path in paths)
+    assert list(compiling.iterdir()) == []
+
+
+@needs_compiler
+@posix_only
+def test_a_new_cache_folder_is_private(compiling):
+    assert not compiling.exists()
+    assert codegen.compile_function(tiny()).is_a("External")
+    assert compiling.stat().st_mode & 0o777 == 0o700
