@@ -34,9 +34,13 @@ OPTIMIZER_CHOICES = (*OPTIMIZERS, "sqp")
 #: tracking error in degrees and the per-step change in radians (SPEC A3).
 #: ``tuned``: the same with lambda_d ten times larger, which removes the
 #: 11-12 % overshoot of the large th1 steps (docs/decisions.md).
+_TABLE2 = dict(
+    move_weights=(0.01, 0.01), tracking_weights=(0.07, 1.4), change_weights=(900.0, 900.0),
+    torque_min=(-120.0, -60.0), torque_max=(120.0, 60.0), move_max=(20.0, 20.0),
+)  # fmt: skip
 PRESETS = {
-    "table2": NMPCSettings(),
-    "tuned": NMPCSettings(change_weights=(9000.0, 9000.0)),
+    "table2": NMPCSettings(**_TABLE2),
+    "tuned": NMPCSettings(**{**_TABLE2, "change_weights": (9000.0, 9000.0)}),
 }
 
 #: The paper's Table 3, chi per interval (a, b, c, d), fault at 8 s.

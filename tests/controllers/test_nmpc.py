@@ -1,3 +1,5 @@
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -9,10 +11,23 @@ from toolbox.controllers import (
     Ipopt,
     IpoptSettings,
     NMPCSettings,
+    Optimizer,
     OptimizerResult,
+    Problem,
+    Solver,
 )
 from toolbox.models import RobotArm2DOF
 from toolbox.predictors import AnalyticPredictor
+
+#: The paper's Table 2 for the two-joint arm (no longer the generic defaults).
+TABLE2 = NMPCSettings(
+    move_weights=(0.01, 0.01),
+    tracking_weights=(0.07, 1.4),
+    change_weights=(900.0, 900.0),
+    torque_min=(-120.0, -60.0),
+    torque_max=(120.0, 60.0),
+    move_max=(20.0, 20.0),
+)
 
 
 def small_settings(**kw):
@@ -75,7 +90,7 @@ def test_torque_saturation_in_prediction(toy_predictor):
 def test_both_optimizers_reach_nearly_the_same_optimum():
     arm = RobotArm2DOF()
     predictor = AnalyticPredictor(arm)
-    s = NMPCSettings()
+    s = TABLE2
     bobyqa = NMPC(
         predictor, Bobyqa(BobyqaSettings(max_evals=3000, ftol_rel=1e-12, xtol_abs=1e-7)), s
     )
@@ -97,16 +112,22 @@ def assert_same_optimum(bobyqa, other, arm, x, ref_deg):
     np.testing.assert_allclose(b.u, i.u, atol=0.05)
 
 
-class FailingOptimizer:
+class FailingOptimizer(Optimizer):
     """Returns NaN moves with a failure status, as a crashed solver would."""
 
     name = "failing"
 
-    def setup(self, cost, lb, ub):
-        self.n = cost.nnz_in(0)
+    def setup(self, problem):
+        return FailingSolver(problem)
+
+
+class FailingSolver(Solver):
+    def __init__(self, problem):
+        self.problem = problem
 
     def solve(self, params, z0):
-        return OptimizerResult(np.full(self.n, np.nan), float("nan"), False, "error", 0, 0.0)
+        n = self.problem.n_z
+        return OptimizerResult(np.full(n, np.nan), float("nan"), False, "error", 0, 0.0)
 
 
 def test_failed_solve_holds_a_feasible_input(toy_predictor):
@@ -137,18 +158,23 @@ def test_settings_validation():
     with pytest.raises(ConfigError, match="weights must be >= 0"):
         NMPCSettings(change_weights=(-1.0, 900.0))
     with pytest.raises(ConfigError, match=r"move_weights: expected 2 values"):
-        NMPC(AnalyticPredictor(RobotArm2DOF()), Bobyqa(), NMPCSettings(move_weights=(0.1,)))
+        NMPC(
+            AnalyticPredictor(RobotArm2DOF()),
+            Bobyqa(),
+            dataclasses.replace(TABLE2, move_weights=(0.1,)),
+        )
 
 
 def test_ref_shape_is_checked(toy_predictor):
     nmpc = NMPC(toy_predictor, Bobyqa(), small_settings())
+    nmpc.reset(np.zeros(4))
     with pytest.raises(ValueError, match=r"ref must have shape \(3, 2\)"):
         nmpc.step(np.zeros(4), np.zeros((2, 2)))
 
 
 def test_residuals_square_to_the_cost(rng):
     arm = RobotArm2DOF()
-    nmpc = NMPC(AnalyticPredictor(arm), Bobyqa(), NMPCSettings())
+    nmpc = NMPC(AnalyticPredictor(arm), Bobyqa(), TABLE2)
     residuals = nmpc.residual_function()
     for _ in range(5):
         z = rng.uniform(-20, 20, nmpc.n_z)
@@ -163,7 +189,7 @@ def test_residuals_square_to_the_cost(rng):
 def test_ipopt_hessians_reach_the_bobyqa_optimum(hessian):
     arm = RobotArm2DOF()
     predictor = AnalyticPredictor(arm)
-    s = NMPCSettings()
+    s = TABLE2
     bobyqa = NMPC(
         predictor, Bobyqa(BobyqaSettings(max_evals=3000, ftol_rel=1e-12, xtol_abs=1e-7)), s
     )
@@ -173,11 +199,12 @@ def test_ipopt_hessians_reach_the_bobyqa_optimum(hessian):
 
 def test_gauss_newton_needs_residuals(toy_predictor):
     ipopt = Ipopt(IpoptSettings(hessian="gauss-newton"))
-    assert ipopt.wants_residuals
+    assert ipopt.uses == {"residuals", "gauss_newton"}
+    assert Ipopt(IpoptSettings(hessian="gauss-newton", compile=False)).uses == {"residuals"}
     cost = NMPC(toy_predictor, Bobyqa(), small_settings()).cost_function
     with pytest.raises(ValueError, match="needs the cost's residuals"):
-        ipopt.setup(cost, -np.ones(2), np.ones(2))
-    assert not Ipopt(IpoptSettings(hessian="exact")).wants_residuals
+        ipopt.setup(Problem(cost, -np.ones(2), np.ones(2)))
+    assert not Ipopt(IpoptSettings(hessian="exact")).uses
 
 
 def test_each_scenario_keeps_its_own_reference_model(toy_predictor):
@@ -189,7 +216,8 @@ def test_each_scenario_keeps_its_own_reference_model(toy_predictor):
         nmpc.observe(x)
         healthy = nmpc.solve(x, ref, np.ones(2))
         nmpc.solve(x, ref, half)
-        applied.append(nmpc.commit(healthy))
+        # the plan asks to keep the model of the other scenario (as Robust does)
+        applied.append(nmpc.commit(dataclasses.replace(healthy, tracked_params=(half,))))
         x = x + 0.01  # a measured state the models do not explain
     nmpc.observe(x)
     np.testing.assert_allclose(
@@ -202,5 +230,8 @@ def test_each_scenario_keeps_its_own_reference_model(toy_predictor):
         toy_predictor.simulate(np.zeros(4), applied, np.ones(2))[-1],
         atol=1e-14,
     )
-    # a parameter vector not planned with last step starts from the committed model
+    # a parameter vector not kept at the last commit starts from the committed model
     np.testing.assert_allclose(nmpc.reference_state([0.7, 1.0]), nmpc.reference_state([1.0, 1.0]))
+    nmpc.commit(nmpc.solve(x, ref, np.ones(2)))  # tracks nothing else: half's model is dropped
+    nmpc.observe(x)
+    np.testing.assert_array_equal(nmpc.reference_state(half), nmpc.reference_state(np.ones(2)))

@@ -1,5 +1,6 @@
 """The Gauss-Newton SQP optimizer: box QP, structure-aware derivatives, optimum, fallbacks."""
 
+import dataclasses
 import logging
 
 import casadi as ca
@@ -20,10 +21,26 @@ from toolbox.controllers import (
     SqpSettings,
     codegen,
 )
-from toolbox.controllers.optimizers import box_qp
+from toolbox.controllers.optimizers import Problem, box_qp
 from toolbox.experiment import build_optimizer
 from toolbox.models import RobotArm2DOF
 from toolbox.predictors import AnalyticPredictor
+
+#: The paper's Table 2 for the two-joint arm (no longer the generic defaults).
+TABLE2 = NMPCSettings(
+    move_weights=(0.01, 0.01),
+    tracking_weights=(0.07, 1.4),
+    change_weights=(900.0, 900.0),
+    torque_min=(-120.0, -60.0),
+    torque_max=(120.0, 60.0),
+    move_max=(20.0, 20.0),
+)
+
+
+def table2(**kw) -> NMPCSettings:
+    """Table 2 with some fields changed."""
+    return dataclasses.replace(TABLE2, **kw)
+
 
 needs_compiler = pytest.mark.skipif(codegen.find_compiler() is None, reason="no C compiler")
 
@@ -67,7 +84,7 @@ def test_box_qp_unconstrained_is_the_newton_step(rng):
 
 
 def test_gauss_newton_function_matches_the_residual_jacobian(arm_predictor, rng):
-    s = NMPCSettings(horizon=8, control_horizon=3, torque_min=(-30, -30), torque_max=(30, 30))
+    s = table2(horizon=8, control_horizon=3, torque_min=(-30, -30), torque_max=(30, 30))
     nmpc = NMPC(arm_predictor, Bobyqa(), s)
     gn = nmpc.gauss_newton_function()
     residuals = nmpc.residual_function()
@@ -89,7 +106,7 @@ def test_gauss_newton_function_matches_the_residual_jacobian(arm_predictor, rng)
 
 
 def solve_all(predictor, optimizers, x, ref, u0, params=(1.0, 1.0)):
-    s = NMPCSettings()
+    s = TABLE2
     solutions = []
     for optimizer in optimizers:
         nmpc = NMPC(predictor, optimizer, s)
@@ -136,29 +153,28 @@ def test_sqp_reaches_the_ipopt_and_bobyqa_optimum(arm_predictor, x, ref_deg, par
 
 def test_sqp_from_residuals_only(toy_predictor):
     """Without the NMPC's structure-aware function, it differentiates the residuals itself."""
-    s = NMPCSettings(horizon=5, control_horizon=2, torque_min=(-5, -5), torque_max=(5, 5))
+    s = table2(horizon=5, control_horizon=2, torque_min=(-5, -5), torque_max=(5, 5))
     nmpc = NMPC(toy_predictor, Bobyqa(), s)
-    generic = Sqp(SqpSettings(xtol=1e-9, ftol_rel=0.0, model_tol=0.0))
-    generic.set_residuals(nmpc.residual_function())
-    move_max = np.tile(np.asarray(s.move_max), s.control_horizon)
-    generic.setup(nmpc.cost_function, -move_max, move_max)
-    structured = NMPC(toy_predictor, Sqp(SqpSettings(xtol=1e-9, ftol_rel=0.0, model_tol=0.0)), s)
+    sqp = Sqp(SqpSettings(xtol=1e-9, ftol_rel=0.0, model_tol=0.0))
+    generic = sqp.setup(nmpc.problem({"residuals"}))
+    structured = NMPC(toy_predictor, sqp, s).build()
+    assert structured.solver_.problem.gauss_newton is not None
     packed = nmpc.pack([0.1, -0.1, 0.0, 0.2], [1.0, -1.0], [0.0, 0.0], np.full((5, 2), 0.4), [1, 1])
     a = generic.solve(packed, np.zeros(nmpc.n_z))
-    b = structured.optimizer.solve(packed, np.zeros(nmpc.n_z))
+    b = structured.solver_.solve(packed, np.zeros(nmpc.n_z))
     assert a.success and b.success
     assert a.cost == pytest.approx(b.cost, rel=1e-10)
     np.testing.assert_allclose(a.z, b.z, atol=1e-6)
 
 
 def test_sqp_needs_residuals(toy_predictor):
-    cost = NMPC(toy_predictor, Bobyqa(), NMPCSettings(horizon=2, control_horizon=1)).cost_function
+    cost = NMPC(toy_predictor, Bobyqa(), table2(horizon=2, control_horizon=1)).cost_function
     with pytest.raises(ValueError, match="needs the cost's residuals"):
-        Sqp().setup(cost, -np.ones(2), np.ones(2))
+        Sqp().setup(Problem(cost, -np.ones(2), np.ones(2)))
 
 
 def test_sqp_respects_the_move_bounds(toy_predictor):
-    s = NMPCSettings(horizon=4, control_horizon=2, move_max=(0.5, 0.5))
+    s = table2(horizon=4, control_horizon=2, move_max=(0.5, 0.5))
     nmpc = NMPC(toy_predictor, Sqp(), s)
     nmpc.reset(np.zeros(4))
     nmpc.observe(np.zeros(4))
@@ -213,11 +229,11 @@ def compiling(monkeypatch, tmp_path):
 
 def test_sqp_without_compiler_falls_back_to_the_vm(compiling, toy_predictor, monkeypatch, caplog):
     monkeypatch.setattr(codegen.shutil, "which", lambda name: None)
-    s = NMPCSettings(horizon=4, control_horizon=2)
+    s = table2(horizon=4, control_horizon=2)
     with caplog.at_level(logging.WARNING, logger="toolbox.controllers.codegen"):
-        nmpc = NMPC(toy_predictor, Sqp(), s)
+        nmpc = NMPC(toy_predictor, Sqp(), s).build()
     assert "no C compiler" in caplog.text
-    assert not nmpc.optimizer.gauss_newton_function_.is_a("External")
+    assert not nmpc.solver_.gauss_newton_function_.is_a("External")
     nmpc.reset(np.zeros(4))
     u, solution = nmpc.step(np.zeros(4), np.full((5, 2), 0.1))
     assert solution.success and np.all(np.isfinite(u))
@@ -225,14 +241,14 @@ def test_sqp_without_compiler_falls_back_to_the_vm(compiling, toy_predictor, mon
 
 @needs_compiler
 def test_sqp_compiled_matches_the_vm(compiling, toy_predictor):
-    s = NMPCSettings(horizon=6, control_horizon=3)
-    compiled = NMPC(toy_predictor, Sqp(), s)
-    vm = NMPC(toy_predictor, Sqp(SqpSettings(compile=False)), s)
-    assert compiled.optimizer.gauss_newton_function_.is_a("External")
-    assert compiled.optimizer.cost_function_.is_a("External")
+    s = table2(horizon=6, control_horizon=3)
+    compiled = NMPC(toy_predictor, Sqp(), s).build()
+    vm = NMPC(toy_predictor, Sqp(SqpSettings(compile=False)), s).build()
+    assert compiled.solver_.gauss_newton_function_.is_a("External")
+    assert compiled.solver_.cost_function_.is_a("External")
     packed = vm.pack([0.2, -0.1, 0.0, 0.1], [3.0, -2.0], [0.0, 0.01], np.full((6, 2), 0.5), [1, 1])
-    a = compiled.optimizer.solve(packed, np.zeros(6))
-    b = vm.optimizer.solve(packed, np.zeros(6))
+    a = compiled.solver_.solve(packed, np.zeros(6))
+    b = vm.solver_.solve(packed, np.zeros(6))
     assert a.n_evals == b.n_evals
     assert a.cost == pytest.approx(b.cost, rel=1e-12)
     np.testing.assert_allclose(a.z, b.z, atol=1e-10)
@@ -242,11 +258,12 @@ def test_sqp_compiled_matches_the_vm(compiling, toy_predictor):
 def test_adaptive_replay_matches_a_numpy_replay(compiling, toy_predictor, rng, compile_):
     from toolbox.controllers import AdaptiveSettings
 
-    s = NMPCSettings(horizon=3, control_horizon=1)
+    s = table2(horizon=3, control_horizon=1)
     adaptive = Adaptive(
         NMPC(toy_predictor, Bobyqa(), s), AdaptiveSettings(actuators=(0, 1), compile=compile_)
     )
-    assert adaptive._sse.is_a("External") == compile_
+    adaptive.build()
+    assert adaptive.replay_function_.is_a("External") == compile_
     n = adaptive.settings.n_samples
     adaptive._x_hist[:] = rng.normal(size=(n + 1, 4))
     adaptive._u_hist[:] = rng.normal(size=(n, 2))
@@ -271,12 +288,12 @@ def test_adaptive_replay_matches_a_numpy_replay(compiling, toy_predictor, rng, c
 )
 def test_ipopt_variants_reach_the_sqp_optimum(toy_predictor, settings):
     """Structure-aware derivatives and the warm start change the path, not the optimum."""
-    s = NMPCSettings(horizon=6, control_horizon=3)  # torques far from saturation: smooth
-    ipopt = NMPC(toy_predictor, Ipopt(settings), s)
-    sqp = NMPC(toy_predictor, Sqp(SqpSettings(xtol=1e-9, ftol_rel=0.0, model_tol=0.0)), s)
+    s = table2(horizon=6, control_horizon=3)  # torques far from saturation: smooth
+    ipopt = NMPC(toy_predictor, Ipopt(settings), s).build()
+    sqp = NMPC(toy_predictor, Sqp(SqpSettings(xtol=1e-9, ftol_rel=0.0, model_tol=0.0)), s).build()
     packed = sqp.pack([0.2, -0.1, 0.0, 0.1], [1.0, -2.0], [0.0, 0.01], np.full((6, 2), 0.5), [1, 1])
     z0 = np.full(sqp.n_z, 0.1)
-    a, b = ipopt.optimizer.solve(packed, z0), sqp.optimizer.solve(packed, z0)
+    a, b = ipopt.solver_.solve(packed, z0), sqp.solver_.solve(packed, z0)
     assert a.success and b.success
     assert a.cost == pytest.approx(b.cost, rel=1e-7)
     np.testing.assert_allclose(a.z, b.z, atol=1e-4)
@@ -284,8 +301,8 @@ def test_ipopt_variants_reach_the_sqp_optimum(toy_predictor, settings):
 
 @needs_compiler
 def test_ipopt_uses_the_compiled_gauss_newton_function(compiling, toy_predictor):
-    nmpc = NMPC(toy_predictor, Ipopt(), NMPCSettings(horizon=4, control_horizon=2))
-    assert all(f.is_a("External") for f in nmpc.optimizer.functions_)
+    nmpc = NMPC(toy_predictor, Ipopt(), table2(horizon=4, control_horizon=2)).build()
+    assert all(f.is_a("External") for f in nmpc.solver_.functions_)
     nmpc.reset(np.zeros(4))
     u, solution = nmpc.step(np.zeros(4), np.full((5, 2), 0.1))
     assert solution.success and np.all(np.isfinite(u))

@@ -1,3 +1,5 @@
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -73,8 +75,19 @@ def test_robust_rejects_wrong_scenario_size():
         Robust(CostIsGain(), scenarios=[[1.0, 1.0, 1.0]])
 
 
+#: The paper's Table 2 for the two-joint arm (no longer the generic defaults).
+TABLE2 = NMPCSettings(
+    move_weights=(0.01, 0.01),
+    tracking_weights=(0.07, 1.4),
+    change_weights=(900.0, 900.0),
+    torque_min=(-120.0, -60.0),
+    torque_max=(120.0, 60.0),
+    move_max=(20.0, 20.0),
+)
+
+
 def small_nmpc(plant):
-    settings = NMPCSettings(horizon=8, control_horizon=3)
+    settings = dataclasses.replace(TABLE2, horizon=8, control_horizon=3)
     return NMPC(AnalyticPredictor(plant), Bobyqa(), settings)
 
 
@@ -119,13 +132,27 @@ class CostIsGainWithPredictor(CostIsGain):
         self.output_index = (0, 1)
 
 
+#: TABLE2's per-signal values as config entries.
+TABLE2_CONFIG = {
+    key: list(getattr(TABLE2, key))
+    for key in ("move_weights", "tracking_weights", "change_weights")
+    + ("torque_min", "torque_max", "move_max")
+}
+
+
 @pytest.mark.parametrize(
     "wrappers, expected",
     [
-        ([{"type": "robust"}], "Robust<NMPC>"),
-        ([{"type": "adaptive"}], "Adaptive<NMPC>"),
-        ([{"type": "robust"}, {"type": "adaptive"}], "Adaptive<Robust<NMPC>>"),
-        ([{"type": "adaptive"}, {"type": "robust"}], "Robust<Adaptive<NMPC>>"),
+        ([{"type": "robust"}], "Robust<NMPC(AnalyticPredictor, bobyqa)>"),
+        ([{"type": "adaptive"}], "Adaptive<NMPC(AnalyticPredictor, bobyqa)>"),
+        (
+            [{"type": "robust"}, {"type": "adaptive"}],
+            "Adaptive<Robust<NMPC(AnalyticPredictor, bobyqa)>>",
+        ),
+        (
+            [{"type": "adaptive"}, {"type": "robust"}],
+            "Robust<Adaptive<NMPC(AnalyticPredictor, bobyqa)>>",
+        ),
     ],
 )
 def test_stacks_from_config_run_and_print(wrappers, expected):
@@ -133,18 +160,24 @@ def test_stacks_from_config_run_and_print(wrappers, expected):
         {
             "duration": 0.45,
             "faults": [{"actuator": 0, "gain": 0.5, "start_time": 0.1}],
-            "controller": {"nmpc": {"horizon": 6, "control_horizon": 2}, "wrappers": wrappers},
+            "controller": {
+                "nmpc": {**TABLE2_CONFIG, "horizon": 6, "control_horizon": 2},
+                "wrappers": wrappers,
+            },
         }
     )
     plant = build_plant(config)
     controller = build_controller(config, plant)
     assert repr(controller) == expected
     assert isinstance(controller.unwrapped, NMPC)
-    assert controller.predictor is controller.unwrapped.predictor  # attributes pass through
+    assert controller.predictor is controller.unwrapped.predictor  # documented members pass
+    assert controller.output_index == (0, 1) and controller.dt == plant.dt
     result = run_closed_loop(plant, controller, config.reference, config.duration)
     assert np.all(np.isfinite(result.states))
     if "Adaptive" in expected:
-        assert result.stats["gain_hat"].shape == (30, 1)
+        gain_hat = result.stats["gain_hat"]  # one column per actuator, NaN: not identified
+        assert gain_hat.shape == (30, 2)
+        assert np.all(np.isfinite(gain_hat[:, 0])) and np.all(np.isnan(gain_hat[:, 1]))
     if "Robust" in expected:
         assert set(np.unique(result.stats["n_solves"])) == {2}
 
@@ -168,7 +201,12 @@ def test_wrapper_config_errors_name_the_entry():
             {"controller": {"wrappers": [{"type": "robust"}, {"type": "adaptive", "n_samples": 0}]}}
         )
     config = ExperimentConfig.from_dict(
-        {"controller": {"wrappers": [{"type": "adaptive", "actuators": [3]}]}}
+        {
+            "controller": {
+                "nmpc": TABLE2_CONFIG,
+                "wrappers": [{"type": "adaptive", "actuators": [3]}],
+            }
+        }
     )
     with pytest.raises(
         ConfigError, match=r"controller.wrappers\[0\]: actuators \[3\] out of range"

@@ -11,8 +11,11 @@ from toolbox.controllers.optimizers import (
     IpoptSettings,
     Optimizer,
     OptimizerResult,
+    Problem,
+    Solver,
     Sqp,
     SqpSettings,
+    box_qp,
 )
 from toolbox.controllers.robust import Robust, RobustSettings
 
@@ -35,5 +38,8 @@ __all__ = [
     "NMPCSettings",
     "Optimizer",
     "OptimizerResult",
+    "Problem",
     "Solution",
+    "Solver",
+    "box_qp",
 ]

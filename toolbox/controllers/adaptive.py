@@ -82,26 +82,31 @@ class Adaptive(ControllerWrapper):
     moves g0 there and resets dg. The inner controller plans with its own
     parameters times g0 (hook: :meth:`model_params`).
 
-    Uses the documented hooks ``inner.predictor`` and ``inner.output_index``.
+    Uses the documented members ``inner.predictor``, ``inner.output_index``,
+    ``inner.dt`` and ``inner.model_params()`` (see :class:`Controller`). The
+    replay of the candidate models is compiled by :meth:`build` (called by
+    :meth:`reset`, or on first use).
     """
 
     def __init__(self, inner: Controller, settings: AdaptiveSettings | None = None):
         super().__init__(inner)
         self.settings = AdaptiveSettings() if settings is None else settings
-        self.predictor = inner.predictor
-        self.output_index = tuple(inner.output_index)
+        if inner.predictor is None or inner.output_index is None:
+            raise ValueError(
+                f"Adaptive needs an inner controller with a prediction model (predictor and "
+                f"output_index), got {inner!r}"
+            )
         n_p = len(inner.model_params())
         if max(self.settings.actuators) >= n_p:
             raise ValueError(
                 f"actuators {list(self.settings.actuators)} out of range for {n_p} model gains"
             )
-        self._sse = self._build_replay()
-        if self.settings.compile:
-            self._sse = compile_function(self._sse, flags=FAST_FLAGS)
-        # one buffered call per sample on preallocated arrays (docs/performance.md)
+        self._n_p = n_p
+        self._dt = inner.predictor.dt if inner.dt is None else inner.dt  # s per sample
         n, n_a = self.settings.n_samples, len(self.settings.actuators)
-        self._x_hist = np.zeros((n + 1, self.predictor.n_x))  # rows: x(k - n) ... x(k)
-        self._u_hist = np.zeros((n, self.predictor.n_u))  # rows: u(k - n) ... u(k - 1)
+        f = inner.predictor
+        self._x_hist = np.zeros((n + 1, f.n_x))  # rows: x(k - n) ... x(k)
+        self._u_hist = np.zeros((n, f.n_u))  # rows: u(k - n) ... u(k - 1)
         self._search_args = [
             self._x_hist,
             self._u_hist,
@@ -110,11 +115,23 @@ class Adaptive(ControllerWrapper):
             np.zeros(n_a),
         ]
         self._sse_out = np.zeros(1 + 2 * n_a)
-        self._replay_buffer, self._replay_eval = self._sse.buffer()
-        for i, arg in enumerate(self._search_args):  # row-major (n, m) is CasADi's (m, n)
-            self._replay_buffer.set_arg(i, memoryview(arg.reshape(-1)))
-        self._replay_buffer.set_res(0, memoryview(self._sse_out))
+        self.replay_function_: ca.Function | None = None
         self.reset_search()
+
+    def build(self) -> Adaptive:
+        """Build the inner controller and the (compiled) replay of the candidate models."""
+        self.inner.build()
+        if self.replay_function_ is None:
+            replay = self._build_replay()
+            if self.settings.compile:
+                replay = compile_function(replay, flags=FAST_FLAGS)
+            # one buffered call per sample on preallocated arrays (docs/performance.md)
+            self._replay_buffer, self._replay_eval = replay.buffer()
+            for i, arg in enumerate(self._search_args):  # row-major (n, m) is CasADi's (m, n)
+                self._replay_buffer.set_arg(i, memoryview(arg.reshape(-1)))
+            self._replay_buffer.set_res(0, memoryview(self._sse_out))
+            self.replay_function_ = replay
+        return self
 
     @classmethod
     def from_settings(cls, inner: Controller, settings: AdaptiveSettings) -> Adaptive:
@@ -128,10 +145,10 @@ class Adaptive(ControllerWrapper):
         applied in between; the candidates are those of :meth:`candidates`, built
         inside the function, and replayed from x(k - n) by a mapped predictor.
         """
-        f, s = self.predictor, self.settings
+        f, s = self.inner.predictor, self.settings
         n, actuators = s.n_samples, list(s.actuators)
         n_models = 1 + 2 * len(actuators)
-        idx = list(self.output_index)
+        idx = list(self.inner.output_index)
         x0 = ca.SX.sym("x0", f.n_x)
         inputs = ca.SX.sym("U", f.n_u, n)
         measured = ca.SX.sym("Y", len(idx), n)
@@ -205,6 +222,7 @@ class Adaptive(ControllerWrapper):
 
     # -- hooks -----------------------------------------------------------------
     def reset(self, x0, u0=None) -> None:
+        self.build()
         self.reset_search()
         self.inner.reset(x0, u0)
 
@@ -230,7 +248,10 @@ class Adaptive(ControllerWrapper):
         return u
 
     def diagnostics(self) -> dict:
-        return {**self.inner.diagnostics(), "gain_hat": self.gains.copy()}
+        """The inner diagnostics and ``gain_hat`` (n_p,): identified gains, NaN elsewhere."""
+        gain_hat = np.full(self._n_p, np.nan)
+        gain_hat[list(self.settings.actuators)] = self.gains
+        return {**self.inner.diagnostics(), "gain_hat": gain_hat}
 
     def events(self) -> list[dict]:
         return self.inner.events() + list(self._events)
@@ -258,6 +279,8 @@ class Adaptive(ControllerWrapper):
 
     def _replay(self, base) -> np.ndarray:
         """SSE per candidate (columns of :meth:`candidates`) over the held history."""
+        if self.replay_function_ is None:
+            self.build()
         _, _, base_arg, gains_arg, dg_arg = self._search_args
         base_arg[:] = base
         gains_arg[:] = self.gains
@@ -276,7 +299,7 @@ class Adaptive(ControllerWrapper):
                     {
                         "type": "fault_alarm",
                         "actuator": int(a),
-                        "time": round(self._k * self.predictor.dt, 9),
+                        "time": round(self._k * self._dt, 9),
                         "gain": float(self.gains[i]),
                     }
                 )

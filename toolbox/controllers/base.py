@@ -7,7 +7,9 @@ A control step is three hooks, so that wrappers can change one of them:
    parameters ``params`` (one input gain per actuator), without changing state;
 3. ``commit(solution) -> u``: adopt a plan and return the input to apply.
 
-``step(x, ref)`` runs the three with ``params = model_params()``.
+``step(x, ref)`` runs the three with ``params = model_params()``. ``solve``
+changes no state: what a plan changes (reference models to keep, a
+wrapper's bookkeeping) travels in the :class:`Solution` to ``commit``.
 """
 
 from __future__ import annotations
@@ -43,6 +45,14 @@ class Solution:
         warm starts.
     n_solves : int
         Optimizations behind this plan (a robust wrapper runs several).
+    tracked_params : tuple of ndarray (n_p,)
+        Further parameter vectors whose parallel reference models the controller
+        keeps after :meth:`Controller.commit`, besides ``params`` (a robust
+        wrapper's other scenarios). A vector not kept restarts, when planned
+        with again, from the committed plan's model.
+    extra : dict
+        Controller-specific values that :meth:`Controller.commit` adopts (for
+        example the next integral of the LQR) or that describe the plan.
     """
 
     u: np.ndarray
@@ -54,20 +64,47 @@ class Solution:
     solve_time: float = 0.0
     plan: np.ndarray | None = None
     n_solves: int = 1
+    tracked_params: tuple[np.ndarray, ...] = ()
     extra: dict = field(default_factory=dict)
 
 
 class Controller(ABC):
     """Discrete-time controller for a plant with ``n_u`` inputs and ``n_y`` outputs.
 
+    What a wrapper (:class:`ControllerWrapper`) may ask of the controller it
+    wraps is this interface and nothing else: the attributes below, the hooks
+    (:meth:`reset`, :meth:`observe`, :meth:`solve`, :meth:`commit`),
+    :meth:`model_params`, :meth:`diagnostics`, :meth:`events` and :meth:`build`.
+
+    Contract: :meth:`solve` changes no state (calling it twice with the same
+    arguments gives the same answer); whatever a plan changes travels in the
+    :class:`Solution` and is adopted by :meth:`commit`. :meth:`solve` and
+    :meth:`observe` before :meth:`reset` raise RuntimeError. Constructors only
+    store and check their arguments; compiling happens in :meth:`build`, which
+    :meth:`reset` calls when needed.
+
     Attributes
     ----------
     preview : int
         Future reference samples the controller uses: ``ref`` passed to
         :meth:`step` has shape ``(preview + 1, n_y)``, row i being r(k + i).
+    dt : float or None
+        Sampling period in s (None if the controller does not know it).
+    predictor : Predictor or None
+        The prediction model ``x_next = f(x, u, p)`` the controller plans with,
+        None for controllers without one.
+    output_index : tuple of int or None
+        Indices of the controlled outputs in the state, None if unknown.
     """
 
     preview: int = 0
+    dt: float | None = None
+    predictor = None
+    output_index: tuple[int, ...] | None = None
+
+    def build(self) -> Controller:  # noqa: B027 - optional hook
+        """Compile what the controller needs (idempotent); return ``self``."""
+        return self
 
     @abstractmethod
     def reset(self, x0, u0=None) -> None:
@@ -82,6 +119,7 @@ class Controller(ABC):
 
         ``warm_plan``: a previous :attr:`Solution.plan` to start from (shifted by one
         step) instead of the committed one; controllers without plans ignore it.
+        Changes no state.
         """
 
     def commit(self, solution: Solution) -> np.ndarray:
@@ -116,9 +154,9 @@ class ControllerWrapper(Controller):
     """Holds an inner controller and forwards every hook it does not override.
 
     Subclasses override one or two hooks and call ``self.inner`` for the rest;
-    they never touch the inner controller's private attributes. Public
-    attributes not defined on the wrapper are read from the inner controller.
-    The wrapper prints as ``Name<Inner>``.
+    they use only the documented :class:`Controller` interface of the inner
+    controller (its attributes ``preview``, ``dt``, ``predictor`` and
+    ``output_index`` are forwarded here). The wrapper prints as ``Name<Inner>``.
     """
 
     def __init__(self, inner: Controller):
@@ -129,6 +167,22 @@ class ControllerWrapper(Controller):
     @property
     def preview(self) -> int:
         return self.inner.preview
+
+    @property
+    def dt(self) -> float | None:
+        return self.inner.dt
+
+    @property
+    def predictor(self):
+        return self.inner.predictor
+
+    @property
+    def output_index(self) -> tuple[int, ...] | None:
+        return self.inner.output_index
+
+    def build(self) -> ControllerWrapper:
+        self.inner.build()
+        return self
 
     def reset(self, x0, u0=None) -> None:
         self.inner.reset(x0, u0)
@@ -154,11 +208,6 @@ class ControllerWrapper(Controller):
     @property
     def unwrapped(self) -> Controller:
         return self.inner.unwrapped
-
-    def __getattr__(self, name):
-        if name.startswith("_") or name == "inner":
-            raise AttributeError(name)
-        return getattr(self.inner, name)
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}<{self.inner!r}>"

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal
@@ -10,6 +11,9 @@ import numpy as np
 
 from toolbox.config_loader import require
 from toolbox.controllers.base import Controller, ControllerWrapper, Solution
+
+#: The paper's scenarios for the two-joint arm: healthy, and 50 % loss on tau1.
+PAPER_SCENARIOS = ((1.0, 1.0), (0.5, 1.0))
 
 
 @dataclass(frozen=True)
@@ -22,12 +26,13 @@ class RobustSettings:
         Wrapper kind (for the ``wrappers`` list of the controller config).
     scenarios : tuple of tuple of float
         One actuator-gain vector per scenario; each multiplies the model
-        parameters the wrapper is asked to plan with. The paper's two: healthy
-        and 50 % loss on tau1.
+        parameters the wrapper is asked to plan with. Default: the paper's two
+        for the two-joint arm, healthy and 50 % loss on tau1 (other plants
+        must give their own).
     """
 
     type: Literal["robust"] = "robust"
-    scenarios: tuple[tuple[float, ...], ...] = ((1.0, 1.0), (0.5, 1.0))
+    scenarios: tuple[tuple[float, ...], ...] = PAPER_SCENARIOS
 
     def __post_init__(self):
         require(len(self.scenarios) >= 1, "scenarios", "needs at least one scenario")
@@ -49,27 +54,39 @@ class Robust(ControllerWrapper):
     With ``params`` p asked of it, scenario i plans with ``p * scenarios[i]``
     (so around an identified gain when an adaptive wrapper sits outside or
     inside). No fault identification; n_scenarios times the computation.
+    The chosen solution carries every scenario's params in
+    :attr:`Solution.tracked_params`, so that the inner controller keeps one
+    reference model per scenario.
 
     Parameters
     ----------
     inner : Controller
         Controller to decorate (an NMPC or another wrapper).
-    scenarios : sequence of array_like (n_p,)
-        Actuator-gain vectors.
+    scenarios : sequence of array_like (n_p,), optional
+        Actuator-gain vectors. Default: the paper's :data:`PAPER_SCENARIOS`,
+        which need n_p = 2; for other plants they must be given.
     """
 
-    def __init__(self, inner: Controller, scenarios: Sequence = RobustSettings().scenarios):
+    def __init__(self, inner: Controller, scenarios: Sequence | None = None):
         super().__init__(inner)
-        self.scenarios = np.atleast_2d(np.asarray(scenarios, float))
         n_p = len(inner.model_params())
+        if scenarios is None:
+            if n_p != len(PAPER_SCENARIOS[0]):
+                raise ValueError(
+                    f"scenarios: the default scenarios {[list(s) for s in PAPER_SCENARIOS]} "
+                    f"are the paper's for 2 actuators; give scenarios of {n_p} gains"
+                )
+            scenarios = PAPER_SCENARIOS
+        self.scenarios = np.atleast_2d(np.asarray(scenarios, float))
         if self.scenarios.shape[1] != n_p:
             raise ValueError(
-                f"each scenario needs {n_p} gains (one per actuator), got shape "
+                f"scenarios: each scenario needs {n_p} gains (one per actuator), got shape "
                 f"{self.scenarios.shape}"
             )
+        self._key = f"robust@{id(self):x}"  # this wrapper's entry in Solution.extra
         self._chosen = -1
         self._costs = np.full(len(self.scenarios), np.nan)
-        self._plans = self._pending = [None] * len(self.scenarios)
+        self._plans = [None] * len(self.scenarios)
 
     @classmethod
     def from_settings(cls, inner: Controller, settings: RobustSettings) -> Robust:
@@ -77,7 +94,8 @@ class Robust(ControllerWrapper):
 
     def reset(self, x0, u0=None) -> None:
         self._plans = [None] * len(self.scenarios)
-        self._pending = self._plans
+        self._chosen = -1
+        self._costs = np.full(len(self.scenarios), np.nan)
         self.inner.reset(x0, u0)
 
     def solve(self, x, ref, params, warm_plan=None) -> Solution:
@@ -87,21 +105,35 @@ class Robust(ControllerWrapper):
             self.inner.solve(x, ref, params * s, plan)
             for s, plan in zip(self.scenarios, self._plans)
         ]
-        self._pending = [s.plan for s in solutions]
         costs = np.array([s.cost for s in solutions])
         # a non-finite cost means that scenario's solve failed; never pick it as the worst
         ranked = np.where(np.isfinite(costs), costs, -np.inf)
-        self._chosen = int(np.argmax(ranked))
-        self._costs = costs
-        chosen = solutions[self._chosen]
-        chosen.n_evals = sum(s.n_evals for s in solutions)
-        chosen.n_solves = sum(s.n_solves for s in solutions)
-        chosen.solve_time = sum(s.solve_time for s in solutions)
-        chosen.success = all(s.success for s in solutions)
-        return chosen
+        chosen = int(np.argmax(ranked))
+        tracked = [p for s in solutions for p in (s.params, *s.tracked_params)]
+        return dataclasses.replace(
+            solutions[chosen],
+            n_evals=sum(s.n_evals for s in solutions),
+            n_solves=sum(s.n_solves for s in solutions),
+            solve_time=sum(s.solve_time for s in solutions),
+            success=all(s.success for s in solutions),
+            tracked_params=tuple(tracked),
+            extra={
+                **solutions[chosen].extra,
+                self._key: {
+                    "scenario": chosen,
+                    "costs": costs,
+                    "plans": [s.plan for s in solutions],
+                },
+            },
+        )
 
     def commit(self, solution: Solution) -> np.ndarray:
-        self._plans = self._pending
+        """Adopt the scenarios' plans (warm starts) and the choice, then commit inside."""
+        robust = solution.extra.get(self._key)
+        if robust is not None:
+            self._chosen = robust["scenario"]
+            self._costs = np.asarray(robust["costs"], float)
+            self._plans = list(robust["plans"])
         return self.inner.commit(solution)
 
     def diagnostics(self) -> dict:

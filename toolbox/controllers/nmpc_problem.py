@@ -1,0 +1,169 @@
+"""The NMPC's optimization problem as CasADi Functions: residuals, cost, Gauss-Newton function.
+
+All three take ``(z, P)``: the moves ``z`` (M * n_u,) and the parameter vector
+``P = [x (n_x), u_prev (n_u), e (n_y), r (N * n_y), p (n_p)]`` (see
+:meth:`toolbox.controllers.nmpc.NMPC.pack`). The settings must be sized
+(:meth:`NMPCSettings.sized`).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import casadi as ca
+import numpy as np
+
+from toolbox.controllers.optimizers.problem import with_newton_step
+from toolbox.predictors.base import Predictor
+
+if TYPE_CHECKING:
+    from toolbox.controllers.nmpc import NMPCSettings
+
+_DEG2 = (180.0 / np.pi) ** 2
+
+
+def _split(big_p, predictor: Predictor, n_y: int, horizon: int) -> list:
+    """``P`` split into x0, u_prev, offset, ref (n_y, N), params."""
+    f = predictor
+    x0, u_prev, offset, ref, params = ca.vertsplit(
+        big_p, np.cumsum([0, f.n_x, f.n_u, n_y, horizon * n_y, f.n_p]).tolist()
+    )
+    return [x0, u_prev, offset, ca.reshape(ref, n_y, horizon), params]
+
+
+def n_parameters(predictor: Predictor, n_y: int, horizon: int) -> int:
+    """Length of ``P``."""
+    f = predictor
+    return f.n_x + f.n_u + n_y + horizon * n_y + f.n_p
+
+
+def saturate(u, lo, hi):
+    """``u`` clipped entry by entry to the finite ones of the bounds ``lo``, ``hi`` (n_u,)."""
+    if np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)):
+        return ca.fmin(ca.fmax(u, ca.DM(lo)), ca.DM(hi))
+    entries = []
+    for i in range(u.numel()):
+        v = u[i]
+        if np.isfinite(lo[i]):
+            v = ca.fmax(v, lo[i])
+        if np.isfinite(hi[i]):
+            v = ca.fmin(v, hi[i])
+        entries.append(v)
+    return ca.vertcat(*entries)
+
+
+def _row_weights(s: NMPCSettings) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Square roots of the move, tracking and change weights (units folded in)."""
+    s_t = _DEG2 if s.tracking_unit == "deg" else 1.0
+    s_c = _DEG2 if s.change_unit == "deg" else 1.0
+    w_t = np.sqrt(s_t * np.asarray(s.tracking_weights, float))
+    w_c = np.sqrt(s_c * np.asarray(s.change_weights, float))
+    w_r = np.sqrt(np.asarray(s.move_weights, float))
+    return w_r, w_t, w_c
+
+
+def build_residuals(
+    predictor: Predictor, s: NMPCSettings, output_index: tuple[int, ...]
+) -> ca.Function:
+    """Residuals ``r(z, P)`` with ``J(z, P) = sum(r**2)``, the cost as least squares.
+
+    Rows: sqrt(rho) dtau per move, then per prediction step sqrt(lambda s_t)
+    times the tracking errors and sqrt(lambda_d s_c) times the changes.
+    """
+    f, idx = predictor, list(output_index)
+    n_u, n_y, n, m = f.n_u, len(idx), s.horizon, s.control_horizon
+    z = ca.SX.sym("z", m * n_u)
+    big_p = ca.SX.sym("P", n_parameters(f, n_y, n))
+    x0, u_prev, offset, ref, params = _split(big_p, f, n_y, n)
+    moves = ca.reshape(z, n_u, m)
+    lo, hi = np.asarray(s.torque_min, float), np.asarray(s.torque_max, float)
+    w_r, w_t, w_c = (ca.DM(w) for w in _row_weights(s))
+    rows = [ca.vec(w_r * moves)]
+    x, u = x0, u_prev
+    angles = x0[idx]
+    for i in range(n):
+        if i < m:
+            u = u + moves[:, i]
+        x = f.function(x, saturate(u, lo, hi), params)
+        new_angles = x[idx]
+        rows += [w_t * (new_angles + offset - ref[:, i]), w_c * (new_angles - angles)]
+        angles = new_angles
+    return ca.Function("nmpc_residuals", [z, big_p], [ca.vertcat(*rows)], ["z", "P"], ["r"])
+
+
+def build_cost(residuals: ca.Function) -> ca.Function:
+    """The cost ``J(z, P)`` as the sum of squares of ``residuals``."""
+    z = ca.SX.sym("z", residuals.nnz_in(0))
+    big_p = ca.SX.sym("P", residuals.nnz_in(1))
+    cost = ca.sumsqr(residuals(z, big_p))
+    return ca.Function("nmpc_cost", [z, big_p], [cost], ["z", "P"], ["J"])
+
+
+def build_gauss_newton(
+    predictor: Predictor, s: NMPCSettings, output_index: tuple[int, ...]
+) -> ca.Function:
+    """Cost, gradient, Gauss-Newton Hessian and step ``(z, P) -> (J, g, H, d)``.
+
+    With ``r`` the residuals (:func:`build_residuals`) and ``D = dr/dz``:
+    ``J = r'r``, ``g = D'r`` (half the gradient), ``H = D'D`` (half the
+    Gauss-Newton Hessian) and ``d = -H^-1 g``, the unconstrained Gauss-Newton
+    step (a small QR solve in the same C call). ``D`` comes from forward sensitivities
+    ``S(k+1) = A S(k) + B dtau/dz`` chained over the horizon by one small SX
+    function per prediction step (the predictor, its Jacobians ``A``, ``B``
+    and the step's residual rows), called N times from an MX function: the
+    generated C code holds that step function once, so it compiles in
+    seconds (the fully expanded Jacobian of the rollout takes minutes of gcc,
+    docs/performance.md).
+    """
+    f, idx = predictor, list(output_index)
+    n_x, n_u, n_y, n, m = f.n_x, f.n_u, len(idx), s.horizon, s.control_horizon
+    n_z = m * n_u
+    lo, hi = np.asarray(s.torque_min, float), np.asarray(s.torque_max, float)
+    w_r, w_t, w_c = _row_weights(s)
+
+    # one prediction step with sensitivities: (x, S, u, Su, move, dmove/dz, p, e, r)
+    x, sens = ca.SX.sym("x", n_x), ca.SX.sym("S", n_x, n_z)
+    u, sens_u = ca.SX.sym("u", n_u), ca.SX.sym("Su", n_u, n_z)
+    move, dmove = ca.SX.sym("move", n_u), ca.SX.sym("dmove", n_u, n_z)
+    p, e, r = ca.SX.sym("p", f.n_p), ca.SX.sym("e", n_y), ca.SX.sym("r", n_y)
+    u_new = ca.SX.sym("u_new", n_u)
+    x_next = f.function(x, saturate(u_new, lo, hi), p)
+    jac_x, jac_u = ca.jacobian(x_next, x), ca.jacobian(x_next, u_new)
+    x_next, jac_x, jac_u = ca.substitute([x_next, jac_x, jac_u], [u_new], [u + move])
+    sens_u_next = sens_u + dmove
+    sens_next = ca.mtimes(jac_x, sens) + ca.mtimes(jac_u, sens_u_next)
+    angles, d_angles = x_next[idx], sens_next[idx, :]
+    rows = ca.vertcat(w_t * (angles + e - r), w_c * (angles - x[idx]))
+    d_rows = ca.vertcat(
+        ca.mtimes(ca.diag(w_t), d_angles), ca.mtimes(ca.diag(w_c), d_angles - sens[idx, :])
+    )
+    step = ca.Function(
+        "nmpc_sens_step",
+        [x, sens, u, sens_u, move, dmove, p, e, r],
+        [x_next, sens_next, u + move, sens_u_next, rows, d_rows],
+    )
+
+    z = ca.MX.sym("z", n_z)
+    big_p = ca.MX.sym("P", n_parameters(f, n_y, n))
+    x0, u_prev, offset, ref, params = _split(big_p, f, n_y, n)
+    moves = ca.reshape(z, n_u, m)
+    xs, ss, us, sus = x0, ca.MX.zeros(n_x, n_z), u_prev, ca.MX.zeros(n_u, n_z)
+    res, d_res = [ca.vec(ca.DM(w_r) * moves)], [ca.DM(np.kron(np.eye(m), np.diag(w_r)))]
+    zero_move, zero_dmove = ca.DM.zeros(n_u), ca.DM.zeros(n_u, n_z)
+    for i in range(n):
+        if i < m:
+            select = np.zeros((n_u, n_z))
+            select[:, i * n_u : (i + 1) * n_u] = np.eye(n_u)
+            mv, dmv = moves[:, i], ca.DM(select)
+        else:
+            mv, dmv = zero_move, zero_dmove
+        xs, ss, us, sus, rows_i, d_rows_i = step(
+            xs, ss, us, sus, mv, dmv, params, offset, ref[:, i]
+        )
+        res.append(rows_i)
+        d_res.append(d_rows_i)
+    res, d_res = ca.vertcat(*res), ca.vertcat(*d_res)
+    return with_newton_step(
+        "nmpc_gauss_newton", z, big_p, ca.sumsqr(res), ca.mtimes(d_res.T, res),
+        ca.mtimes(d_res.T, d_res),
+    )  # fmt: skip

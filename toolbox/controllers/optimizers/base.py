@@ -1,0 +1,93 @@
+"""The optimizer interface: an :class:`Optimizer` binds to a problem as a :class:`Solver`.
+
+``Optimizer.setup(problem)`` is called once per controller and returns a new
+solver each time (nothing is rebuilt per step; the optimizer itself does not
+change, so one configuration can serve several controllers);
+``Solver.solve`` runs once per step with the step's parameter vector ``P``
+and an initial guess ``z0``.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+import numpy as np
+
+from toolbox.controllers.optimizers.problem import Problem
+
+
+@dataclass
+class OptimizerResult:
+    """Answer of one solve.
+
+    Attributes
+    ----------
+    z : ndarray (n_z,)
+        Best point found (within the bounds).
+    cost : float
+        Cost at ``z``.
+    success : bool
+        Whether the optimizer reports convergence.
+    status : str
+        The optimizer's own status text.
+    n_evals : int
+        Cost evaluations (BOBYQA) or iterations (IPOPT, SQP).
+    solve_time : float
+        Wall time in s.
+    """
+
+    z: np.ndarray
+    cost: float
+    success: bool
+    status: str
+    n_evals: int
+    solve_time: float
+
+
+class Solver(ABC):
+    """An optimizer bound to one :class:`Problem` (made by :meth:`Optimizer.setup`).
+
+    Attributes
+    ----------
+    problem : Problem
+        The problem it minimizes.
+    """
+
+    problem: Problem
+
+    @abstractmethod
+    def solve(self, params: np.ndarray, z0: np.ndarray) -> OptimizerResult:
+        """Minimize for the parameter vector ``params`` (n_P,) from the guess ``z0`` (n_z,)."""
+
+
+class Optimizer(ABC):
+    """Configuration of an optimizer for ``cost(z, P)`` subject to ``lower <= z <= upper``.
+
+    Attributes
+    ----------
+    name : str
+        Short name (``bobyqa``, ``ipopt``, ``sqp``).
+    settings :
+        The optimizer's frozen settings dataclass.
+    """
+
+    name: str = ""
+    settings: object = None
+
+    @property
+    def uses(self) -> frozenset[str]:
+        """Optional parts of the :class:`Problem` this configuration uses.
+
+        A subset of ``{"residuals", "gauss_newton"}``. A controller builds only
+        these (the Gauss-Newton function costs time to build); :meth:`setup`
+        raises ValueError if one it cannot do without is missing.
+        """
+        return frozenset()
+
+    @abstractmethod
+    def setup(self, problem: Problem) -> Solver:
+        """A new solver bound to ``problem``; the optimizer itself is not changed."""
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({self.settings!r})"

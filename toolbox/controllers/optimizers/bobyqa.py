@@ -1,0 +1,149 @@
+"""BOBYQA (NLopt LN_BOBYQA): derivative-free bound-constrained optimization, the paper's choice."""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from toolbox.config_loader import require
+from toolbox.controllers.codegen import compile_function
+from toolbox.controllers.optimizers.base import Optimizer, OptimizerResult, Solver
+from toolbox.controllers.optimizers.problem import Problem
+
+log = logging.getLogger(__name__)
+
+_NLOPT_STATUS = {
+    1: "success",
+    2: "stopval_reached",
+    3: "ftol_reached",
+    4: "xtol_reached",
+    5: "maxeval_reached",
+    6: "maxtime_reached",
+}
+
+
+@dataclass(frozen=True)
+class BobyqaSettings:
+    """NLopt LN_BOBYQA options.
+
+    Attributes
+    ----------
+    xtol_rel, ftol_rel : float
+        Relative stopping tolerances on the moves and on the cost (0 disables).
+    xtol_abs : float
+        Absolute stopping tolerance on each move, N m (0 disables).
+    max_evals : int
+        Cap on cost evaluations per solve.
+    initial_step : float
+        Initial trust-region radius, N m (0: NLopt's default from the bounds,
+        which is far too large for warm-started solves: slower and farther
+        from the optimum, docs/performance.md).
+    compile : bool
+        Evaluate the cost through C code compiled with the system's compiler
+        (cached on disk, see :mod:`toolbox.controllers.codegen`); falls back to
+        CasADi's virtual machine, with a warning, when no compiler works.
+    """
+
+    xtol_rel: float = 0.0
+    ftol_rel: float = 1e-6
+    xtol_abs: float = 1e-2
+    max_evals: int = 400
+    initial_step: float = 0.3
+    compile: bool = True
+
+    def __post_init__(self):
+        for key in ("xtol_rel", "ftol_rel", "xtol_abs", "initial_step"):
+            require(getattr(self, key) >= 0, key, f"must be >= 0, got {getattr(self, key)}")
+        require(self.max_evals >= 1, "max_evals", f"must be >= 1, got {self.max_evals}")
+
+
+class Bobyqa(Optimizer):
+    """Derivative-free bound-constrained optimization (NLopt LN_BOBYQA), the paper's choice.
+
+    Uses only the cost; its solver evaluates it through a CasADi function
+    buffer: one call with preallocated arrays, no per-call argument conversion.
+    """
+
+    name = "bobyqa"
+
+    def __init__(self, settings: BobyqaSettings | None = None):
+        self.settings = BobyqaSettings() if settings is None else settings
+
+    def setup(self, problem: Problem) -> BobyqaSolver:
+        return BobyqaSolver(problem, self.settings)
+
+
+class BobyqaSolver(Solver):
+    """LN_BOBYQA bound to one problem.
+
+    Attributes
+    ----------
+    function_ : casadi.Function
+        The cost as evaluated (compiled, or the given Function on the VM).
+    """
+
+    def __init__(self, problem: Problem, settings: BobyqaSettings):
+        import nlopt
+
+        self.problem, self.settings = problem, settings
+        self._lb, self._ub = problem.lower, problem.upper
+        self._z = np.zeros(problem.n_z)
+        self._p = np.zeros(problem.n_p)
+        self._out = np.zeros(1)
+        self.function_ = compile_function(problem.cost) if settings.compile else problem.cost
+        self._buffer, self._eval = self.function_.buffer()
+        self._buffer.set_arg(0, memoryview(self._z))
+        self._buffer.set_arg(1, memoryview(self._p))
+        self._buffer.set_res(0, memoryview(self._out))
+        self._evals = 0
+        opt = nlopt.opt(nlopt.LN_BOBYQA, problem.n_z)
+        opt.set_lower_bounds(self._lb)
+        opt.set_upper_bounds(self._ub)
+        opt.set_min_objective(self._objective)
+        opt.set_xtol_rel(settings.xtol_rel)
+        opt.set_ftol_rel(settings.ftol_rel)
+        opt.set_xtol_abs(settings.xtol_abs)
+        opt.set_maxeval(settings.max_evals)
+        if settings.initial_step > 0:
+            opt.set_initial_step(settings.initial_step)
+        self._opt = opt
+
+    def _objective(self, z, grad):
+        self._z[:] = z
+        self._eval()
+        self._evals += 1
+        return float(self._out[0])
+
+    def evaluate(self, params: np.ndarray, z: np.ndarray) -> float:
+        """Cost at z for params, through the same fast path the optimizer uses."""
+        self._p[:] = params
+        return self._objective(z, None)
+
+    def solve(self, params: np.ndarray, z0: np.ndarray) -> OptimizerResult:
+        import nlopt
+
+        start = time.perf_counter()
+        self._p[:] = params
+        self._evals = 0
+        z0 = np.clip(z0, self._lb, self._ub)
+        try:
+            z = self._opt.optimize(z0)
+            cost = self._opt.last_optimum_value()
+            code = self._opt.last_optimize_result()
+            status = _NLOPT_STATUS.get(code, str(code))
+            success = code > 0 and code != nlopt.MAXEVAL_REACHED
+        except (nlopt.RoundoffLimited, RuntimeError, ValueError) as err:
+            # NLopt raises on round-off or internal errors; keep the initial guess
+            log.debug("BOBYQA failed: %s", err)
+            z, cost, status, success = z0, self.evaluate(params, z0), f"error: {err}", False
+        return OptimizerResult(
+            np.asarray(z, float),
+            float(cost),
+            success,
+            status,
+            self._evals,
+            time.perf_counter() - start,
+        )

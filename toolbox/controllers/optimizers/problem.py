@@ -1,0 +1,102 @@
+"""What a controller hands to an optimizer: a box-bounded cost ``J(z, P)`` and its structure.
+
+The NMPC builds a :class:`Problem` once; :meth:`Optimizer.setup` turns it into
+a bound :class:`~toolbox.controllers.optimizers.base.Solver`. The helpers here
+build the Gauss-Newton function ``(z, P) -> (J, g, H, d)`` that gradient-based
+optimizers use.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+#: Optional parts of a :class:`Problem` an optimizer may use (see ``Optimizer.uses``).
+OPTIONAL_PARTS = frozenset({"residuals", "gauss_newton"})
+
+
+@dataclass(frozen=True)
+class Problem:
+    """Minimize ``cost(z, P)`` subject to ``lower <= z <= upper`` for a given ``P``.
+
+    Attributes
+    ----------
+    cost : casadi.Function
+        ``(z[n_z], P[n_P]) -> J``, a scalar.
+    lower, upper : ndarray (n_z,)
+        Bounds of the decision variables.
+    residuals : casadi.Function or None
+        ``(z, P) -> r`` with ``J = sum(r**2)``: the cost is a least-squares sum.
+    gauss_newton : casadi.Function or None
+        ``(z, P) -> (J, g, H, d)`` with ``g = D'r``, ``H = D'D`` (``D = dr/dz``) and the
+        unconstrained Gauss-Newton step ``d = -H^-1 g`` (see :func:`with_newton_step`).
+    """
+
+    cost: ca.Function
+    lower: np.ndarray
+    upper: np.ndarray
+    residuals: ca.Function | None = None
+    gauss_newton: ca.Function | None = None
+
+    def __post_init__(self):
+        if self.cost.n_in() != 2 or self.cost.nnz_out(0) != 1:
+            raise ValueError(
+                f"cost must be a Function (z, P) -> scalar J, got {self.cost.n_in()} inputs "
+                f"and an output of {self.cost.nnz_out(0)} values"
+            )
+        for key in ("lower", "upper"):
+            bound = np.asarray(getattr(self, key), float)
+            if bound.shape != (self.n_z,):
+                raise ValueError(f"{key} must have shape ({self.n_z},), got {bound.shape}")
+            object.__setattr__(self, key, bound)
+        if np.any(self.lower > self.upper):
+            raise ValueError("lower must be <= upper entry by entry")
+        for key in ("residuals", "gauss_newton"):
+            function = getattr(self, key)
+            if function is not None and (
+                function.nnz_in(0) != self.n_z or function.nnz_in(1) != self.n_p
+            ):
+                raise ValueError(
+                    f"{key} must take (z[{self.n_z}], P[{self.n_p}]), got "
+                    f"({function.nnz_in(0)}, {function.nnz_in(1)})"
+                )
+
+    @property
+    def n_z(self) -> int:
+        """Number of decision variables."""
+        return self.cost.nnz_in(0)
+
+    @property
+    def n_p(self) -> int:
+        """Length of the parameter vector P."""
+        return self.cost.nnz_in(1)
+
+
+def with_newton_step(name, z, p, cost, half_grad, half_hess) -> ca.Function:
+    """``(z, P) -> (J, g, H, d)`` with the Gauss-Newton step ``d = -(H + eps I)^-1 g``.
+
+    ``z``, ``p`` are the symbols (SX or MX) the expressions ``cost``, ``half_grad``
+    (n_z,) and ``half_hess`` (n_z, n_z) depend on; ``eps`` is the ridge of :func:`box_qp`.
+    """
+    n = z.numel()
+    half_grad, half_hess = ca.densify(half_grad), ca.densify(half_hess)
+    ridge = 1e-12 * ca.fmax(1.0, ca.trace(half_hess) / n)  # as in sqp.box_qp
+    matrix = half_hess + ridge * ca.DM.eye(n)
+    if isinstance(z, ca.MX):
+        step = -ca.solve(matrix, half_grad, "qr", {})  # a linear-solver node, generated as C
+    else:
+        step = -ca.solve(matrix, half_grad)  # symbolic QR
+    return ca.Function(
+        name, [z, p], [cost, half_grad, half_hess, step], ["z", "P"], ["J", "g", "H", "d"]
+    )
+
+
+def gauss_newton_from_residuals(residuals: ca.Function) -> ca.Function:
+    """``(z, P) -> (r'r, D'r, D'D, d)`` from residuals ``r(z, P)`` (generic, slow to compile)."""
+    z = ca.SX.sym("z", residuals.nnz_in(0))
+    p = ca.SX.sym("P", residuals.nnz_in(1))
+    r = residuals(z, p)
+    d = ca.jacobian(r, z)
+    return with_newton_step("gauss_newton", z, p, ca.sumsqr(r), d.T @ r, d.T @ d)
