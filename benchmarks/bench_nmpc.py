@@ -88,7 +88,7 @@ def run_variant(predictor, optimizer, kind, steps, warmup, extra=None, nmpc=None
     config = make_config(predictor, optimizer, warmup + steps, dt, extra, nmpc, kind)
     plant = build_plant(config)
     start = time.perf_counter()
-    controller = build_controller(config, plant)
+    controller = build_controller(config, plant).build()  # compile here, timed as build_s
     build_s = time.perf_counter() - start
     result = run_closed_loop(
         plant,

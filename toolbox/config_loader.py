@@ -111,6 +111,9 @@ def _convert(hint: Any, value: Any, path: str) -> Any:
                     _join(path, "type"), f"expected one of {expected}, got {value.get('type')!r}"
                 )
             return from_dict(tagged[value["type"]], value, path)
+        members = [o for o in options if o is not type(None)]
+        if len(members) == 1:  # X | None: X's own errors, with their item paths
+            return _convert(members[0], value, path)
         errors = []
         for option in options:
             if option is type(None):

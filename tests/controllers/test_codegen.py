@@ -93,8 +93,8 @@ def test_bobyqa_uses_the_compiled_cost(compiling, toy_predictor):
     s = NMPCSettings(horizon=3, control_horizon=1)
     fast = NMPC(toy_predictor, Bobyqa(BobyqaSettings(compile=True)), s)
     slow = NMPC(toy_predictor, Bobyqa(BobyqaSettings(compile=False)), s)
-    assert fast.optimizer.function_.is_a("External")
-    assert not slow.optimizer.function_.is_a("External")
+    assert fast.build().solver_.function_.is_a("External")
+    assert not slow.build().solver_.function_.is_a("External")
     x, ref = np.array([0.1, -0.1, 0.0, 0.2]), np.full((4, 2), 0.2)
     results = []
     for nmpc in (fast, slow):

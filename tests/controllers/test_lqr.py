@@ -13,11 +13,12 @@ from toolbox.references import StepReference
 from toolbox.result import Result
 
 EXAMPLE = Path(__file__).parent.parent.parent / "examples" / "configs" / "lqr_fault.yaml"
+ARM_LIMITS = ((-120.0, -60.0), (120.0, 60.0))  # the arm's actuator limits, N m
 
 
 @pytest.fixture(scope="module")
 def lqr():
-    return LQR(RobotArm2DOF())
+    return LQR(RobotArm2DOF(), input_limits=ARM_LIMITS)
 
 
 def test_linearization_matches_finite_differences(lqr, rng):
@@ -87,7 +88,7 @@ def test_at_rest_on_the_reference_it_applies_the_holding_torque(lqr):
 def run(settings=None, fault_gain=0.7, duration=3.0, wrap=False):
     faults = [ActuatorFault(actuator=0, gain=fault_gain, start_time=0.0)] if fault_gain else []
     plant = RobotArm2DOF(faults=faults)
-    controller = LQR(plant, settings)
+    controller = LQR(plant, settings, input_limits=ARM_LIMITS)
     if wrap:
         controller = ControllerWrapper(controller)
     reference = StepReference(times=(0.0,), angles_deg=((40.0, -30.0),))

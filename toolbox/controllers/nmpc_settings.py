@@ -11,8 +11,8 @@ import numpy as np
 from toolbox.config_loader import ConfigError, require
 from toolbox.controllers.sizing import input_bounds, per_signal
 
-#: Fraction of an input's range allowed as one move when ``move_max`` is not given.
-MOVE_FRACTION = 1.0 / 12.0
+#: ``move_max`` when not given: an input's range divided by this.
+RANGE_PER_MOVE = 12.0
 
 
 @dataclass(frozen=True)
@@ -133,7 +133,7 @@ class NMPCSettings:
                     "the plant declares no input limits (and torque_min/torque_max are "
                     "not all given), so move_max must be given",
                 )
-            move_max = tuple(float(v) for v in span * MOVE_FRACTION)
+            move_max = tuple(float(v) for v in span / RANGE_PER_MOVE)
         return dataclasses.replace(
             self, torque_min=torque_min, torque_max=torque_max, move_max=move_max, **weights
         )
