@@ -29,7 +29,7 @@ def test_runner_shapes_and_stats(short_result):
     assert r.actuator_gains.shape == (n, 2)
     for key in ("step_time", "solve_time", "cost", "success", "status", "n_evals", "offset"):
         assert len(r.stats[key]) == n
-    assert r.meta["controller"] == "NMPC"
+    assert r.meta["controller"] == "NMPC(AnalyticPredictor, bobyqa)"
     assert r.meta["versions"]["casadi"]
 
 

@@ -64,7 +64,9 @@ def test_no_compiler_falls_back_to_the_vm(compiling, toy_predictor, monkeypatch,
     assert result is vm
     assert "no C compiler" in caplog.text
     # the optimizer still works on the VM
-    nmpc = NMPC(toy_predictor, Bobyqa(), NMPCSettings(horizon=3, control_horizon=1))
+    nmpc = NMPC(
+        toy_predictor, Bobyqa(), NMPCSettings(horizon=3, control_horizon=1, move_max=(20.0, 20.0))
+    )
     nmpc.reset(np.zeros(4))
     u, solution = nmpc.step(np.zeros(4), np.full((4, 2), 0.1))
     assert np.all(np.isfinite(u)) and solution.n_evals > 0
@@ -90,7 +92,7 @@ def test_disabled_by_environment(monkeypatch, toy_predictor):
 
 @needs_compiler
 def test_bobyqa_uses_the_compiled_cost(compiling, toy_predictor):
-    s = NMPCSettings(horizon=3, control_horizon=1)
+    s = NMPCSettings(horizon=3, control_horizon=1, move_max=(20.0, 20.0))
     fast = NMPC(toy_predictor, Bobyqa(BobyqaSettings(compile=True)), s)
     slow = NMPC(toy_predictor, Bobyqa(BobyqaSettings(compile=False)), s)
     assert fast.build().solver_.function_.is_a("External")
