@@ -16,8 +16,12 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from toolbox.predictors.base import Predictor
 
 
 @dataclass
@@ -99,7 +103,7 @@ class Controller(ABC):
 
     preview: int = 0
     dt: float | None = None
-    predictor = None
+    predictor: Predictor | None = None
     output_index: tuple[int, ...] | None = None
 
     def build(self) -> Controller:  # noqa: B027 - optional hook
@@ -173,7 +177,7 @@ class ControllerWrapper(Controller):
         return self.inner.dt
 
     @property
-    def predictor(self):
+    def predictor(self) -> Predictor | None:
         return self.inner.predictor
 
     @property

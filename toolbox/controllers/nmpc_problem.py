@@ -17,7 +17,7 @@ from toolbox.controllers.optimizers.problem import with_newton_step
 from toolbox.predictors.base import Predictor
 
 if TYPE_CHECKING:
-    from toolbox.controllers.nmpc import NMPCSettings
+    from toolbox.controllers.nmpc_settings import NMPCSettings
 
 _DEG2 = (180.0 / np.pi) ** 2
 
