@@ -1,34 +1,73 @@
 """Experiment configuration: one frozen dataclass tree, loaded strictly from YAML.
 
-Example (``examples/configs/nominal_bobyqa.yaml``)::
+Every ``type:`` name (and ``controller.predictor`` / ``optimizer``) resolves
+through :mod:`toolbox.registry`, and each component's block is validated
+against its registered settings dataclass. Example
+(``examples/configs/nominal_bobyqa.yaml``)::
 
     name: nominal_bobyqa
     duration: 40.0
+    plugins: []               # modules (or .py files) that register components
+    plant: {type: robot_arm, dt: 0.015, params: {m1: 5.0}}
     reference: {times: [0, 10, 20, 30], angles_deg: [[40, -30], [-20, 30], [30, -20], [-30, 40]]}
-    faults: []
+    faults: [{actuator: 0, gain: 0.5, start_time: 8.0}]    # type: loss by default
     controller:
+      type: nmpc              # or lqr
       predictor: analytic     # or fcc
       optimizer: bobyqa       # or ipopt, sqp
       nmpc: {horizon: 15, control_horizon: 6}
+      bobyqa: {max_evals: 2000}    # options block of a registered name
+      wrappers: [{type: robust}]
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import typing
+from dataclasses import dataclass, field, is_dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Any
 
 import yaml
 
-from toolbox.config_loader import ConfigError, from_dict, load_yaml, require, to_dict
-from toolbox.controllers.adaptive import AdaptiveSettings
-from toolbox.controllers.lqr import LQRSettings
-from toolbox.controllers.nmpc import NMPCSettings
-from toolbox.controllers.optimizers import BobyqaSettings, IpoptSettings, SqpSettings
-from toolbox.controllers.robust import RobustSettings
-from toolbox.models.faults import ActuatorFault
-from toolbox.models.robot_arm import ArmParams
+from toolbox import registry
+from toolbox.config_loader import (
+    ConfigError,
+    Tagged,
+    config_fields,
+    convert,
+    load_fields,
+    load_yaml,
+    require,
+    to_dict,
+)
 from toolbox.references import StepReference
+
+_TYPE = type
+#: Roles whose names key an options block of the controller config.
+BLOCK_ROLES = ("controllers", "predictors", "optimizers")
+
+
+def _tagged(role: str, default: str | None = None) -> Tagged:
+    return Tagged(
+        resolve=lambda name: registry.get(role, name).settings,
+        name_of=lambda cls: registry.name_of(role, cls),
+        default=default,
+    )
+
+
+FAULT = _tagged("faults", default="loss")
+REFERENCE = _tagged("references", default="steps")
+WRAPPER = _tagged("wrappers")
+
+
+def lookup(role: str, name: Any, key: str) -> registry.Entry:
+    """The registry entry of ``name``; ConfigError at ``key`` if it is unknown or not a string."""
+    if not isinstance(name, str):
+        raise ConfigError(key, f"expected a string, got {type(name).__name__} {name!r}")
+    try:
+        return registry.get(role, name)
+    except ConfigError as err:
+        raise err.within(key) from None
 
 
 @dataclass(frozen=True)
@@ -37,91 +76,156 @@ class PlantConfig:
 
     Attributes
     ----------
-    type : {"robot_arm"}
-        Plant model.
+    type : str
+        Registered plant name (``robot_arm``).
     dt : float
         Sampling period, s.
     n_substeps : int
         RK4 sub-steps per sample of the plant simulation.
-    params : ArmParams
-        Physical parameters.
-    initial_state : tuple of float
-        State at t = 0 (rad, rad/s).
+    params : settings dataclass of the plant type
+        Physical parameters (for ``robot_arm``: ArmParams); the type's defaults
+        if not given.
+    initial_state : tuple of float or None
+        State at t = 0 (plant units); zeros if None. Its length is checked
+        against the plant when it is built.
     """
 
-    type: Literal["robot_arm"] = "robot_arm"
+    type: str = "robot_arm"
     dt: float = 0.015
     n_substeps: int = 20
-    params: ArmParams = field(default_factory=ArmParams)
-    initial_state: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
+    params: Any = None
+    initial_state: tuple[float, ...] | None = None
 
     def __post_init__(self):
         require(self.dt > 0, "dt", f"must be > 0 s, got {self.dt}")
         require(self.n_substeps >= 1, "n_substeps", f"must be >= 1, got {self.n_substeps}")
+        settings = lookup("plants", self.type, "type").settings
+        if self.params is None:
+            object.__setattr__(self, "params", settings())
         require(
-            len(self.initial_state) == 4, "initial_state", "needs 4 values (th1, th2, dth1, dth2)"
+            isinstance(self.params, settings),
+            "params",
+            f"plant {self.type!r} takes {settings.__name__}, got {type(self.params).__name__}",
         )
 
-
-@dataclass(frozen=True)
-class AnalyticConfig:
-    """Analytic predictor: the plant's equations with RK4.
-
-    Attributes
-    ----------
-    n_substeps : int
-        RK4 sub-steps per sample.
-    """
-
-    n_substeps: int = 3
-
-    def __post_init__(self):
-        require(self.n_substeps >= 1, "n_substeps", f"must be >= 1, got {self.n_substeps}")
+    @classmethod
+    def __config_load__(cls, data: Any, path: str) -> PlantConfig:
+        if not isinstance(data, dict) or "params" not in data:
+            return load_fields(cls, data, path)
+        key = f"{path}.type" if path else "type"
+        settings = lookup("plants", data.get("type", "robot_arm"), key).settings
+        params = convert(settings, data["params"], f"{path}.params" if path else "params")
+        rest = {k: v for k, v in data.items() if k != "params"}
+        return load_fields(cls, rest, path, params=params)
 
 
-@dataclass(frozen=True)
-class FCCConfig:
-    """FCC neural predictor.
-
-    Attributes
-    ----------
-    model : str
-        ``pretrained`` (the shipped network) or the path of a model JSON file.
-    """
-
-    model: str = "pretrained"
-
-
-@dataclass(frozen=True)
+@dataclass(frozen=True, init=False)
 class ControllerConfig:
-    """The controller: predictor, optimizer, NMPC settings and their options.
+    """The controller: its type, predictor, optimizer, their options and the wrappers.
+
+    Options blocks are keyed by a registered controller, predictor or optimizer
+    name (``nmpc``, ``lqr``, ``analytic``, ``fcc``, ``bobyqa``, ``ipopt``,
+    ``sqp``, plugins' names) and read as attributes (``config.nmpc``); a block
+    not given is its entry's default settings. Build it as
+    ``ControllerConfig(predictor="fcc", optimizer="sqp", nmpc=NMPCSettings(horizon=10))``.
 
     Attributes
     ----------
-    type : {"nmpc", "lqr"}
-        Controller kind: the NMPC, or the LQR baseline (settings under ``lqr``;
-        it ignores predictor and optimizer).
-    predictor : {"analytic", "fcc"}
-        Prediction model; options under the key of the same name.
-    optimizer : {"bobyqa", "ipopt", "sqp"}
-        Optimizer; options under the key of the same name (``sqp``: Gauss-Newton
-        SQP, the fast gradient-based path).
-    wrappers : tuple of RobustSettings or AdaptiveSettings
+    type : str
+        Registered controller (``nmpc``; ``lqr``, the baseline, ignores
+        predictor and optimizer).
+    predictor, optimizer : str
+        Registered names (the NMPC's prediction model and optimizer).
+    wrappers : tuple of wrapper settings
         Fault-tolerant decorators, innermost first: ``[robust, adaptive]``
         builds ``Adaptive<Robust<NMPC>>``.
+    options : tuple of (str, settings)
+        The blocks that differ from their defaults, sorted by name (canonical,
+        so equal configs compare equal).
     """
 
-    type: Literal["nmpc", "lqr"] = "nmpc"
-    predictor: Literal["analytic", "fcc"] = "analytic"
-    optimizer: Literal["bobyqa", "ipopt", "sqp"] = "bobyqa"
-    nmpc: NMPCSettings = field(default_factory=NMPCSettings)
-    bobyqa: BobyqaSettings = field(default_factory=BobyqaSettings)
-    ipopt: IpoptSettings = field(default_factory=IpoptSettings)
-    sqp: SqpSettings = field(default_factory=SqpSettings)
-    analytic: AnalyticConfig = field(default_factory=AnalyticConfig)
-    fcc: FCCConfig = field(default_factory=FCCConfig)
-    lqr: LQRSettings = field(default_factory=LQRSettings)
-    wrappers: tuple[RobustSettings | AdaptiveSettings, ...] = ()
+    type: str = "nmpc"
+    predictor: str = "analytic"
+    optimizer: str = "bobyqa"
+    wrappers: tuple[Annotated[Any, WRAPPER], ...] = ()
+    options: tuple[tuple[str, Any], ...] = ()
+
+    def __init__(
+        self,
+        type: str = "nmpc",
+        predictor: str = "analytic",
+        optimizer: str = "bobyqa",
+        wrappers=(),
+        options=(),
+        **blocks,
+    ):
+        blocks = {**dict(options), **blocks}
+        for name, value in blocks.items():
+            if not is_dataclass(value) or isinstance(value, _TYPE):
+                raise TypeError(f"controller block {name!r} must be a settings dataclass")
+        kept = sorted((n, b) for n, b in blocks.items() if not _is_default(b))
+        for key, value in (
+            ("type", type),
+            ("predictor", predictor),
+            ("optimizer", optimizer),
+            ("wrappers", tuple(wrappers)),
+            ("options", tuple(kept)),
+        ):
+            object.__setattr__(self, key, value)
+
+    def block(self, name: str) -> Any:
+        """Settings of the options block ``name``; ConfigError if no such name is registered."""
+        for key, value in self.options:
+            if key == name:
+                return value
+        role = _block_role(name)
+        if role is None:
+            raise ConfigError(name, f"no options block; registered: {', '.join(_block_names())}")
+        return registry.get(role, name).settings()
+
+    def __getattr__(self, name: str) -> Any:
+        if name.startswith("_") or name in self.__dataclass_fields__:
+            raise AttributeError(name)
+        try:
+            return self.block(name)
+        except ConfigError as err:
+            raise AttributeError(f"ControllerConfig has no {err}") from None
+
+    @classmethod
+    def __config_load__(cls, data: Any, path: str) -> ControllerConfig:
+        if not isinstance(data, dict):
+            raise ConfigError(path, "expected a mapping for ControllerConfig")
+        join = lambda key: f"{path}.{key}" if path else key  # noqa: E731
+        names = {}
+        for key, role in zip(("type", "predictor", "optimizer"), BLOCK_ROLES):
+            names[key] = data.get(key, cls.__dataclass_fields__[key].default)
+            lookup(role, names[key], join(key))
+        hint = typing.get_type_hints(cls, include_extras=True)["wrappers"]
+        wrappers = convert(hint, data.get("wrappers", []), join("wrappers"))
+        blocks = {}
+        for key, value in data.items():
+            if key in ("type", "predictor", "optimizer", "wrappers"):
+                continue
+            role = _block_role(key)
+            if role is None:
+                raise ConfigError(
+                    join(str(key)),
+                    "unknown key; expected one of optimizer, predictor, type, wrappers or "
+                    f"an options block of a registered name: {', '.join(_block_names())}",
+                )
+            blocks[key] = convert(registry.get(role, key).settings, value, join(key))
+        return cls(**names, wrappers=wrappers, **blocks)
+
+    def __config_dump__(self) -> dict:
+        data: dict[str, Any] = {
+            "type": self.type,
+            "predictor": self.predictor,
+            "optimizer": self.optimizer,
+        }
+        for name in dict.fromkeys([self.type, self.predictor, self.optimizer, *dict(self.options)]):
+            data[name] = to_dict(self.block(name))
+        data["wrappers"] = [WRAPPER.dump(w) for w in self.wrappers]
+        return data
 
 
 @dataclass(frozen=True)
@@ -134,29 +238,34 @@ class ExperimentConfig:
         Label for tables and figures.
     duration : float
         Simulated time, s.
-    plant, controller, reference :
-        Component configs.
-    faults : tuple of ActuatorFault
-        Faults the plant applies (the controller never sees them).
+    plant, controller : PlantConfig, ControllerConfig
+    reference : reference settings
+        Registered reference (``steps``: StepReference).
+    faults : tuple of fault settings
+        Faults the plant applies (the controller never sees them); ``loss``
+        (ActuatorFault) unless a fault names another ``type``.
     chi_shift : int or None
         Interval shift of the chi metric in samples; the NMPC horizon by default.
+    plugins : tuple of str
+        Modules (or ``.py`` files, relative to the config file) imported before
+        the rest of the config is read; they register their components.
+    base_dir : str or None
+        Folder of the config file (relative paths resolve against it); not a
+        config key, not compared.
     """
 
     name: str = "experiment"
     duration: float = 40.0
     plant: PlantConfig = field(default_factory=PlantConfig)
-    reference: StepReference = field(default_factory=StepReference)
-    faults: tuple[ActuatorFault, ...] = ()
+    reference: Annotated[Any, REFERENCE] = field(default_factory=StepReference)
+    faults: tuple[Annotated[Any, FAULT], ...] = ()
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     chi_shift: int | None = None
+    plugins: tuple[str, ...] = ()
+    base_dir: str | None = field(default=None, compare=False, metadata={"config": False})
 
     def __post_init__(self):
         require(self.duration > 0, "duration", f"must be > 0 s, got {self.duration}")
-        require(
-            self.reference.n_y == 2,
-            "reference.initial_deg",
-            f"the arm has 2 angles, got {self.reference.n_y}",
-        )
         require(self.chi_shift is None or self.chi_shift >= 0, "chi_shift", "must be >= 0")
 
     def to_dict(self) -> dict:
@@ -167,19 +276,55 @@ class ExperimentConfig:
 
     def replace(self, **changes) -> ExperimentConfig:
         """A copy with top-level fields changed (validated again)."""
+        unknown = sorted(set(changes) - set(config_fields(ExperimentConfig)))
+        if unknown:
+            raise ConfigError(unknown[0], "unknown key")
         data = self.to_dict()
         data.update({k: to_dict(v) for k, v in changes.items()})
-        return ExperimentConfig.from_dict(data)
+        return ExperimentConfig.load(data, base_dir=self.base_dir)
 
     @classmethod
     def from_dict(cls, data) -> ExperimentConfig:
-        return from_dict(cls, data)
+        return cls.load(data)
 
     @classmethod
     def from_yaml(cls, path: str | Path) -> ExperimentConfig:
         """Load and validate a YAML file; errors name the file and the key path."""
         data = load_yaml(path)
         try:
-            return from_dict(cls, data)
+            return cls.load(data, base_dir=str(Path(path).resolve().parent))
         except ConfigError as err:
             raise ConfigError(err.path, f"{err.message} (in {path})") from None
+
+    @classmethod
+    def load(cls, data: Any, path: str = "", base_dir: str | None = None) -> ExperimentConfig:
+        """Import the ``plugins`` of ``data``, then build the config strictly."""
+        if isinstance(data, dict) and "plugins" in data:
+            key = f"{path}.plugins" if path else "plugins"
+            registry.load_plugins(convert(tuple[str, ...], data["plugins"], key), base_dir)
+        return load_fields(cls, data, path, base_dir=base_dir)
+
+    __config_load__ = load
+
+    def __reduce__(self):
+        # rebuilt from plain data, so that a spawned process first imports the plugins
+        return (_rebuild, (self.to_dict(), self.base_dir))
+
+
+def _rebuild(data: dict, base_dir: str | None) -> ExperimentConfig:
+    return ExperimentConfig.load(data, base_dir=base_dir)
+
+
+def _is_default(settings: Any) -> bool:
+    try:
+        return settings == type(settings)()
+    except (TypeError, ValueError):
+        return False
+
+
+def _block_role(name: str) -> str | None:
+    return next((role for role in BLOCK_ROLES if name in registry.names(role)), None)
+
+
+def _block_names() -> list[str]:
+    return sorted({n for role in BLOCK_ROLES for n in registry.names(role)})

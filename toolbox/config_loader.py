@@ -4,6 +4,13 @@ Each config class is a frozen dataclass whose ``__post_init__`` checks its own
 values with :func:`require`. :func:`from_dict` builds it from plain data
 (YAML), rejects unknown keys and wrong types, and prefixes every error with
 the key path, for example ``controller.nmpc.horizon: must be >= control_horizon``.
+
+Two extension points serve the registries (:mod:`toolbox.registry`) without
+this module knowing them: a field hinted ``Annotated[Any, Tagged(...)]`` is a
+mapping whose ``type`` key picks its settings class, and a class may define
+``__config_load__(data, path)`` / an object ``__config_dump__()`` to take over
+its own loading and dumping. Fields with ``metadata={"config": False}`` are not
+config keys (neither read nor written).
 """
 
 from __future__ import annotations
@@ -11,8 +18,10 @@ from __future__ import annotations
 import dataclasses
 import types
 import typing
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal, TypeVar, get_args, get_origin
+from collections.abc import Callable
+from typing import Annotated, Any, Literal, TypeVar, get_args, get_origin
 
 import yaml
 
@@ -39,14 +48,72 @@ def require(condition: bool, key: str, message: str) -> None:
         raise ConfigError(key, message)
 
 
+@dataclass(frozen=True)
+class Tagged:
+    """Hint marker: a mapping whose ``type`` key (or ``default``) names its settings class.
+
+    Parameters
+    ----------
+    resolve : callable
+        ``resolve(name) -> settings class``; raises ConfigError (no key path)
+        for an unknown name.
+    name_of : callable
+        ``name_of(settings class) -> name``, for dumping.
+    default : str, optional
+        Name used when the mapping has no ``type`` key; else ``type`` is required.
+    """
+
+    resolve: Callable[[str], type]
+    name_of: Callable[[type], str]
+    default: str | None = None
+
+    def load(self, value: Any, path: str) -> Any:
+        if dataclasses.is_dataclass(value) and not isinstance(value, type):
+            return value
+        if not isinstance(value, dict):
+            raise ConfigError(path, f"expected a mapping, got {_kind(value)}")
+        name = value.get("type", self.default)
+        if name is None:
+            raise ConfigError(_join(path, "type"), "required key is missing")
+        if not isinstance(name, str):
+            raise ConfigError(_join(path, "type"), f"expected a string, got {_kind(name)}")
+        try:
+            cls = self.resolve(name)
+        except ConfigError as err:
+            raise err.within(_join(path, "type")) from None
+        if "type" not in config_fields(cls):
+            value = {k: v for k, v in value.items() if k != "type"}
+        return from_dict(cls, value, path)
+
+    def dump(self, obj: Any) -> Any:
+        data = to_dict(obj)
+        if isinstance(data, dict) and "type" not in data:
+            data = {"type": self.name_of(type(obj)), **data}
+        return data
+
+
+def config_fields(cls: type) -> dict[str, dataclasses.Field]:
+    """The fields of a config dataclass that are config keys, by name."""
+    return {
+        f.name: f for f in dataclasses.fields(cls) if f.init and f.metadata.get("config", True)
+    }
+
+
 def from_dict(cls: type[T], data: Any, path: str = "") -> T:
     """Build the dataclass ``cls`` from a mapping, recursively and strictly."""
     if dataclasses.is_dataclass(data) and isinstance(data, cls):
         return data
+    if hasattr(cls, "__config_load__"):
+        return cls.__config_load__(data, path)
+    return load_fields(cls, data, path)
+
+
+def load_fields(cls: type[T], data: Any, path: str = "", **extra) -> T:
+    """The generic body of :func:`from_dict`; ``extra`` are passed to ``cls`` as they are."""
     if not isinstance(data, dict):
         raise ConfigError(path, f"expected a mapping for {cls.__name__}, got {_kind(data)}")
-    hints = typing.get_type_hints(cls)
-    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
+    hints = typing.get_type_hints(cls, include_extras=True)
+    fields = config_fields(cls)
     unknown = sorted(set(data) - set(fields))
     if unknown:
         raise ConfigError(
@@ -55,7 +122,7 @@ def from_dict(cls: type[T], data: Any, path: str = "") -> T:
         )
     values = {}
     for name, value in data.items():
-        values[name] = _convert(hints[name], value, _join(path, name))
+        values[name] = convert(hints[name], value, _join(path, name))
     missing = [
         n
         for n, f in fields.items()
@@ -66,7 +133,7 @@ def from_dict(cls: type[T], data: Any, path: str = "") -> T:
     if missing:
         raise ConfigError(_join(path, missing[0]), "required key is missing")
     try:
-        return cls(**values)
+        return cls(**values, **extra)
     except ConfigError as err:
         raise err.within(path) from None
     except (ValueError, TypeError) as err:
@@ -75,13 +142,32 @@ def from_dict(cls: type[T], data: Any, path: str = "") -> T:
 
 def to_dict(obj: Any) -> Any:
     """Plain data (dicts, lists, scalars) of a config dataclass; ``from_dict`` inverts it."""
-    if dataclasses.is_dataclass(obj):
-        return {f.name: to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj) if f.init}
+    if hasattr(obj, "__config_dump__") and not isinstance(obj, type):
+        return obj.__config_dump__()
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        hints = typing.get_type_hints(type(obj), include_extras=True)
+        return {
+            name: _dump(hints[name], getattr(obj, name)) for name in config_fields(type(obj))
+        }
     if isinstance(obj, (list, tuple)):
         return [to_dict(v) for v in obj]
     if isinstance(obj, dict):
         return {k: to_dict(v) for k, v in obj.items()}
     return obj
+
+
+def _dump(hint: Any, value: Any) -> Any:
+    """``to_dict`` of a field value, adding the ``type`` key of :class:`Tagged` values."""
+    if get_origin(hint) is Annotated:
+        tag = next((a for a in get_args(hint)[1:] if isinstance(a, Tagged)), None)
+        if tag is not None and value is not None:
+            return tag.dump(value)
+        return _dump(get_args(hint)[0], value)
+    if get_origin(hint) in (tuple, list) and isinstance(value, (list, tuple)):
+        args = get_args(hint)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return [_dump(args[0], v) for v in value]
+    return to_dict(value)
 
 
 def load_yaml(path: str | Path) -> Any:
@@ -95,28 +181,25 @@ def load_yaml(path: str | Path) -> Any:
         raise ConfigError("", f"{path}: not valid YAML ({err})") from None
 
 
-def _convert(hint: Any, value: Any, path: str) -> Any:
+def convert(hint: Any, value: Any, path: str) -> Any:
     origin = get_origin(hint)
     if hint is Any:
         return value
+    if origin is Annotated:
+        tag = next((a for a in get_args(hint)[1:] if isinstance(a, Tagged)), None)
+        if tag is None:
+            return convert(get_args(hint)[0], value, path)
+        return tag.load(value, path)
     if origin in (typing.Union, types.UnionType):
         options = get_args(hint)
         if value is None and type(None) in options:
             return None
-        tagged = _tagged_options(options)
-        if tagged and isinstance(value, dict):
-            if value.get("type") not in tagged:
-                expected = ", ".join(map(repr, tagged))
-                raise ConfigError(
-                    _join(path, "type"), f"expected one of {expected}, got {value.get('type')!r}"
-                )
-            return from_dict(tagged[value["type"]], value, path)
         errors = []
         for option in options:
             if option is type(None):
                 continue
             try:
-                return _convert(option, value, path)
+                return convert(option, value, path)
             except ConfigError as err:
                 errors.append(err.message)
         raise ConfigError(path, " or ".join(errors))
@@ -134,10 +217,10 @@ def _convert(hint: Any, value: Any, path: str) -> Any:
         if origin is tuple and args and args[-1] is not Ellipsis:
             if len(value) != len(args):
                 raise ConfigError(path, f"expected a list of {len(args)} items, got {len(value)}")
-            items = [_convert(a, v, f"{path}[{i}]") for i, (a, v) in enumerate(zip(args, value))]
+            items = [convert(a, v, f"{path}[{i}]") for i, (a, v) in enumerate(zip(args, value))]
         else:
             item = args[0] if args else Any
-            items = [_convert(item, v, f"{path}[{i}]") for i, v in enumerate(value)]
+            items = [convert(item, v, f"{path}[{i}]") for i, v in enumerate(value)]
         return tuple(items) if origin is tuple else items
     if dataclasses.is_dataclass(hint):
         return from_dict(hint, value, path)
@@ -158,19 +241,6 @@ def _convert(hint: Any, value: Any, path: str) -> Any:
             raise ConfigError(path, f"expected a string, got {_kind(value)}")
         return value
     raise TypeError(f"{path}: unsupported config type {hint!r}")
-
-
-def _tagged_options(options) -> dict[str, type]:
-    """For a union of dataclasses that each fix ``type`` to one literal: literal -> class."""
-    tagged = {}
-    for option in options:
-        if not dataclasses.is_dataclass(option):
-            return {}
-        hint = typing.get_type_hints(option).get("type")
-        if get_origin(hint) is not Literal or len(get_args(hint)) != 1:
-            return {}
-        tagged[get_args(hint)[0]] = option
-    return tagged
 
 
 def _join(path: str, key: str) -> str:

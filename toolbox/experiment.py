@@ -1,4 +1,4 @@
-"""Build components from a config and run the closed loop."""
+"""Build components from a config through the registry and run the closed loop."""
 
 from __future__ import annotations
 
@@ -8,77 +8,113 @@ from pathlib import Path
 
 import numpy as np
 
-from toolbox.config import ExperimentConfig
+from toolbox import registry
+from toolbox.config import ExperimentConfig, lookup
 from toolbox.config_loader import ConfigError
-from toolbox.controllers.adaptive import Adaptive
 from toolbox.controllers.base import Controller
-from toolbox.controllers.lqr import LQR
-from toolbox.controllers.nmpc import NMPC
-from toolbox.controllers.optimizers import Bobyqa, Ipopt, Optimizer, Sqp
-from toolbox.controllers.robust import Robust, RobustSettings
+from toolbox.controllers.lqr import LQR, LQRSettings
+from toolbox.controllers.nmpc import NMPC, NMPCSettings
+from toolbox.controllers.optimizers import Optimizer
 from toolbox.models.base import Plant
-from toolbox.models.robot_arm import RobotArm2DOF
-from toolbox.predictors.analytic import AnalyticPredictor
 from toolbox.predictors.base import Predictor
 from toolbox.references import StepReference
 from toolbox.result import Result
 
 
 def build_plant(config: ExperimentConfig) -> Plant:
+    """The plant with its faults, checked against the initial state and the reference."""
+    registry.load_plugins(config.plugins, config.base_dir)
     p = config.plant
-    return RobotArm2DOF(p.params, dt=p.dt, faults=config.faults, n_substeps=p.n_substeps)
+    entry = lookup("plants", p.type, "plant.type")
+    try:
+        plant = entry.factory(p.params, dt=p.dt, faults=config.faults, n_substeps=p.n_substeps)
+    except ConfigError:
+        raise
+    except ValueError as err:
+        raise ConfigError("plant", str(err)) from None
+    initial_state(config, plant)
+    try:
+        config.reference.check(plant)
+    except ConfigError as err:
+        raise err.within("reference") from None
+    return plant
+
+
+def initial_state(config: ExperimentConfig, plant: Plant) -> np.ndarray:
+    """``plant.initial_state`` (zeros if not given), shape (n_x,); ConfigError if the size is wrong."""
+    x0 = config.plant.initial_state
+    if x0 is None:
+        return np.zeros(plant.n_x)
+    if len(x0) != plant.n_x:
+        labels = ", ".join(plant.state_labels)
+        raise ConfigError(
+            "plant.initial_state", f"expected {plant.n_x} values ({labels}), got {len(x0)}"
+        )
+    return np.asarray(x0, float)
 
 
 def build_predictor(config: ExperimentConfig, plant: Plant) -> Predictor:
+    """The registered predictor ``controller.predictor`` with its options block."""
     c = config.controller
-    if c.predictor == "analytic":
-        return AnalyticPredictor(plant, n_substeps=c.analytic.n_substeps)
-    from toolbox.predictors.fcc import FCCPredictor
-
+    entry = lookup("predictors", c.predictor, "controller.predictor")
+    base_dir = Path(config.base_dir) if config.base_dir else None
     try:
-        if c.fcc.model == "pretrained":
-            predictor = FCCPredictor.pretrained()
-        else:
-            predictor = FCCPredictor.load(c.fcc.model)
-    except (OSError, ValueError) as err:
-        raise ConfigError("controller.fcc.model", str(err)) from None
-    if abs(predictor.dt - plant.dt) > 1e-12:
-        raise ConfigError(
-            "controller.fcc.model",
-            f"network was trained at dt = {predictor.dt} s but plant.dt = {plant.dt} s",
-        )
-    return predictor
+        return entry.factory(c.block(c.predictor), plant, base_dir)
+    except ConfigError as err:
+        raise err.within(f"controller.{c.predictor}") from None
 
 
 def build_optimizer(config: ExperimentConfig) -> Optimizer:
+    """The registered optimizer ``controller.optimizer`` with its options block."""
     c = config.controller
-    if c.optimizer == "sqp":
-        return Sqp(c.sqp)
-    return Bobyqa(c.bobyqa) if c.optimizer == "bobyqa" else Ipopt(c.ipopt)
+    entry = lookup("optimizers", c.optimizer, "controller.optimizer")
+    try:
+        return entry.factory(c.block(c.optimizer))
+    except ConfigError as err:
+        raise err.within(f"controller.{c.optimizer}") from None
 
 
 def build_controller(config: ExperimentConfig, plant: Plant) -> Controller:
     """The controller stack the config describes, built once."""
+    registry.load_plugins(config.plugins, config.base_dir)
     c = config.controller
-    if c.type == "lqr":
-        if c.wrappers:
-            raise ConfigError("controller.wrappers", "the fault-tolerant wrappers need type: nmpc")
+    controller = lookup("controllers", c.type, "controller.type").factory(config, plant)
+    for i, settings in enumerate(c.wrappers):
+        key = f"controller.wrappers[{i}]"
+        entry = lookup("wrappers", registry.name_of("wrappers", type(settings)), f"{key}.type")
         try:
-            return LQR(plant, c.lqr)
+            controller = entry.factory(controller, settings)
         except ConfigError as err:
-            raise err.within("controller.lqr") from None
+            raise err.within(key) from None
+        except ValueError as err:
+            raise ConfigError(key, str(err)) from None
+    return controller
+
+
+def build_nmpc(config: ExperimentConfig, plant: Plant) -> NMPC:
+    """Controller factory of ``nmpc``: the registered predictor and optimizer."""
     predictor = build_predictor(config, plant)
+    optimizer = build_optimizer(config)
     try:
-        controller = NMPC(predictor, build_optimizer(config), c.nmpc, plant.output_index)
+        # TODO(lead): pass input_limits=plant.input_limits once NMPC accepts it
+        return NMPC(predictor, optimizer, config.controller.nmpc, output_index=plant.output_index)
     except ConfigError as err:
         raise err.within("controller.nmpc") from None
-    for i, settings in enumerate(c.wrappers):
-        wrapper = Robust if isinstance(settings, RobustSettings) else Adaptive
-        try:
-            controller = wrapper.from_settings(controller, settings)
-        except ValueError as err:
-            raise ConfigError(f"controller.wrappers[{i}]", str(err)) from None
-    return controller
+
+
+def build_lqr(config: ExperimentConfig, plant: Plant) -> LQR:
+    """Controller factory of ``lqr`` (no predictor, no optimizer, no wrappers)."""
+    if config.controller.wrappers:
+        raise ConfigError("controller.wrappers", "the fault-tolerant wrappers need type: nmpc")
+    try:
+        # TODO(lead): pass input_limits=plant.input_limits once LQR accepts it
+        return LQR(plant, config.controller.lqr)
+    except ConfigError as err:
+        raise err.within("controller.lqr") from None
+
+
+NMPC_ENTRY = registry.Entry(build_nmpc, NMPCSettings)
+LQR_ENTRY = registry.Entry(build_lqr, LQRSettings)
 
 
 def run_closed_loop(
@@ -165,7 +201,7 @@ def run_experiment(config: ExperimentConfig, progress: bool = False) -> Result:
         controller,
         config.reference,
         config.duration,
-        x0=np.asarray(config.plant.initial_state),
+        x0=initial_state(config, plant),
         progress=progress,
         meta=meta,
     )

@@ -8,6 +8,7 @@ from collections.abc import Sequence
 import casadi as ca
 import numpy as np
 
+from toolbox.config_loader import ConfigError
 from toolbox.models.faults import ActuatorFault, actuator_gains
 
 
@@ -22,8 +23,9 @@ class Plant(ABC):
     ----------
     dt : float
         Sampling period in s.
-    faults : sequence of ActuatorFault
-        Loss-of-effectiveness faults applied by the plant.
+    faults : sequence of faults
+        Faults applied by the plant (:mod:`toolbox.models.faults`); a fault
+        that does not fit raises ConfigError with key ``faults[i]...``.
     n_substeps : int
         RK4 sub-steps per sample.
     """
@@ -44,11 +46,11 @@ class Plant(ABC):
         self.dt = float(dt)
         self.n_substeps = int(n_substeps)
         self.faults = tuple(faults)
-        for fault in self.faults:
-            if fault.actuator >= self.n_u:
-                raise ValueError(
-                    f"fault on actuator {fault.actuator} but the plant has {self.n_u} inputs"
-                )
+        for i, fault in enumerate(self.faults):
+            try:
+                fault.check(self)
+            except ConfigError as err:
+                raise err.within(f"faults[{i}]") from None
         x = ca.SX.sym("x", self.n_x)
         u = ca.SX.sym("u", self.n_u)
         g = ca.SX.sym("g", self.n_u)
@@ -72,6 +74,14 @@ class Plant(ABC):
     @property
     def n_u(self) -> int:
         return len(self.input_labels)
+
+    @property
+    def input_limits(self) -> tuple[np.ndarray, np.ndarray]:
+        """Lower and upper limits of the actuators, each shape (n_u,) in input units.
+
+        Unbounded (-inf, +inf) unless the plant declares limits.
+        """
+        return np.full(self.n_u, -np.inf), np.full(self.n_u, np.inf)
 
     @abstractmethod
     def rhs_symbolic(self, x, u):

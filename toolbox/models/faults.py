@@ -1,4 +1,10 @@
-"""Actuator faults: loss of effectiveness of one actuator from a given time on."""
+"""Actuator faults: loss of effectiveness of one actuator from a given time on.
+
+A fault (any registered ``faults`` entry) is a frozen dataclass with
+``effectiveness(t, n_u) -> ndarray (n_u,)``, the factor it applies to each
+actuator at time t, and ``check(plant)``, which raises ConfigError (key relative
+to the fault, e.g. ``actuator``) if it does not fit the plant.
+"""
 
 from __future__ import annotations
 
@@ -6,6 +12,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+
+from toolbox.config_loader import ConfigError
+from toolbox.registry import Entry
 
 
 @dataclass(frozen=True)
@@ -35,13 +44,32 @@ class ActuatorFault:
             raise ValueError(f"start_time must be >= 0 s, got {self.start_time!r}")
 
 
-def actuator_gains(faults: Sequence[ActuatorFault], t: float, n_u: int) -> np.ndarray:
-    """Product of the gains of every fault active at time t, per actuator, shape (n_u,).
+    def effectiveness(self, t: float, n_u: int) -> np.ndarray:
+        """Factor on each actuator at time t, shape (n_u,).
 
-    A small tolerance makes a fault at 8 s active at the sample computed as 7.999999... s.
-    """
+        A small tolerance makes a fault at 8 s active at the sample computed as 7.999999... s.
+        """
+        gains = np.ones(n_u)
+        if t >= self.start_time - 1e-9:
+            gains[self.actuator] = self.gain
+        return gains
+
+    def check(self, plant) -> None:
+        """ConfigError (key ``actuator``) unless the plant has that input."""
+        if self.actuator >= plant.n_u:
+            labels = ", ".join(plant.input_labels)
+            raise ConfigError(
+                "actuator", f"the plant has {plant.n_u} inputs ({labels}), got {self.actuator}"
+            )
+
+
+ENTRY = Entry(ActuatorFault, ActuatorFault)
+"""Registered as fault ``loss`` (entry point in setup.cfg)."""
+
+
+def actuator_gains(faults: Sequence, t: float, n_u: int) -> np.ndarray:
+    """Product of the effectiveness of every fault at time t, per actuator, shape (n_u,)."""
     gains = np.ones(n_u)
     for fault in faults:
-        if t >= fault.start_time - 1e-9:
-            gains[fault.actuator] *= fault.gain
+        gains *= fault.effectiveness(t, n_u)
     return gains

@@ -10,6 +10,7 @@ import numpy as np
 
 from toolbox.models.base import Plant
 from toolbox.models.faults import ActuatorFault
+from toolbox.registry import Entry
 
 
 @dataclass(frozen=True)
@@ -83,6 +84,11 @@ class RobotArm2DOF(Plant):
         self.params = ArmParams() if params is None else params
         super().__init__(dt=dt, faults=faults, n_substeps=n_substeps)
 
+    @property
+    def input_limits(self) -> tuple[np.ndarray, np.ndarray]:
+        """Actuator limits, N m: +-120 on tau1, +-60 on tau2 (the paper's bounds)."""
+        return np.array([-120.0, -60.0]), np.array([120.0, 60.0])
+
     def mass_matrix(self, th2):
         """Inertia matrix M(th2), 2x2 CasADi expression."""
         p = self.params
@@ -133,3 +139,7 @@ class RobotArm2DOF(Plant):
 
     def __repr__(self) -> str:
         return f"RobotArm2DOF(dt={self.dt}, faults={list(self.faults)})"
+
+
+ENTRY = Entry(RobotArm2DOF, ArmParams)
+"""Registered as plant ``robot_arm`` (entry point in setup.cfg)."""

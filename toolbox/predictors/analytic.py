@@ -2,8 +2,29 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from pathlib import Path
+
+from toolbox.config_loader import require
 from toolbox.models.base import Plant, rk4
 from toolbox.predictors.base import Predictor
+from toolbox.registry import Entry
+
+
+@dataclass(frozen=True)
+class AnalyticSettings:
+    """Analytic predictor: the plant's equations with RK4.
+
+    Attributes
+    ----------
+    n_substeps : int
+        RK4 sub-steps per sample.
+    """
+
+    n_substeps: int = 3
+
+    def __post_init__(self):
+        require(self.n_substeps >= 1, "n_substeps", f"must be >= 1, got {self.n_substeps}")
 
 
 class AnalyticPredictor(Predictor):
@@ -34,3 +55,12 @@ class AnalyticPredictor(Predictor):
     def __repr__(self) -> str:
         plant = type(self.plant).__name__
         return f"AnalyticPredictor({plant}, dt={self.dt}, n_substeps={self.n_substeps})"
+
+
+def build(settings: AnalyticSettings, plant: Plant, base_dir: Path | None) -> AnalyticPredictor:
+    """Predictor factory of the registry (``base_dir`` unused)."""
+    return AnalyticPredictor(plant, n_substeps=settings.n_substeps)
+
+
+ENTRY = Entry(build, AnalyticSettings)
+"""Registered as predictor ``analytic`` (entry point in setup.cfg)."""
