@@ -1,9 +1,14 @@
+import dataclasses
+import pickle
 from pathlib import Path
 
 import pytest
+import yaml
 
-from toolbox.config import ExperimentConfig
-from toolbox.config_loader import ConfigError
+from toolbox.config import ControllerConfig, ExperimentConfig, PlantConfig
+from toolbox.config_loader import ConfigError, to_dict
+from toolbox.controllers import AdaptiveSettings, IpoptSettings, NMPCSettings, RobustSettings
+from toolbox.models import ActuatorFault, ArmParams
 
 EXAMPLES = sorted((Path(__file__).parent.parent / "examples" / "configs").glob("nominal*.yaml"))
 
@@ -45,11 +50,11 @@ def test_switching_optimizer_is_one_key(tmp_path):
         ),
         (
             {"controller": {"optimizer": "lbfgs"}},
-            "controller.optimizer: expected one of 'bobyqa', 'ipopt'",
+            "controller.optimizer: unknown optimizer 'lbfgs'; registered: bobyqa, ipopt, sqp",
         ),
         (
             {"controller": {"predictor": "mlp"}},
-            "controller.predictor: expected one of 'analytic', 'fcc'",
+            "controller.predictor: unknown predictor 'mlp'; registered: analytic, fcc",
         ),
         (
             {"faults": [{"actuator": 0, "gain": -1, "start_time": 8}]},
@@ -66,6 +71,21 @@ def test_switching_optimizer_is_one_key(tmp_path):
             "controller.ipopt.hessian: expected one of",
         ),
         ({"duration": "long"}, "duration: expected a number"),
+        ({"plant": {"type": "crane"}}, "plant.type: unknown plant 'crane'; registered: robot_arm"),
+        ({"controller": {"type": "pid"}}, "controller.type: unknown controller 'pid'; registered:"),
+        (
+            {"controller": {"wrappers": [{"type": "kalman"}]}},
+            "controller.wrappers[0].type: unknown wrapper 'kalman'; registered: adaptive, robust",
+        ),
+        ({"controller": {"wrappers": [{}]}}, "controller.wrappers[0].type: required key"),
+        ({"faults": [{"type": "stuck"}]}, "faults[0].type: unknown fault 'stuck'; registered:"),
+        ({"reference": {"type": "sine"}}, "reference.type: unknown reference 'sine'"),
+        ({"controller": {"mpc": {}}}, "controller.mpc: unknown key; expected one of optimizer"),
+        ({"controller": {"options": []}}, "controller.options: unknown key"),
+        ({"base_dir": "/tmp"}, "base_dir: unknown key"),
+        ({"plugins": "mymodule"}, "plugins: expected a list"),
+        ({"plugins": ["no_such_module_xyz"]}, "plugins[0]: cannot load plugin"),
+        ({"reference": {"times": [0], "angles_deg": [[1, 2]], "initial_deg": [0]}}, "initial_deg"),
         ([1, 2], "expected a mapping"),
     ],
 )
@@ -87,3 +107,75 @@ def test_yaml_errors_name_the_file(tmp_path):
     typo.write_text("controller:\n  nmpc:\n    horizn: 15\n")
     with pytest.raises(ConfigError, match=r"controller.nmpc.horizn: unknown key.*typo.yaml"):
         ExperimentConfig.from_yaml(typo)
+
+
+@pytest.mark.parametrize("path", sorted(EXAMPLES[0].parent.glob("*.yaml")), ids=lambda p: p.name)
+def test_every_example_experiment_keeps_its_meaning(path):
+    if path.name.startswith("train"):
+        pytest.skip("a training config")
+    config = ExperimentConfig.from_yaml(path)
+    data = yaml.safe_load(path.read_text())
+    c = config.controller
+    assert c.type == data["controller"].get("type", "nmpc")
+    assert c.optimizer == data["controller"].get("optimizer", "bobyqa")
+    for key, block in data["controller"].items():
+        if isinstance(block, dict):
+            for name, value in block.items():
+                got = getattr(c.block(key), name)
+                assert to_dict(got) == value, (key, name)
+    assert [to_dict(f) for f in config.faults] == data["faults"]
+    assert config.reference.times == tuple(data["reference"]["times"])
+    assert ExperimentConfig.from_yaml(path) == ExperimentConfig.from_dict(config.to_dict())
+
+
+def test_round_trip_keeps_every_non_default_block_and_drops_nothing():
+    config = ExperimentConfig(
+        controller=ControllerConfig(
+            predictor="fcc",
+            optimizer="sqp",
+            nmpc=NMPCSettings(horizon=9),
+            ipopt=IpoptSettings(max_iter=7),
+            wrappers=(RobustSettings(), AdaptiveSettings(n_samples=5)),
+        ),
+        faults=(ActuatorFault(actuator=1, gain=0.2, start_time=1.0),),
+    )
+    data = config.to_dict()
+    assert set(data["controller"]) >= {"nmpc", "fcc", "sqp", "ipopt"}
+    assert data["faults"][0]["type"] == "loss" and data["reference"]["type"] == "steps"
+    assert [w["type"] for w in data["controller"]["wrappers"]] == ["robust", "adaptive"]
+    again = ExperimentConfig.from_dict(yaml.safe_load(config.to_yaml()))
+    assert again == config
+    assert again.controller.ipopt.max_iter == 7 and again.controller.nmpc.horizon == 9
+    assert pickle.loads(pickle.dumps(config)) == config
+
+
+def test_replace_and_dataclass_replace_agree():
+    config = ExperimentConfig()
+    changed = dataclasses.replace(
+        config, controller=dataclasses.replace(config.controller, optimizer="ipopt")
+    )
+    assert changed == config.replace(controller={"optimizer": "ipopt"})
+    assert changed.controller == ControllerConfig(optimizer="ipopt")
+    assert changed.controller.bobyqa == ControllerConfig().bobyqa  # defaults still readable
+    with pytest.raises(AttributeError, match="no options block"):
+        changed.controller.mpc  # noqa: B018
+    with pytest.raises(ConfigError, match="nonsense: unknown key"):
+        config.replace(nonsense=1)
+
+
+def test_plant_params_follow_the_plant_type():
+    assert ExperimentConfig().plant.params == ArmParams()
+    assert ExperimentConfig.from_dict({"plant": {"params": {"m1": 2.0}}}).plant.params.m1 == 2.0
+    with pytest.raises(ConfigError, match="plant.params.mass: unknown key"):
+        ExperimentConfig.from_dict({"plant": {"params": {"mass": 2.0}}})
+    with pytest.raises(ConfigError, match="params: plant 'robot_arm' takes ArmParams"):
+        PlantConfig(params=NMPCSettings())
+
+
+def test_base_dir_is_recorded_but_neither_written_nor_compared(tmp_path):
+    path = tmp_path / "c.yaml"
+    path.write_text("name: here\n")
+    config = ExperimentConfig.from_yaml(path)
+    assert config.base_dir == str(tmp_path.resolve())
+    assert "base_dir" not in config.to_dict() and config == ExperimentConfig(name="here")
+    assert config.replace(duration=1.0).base_dir == config.base_dir

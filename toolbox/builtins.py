@@ -56,10 +56,6 @@ def build_fcc(settings: FCCSettings, plant: Plant, base_dir: Path | None) -> FCC
             predictor = FCCPredictor.load(path)
         except ValueError as err:
             raise ConfigError("model", str(err)) from None
-    if not math.isclose(predictor.dt, plant.dt, rel_tol=0, abs_tol=1e-12):
-        raise ConfigError(
-            "model", f"network was trained at dt = {predictor.dt} s but plant.dt = {plant.dt} s"
-        )
     for kind in ("state", "input"):
         mine, theirs = getattr(predictor, f"{kind}_labels"), getattr(plant, f"{kind}_labels")
         if tuple(mine) != tuple(theirs):
@@ -68,6 +64,10 @@ def build_fcc(settings: FCCSettings, plant: Plant, base_dir: Path | None) -> FCC
                 f"the network's {kind}s ({', '.join(mine)}) are not the plant's "
                 f"({', '.join(theirs)})",
             )
+    if not math.isclose(predictor.dt, plant.dt, rel_tol=0, abs_tol=1e-12):
+        raise ConfigError(
+            "model", f"network was trained at dt = {predictor.dt} s but plant.dt = {plant.dt} s"
+        )
     return predictor
 
 
