@@ -5,7 +5,8 @@ import pytest
 
 from toolbox.cli import main
 from toolbox.config import ExperimentConfig
-from toolbox.experiment import run_experiment
+from toolbox.config_loader import ConfigError
+from toolbox.experiment import build_controller, build_plant, run_experiment
 from toolbox.result import Result
 
 SHORT = {
@@ -104,3 +105,54 @@ def test_api_demo_example_runs(tmp_path):
     spec.loader.exec_module(demo)
     demo.main(out=tmp_path, duration=0.15)
     assert (tmp_path / "result.npz").is_file() and (tmp_path / "trajectories.png").is_file()
+
+
+@pytest.mark.parametrize(
+    "changes, message",
+    [
+        (
+            {"plant": {"initial_state": [0.0, 0.0, 0.0]}},
+            r"plant.initial_state: expected 4 values \(th1, th2, dth1, dth2\), got 3",
+        ),
+        (
+            {"faults": [{"actuator": 5, "gain": 0.5, "start_time": 1.0}]},
+            r"faults\[0\].actuator: the plant has 2 inputs \(tau1, tau2\), got 5",
+        ),
+        (
+            {"reference": {"times": [0.0], "angles_deg": [[10.0]]}},
+            r"reference.angles_deg: the plant has 2 outputs \(th1, th2\), got 1",
+        ),
+    ],
+)
+def test_sizes_are_checked_against_the_plant_at_build_time(changes, message):
+    config = ExperimentConfig.from_dict({**SHORT, **changes})  # loads: sizes are the plant's
+    with pytest.raises(ConfigError, match=message):
+        build_plant(config)
+
+
+def test_initial_state_defaults_to_zeros_of_the_plant():
+    config = ExperimentConfig.from_dict({**SHORT, "duration": 0.03})
+    assert config.plant.initial_state is None
+    np.testing.assert_array_equal(run_experiment(config).states[0], np.zeros(4))
+
+
+def test_fcc_model_path_is_relative_to_the_config_file(tmp_path, monkeypatch):
+    from toolbox.predictors.fcc import FCCPredictor
+
+    folder = tmp_path / "configs"
+    (folder / "models").mkdir(parents=True)
+    FCCPredictor.pretrained().save(folder / "models" / "net.json")
+    path = folder / "c.yaml"
+    path.write_text(
+        "controller:\n  predictor: fcc\n  fcc: {model: models/net.json}\n"
+        "  nmpc: {horizon: 3, control_horizon: 1}\n"
+    )
+    monkeypatch.chdir(tmp_path)  # not the config's folder
+    config = ExperimentConfig.from_yaml(path)
+    controller = build_controller(config, build_plant(config))
+    assert isinstance(controller.predictor, FCCPredictor)
+    path.write_text("controller:\n  predictor: fcc\n  fcc: {model: models/missing.json}\n")
+    config = ExperimentConfig.from_yaml(path)
+    missing = folder / "models" / "missing.json"
+    with pytest.raises(ConfigError, match=f"controller.fcc.model: .*not found: {missing}"):
+        build_controller(config, build_plant(config))

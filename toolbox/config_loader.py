@@ -18,9 +18,9 @@ from __future__ import annotations
 import dataclasses
 import types
 import typing
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from collections.abc import Callable
 from typing import Annotated, Any, Literal, TypeVar, get_args, get_origin
 
 import yaml
@@ -94,9 +94,7 @@ class Tagged:
 
 def config_fields(cls: type) -> dict[str, dataclasses.Field]:
     """The fields of a config dataclass that are config keys, by name."""
-    return {
-        f.name: f for f in dataclasses.fields(cls) if f.init and f.metadata.get("config", True)
-    }
+    return {f.name: f for f in dataclasses.fields(cls) if f.init and f.metadata.get("config", True)}
 
 
 def from_dict(cls: type[T], data: Any, path: str = "") -> T:
@@ -146,9 +144,7 @@ def to_dict(obj: Any) -> Any:
         return obj.__config_dump__()
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
         hints = typing.get_type_hints(type(obj), include_extras=True)
-        return {
-            name: _dump(hints[name], getattr(obj, name)) for name in config_fields(type(obj))
-        }
+        return {name: _dump(hints[name], getattr(obj, name)) for name in config_fields(type(obj))}
     if isinstance(obj, (list, tuple)):
         return [to_dict(v) for v in obj]
     if isinstance(obj, dict):

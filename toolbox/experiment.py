@@ -41,7 +41,7 @@ def build_plant(config: ExperimentConfig) -> Plant:
 
 
 def initial_state(config: ExperimentConfig, plant: Plant) -> np.ndarray:
-    """``plant.initial_state`` (zeros if not given), shape (n_x,); ConfigError if the size is wrong."""
+    """``plant.initial_state`` (zeros if None), shape (n_x,); ConfigError if the size is wrong."""
     x0 = config.plant.initial_state
     if x0 is None:
         return np.zeros(plant.n_x)

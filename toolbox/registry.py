@@ -8,20 +8,17 @@ name and whose object is an :class:`Entry`, loaded on its first lookup (so
 importing this module stays cheap), or a call to :func:`register` in a module
 listed under ``plugins:`` in an experiment config.
 
-Factory signatures, per role:
+Factory signatures, per role (and the config key that names the component):
 
-=============  ==========================================================  ===================
-role           factory                                                     YAML
-=============  ==========================================================  ===================
-plants         ``factory(settings, dt, faults, n_substeps) -> Plant``      ``plant.type``
-predictors     ``factory(settings, plant, base_dir) -> Predictor``         ``controller.predictor``
-optimizers     ``factory(settings) -> Optimizer``                          ``controller.optimizer``
-wrappers       ``factory(inner, settings) -> Controller``                  ``controller.wrappers[i].type``
-controllers    ``factory(config, plant) -> Controller`` (config: the       ``controller.type``
-               whole ExperimentConfig)
-faults         the settings class is the fault (factory is the class)      ``faults[i].type``
-references     the settings class is the reference (factory is the class)  ``reference.type``
-=============  ==========================================================  ===================
+* ``plants``: ``factory(settings, dt=, faults=, n_substeps=) -> Plant`` (``plant.type``)
+* ``predictors``: ``factory(settings, plant, base_dir) -> Predictor``
+  (``controller.predictor``)
+* ``optimizers``: ``factory(settings) -> Optimizer`` (``controller.optimizer``)
+* ``wrappers``: ``factory(inner, settings) -> Controller`` (``controller.wrappers[i].type``)
+* ``controllers``: ``factory(config, plant) -> Controller``, ``config`` the whole
+  ExperimentConfig (``controller.type``)
+* ``faults``, ``references``: the settings class is the component itself
+  (``faults[i].type``, ``reference.type``); factory is the class.
 
 ``base_dir`` is the folder of the config file (None for configs built in
 Python): relative file names in settings resolve against it. A factory raises
@@ -41,6 +38,7 @@ from __future__ import annotations
 import importlib
 import importlib.util
 import sys
+import zlib
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from importlib.metadata import entry_points
@@ -166,7 +164,7 @@ def load_plugins(modules: Iterable[str], base_dir: str | Path | None = None) -> 
 def _import_file(path: Path) -> None:
     if not path.is_file():
         raise FileNotFoundError(f"no such file: {path}")
-    name = f"ftnmpc_plugin_{abs(hash(str(path.resolve())))}_{path.stem}"
+    name = f"ftnmpc_plugin_{zlib.crc32(str(path.resolve()).encode()):08x}_{path.stem}"
     spec = importlib.util.spec_from_file_location(name, path)
     module = importlib.util.module_from_spec(spec)
     sys.modules[name] = module

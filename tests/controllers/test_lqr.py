@@ -167,5 +167,7 @@ def test_wrong_sizes_name_the_key_at_build_time():
 
 
 def test_unknown_controller_type_is_rejected():
-    with pytest.raises(ConfigError, match="controller.type: expected one of 'nmpc', 'lqr'"):
+    with pytest.raises(
+        ConfigError, match="controller.type: unknown controller 'pid'; registered: lqr, nmpc"
+    ):
         ExperimentConfig.from_dict({"controller": {"type": "pid"}})

@@ -161,7 +161,10 @@ def test_both_orders_plan_with_scenarios_around_the_identified_gain():
 
 
 def test_wrapper_config_errors_name_the_entry():
-    with pytest.raises(ConfigError, match=r"controller.wrappers\[0\].type: expected one of"):
+    with pytest.raises(
+        ConfigError,
+        match=r"controller.wrappers\[0\].type: unknown wrapper .kalman.; registered: adap",
+    ):
         ExperimentConfig.from_dict({"controller": {"wrappers": [{"type": "kalman"}]}})
     with pytest.raises(ConfigError, match=r"controller.wrappers\[1\].n_samples: must be >= 1"):
         ExperimentConfig.from_dict(

@@ -43,7 +43,6 @@ class ActuatorFault:
         if not self.start_time >= 0:
             raise ValueError(f"start_time must be >= 0 s, got {self.start_time!r}")
 
-
     def effectiveness(self, t: float, n_u: int) -> np.ndarray:
         """Factor on each actuator at time t, shape (n_u,).
 
