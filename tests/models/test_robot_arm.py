@@ -2,7 +2,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from toolbox.models import ActuatorFault, ArmParams, RobotArm2DOF, actuator_gains
+from toolbox.models import ActuatorFault, ArmParams, Plant, RobotArm2DOF, actuator_gains
 
 
 def test_holding_torques_match_spec_and_give_zero_acceleration():
@@ -92,7 +92,21 @@ def test_faults_scale_the_torque_from_their_start_time():
 def test_fault_validation():
     with pytest.raises(ValueError, match="gain must be >= 0"):
         ActuatorFault(0, -0.1, 1.0)
-    with pytest.raises(ValueError, match="fault on actuator 2"):
-        RobotArm2DOF(faults=[ActuatorFault(2, 0.5, 1.0)])
+    with pytest.raises(
+        ValueError, match=r"faults\[1\].actuator: the plant has 2 inputs \(tau1, tau2\), got 2"
+    ):
+        RobotArm2DOF(faults=[ActuatorFault(0, 0.5, 1.0), ActuatorFault(2, 0.5, 1.0)])
     with pytest.raises(ValueError, match="ArmParams.m1 must be > 0"):
         ArmParams(m1=0)
+
+
+def test_input_limits_are_the_actuators_and_unbounded_by_default():
+    lo, hi = RobotArm2DOF().input_limits
+    np.testing.assert_array_equal(lo, [-120.0, -60.0])
+    np.testing.assert_array_equal(hi, [120.0, 60.0])
+
+    class Free(RobotArm2DOF):
+        input_limits = Plant.input_limits
+
+    lo, hi = Free().input_limits
+    assert np.all(np.isneginf(lo)) and np.all(np.isposinf(hi)) and lo.shape == (2,)
