@@ -230,7 +230,9 @@ def short_nmpc(plant, optimizer=None):
     predictor = registry.get("predictors", "analytic").factory(
         registry.get("predictors", "analytic").settings(), plant, None
     )
-    return NMPC(predictor, optimizer, settings, output_index=plant.output_index)
+    return NMPC(
+        predictor, optimizer, settings, output_index=plant.output_index, input_limits=plant.input_limits
+    )
 
 
 BUILT_IN = {role: registry.names(role) for role in registry.ROLES}
