@@ -5,7 +5,8 @@ import pytest
 import yaml
 
 from toolbox.cli import main
-from toolbox.paper import PAPER_TABLE3, check_claims, paper_configs
+from toolbox.paper import check_claims
+from toolbox.presets import PAPER_TABLE3, paper_configs
 
 
 def test_paper_configs_are_the_four_controllers():

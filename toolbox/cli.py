@@ -1,4 +1,9 @@
-"""Command line: ``toolbox run CONFIG``, and the subcommands other modules register."""
+"""Command line: ``toolbox run CONFIG``, and the subcommands other modules register.
+
+Exit codes: 0 success; 1 some runs failed (the others are written); 2 bad
+input (config, file, output folder), after one ``toolbox: ...`` line on stderr;
+130 interrupted.
+"""
 
 from __future__ import annotations
 
@@ -11,40 +16,21 @@ from toolbox.config_loader import ConfigError
 
 log = logging.getLogger("toolbox")
 
-
-def format_metrics(name: str, metrics: dict) -> str:
-    """A short text table: chi per interval and angle, step times."""
-    lines = [f"{name}", f"  {'chi (rad^2)':<12}" + "".join(f"{c:>9}" for c in "abcd")]
-    for angle, values in metrics["chi"].items():
-        lines.append(f"  {angle:<12}" + "".join(f"{v:9.3f}" for v in values))
-    st = metrics["step_time_ms"]
-    lines.append(
-        f"  step time ms: median {st['median']:.3f}  p90 {st['p90']:.3f}  max {st['max']:.3f}"
-        f"   solver failures: {metrics['solver_failures']}"
-    )
-    return "\n".join(lines)
-
-
-def write_run(out: Path, config, result, figure: bool = True) -> dict:
-    """Write result.npz/.json, config.yaml, metrics.json and (if ``figure``) a PNG into ``out``."""
-    from toolbox.result import atomic_write, write_json
-
-    out.mkdir(parents=True, exist_ok=True)
-    result.save(out / "result.npz")
-    atomic_write(out / "config.yaml", lambda f: f.write(config.to_yaml().encode()))
-    metrics = result.metrics()
-    write_json(out / "metrics.json", metrics)
-    if figure:
-        title = f"{config.name}: {result.meta['controller']}"
-        result.plot(out / "trajectories.png", title=title)
-    return metrics
+#: Modules whose ``add_subcommands(subparsers)`` registers more subcommands.
+SUBCOMMANDS = ("toolbox.training.cli", "toolbox.paper", "toolbox.compare")
 
 
 def _run(args) -> int:
-    from toolbox.experiment import load_and_run
+    from toolbox.config import ExperimentConfig
+    from toolbox.experiment import run_experiment
+    from toolbox.report import format_metrics
+    from toolbox.runs import prepare_folder, write_run
 
-    config, result = load_and_run(args.config, duration=args.duration, progress=not args.quiet)
-    out = Path(args.out) if args.out else Path("runs") / config.name
+    config = ExperimentConfig.from_yaml(args.config)
+    if args.duration is not None:
+        config = config.replace(duration=args.duration)
+    out = prepare_folder(Path(args.out) if args.out else Path("runs") / config.name)
+    result = run_experiment(config, progress=not args.quiet)
     metrics = write_run(out, config, result)
     print(format_metrics(f"{config.name} ({result.meta['controller']})", metrics))
     print(f"wrote {out}/")
@@ -61,13 +47,13 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--duration", type=float, help="override the simulated time, s")
     run.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     run.set_defaults(func=_run)
-    for module in ("toolbox.training.cli", "toolbox.paper", "toolbox.compare"):
-        try:
-            register = __import__(module, fromlist=["add_subcommands"]).add_subcommands
-        except ImportError:
-            continue
-        register(sub)
+    for module in SUBCOMMANDS:
+        __import__(module, fromlist=["add_subcommands"]).add_subcommands(sub)
     return parser
+
+
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
 
 
 def main(argv=None) -> int:
@@ -77,14 +63,16 @@ def main(argv=None) -> int:
     try:
         return args.func(args)
     except ConfigError as err:
-        print(f"toolbox: invalid config: {err}", file=sys.stderr)
-        return 2
-    except FileNotFoundError as err:
-        print(f"toolbox: {err}", file=sys.stderr)
-        return 2
+        print(f"toolbox: invalid config: {_one_line(err)}", file=sys.stderr)
+    except (FileNotFoundError, ValueError) as err:
+        print(f"toolbox: {_one_line(err)}", file=sys.stderr)
+    except OSError as err:  # an output that cannot be written after all (disk full, ...)
+        where = f" {err.filename}" if err.filename else ""
+        print(f"toolbox: cannot write{where}: {_one_line(err.strerror or err)}", file=sys.stderr)
     except KeyboardInterrupt:
         print("toolbox: interrupted", file=sys.stderr)
         return 130
+    return 2
 
 
 if __name__ == "__main__":

@@ -2,44 +2,24 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 from toolbox.config import ExperimentConfig
 from toolbox.config_loader import ConfigError
+from toolbox.io import write_json, write_text
+from toolbox.report import chi_table, entry, format_failures
+from toolbox.runs import default_jobs, prepare_folder, run_all, write_run
 
 
-def chi_table(entries: dict[str, dict], reference: dict | None = None) -> str:
-    """Markdown chi table (rad^2) per interval and angle, with step-time medians.
+def load_configs(paths: list[str], duration: float | None = None) -> dict[str, ExperimentConfig]:
+    """Load config files (name -> config), optionally overriding the duration (s).
 
-    ``entries``: name -> metrics-like dict with ``chi`` and ``step_time_ms``;
-    ``reference``: name -> chi dict shown in brackets beside ours (the paper's).
+    Raises
+    ------
+    ConfigError
+        On a bad file, or two configs with the same name.
     """
-    reference = reference or {}
-    header = "| run | " + " | ".join(f"{k} ({i})" for i in "abcd" for k in ("th1", "th2"))
-    lines = [header + " | step ms (median) | failures |", "|---" * 11 + "|"]
-    for name, entry in entries.items():
-        paper = reference.get(name)
-        cells = []
-        for i in range(4):
-            for k in ("th1", "th2"):
-                ours = f"{entry['chi'][k][i]:.2f}"
-                cells.append(f"{ours} [{paper[k][i]}]" if paper else ours)
-        st = entry["step_time_ms"]["median"]
-        lines.append(
-            f"| {name} | "
-            + " | ".join(cells)
-            + f" | {st:.3f} | {entry.get('solver_failures', 0)} |"
-        )
-    return "\n".join(lines) + "\n"
-
-
-def run_compare(paths: list[str], out: Path, duration: float | None = None, jobs: int = 1) -> dict:
-    """Run each config file; write ``compare.md``, ``compare.json``, overlay figures and runs."""
-    from toolbox.cli import write_run
-    from toolbox.paper import run_all
-    from toolbox.plotting import plot_overlay
-    from toolbox.result import atomic_write, write_json
-
     configs = {}
     for path in paths:
         config = ExperimentConfig.from_yaml(path)
@@ -50,36 +30,68 @@ def run_compare(paths: list[str], out: Path, duration: float | None = None, jobs
                 "name", f"two configs are named {config.name!r} ({path}); names must be unique"
             )
         configs[config.name] = config
-    results = run_all(configs, jobs=jobs)
-    entries = {}
-    for name, result in results.items():
-        metrics = write_run(out / "runs" / name, configs[name], result)
-        entries[name] = {
-            "controller": result.meta["controller"],
-            "chi": metrics["chi"],
-            "step_time_ms": metrics["step_time_ms"],
-            "solver_failures": metrics["solver_failures"],
-            "step_info": metrics.get("step_info"),
-        }
-    write_json(out / "compare.json", {"runs": entries})
+    return configs
+
+
+def run_compare(
+    paths: list[str],
+    out: Path,
+    duration: float | None = None,
+    jobs: int = 1,
+    quiet: bool = False,
+) -> tuple[dict, dict[str, str]]:
+    """Run each config file; write ``compare.md``, ``compare.json``, overlay figures and runs.
+
+    Returns
+    -------
+    entries : dict of str to dict
+        Run name -> table entry (:func:`toolbox.report.entry`) of the runs that finished.
+    failures : dict of str to str
+        Run name -> one-line error of the runs that failed (also in ``compare.json``).
+    """
+    from toolbox.plotting import plot_overlay
+
+    configs = load_configs(paths, duration)
+    out = prepare_folder(out)
+    metrics = {}
+
+    def write(name: str, result) -> None:
+        metrics[name] = write_run(out / "runs" / name, configs[name], result)
+
+    runs = run_all(configs, jobs=jobs, on_result=write, quiet=quiet)
+    entries = {
+        name: entry(metrics[name], result.meta["controller"])
+        for name, result in runs.results.items()
+    }
+    write_json(out / "compare.json", {"runs": entries, "failures": runs.failures})
     text = "## Comparison\n\nchi (rad^2) per interval.\n\n" + chi_table(entries)
-    atomic_write(out / "compare.md", lambda f: f.write(text.encode()))
-    plot_overlay(
-        results,
-        path=out / "compare.png",
-        title="comparison",
-        panels=("angles", "inputs", "step_time"),
-    )
-    return entries
+    if runs.failures:
+        text += "\n## Failed runs\n\n"
+        text += "".join(f"- {name}: {error}\n" for name, error in runs.failures.items())
+    write_text(out / "compare.md", text)
+    if runs.results:
+        plot_overlay(
+            runs.results,
+            path=out / "compare.png",
+            title="comparison",
+            panels=("angles", "inputs", "step_time"),
+        )
+    return entries, runs.failures
 
 
 def _command(args) -> int:
-    from toolbox.paper import default_jobs
-
-    run_compare(args.configs, Path(args.out), duration=args.duration, jobs=default_jobs(args.jobs))
+    _, failures = run_compare(
+        args.configs,
+        Path(args.out),
+        duration=args.duration,
+        jobs=default_jobs(args.jobs),
+        quiet=args.quiet,
+    )
     print((Path(args.out) / "compare.md").read_text())
     print(f"wrote {args.out}/")
-    return 0
+    if failures:
+        print(format_failures(failures), file=sys.stderr)
+    return 1 if failures else 0
 
 
 def add_subcommands(subparsers) -> None:
@@ -89,4 +101,5 @@ def add_subcommands(subparsers) -> None:
     p.add_argument("--out", default="runs/compare", help="output folder (default runs/compare)")
     p.add_argument("--duration", type=float, help="override every config's simulated time, s")
     p.add_argument("--jobs", type=int, default=0, help="processes (default: up to 2)")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_command)

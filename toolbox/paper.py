@@ -8,111 +8,31 @@ and then with the other one, and writes the tables, the figures and each run.
 from __future__ import annotations
 
 import logging
-import os
+import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
-from toolbox.config import ControllerConfig, ExperimentConfig
-from toolbox.controllers.adaptive import AdaptiveSettings
-from toolbox.controllers.nmpc import NMPCSettings
-from toolbox.controllers.robust import RobustSettings
-from toolbox.models.faults import ActuatorFault
+from toolbox.io import write_json, write_text
+from toolbox.presets import PAPER_FAULT, PAPER_TABLE3, PRESETS, baseline_config, paper_configs
+from toolbox.report import chi_table, format_failures, interval_letters, side_by_side_table
+from toolbox.runs import default_jobs, prepare_folder, run_all, write_run
 
 log = logging.getLogger(__name__)
 
-PAPER_FAULT = ActuatorFault(actuator=0, gain=0.5, start_time=8.0)
 CONTROLLERS = ("nominal_nofault", "nominal", "robust", "adaptive")
 OPTIMIZERS = ("bobyqa", "ipopt")
 #: ``--optimizer`` choices: also ``sqp``, the fast Gauss-Newton path (compared with OPTIMIZERS)
 OPTIMIZER_CHOICES = (*OPTIMIZERS, "sqp")
 
-#: NMPC settings presets. ``table2``: the paper's Table 2 as printed, with the
-#: tracking error in degrees and the per-step change in radians (SPEC A3).
-#: ``tuned``: the same with lambda_d ten times larger, which removes the
-#: 11-12 % overshoot of the large th1 steps (docs/decisions.md).
-PRESETS = {
-    "table2": NMPCSettings(),
-    "tuned": NMPCSettings(change_weights=(9000.0, 9000.0)),
-}
 
-#: The paper's Table 3, chi per interval (a, b, c, d), fault at 8 s.
-PAPER_TABLE3 = {
-    "nominal": {"th1": [24.8, 99.3, 65.1, 64.7], "th2": [7.3, 11.3, 36.8, 21.0]},
-    "robust": {"th1": [20.2, 74.0, 45.8, 47.5], "th2": [9.1, 1.1, 29.0, 2.3]},
-    "adaptive": {"th1": [18.8, 52.8, 36.5, 30.3], "th2": [4.9, 2.3, 27.8, 0.4]},
-}
+def summarize(result, metrics: dict | None = None) -> dict:
+    """The table entry of one run: chi, step times, failures, and the adaptive extras.
 
-
-def paper_configs(
-    predictor: str = "fcc",
-    optimizer: str = "bobyqa",
-    duration: float = 40.0,
-    preset: str = "table2",
-) -> dict[str, ExperimentConfig]:
-    """The four experiments of the paper on the shipped defaults (SPEC A2/A3)."""
-    if preset not in PRESETS:
-        raise ValueError(f"preset must be one of {', '.join(PRESETS)}, got {preset!r}")
-    base = ExperimentConfig(
-        duration=duration,
-        controller=ControllerConfig(predictor=predictor, optimizer=optimizer, nmpc=PRESETS[preset]),
-    )
-    fault = (PAPER_FAULT,)
-    with_wrappers = {
-        "nominal_nofault": ((), ()),
-        "nominal": (fault, ()),
-        "robust": (fault, (RobustSettings(),)),
-        "adaptive": (fault, (AdaptiveSettings(),)),
-    }
-    return {
-        name: replace(
-            base,
-            name=f"{name}_{predictor}_{optimizer}",
-            faults=faults,
-            controller=replace(base.controller, wrappers=wrappers),
-        )
-        for name, (faults, wrappers) in with_wrappers.items()
-    }
-
-
-def baseline_config(duration: float = 40.0) -> ExperimentConfig:
-    """The python-control LQR baseline on the same profile and fault (a non-predictive row)."""
-    base = ExperimentConfig(duration=duration)
-    return replace(
-        base,
-        name="lqr_baseline",
-        faults=(PAPER_FAULT,),
-        controller=replace(base.controller, type="lqr"),
-        chi_shift=base.controller.nmpc.horizon,
-    )
-
-
-def _run(config: ExperimentConfig):
-    from toolbox.experiment import run_experiment
-
-    return run_experiment(config)
-
-
-def default_jobs(requested: int = 0) -> int:
-    """Processes to use: ``requested`` if > 0, else up to 2 (the machines have 2 cores)."""
-    return requested if requested > 0 else min(2, os.cpu_count() or 1)
-
-
-def run_all(configs: dict[str, ExperimentConfig], jobs: int = 1) -> dict:
-    """Run configs (name -> config), in ``jobs`` processes; returns name -> Result."""
-    if jobs <= 1:
-        return {name: _run(c) for name, c in configs.items()}
-    with ProcessPoolExecutor(max_workers=jobs) as pool:
-        futures = {name: pool.submit(_run, c) for name, c in configs.items()}
-        return {name: f.result() for name, f in futures.items()}
-
-
-def summarize(name: str, result) -> dict:
-    """The table entry of one run: chi, step times, failures, and the adaptive extras."""
-    metrics = result.metrics()
+    ``metrics``: ``result.metrics()`` if already computed.
+    """
+    metrics = result.metrics() if metrics is None else metrics
     before = result.time < PAPER_FAULT.start_time
     errors = result.references[before] - result.outputs[before]
     n = len(result.time)
@@ -132,8 +52,8 @@ def summarize(name: str, result) -> dict:
         "evals_per_step": metrics["evals_per_step"],
         "solver_failures": metrics["solver_failures"],
     }
-    if "gain_hat" in result.stats:
-        gains = result.stats["gain_hat"][:, 0]
+    gains = result.identified_gains().get(PAPER_FAULT.actuator)
+    if gains is not None:
         late = result.time[:-1] >= PAPER_FAULT.start_time + 4.0
         alarms = [e["time"] for e in result.events if e["type"] == "fault_alarm"]
         entry["gain_final"] = float(gains[-1])
@@ -142,130 +62,124 @@ def summarize(name: str, result) -> dict:
     return entry
 
 
-def check_claims(table: dict) -> list[dict]:
-    """The paper's claims (SPEC section 7) evaluated on our runs: text, holds, numbers."""
-    c = table
-    later = slice(1, 4)
-    claims = []
-
-    def beats(a, b):
-        return all(
-            np.all(np.array(c[a]["chi"][k][later]) < np.array(c[b]["chi"][k][later]))
-            for k in ("th1", "th2")
-        )
-
-    def total(name):
-        return float(sum(sum(v) for v in c[name]["chi"].values()))
-
-    for name in ("robust", "adaptive"):
-        claims.append(
-            {
-                "claim": f"{name} beats nominal in intervals b, c, d for both angles",
-                "holds": bool(beats(name, "nominal")),
-                "numbers": {
-                    n: {k: c[n]["chi"][k][later] for k in ("th1", "th2")} for n in (name, "nominal")
-                },
-            }
-        )
-    totals = {n: total(n) for n in ("nominal", "robust", "adaptive")}
-    claims.append(
-        {
-            "claim": "adaptive is best overall (sum of chi over intervals and angles)",
-            "holds": min(totals, key=totals.get) == "adaptive",
-            "numbers": totals,
-        }
+def _beats(c: dict, name: str) -> tuple[bool, dict]:
+    outputs = list(c["nominal"]["chi"])
+    later = slice(1, None)
+    holds = all(
+        np.all(np.array(c[name]["chi"][k][later]) < np.array(c["nominal"]["chi"][k][later]))
+        for k in outputs
     )
+    numbers = {n: {k: c[n]["chi"][k][later] for k in outputs} for n in (name, "nominal")}
+    return bool(holds), numbers
+
+
+def _best_overall(c: dict) -> tuple[bool, dict]:
+    totals = {
+        n: float(sum(sum(v) for v in c[n]["chi"].values()))
+        for n in ("nominal", "robust", "adaptive")
+    }
+    return min(totals, key=totals.get) == "adaptive", totals
+
+
+def _cheaper(c: dict) -> tuple[bool, dict]:
     times = {n: c[n]["step_time_ms"]["median"] for n in ("robust", "adaptive")}
-    claims.append(
-        {
-            "claim": "adaptive costs less computation than robust (median step time)",
-            "holds": times["adaptive"] < times["robust"],
-            "numbers": times,
-        }
-    )
+    return times["adaptive"] < times["robust"], times
+
+
+def _worse_before_fault(c: dict) -> tuple[bool, dict]:
     before = {n: sum(c[n]["chi_before_fault"].values()) for n in ("nominal", "robust")}
-    claims.append(
-        {
-            "claim": "robust is a little worse than nominal before the fault (chi over 0-8 s)",
-            "holds": before["robust"] > before["nominal"],
-            "numbers": before,
-        }
-    )
-    if "nominal_nofault" in c:
-        info = c["nominal_nofault"]["step_info"]
-        overshoot = float(np.nanmax([v["overshoot_pct"] for s in info.values() for v in s]))
-        settling = [v["settling_time"] for series in info.values() for v in series[1:]]
-        claims.append(
-            {
-                "claim": "without the fault, nominal tracks every step fast (2 % settling <= 1 s) "
-                "and without overshoot (<= 2 %), with zero steady-state error (< 0.05 deg)",
-                "holds": bool(
-                    overshoot <= 2.0
-                    and np.all(np.array(settling) <= 1.0)
-                    and c["nominal_nofault"]["end_error_deg_max"] < 0.05
-                ),
-                "numbers": {
-                    "max_overshoot_pct": overshoot,
-                    "settling_s_b_c_d": settling,
-                    "end_error_deg_max": c["nominal_nofault"]["end_error_deg_max"],
-                },
-            }
-        )
+    return before["robust"] > before["nominal"], before
+
+
+def _fast_without_fault(c: dict) -> tuple[bool, dict]:
+    info = c["nominal_nofault"]["step_info"]
+    overshoot = float(np.nanmax([v["overshoot_pct"] for s in info.values() for v in s]))
+    settling = [v["settling_time"] for series in info.values() for v in series[1:]]
+    end_error = c["nominal_nofault"]["end_error_deg_max"]
+    holds = overshoot <= 2.0 and np.all(np.array(settling) <= 1.0) and end_error < 0.05
+    numbers = {
+        "max_overshoot_pct": overshoot,
+        "settling_s_b_c_d": settling,
+        "end_error_deg_max": end_error,
+    }
+    return bool(holds), numbers
+
+
+def _gain_settles(c: dict) -> tuple[bool, dict]:
     gain = c["adaptive"].get("gain_median_after_12s")
+    final = c["adaptive"].get("gain_final")
+    holds = gain is not None and abs(gain - 0.5) <= 0.05 and abs(final - 0.5) <= 0.05
+    return holds, {"median_after_12s": gain, "final": final}
+
+
+def check_claims(table: dict) -> list[dict]:
+    """The paper's claims (SPEC section 7) evaluated on our runs: text, holds, numbers.
+
+    ``table``: controller name -> :func:`summarize` entry. A claim whose runs
+    are missing (a failed run) or do not have the paper's shape has
+    ``holds: None`` and the reason under ``numbers``.
+    """
+    n_intervals = max((len(v) for e in table.values() for v in e["chi"].values()), default=0)
+    later = ", ".join(interval_letters(n_intervals)[1:])
+    n_outputs = len(next(iter(table.values()))["chi"]) if table else 0
+    outputs = "both angles" if n_outputs == 2 else "every output"
+    claims = [
+        (f"robust beats nominal in intervals {later} for {outputs}", lambda c: _beats(c, "robust")),
+        (
+            f"adaptive beats nominal in intervals {later} for {outputs}",
+            lambda c: _beats(c, "adaptive"),
+        ),
+        ("adaptive is best overall (sum of chi over intervals and angles)", _best_overall),
+        ("adaptive costs less computation than robust (median step time)", _cheaper),
+        (
+            "robust is a little worse than nominal before the fault (chi over 0-8 s)",
+            _worse_before_fault,
+        ),
+    ]
+    if "nominal_nofault" in table:
+        claims.append(
+            (
+                "without the fault, nominal tracks every step fast (2 % settling <= 1 s) "
+                "and without overshoot (<= 2 %), with zero steady-state error (< 0.05 deg)",
+                _fast_without_fault,
+            )
+        )
     claims.append(
-        {
-            "claim": "identified gain settles within 0.5 +- 0.05 (median after 12 s, and final)",
-            "holds": gain is not None
-            and abs(gain - 0.5) <= 0.05
-            and abs(c["adaptive"]["gain_final"] - 0.5) <= 0.05,
-            "numbers": {"median_after_12s": gain, "final": c["adaptive"]["gain_final"]},
-        }
+        ("identified gain settles within 0.5 +- 0.05 (median after 12 s, and final)", _gain_settles)
     )
-    return claims
+    evaluated = []
+    for text, check in claims:
+        try:
+            holds, numbers = check(table)
+        except (KeyError, IndexError, ValueError, TypeError) as err:
+            holds, numbers = None, f"not evaluated: missing {err}"
+        evaluated.append({"claim": text, "holds": holds, "numbers": numbers})
+    return evaluated
 
 
 def markdown_table(table: dict, title: str) -> str:
     """Table 3 analogue: ours beside the paper's, then step times."""
-    from toolbox.compare import chi_table
-
     intro = f"## {title}\n\nchi (rad^2) per interval; paper's Table 3 in brackets.\n\n"
     return intro + chi_table(table, reference=PAPER_TABLE3)
 
 
 def markdown_optimizers(tables: dict[str, dict]) -> str:
-    """The same controllers under both optimizers, chi (sum over intervals) and step times."""
-    names = list(next(iter(tables.values())))
-    opts = list(tables)
-    lines = [
-        "## Optimizers compared on the same experiments",
-        "",
-        "chi summed over the four intervals (rad^2), median / p90 step time (ms), "
-        "solver failures (non-converged solves, a fallback applied).",
-        "",
-        "| controller | "
-        + " | ".join(f"{o} chi th1 | {o} chi th2 | {o} step ms | {o} failures" for o in opts)
-        + " |",
-        "|---" * (1 + 4 * len(opts)) + "|",
-    ]
-    for name in names:
-        cells = []
-        for o in opts:
-            e = tables[o][name]
-            st = e["step_time_ms"]
-            cells += [
-                f"{sum(e['chi']['th1']):.3f}",
-                f"{sum(e['chi']['th2']):.3f}",
-                f"{st['median']:.3f} / {st['p90']:.3f}",
-                str(e["solver_failures"]),
-            ]
-        lines.append(f"| {name} | " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
+    """The same controllers under several optimizers: chi summed over intervals, step times."""
+    intro = (
+        "## Optimizers compared on the same experiments\n\n"
+        "chi summed over the intervals (rad^2), median / p90 step time (ms), "
+        "solver failures (non-converged solves, a fallback applied).\n\n"
+    )
+    return intro + side_by_side_table(tables)
 
 
 def draw_figures(results: dict, out: Path) -> list[Path]:
-    """Figures 5 to 8 analogues as PNG files."""
+    """Figures 5 to 8 analogues as PNG files; a figure whose runs are missing is skipped."""
     from toolbox.plotting import plot_overlay
 
+    adaptive = results.get("adaptive")
+    gains = adaptive.identified_gains() if adaptive is not None else {}
+    gain_labels = ", ".join(adaptive.meta["labels"]["inputs"][a] for a in gains) if gains else ""
     specs = [
         (
             "fig5_nominal.png",
@@ -285,10 +199,15 @@ def draw_figures(results: dict, out: Path) -> list[Path]:
             ("angles", "inputs"),
             "Adaptive vs nominal NMPC, fault at 8 s",
         ),
-        ("fig8_gain.png", {"adaptive": "adaptive"}, ("gain",), "Identified tau1 gain"),
+        ("fig8_gain.png", {"adaptive": "adaptive"}, ("gain",), f"Identified {gain_labels} gain"),
     ]
     paths = []
     for filename, members, panels, title in specs:
+        if any(key not in results for key in members.values()) or (
+            panels == ("gain",) and not gains
+        ):
+            log.warning("%s skipped: its runs are missing", filename)
+            continue
         selected = {label: results[key] for label, key in members.items()}
         plot_overlay(selected, path=out / filename, title=title, panels=panels)
         paths.append(out / filename)
@@ -303,27 +222,38 @@ def run_paper(
     duration: float = 40.0,
     jobs: int = 1,
     preset: str = "tuned",
+    quiet: bool = False,
 ) -> dict:
-    """Run the paper's experiment and write tables, figures and runs into ``out``."""
-    from toolbox.cli import write_run
-    from toolbox.result import atomic_write, write_json
+    """Run the paper's experiment and write tables, figures and runs into ``out``.
 
+    Returns the content of ``table.json``; failed runs are listed under
+    ``failures`` (name -> one-line error) and left out of the tables.
+    """
+    out = prepare_folder(out)
     optimizers = [optimizer] + ([o for o in OPTIMIZERS if o != optimizer] if compare else [])
     configs = {
-        (o, name): c
+        f"{o}/{name}": c
         for o in optimizers
         for name, c in paper_configs(predictor, o, duration, preset).items()
     }
-    configs[("baseline", "lqr")] = baseline_config(duration)
-    start = time.perf_counter()
-    flat = run_all({f"{o}/{n}": c for (o, n), c in configs.items()}, jobs=jobs)
-    wall = time.perf_counter() - start
-    tables: dict[str, dict] = {}
-    for (o, name), config in configs.items():
-        result = flat[f"{o}/{name}"]
+    configs["baseline/lqr"] = baseline_config(duration)
+    entries = {}
+
+    def write(key: str, result) -> None:
         # figures 5 to 8 overlay these runs; no figure per run
-        write_run(out / "runs" / f"{o}_{name}", config, result, figure=False)
-        tables.setdefault(o, {})[name] = summarize(name, result)
+        metrics = write_run(
+            out / "runs" / key.replace("/", "_"), configs[key], result, figure=False
+        )
+        entries[key] = summarize(result, metrics)
+
+    start = time.perf_counter()
+    runs = run_all(configs, jobs=jobs, on_result=write, quiet=quiet)
+    wall = time.perf_counter() - start
+    tables: dict[str, dict] = {o: {} for o in [*optimizers, "baseline"]}
+    for key in configs:
+        if key in entries:
+            o, name = key.split("/")
+            tables[o][name] = entries[key]
     baseline = tables.pop("baseline")
     primary = tables[optimizer]
     summary = {
@@ -338,6 +268,8 @@ def run_paper(
         "optimizers": tables,
         "baseline": baseline,
     }
+    if runs.failures:
+        summary["failures"] = runs.failures
     write_json(out / "table.json", summary)
     text = markdown_table(
         {**primary, **baseline},
@@ -346,32 +278,41 @@ def run_paper(
     text += "\n`lqr` is the python-control baseline (LQR with integral action and gravity\n"
     text += "feed-forward, not predictive), with the fault.\n"
     text += "\n## The paper's claims on our runs\n\n"
+    verdicts = {True: "holds", False: "DOES NOT HOLD", None: "NOT EVALUATED"}
     for claim in summary["claims"]:
-        text += f"- {'holds' if claim['holds'] else 'DOES NOT HOLD'}: {claim['claim']}\n"
+        text += f"- {verdicts[claim['holds']]}: {claim['claim']}\n"
+    if runs.failures:
+        text += "\n## Failed runs\n\n"
+        text += "".join(f"- {name}: {error}\n" for name, error in runs.failures.items())
     text += f"\nWall time of all runs: {wall:.1f} s ({jobs} process(es)).\n"
-    atomic_write(out / "table.md", lambda f: f.write(text.encode()))
+    write_text(out / "table.md", text)
     if len(tables) > 1:
-        atomic_write(out / "optimizers.md", lambda f: f.write(markdown_optimizers(tables).encode()))
-    draw_figures({name: flat[f"{optimizer}/{name}"] for name in CONTROLLERS}, out)
+        write_text(out / "optimizers.md", markdown_optimizers(tables))
+    prefix = f"{optimizer}/"
+    primary_results = {k[len(prefix) :]: r for k, r in runs.results.items() if k.startswith(prefix)}
+    draw_figures(primary_results, out)
     return summary
 
 
 def _command(args) -> int:
-    jobs = default_jobs(args.jobs)
     summary = run_paper(
         Path(args.out),
         predictor=args.predictor,
         optimizer=args.optimizer,
         compare=not args.no_compare,
         duration=args.duration,
-        jobs=jobs,
+        jobs=default_jobs(args.jobs),
         preset=args.preset,
+        quiet=args.quiet,
     )
     print((Path(args.out) / "table.md").read_text())
     if not args.no_compare:
         print((Path(args.out) / "optimizers.md").read_text())
     print(f"wrote {args.out}/ in {summary['wall_time_s']:.1f} s")
-    return 0
+    failures = summary.get("failures", {})
+    if failures:
+        print(format_failures(failures), file=sys.stderr)
+    return 1 if failures else 0
 
 
 def add_subcommands(subparsers) -> None:
@@ -389,4 +330,5 @@ def add_subcommands(subparsers) -> None:
     p.add_argument("--duration", type=float, default=40.0, help="simulated time, s")
     p.add_argument("--jobs", type=int, default=0, help="processes (default: up to 2)")
     p.add_argument("--no-compare", action="store_true", help="skip the other optimizer")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_command)

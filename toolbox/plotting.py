@@ -1,15 +1,17 @@
-"""Figures of closed-loop results (matplotlib, no display needed)."""
+"""Figures of closed-loop results, drawn on :class:`matplotlib.figure.Figure` objects.
+
+No pyplot state and no backend is chosen: the figures save to files anywhere
+(headless too) and leave the caller's backend (``plt.show()``, notebooks) alone.
+"""
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib as mpl
+import numpy as np
+from matplotlib.figure import Figure
 
 
 def fault_times(result) -> list[float]:
@@ -18,9 +20,25 @@ def fault_times(result) -> list[float]:
     return sorted({float(f["start_time"]) for f in faults})
 
 
-def plot_result(result, path: str | Path | None = None, title: str | None = None):
+def plot_result(result, path: str | Path | None = None, title: str | None = None) -> Figure:
     """Three panels: angles and references (deg), torques (N m), step time (ms)."""
     return plot_overlay({title or result.meta.get("name", "run"): result}, path=path, title=title)
+
+
+def _rows(results: dict, panels: Sequence[str]) -> list[tuple[str, int]]:
+    """(kind, index) per panel: one per output, per input, step time, per identified actuator."""
+    first = next(iter(results.values()))
+    rows = []
+    if "angles" in panels:
+        rows += [("angle", i) for i in range(len(first.meta["labels"]["outputs"]))]
+    if "inputs" in panels:
+        rows += [("input", i) for i in range(first.inputs.shape[1])]
+    if "step_time" in panels:
+        rows.append(("step_time", 0))
+    if "gain" in panels:
+        actuators = sorted({a for res in results.values() for a in res.identified_gains()})
+        rows += [("gain", a) for a in actuators]
+    return rows
 
 
 def plot_overlay(
@@ -28,52 +46,29 @@ def plot_overlay(
     path: str | Path | None = None,
     title: str | None = None,
     panels: Sequence[str] = ("angles", "inputs", "step_time"),
-):
-    """Overlay several results (label -> Result) on shared panels; save if ``path``."""
+) -> Figure:
+    """Overlay several results (label -> Result) on shared panels; save if ``path``.
+
+    ``panels``: any of ``angles`` (one panel per output, deg), ``inputs`` (one
+    per input, N m), ``step_time`` (ms) and ``gain`` (one per identified
+    actuator: identified vs true gain).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
     first = next(iter(results.values()))
     faults = sorted({t for res in results.values() for t in fault_times(res)})
     labels = first.meta["labels"]
-    n_y = len(labels["outputs"])
-    rows = []
-    if "angles" in panels:
-        rows += [("angle", i) for i in range(n_y)]
-    if "inputs" in panels:
-        rows += [("input", i) for i in range(first.inputs.shape[1])]
-    if "step_time" in panels:
-        rows.append(("step_time", 0))
-    if "gain" in panels:
-        rows.append(("gain", 0))
-    fig, axes = plt.subplots(len(rows), 1, figsize=(10, 1.9 * len(rows) + 0.6), sharex=True)
-    axes = np.atleast_1d(axes)
-    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    rows = _rows(results, panels)
+    if not rows:
+        raise ValueError(f"nothing to draw for panels {list(panels)}")
+    fig = Figure(figsize=(10, 1.9 * len(rows) + 0.6))
+    axes = np.atleast_1d(fig.subplots(len(rows), 1, sharex=True))
+    colors = mpl.rcParams["axes.prop_cycle"].by_key()["color"]
     for ax, (kind, i) in zip(axes, rows):
         for j, (name, res) in enumerate(results.items()):
-            color = colors[j % len(colors)]
-            t = res.time
-            if kind == "angle":
-                ax.plot(t, np.rad2deg(res.outputs[:, i]), color=color, lw=1.2, label=name)
-                ax.set_ylabel(f"{labels['outputs'][i]} (deg)")
-            elif kind == "input":
-                ax.step(t[:-1], res.inputs[:, i], where="post", color=color, lw=0.9, label=name)
-                ax.set_ylabel(f"{labels['inputs'][i]} (N m)")
-            elif kind == "step_time":
-                ax.plot(t[:-1], 1e3 * res.stats["step_time"], color=color, lw=0.6, label=name)
-                ax.set_ylabel("step time (ms)")
-                ax.set_yscale("log")
-            elif kind == "gain" and "gain_hat" in res.stats:
-                gains = np.atleast_2d(res.stats["gain_hat"].T).T
-                for a in range(gains.shape[1]):
-                    ax.plot(t[:-1], gains[:, a], color=color, lw=1.2, label=f"{name} identified")
-                ax.step(
-                    t[:-1],
-                    res.actuator_gains[:, 0],
-                    where="post",
-                    color="k",
-                    lw=0.8,
-                    ls=":",
-                    label="true tau1 gain",
-                )
-                ax.set_ylabel("tau1 gain")
+            _draw(ax, kind, i, name, res, colors[j % len(colors)], labels, single=len(results) == 1)
         if kind == "angle":
             ax.step(
                 first.time,
@@ -92,6 +87,9 @@ def plot_overlay(
     else:  # many runs: one legend below the panels, off the curves
         handles, names = axes[0].get_legend_handles_labels()
         fig.legend(handles, names, loc="lower center", fontsize=8, ncol=4, frameon=False)
+    for ax, (kind, _) in zip(axes[1:], rows[1:]):
+        if kind == "gain":  # each gain panel names its own true gain
+            ax.legend(loc="upper right", fontsize=8, ncol=len(results) + 1)
     for tf in faults:
         axes[0].annotate(
             "fault",
@@ -109,5 +107,35 @@ def plot_overlay(
     if path is not None:
         Path(path).parent.mkdir(parents=True, exist_ok=True)
         fig.savefig(path, dpi=110)
-        plt.close(fig)
     return fig
+
+
+def _draw(ax, kind: str, i: int, name: str, res, color: str, labels: dict, single: bool) -> None:
+    """One result's curve on one panel."""
+    t = res.time
+    if kind == "angle":
+        ax.plot(t, np.rad2deg(res.outputs[:, i]), color=color, lw=1.2, label=name)
+        ax.set_ylabel(f"{labels['outputs'][i]} (deg)")
+    elif kind == "input":
+        ax.step(t[:-1], res.inputs[:, i], where="post", color=color, lw=0.9, label=name)
+        ax.set_ylabel(f"{labels['inputs'][i]} (N m)")
+    elif kind == "step_time":
+        ax.plot(t[:-1], 1e3 * res.stats["step_time"], color=color, lw=0.6, label=name)
+        ax.set_ylabel("step time (ms)")
+        ax.set_yscale("log")
+    elif kind == "gain":
+        gain_label = f"{labels['inputs'][i]} gain"
+        ax.set_ylabel(gain_label)
+        gains = res.identified_gains()
+        if i not in gains:
+            return
+        ax.plot(t[:-1], gains[i], color=color, lw=1.2, label=f"{name} identified")
+        ax.step(
+            t[:-1],
+            res.actuator_gains[:, i],
+            where="post",
+            color="k" if single else color,
+            lw=0.8,
+            ls=":",
+            label=f"true {gain_label}" if single else f"{name} true",
+        )

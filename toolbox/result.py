@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from toolbox.io import atomic_write, write_json
 from toolbox.metrics import chi, interval_bounds, step_metrics, time_stats_ms
 
 _ARRAYS = ("time", "states", "inputs", "references", "actuator_gains")
@@ -93,6 +92,29 @@ class Result:
             ),
         }
 
+    def identified_gains(self) -> dict[int, np.ndarray]:
+        """Identified actuator gains per actuator index, each (n,); empty if none were.
+
+        ``stats["gain_hat"]`` holds either one column per input (NaN where an
+        actuator is not identified) or one per identified actuator, in the
+        order of the adaptive wrapper's ``actuators`` setting (0, 1, ... if the
+        config does not say).
+        """
+        if "gain_hat" not in self.stats:
+            return {}
+        gains = np.asarray(self.stats["gain_hat"], float).reshape(len(self.stats["gain_hat"]), -1)
+        if gains.shape[1] == self.inputs.shape[1]:
+            columns = [a for a in range(gains.shape[1]) if np.isfinite(gains[:, a]).any()]
+            return {a: gains[:, a] for a in columns}
+        wrappers = self.meta.get("config", {}).get("controller", {}).get("wrappers", [])
+        actuators = next(
+            (w["actuators"] for w in wrappers if w.get("type") == "adaptive"),
+            range(gains.shape[1]),
+        )
+        if len(actuators) != gains.shape[1]:
+            actuators = range(gains.shape[1])
+        return {int(a): gains[:, i] for i, a in enumerate(actuators)}
+
     # -- files -------------------------------------------------------------
     def save(self, path: str | Path) -> Path:
         """Write ``path`` (.npz arrays) and its ``.json`` sibling (metadata), atomically."""
@@ -104,10 +126,7 @@ class Result:
                 raise TypeError(f"Result field {name!r} is not a plain array (dtype object)")
         atomic_write(path, lambda f: np.savez_compressed(f, **arrays))
         meta = {"events": self.events, "meta": self.meta}
-        atomic_write(
-            path.with_suffix(".json"),
-            lambda f: f.write(json.dumps(meta, indent=2, default=_jsonable).encode()),
-        )
+        write_json(path.with_suffix(".json"), meta)
         return path
 
     @classmethod
@@ -129,31 +148,3 @@ class Result:
         from toolbox.plotting import plot_result
 
         return plot_result(self, path=path, title=title)
-
-
-def _jsonable(value):
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, np.generic):
-        return value.item()
-    raise TypeError(f"not JSON serializable: {type(value).__name__}")
-
-
-def atomic_write(path: Path, write) -> None:
-    """Write through a temporary file in the same folder, then rename over ``path``."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def write_json(path: str | Path, data) -> None:
-    """Write JSON atomically."""
-    atomic_write(
-        Path(path), lambda f: f.write(json.dumps(data, indent=2, default=_jsonable).encode())
-    )

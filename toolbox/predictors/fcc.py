@@ -37,8 +37,8 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from toolbox.io import atomic_write
 from toolbox.predictors.base import Predictor
-from toolbox.result import atomic_write
 
 FORMAT = "ftnmpc-fcc"
 VERSION = 1

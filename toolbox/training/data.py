@@ -20,8 +20,8 @@ import casadi as ca
 import numpy as np
 
 from toolbox.config_loader import to_dict
+from toolbox.io import atomic_write
 from toolbox.models import RobotArm2DOF
-from toolbox.result import atomic_write
 from toolbox.training.config import DataConfig
 
 logger = logging.getLogger(__name__)

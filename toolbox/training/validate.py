@@ -10,8 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
+from toolbox.io import write_json
 from toolbox.predictors.base import Predictor
-from toolbox.result import write_json
 from toolbox.training.config import ValidationConfig
 from toolbox.training.data import Trajectories
 
@@ -109,10 +109,7 @@ def plot_free_run(
     The predictor runs from the plant's initial state under the held-out torques
     of trajectory ``index`` for ``duration`` seconds, never reset.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
 
     out_dir = Path(out_dir)
     n = min(traj.inputs.shape[1], round(duration / traj.dt))
@@ -123,7 +120,8 @@ def plot_free_run(
     deg = np.rad2deg
     paths = []
 
-    fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+    fig = Figure(figsize=(8, 7))
+    axes = fig.subplots(3, 1, sharex=True)
     for i, name in enumerate(ANGLES):
         axes[i].plot(t, deg(truth[:, i]), "k-", lw=1.5, label="plant")
         axes[i].plot(t, deg(pred[:, i]), "r--", lw=1.2, label=f"{label} free run")
@@ -140,9 +138,9 @@ def plot_free_run(
     fig.tight_layout()
     paths.append(out_dir / "validation_response.png")
     fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
 
-    fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    fig = Figure(figsize=(8, 5))
+    axes = fig.subplots(2, 1, sharex=True)
     for i, name in enumerate(ANGLES):
         axes[i].plot(t, deg(pred[:, i] - truth[:, i]), "b-", lw=1)
         axes[i].set_ylabel(f"{name} error (deg)")
@@ -152,7 +150,6 @@ def plot_free_run(
     fig.tight_layout()
     paths.append(out_dir / "validation_error.png")
     fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
     return paths
 
 
@@ -193,7 +190,7 @@ def closed_loop_trajectories(duration: float = 20.0, faults: tuple[bool, ...] = 
     """
     from toolbox.config import ControllerConfig, ExperimentConfig
     from toolbox.experiment import run_experiment
-    from toolbox.paper import PAPER_FAULT, PRESETS
+    from toolbox.presets import PAPER_FAULT, PRESETS
 
     states, inputs, dt = [], [], None
     for fault in faults:
