@@ -1,0 +1,88 @@
+"""The command line on bad input (exit 2, one line) and ``compare`` on any interval count."""
+
+import json
+
+import pytest
+import yaml
+
+from toolbox.cli import main
+
+#: Three reference steps (0, 0.5, 1 s), fast components: three scoring intervals.
+THREE_STEPS = {
+    "duration": 1.2,
+    "reference": {"times": [0.0, 0.5, 1.0], "angles_deg": [[10.0, -10.0], [-5.0, 5.0], [5.0, 0.0]]},
+    "controller": {
+        "predictor": "analytic",
+        "optimizer": "sqp",
+        "nmpc": {"horizon": 8, "control_horizon": 3},
+    },
+}
+
+
+def write_config(folder, name, **changes):
+    path = folder / f"{name}.yaml"
+    path.write_text(yaml.safe_dump({**THREE_STEPS, "name": name, **changes}))
+    return str(path)
+
+
+def one_error_line(capsys) -> str:
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("toolbox: "), err
+    return err
+
+
+def test_compare_on_a_three_interval_reference(tmp_path, capsys):
+    robust = {**THREE_STEPS["controller"], "wrappers": [{"type": "robust"}]}
+    paths = [
+        write_config(tmp_path, "nominal"),
+        write_config(tmp_path, "robust", controller=robust),
+    ]
+    out = tmp_path / "cmp"
+    assert main(["compare", *paths, "--out", str(out), "--jobs", "1", "-q"]) == 0
+    runs = json.loads((out / "compare.json").read_text())["runs"]
+    assert set(runs) == {"nominal", "robust"}
+    for e in runs.values():
+        assert set(e["chi"]) == {"th1", "th2"} and all(len(v) == 3 for v in e["chi"].values())
+    table = (out / "compare.md").read_text()
+    assert "th1 (c)" in table and "th2 (c)" in table and "(d)" not in table
+    assert (out / "compare.png").is_file()
+
+
+def test_missing_config_file_exits_2(tmp_path, capsys):
+    assert main(["run", str(tmp_path / "missing.yaml")]) == 2
+    assert "missing.yaml" in one_error_line(capsys)
+    assert main(["compare", str(tmp_path / "missing.yaml"), "--out", str(tmp_path / "o")]) == 2
+    assert "missing.yaml" in one_error_line(capsys)
+    assert not (tmp_path / "o").exists()
+
+
+def test_bad_key_exits_2_naming_it(tmp_path, capsys):
+    path = write_config(tmp_path, "bad", controller={"nmpc": {"horizn": 8}})
+    assert main(["run", path, "--out", str(tmp_path / "o")]) == 2
+    assert "horizn" in one_error_line(capsys)
+    assert not (tmp_path / "o").exists()
+
+
+def test_bad_paper_preset_value_exits_2(capsys):
+    with pytest.raises(SystemExit) as exc:  # argparse rejects it before anything runs
+        main(["paper", "--preset", "nope"])
+    assert exc.value.code == 2
+
+
+@pytest.mark.parametrize("command", ["run", "compare", "paper"])
+@pytest.mark.parametrize("where", ["under_a_file", "proc"])
+def test_unwritable_output_folder_exits_2_naming_it(tmp_path, capsys, command, where):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("not a folder")
+    out = blocker / "out" if where == "under_a_file" else "/proc/ftnmpc_out"
+    config = write_config(tmp_path, "ok")
+    args = {
+        "run": ["run", config, "--out", str(out), "-q"],
+        "compare": ["compare", config, "--out", str(out), "-q"],
+        "paper": ["paper", "--predictor", "analytic", "--duration", "0.1", "--out", str(out)],
+    }[command]
+    assert main(args) == 2
+    err = one_error_line(capsys)
+    assert f"cannot write to output folder {out}" in err
+    assert blocker.read_text() == "not a folder"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file", "ok.yaml"]

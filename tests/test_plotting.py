@@ -1,0 +1,109 @@
+"""Figures: Figure objects without pyplot or a forced backend; one gain panel per actuator."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from matplotlib.figure import Figure
+
+from toolbox.plotting import plot_overlay, plot_result
+from toolbox.result import Result
+
+
+def synthetic(n=50, n_u=2, gain_hat=None, wrappers=()):
+    """A Result of a made-up run: 2 outputs, ``n_u`` inputs, a fault on every input at 0.3 s."""
+    t = np.arange(n + 1) * 0.01
+    true_gains = np.ones((n, n_u))
+    true_gains[t[:-1] >= 0.3] = 0.5
+    stats = {"step_time": np.full(n, 1e-3)}
+    if gain_hat is not None:
+        stats["gain_hat"] = gain_hat
+    return Result(
+        time=t,
+        states=np.column_stack([np.sin(t), np.cos(t), np.zeros((n + 1, 2))]),
+        inputs=np.ones((n, n_u)),
+        references=np.zeros((n + 1, 2)),
+        actuator_gains=true_gains,
+        stats=stats,
+        meta={
+            "labels": {"outputs": ["th1", "th2"], "inputs": [f"tau{i + 1}" for i in range(n_u)]},
+            "output_index": [0, 1],
+            "config": {
+                "faults": [{"start_time": 0.3}],
+                "controller": {"wrappers": [dict(w) for w in wrappers]},
+            },
+        },
+    )
+
+
+def gain_panels(fig):
+    return [ax.get_ylabel() for ax in fig.axes if ax.get_ylabel().endswith("gain")]
+
+
+def test_plot_result_returns_a_figure_and_saves(tmp_path):
+    fig = plot_result(synthetic(), path=tmp_path / "r.png", title="run")
+    assert isinstance(fig, Figure)
+    assert [ax.get_ylabel() for ax in fig.axes] == [
+        "th1 (deg)",
+        "th2 (deg)",
+        "tau1 (N m)",
+        "tau2 (N m)",
+        "step time (ms)",
+    ]
+    assert (tmp_path / "r.png").stat().st_size > 0
+
+
+def test_importing_and_plotting_leaves_the_backend_and_pyplot_alone(tmp_path):
+    code = f"""
+import sys, matplotlib
+matplotlib.use("svg")
+import numpy as np
+import toolbox.plotting
+assert matplotlib.get_backend() == "svg", matplotlib.get_backend()
+from toolbox.result import Result
+n = 5
+r = Result(time=np.arange(n + 1) * 0.1, states=np.zeros((n + 1, 4)), inputs=np.zeros((n, 2)),
+           references=np.zeros((n + 1, 2)), actuator_gains=np.ones((n, 2)),
+           stats={{"step_time": np.full(n, 1e-3)}},
+           meta={{"labels": {{"outputs": ["a", "b"], "inputs": ["u", "v"]}},
+                 "output_index": [0, 1]}})
+toolbox.plotting.plot_result(r, path={str(tmp_path / "x.png")!r})
+assert matplotlib.get_backend() == "svg", matplotlib.get_backend()
+assert "matplotlib.pyplot" not in sys.modules
+"""
+    root = Path(__file__).parent.parent  # this checkout's toolbox, as in the tests
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=root)
+    assert done.returncode == 0, done.stderr
+    assert (tmp_path / "x.png").is_file()
+
+
+def test_gain_panels_from_a_per_actuator_vector_with_nans():
+    n = 50
+    gain_hat = np.column_stack([np.full(n, np.nan), np.linspace(1.0, 0.5, n)])
+    fig = plot_overlay({"adaptive": synthetic(n, gain_hat=gain_hat)}, panels=("gain",))
+    assert gain_panels(fig) == ["tau2 gain"]
+    (ax,) = fig.axes
+    lines = {line.get_label(): line for line in ax.get_lines()}
+    identified, true = lines["adaptive identified"], lines["true tau2 gain"]
+    np.testing.assert_allclose(identified.get_ydata(), gain_hat[:, 1])
+    assert np.min(true.get_ydata()) == 0.5
+
+
+def test_gain_panels_from_identified_actuators_only():
+    n = 50
+    both = np.column_stack([np.linspace(1, 0.5, n), np.ones(n), np.linspace(1, 0.8, n)])
+    result = synthetic(
+        n, n_u=4, gain_hat=both, wrappers=[{"type": "adaptive", "actuators": [0, 1, 3]}]
+    )
+    fig = plot_overlay({"a": result}, panels=("gain",))
+    assert gain_panels(fig) == ["tau1 gain", "tau2 gain", "tau4 gain"]
+    # today's paper case: one column, no wrapper settings in the metadata -> actuator 0
+    fig = plot_overlay({"a": synthetic(n, gain_hat=np.linspace(1, 0.5, n))}, panels=("gain",))
+    assert gain_panels(fig) == ["tau1 gain"]
+
+
+def test_no_panel_to_draw_is_an_error():
+    with pytest.raises(ValueError, match="nothing to draw"):
+        plot_overlay({"a": synthetic()}, panels=("gain",))
