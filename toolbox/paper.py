@@ -170,7 +170,7 @@ def markdown_optimizers(tables: dict[str, dict]) -> str:
         "chi summed over the intervals (rad^2), median / p90 step time (ms), "
         "solver failures (non-converged solves, a fallback applied).\n\n"
     )
-    return intro + side_by_side_table(tables)
+    return intro + side_by_side_table(tables, row_label="controller")
 
 
 def draw_figures(results: dict, out: Path) -> list[Path]:

@@ -104,12 +104,12 @@ def chi_table(entries: dict[str, dict], reference: dict | None = None, digits: i
     return "\n".join(lines) + "\n"
 
 
-def side_by_side_table(tables: dict[str, dict[str, dict]]) -> str:
+def side_by_side_table(tables: dict[str, dict[str, dict]], row_label: str = "run") -> str:
     """Markdown table of the same runs under several variants (for example optimizers).
 
     ``tables``: variant -> run name -> entry. Per variant: chi summed over the
     intervals per output (rad^2), median / p90 step time (ms), solver failures.
-    The rows are the runs of the first variant.
+    The rows are the runs of the first variant; ``row_label`` heads their column.
     """
     variants = list(tables)
     names = list(next(iter(tables.values()), {}))
@@ -118,7 +118,7 @@ def side_by_side_table(tables: dict[str, dict[str, dict]]) -> str:
     for v in variants:
         header += [f"{v} chi {label}" for label in outputs] + [f"{v} step ms", f"{v} failures"]
     lines = [
-        "| run | " + " | ".join(header) + " |",
+        f"| {row_label} | " + " | ".join(header) + " |",
         "|---" * (1 + len(header)) + "|",
     ]
     for name in names:
