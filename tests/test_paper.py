@@ -111,3 +111,12 @@ def test_compare_command_runs_configs_and_rejects_duplicates(tmp_path, capsys):
     assert "a_bobyqa" in (out / "compare.md").read_text()
     assert main(["compare", paths[0], paths[0], "--out", str(out)]) == 2
     assert "names must be unique" in capsys.readouterr().err
+
+
+def test_claims_on_missing_runs_or_other_shapes_are_not_evaluated():
+    table = {"nominal": entry([1.0, 2.0, 3.0], [1.0, 1.0, 1.0], ms=1.0)}  # robust, adaptive failed
+    claims = check_claims(table)
+    assert claims[0]["claim"] == "robust beats nominal in intervals b, c for both angles"
+    assert all(c["holds"] is None and "not evaluated" in c["numbers"] for c in claims)
+    one_output = {n: {**e, "chi": {"q": [1.0, 2.0, 3.0]}} for n, e in table.items()}
+    assert "every output" in check_claims(one_output)[0]["claim"]

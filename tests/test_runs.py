@@ -1,6 +1,8 @@
 """Running a set of configs (a failing run loses no other) and writing one run's files."""
 
 import json
+import os
+import stat
 
 import pytest
 
@@ -65,6 +67,10 @@ def test_write_run_writes_all_files_or_none(tmp_path):
     write_run(out, cfg, result)
     names = sorted(p.name for p in out.iterdir())
     assert names == ["config.yaml", "metrics.json", "result.json", "result.npz", "trajectories.png"]
+    umask = os.umask(0o022)
+    os.umask(umask)
+    for path in out.iterdir():  # as a plain open() would create them, not mkstemp's 0600
+        assert stat.S_IMODE(path.stat().st_mode) == 0o666 & ~umask, path.name
 
     def broken_plot(*args, **kwargs):
         raise RuntimeError("no figure")

@@ -13,8 +13,9 @@ import numpy as np
 def atomic_write(path: str | Path, write) -> None:
     """Call ``write(f)``, f a temporary binary file beside ``path``, then rename it to ``path``.
 
-    The folder is created if missing; on any error the temporary file is removed
-    and ``path`` is left as it was.
+    The folder is created if missing; the file gets the permissions of a plain
+    ``open(path, "w")`` (0666 less the umask), not the temporary file's 0600.
+    On any error the temporary file is removed and ``path`` is left as it was.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -22,10 +23,18 @@ def atomic_write(path: str | Path, write) -> None:
     try:
         with os.fdopen(fd, "wb") as f:
             write(f)
+            os.fchmod(f.fileno(), 0o666 & ~_umask())
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def _umask() -> int:
+    """The process's umask (read by setting it and setting it back)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
 
 
 def write_text(path: str | Path, text: str) -> None:
