@@ -209,7 +209,10 @@ class UrdfArm(Plant):
                 )
         self.effort_limits = np.array([j.effort for j in chain])
         self.velocity_limits = np.array([j.velocity for j in chain])
-        self.position_limits = (np.array([j.lower for j in chain]), np.array([j.upper for j in chain]))
+        self.position_limits = (
+            np.array([j.lower for j in chain]),
+            np.array([j.upper for j in chain]),
+        )
         self.state_labels = self.joint_names + tuple(f"d{name}" for name in self.joint_names)
         self.state_units = ("rad",) * n + ("rad/s",) * n
         self.input_labels = tuple(f"tau_{name}" for name in self.joint_names)
@@ -309,7 +312,10 @@ def urdf_arm(
     n_substeps: int = 20,
     base_dir: str | Path | None = None,
 ) -> UrdfArm:
-    """Registry factory: the :class:`UrdfArm` of ``settings``, a relative path taken from base_dir."""
+    """Registry factory: the :class:`UrdfArm` of ``settings``.
+
+    A relative ``settings.urdf`` is taken from ``base_dir`` (the config file's folder).
+    """
     path = Path(settings.urdf).expanduser()
     if not path.is_absolute() and base_dir is not None:
         path = Path(base_dir) / path
