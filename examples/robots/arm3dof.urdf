@@ -8,7 +8,7 @@
   shoulder = pi (the shoulder's range, +-3.5 rad, includes it). The shoulder and the
   elbow sit off the yaw axis (0.08 m and 0.02 m along y), so yaw couples with the pitch
   joints. Link inertias are those of solid boxes and cylinders of the listed masses.
-  Holding the arm 60 deg from upright takes about 26 N m at the shoulder and 6.4 N m at
+  Holding the arm 60 deg from upright takes about 26 N m at the shoulder and 6.7 N m at
   the elbow, well inside the efforts (80 and 30 N m).
 -->
 <robot name="arm3dof">

@@ -270,7 +270,13 @@ def _rigid_body_dynamics(urdf: Path, joint_names: Sequence[str], gravity: float)
     (6 + n,), base first. With the base at the identity transform and at rest, the joint
     block of each is the fixed-base M(q) and h(q, dq) (the base acceleration drops out).
     """
-    from adam.casadi import KinDynComputations
+    try:
+        from adam.casadi import KinDynComputations
+    except ImportError as error:
+        raise ImportError(
+            f"UrdfArm needs adam-robotics with its CasADi extra "
+            f"(pip install 'adam-robotics[casadi]'): {error}"
+        ) from error
 
     n = len(joint_names)
     kin_dyn = KinDynComputations(
