@@ -231,7 +231,11 @@ def short_nmpc(plant, optimizer=None):
         registry.get("predictors", "analytic").settings(), plant, None
     )
     return NMPC(
-        predictor, optimizer, settings, output_index=plant.output_index, input_limits=plant.input_limits
+        predictor,
+        optimizer,
+        settings,
+        output_index=plant.output_index,
+        input_limits=plant.input_limits,
     )
 
 

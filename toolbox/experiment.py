@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 import platform
 import time
 from pathlib import Path
@@ -26,8 +27,11 @@ def build_plant(config: ExperimentConfig) -> Plant:
     registry.load_plugins(config.plugins, config.base_dir)
     p = config.plant
     entry = lookup("plants", p.type, "plant.type")
+    options = {"dt": p.dt, "faults": config.faults, "n_substeps": p.n_substeps}
+    if "base_dir" in inspect.signature(entry.factory).parameters:  # for relative file names
+        options["base_dir"] = Path(config.base_dir) if config.base_dir else None
     try:
-        plant = entry.factory(p.params, dt=p.dt, faults=config.faults, n_substeps=p.n_substeps)
+        plant = entry.factory(p.params, **options)
     except ConfigError:
         raise
     except ValueError as err:

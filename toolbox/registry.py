@@ -10,7 +10,8 @@ listed under ``plugins:`` in an experiment config.
 
 Factory signatures, per role (and the config key that names the component):
 
-* ``plants``: ``factory(settings, dt=, faults=, n_substeps=) -> Plant`` (``plant.type``)
+* ``plants``: ``factory(settings, dt=, faults=, n_substeps=) -> Plant`` (``plant.type``);
+  a factory that also takes ``base_dir=`` gets it (a plant read from a file)
 * ``predictors``: ``factory(settings, plant, base_dir) -> Predictor``
   (``controller.predictor``)
 * ``optimizers``: ``factory(settings) -> Optimizer`` (``controller.optimizer``)

@@ -189,7 +189,7 @@ def test_faults_scale_the_torque_as_on_the_paper_arm(arm3):
     np.testing.assert_array_equal(faulty.step(tau), healthy.step(tau))  # before the fault
     np.testing.assert_array_equal(faulty.actuator_gains(), [1.0, 1.0, 0.5])
     np.testing.assert_allclose(faulty.step(tau), healthy.step(tau * [1.0, 1.0, 0.5]), atol=1e-14)
-    with pytest.raises(ValueError, match="fault on actuator 3 but the plant has 3 inputs"):
+    with pytest.raises(ValueError, match=r"faults\[0\].actuator: the plant has 3 inputs"):
         UrdfArm(ARM3, faults=[ActuatorFault(3, 0.5, 0.0)])
 
 

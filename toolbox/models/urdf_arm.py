@@ -12,6 +12,7 @@ import numpy as np
 
 from toolbox.models.base import Plant
 from toolbox.models.faults import ActuatorFault
+from toolbox.registry import Entry
 
 _REVOLUTE = ("revolute", "continuous")
 
@@ -334,3 +335,6 @@ def urdf_arm(
         faults=faults,
         n_substeps=n_substeps,
     )
+
+
+ENTRY = Entry(urdf_arm, UrdfArmSettings)
