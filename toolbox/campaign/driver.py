@@ -1,0 +1,147 @@
+"""A whole campaign: validate the sweep, run what is pending, keep the summary up to date."""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+from toolbox.campaign.engine import controller_shape, pending, run_campaign
+from toolbox.campaign.figures import campaign_figures, save_figures
+from toolbox.campaign.spec import Sweep, load_sweep
+from toolbox.campaign.store import DONE, FAILED, TODO, RunStore, write_json, write_text
+from toolbox.campaign.summary import summarize, to_markdown
+
+SUMMARY_EVERY_S = 10.0
+
+
+def records(sweep: Sweep, store: RunStore) -> dict[str, dict]:
+    """Run id -> record (variant, scenario, state, metrics) of every run, from the files."""
+    out = {}
+    for run in sweep.runs:
+        state = store.state(run.run_id)
+        out[run.run_id] = {
+            "run_id": run.run_id,
+            "variant": run.variant,
+            "scenario": run.scenario,
+            "state": state,
+            "metrics": store.metrics(run.run_id) if state == DONE else None,
+        }
+    return out
+
+
+def write_summary(out: str | Path, sweep: Sweep, recs: dict, figures: bool = False) -> dict:
+    """Write ``summary.json`` and ``summary.md`` (and the figures' PNGs) into ``out``."""
+    out = Path(out)
+    listing = list(recs.values())
+    summary = summarize(listing, sweep.variants)
+    summary["sweep"] = {"source": sweep.source, "save": sweep.save, "axes": sweep.axes}
+    write_json(out / "summary.json", summary)
+    text = to_markdown(summary)
+    if figures:
+        figs = campaign_figures(listing, sweep.variants)
+        paths = save_figures(figs, out)
+        text += "\n## Figures\n\n" + "".join(f"![{p.stem}]({p.name})\n" for p in paths)
+    write_text(out / "summary.md", text)
+    return summary
+
+
+def write_index(out: str | Path, sweep: Sweep) -> None:
+    """``sweep.json``: the sweep's runs (id, variant, scenario) in order."""
+    runs = [{"run_id": r.run_id, "variant": r.variant, "scenario": r.scenario} for r in sweep.runs]
+    write_json(
+        Path(out) / "sweep.json",
+        {"source": sweep.source, "save": sweep.save, "variants": list(sweep.variants), "runs": runs},
+    )
+
+
+def run_sweep(
+    sweep: Sweep | str | Path,
+    out: str | Path,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    retry_failed: bool = False,
+    progress: bool = True,
+    client=None,
+) -> dict:
+    """Run a sweep into ``out``; return the engine's counts and the final summary.
+
+    The sweep file is loaded and every run validated first (a
+    :class:`ConfigError` then, and nothing written); done runs are skipped,
+    failed ones too unless ``retry_failed``. The summary is rewritten at most
+    every ``SUMMARY_EVERY_S`` seconds while runs finish, and with the figures
+    at the end.
+    """
+    if not isinstance(sweep, Sweep):
+        sweep = load_sweep(sweep)
+    out = Path(out)
+    store = RunStore(out)
+    write_index(out, sweep)
+    recs = records(sweep, store)
+    last = [time.monotonic()]
+
+    def on_result(outcome: dict) -> None:
+        rec = recs[outcome["run_id"]]
+        rec["state"] = outcome["state"]
+        rec["metrics"] = outcome.get("metrics") if outcome["state"] == DONE else None
+        if time.monotonic() - last[0] >= SUMMARY_EVERY_S:
+            write_summary(out, sweep, recs)
+            last[0] = time.monotonic()
+
+    counts = run_campaign(
+        sweep,
+        out,
+        workers=workers,
+        scheduler=scheduler,
+        retry_failed=retry_failed,
+        progress=progress,
+        on_result=on_result,
+        client=client,
+    )
+    summary = write_summary(out, sweep, recs, figures=True)
+    return {"counts": counts, "summary": summary}
+
+
+def dry_run(sweep: Sweep, out: str | Path, workers: int | None = None, probe_s: float = 1.0):
+    """Counts of done, failed and pending runs and a time estimate; writes nothing.
+
+    The estimate comes from one short timed run (``probe_s`` simulated seconds)
+    per variant that has pending runs, here in this process: the controller's
+    build time (counted once per distinct controller shape) plus the run's
+    time per simulated second, scaled to the pending runs' durations and
+    divided over the workers.
+    """
+    from toolbox.config import ExperimentConfig
+    from toolbox.experiment import build_controller, build_plant, run_closed_loop
+
+    store = RunStore(out)
+    states = store.states(r.run_id for r in sweep.runs)
+    todo = pending(sweep, store)
+    counts = {s: list(states.values()).count(s) for s in (DONE, FAILED, TODO)}
+    workers = workers or os.cpu_count() or 1
+    per_variant = {}
+    for run in todo:
+        if run.variant in per_variant:
+            continue
+        config = ExperimentConfig.from_dict(run.config)
+        duration = min(probe_s, config.duration)
+        start = time.perf_counter()
+        plant = build_plant(config)
+        controller = build_controller(config, plant)
+        built = time.perf_counter()
+        run_closed_loop(plant, controller, config.reference, duration)
+        per_variant[run.variant] = {
+            "build_s": built - start,
+            "s_per_sim_s": (time.perf_counter() - built) / duration,
+        }
+    shapes = {controller_shape(r.config): r.variant for r in todo}
+    build = sum(per_variant[v]["build_s"] for v in shapes.values())
+    compute = sum(per_variant[r.variant]["s_per_sim_s"] * r.config["duration"] for r in todo)
+    estimate = build + compute / workers
+    return {
+        "runs": len(sweep.runs),
+        **counts,
+        "workers": workers,
+        "probe": per_variant,
+        "estimate_s": estimate,
+    }

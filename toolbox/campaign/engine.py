@@ -1,0 +1,262 @@
+"""Run a sweep's runs on Dask: workers build, run and store; the client tracks and summarizes.
+
+Tasks carry plain data only (the resolved config dict, the run id, the output
+folder), so nothing from CasADi or NLopt is pickled. A worker keeps the
+controllers it built in a small per-thread LRU cache keyed by the controller
+*shape* (the config's ``controller`` and ``plant`` sections: everything the
+controller is built from; faults, reference, duration and name are not
+part of it) and builds a fresh plant per run; :func:`run_closed_loop` resets
+the controller at the start of each run, and compiled functions come from
+the disk cache.
+
+The worker writes the run's files itself, so a finished run is on disk the
+moment it ends, whatever happens to the client; the client only receives the
+small metrics dict, for the summary. With ``--scheduler`` the workers must
+therefore see the output folder at the same path (a shared file system).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import threading
+import time
+import traceback
+from collections import OrderedDict
+from collections.abc import Callable
+
+from toolbox.campaign.ftc import ftc_metrics
+from toolbox.campaign.spec import Run, Sweep, canonical_json
+from toolbox.campaign.store import DONE, FAILED, TODO, RunStore
+
+log = logging.getLogger(__name__)
+
+CACHE_SIZE = 4
+#: BLAS and OpenMP threads per worker process: one, the worker is the unit of parallelism
+WORKER_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+_local = threading.local()
+
+
+def controller_shape(config: dict) -> str:
+    """Cache key of the controller a config builds: its ``controller`` and ``plant`` sections."""
+    return canonical_json({"controller": config["controller"], "plant": config["plant"]})
+
+
+def _cached_controller(config, shape: str, plant):
+    """The controller for ``shape`` from this thread's LRU cache, built on a miss."""
+    from toolbox.experiment import build_controller
+
+    cache = getattr(_local, "controllers", None)
+    if cache is None:
+        cache = _local.controllers = OrderedDict()
+    if shape in cache:
+        cache.move_to_end(shape)
+        return cache[shape], True
+    controller = build_controller(config, plant)
+    cache[shape] = controller
+    while len(cache) > CACHE_SIZE:
+        cache.popitem(last=False)
+    return controller, False
+
+
+def _forget(shape: str) -> None:
+    cache = getattr(_local, "controllers", None)
+    if cache is not None:
+        cache.pop(shape, None)
+
+
+def execute(task: dict) -> dict:
+    """Run one task on a worker and store it; never raises for a failing run.
+
+    Parameters
+    ----------
+    task : dict
+        ``run_id``, ``config`` (resolved config dict), ``out`` (campaign folder),
+        ``save`` (``metrics`` or ``full``), ``variant`` and ``scenario``.
+
+    Returns
+    -------
+    dict
+        ``run_id``, ``state`` (done or failed), ``metrics`` or ``error``,
+        ``elapsed_s`` (build, run and storage) and ``cached`` (controller reused).
+    """
+    import numpy as np
+
+    from toolbox.config import ExperimentConfig
+    from toolbox.experiment import build_plant, run_closed_loop
+
+    start = time.perf_counter()
+    store = RunStore(task["out"])
+    run_id, data = task["run_id"], task["config"]
+    if store.state(run_id) == DONE:  # finished before (a rescheduled task): never recompute
+        return {"run_id": run_id, "state": DONE, "metrics": store.metrics(run_id), "cached": True}
+    store.begin(run_id, data, {k: task[k] for k in ("variant", "scenario")})
+    shape = controller_shape(data)
+    try:
+        config = ExperimentConfig.from_dict(data)
+        plant = build_plant(config)
+        controller, cached = _cached_controller(config, shape, plant)
+        meta = {"name": config.name, "config": data, "run_id": run_id}
+        result = run_closed_loop(
+            plant,
+            controller,
+            config.reference,
+            config.duration,
+            x0=np.asarray(config.plant.initial_state),
+            meta=meta,
+        )
+        if config.chi_shift is not None:
+            result.meta["chi_shift"] = config.chi_shift
+        metrics = result.metrics()
+        metrics["ftc"] = ftc_metrics(result, data)
+        store.finish(run_id, metrics, result if task["save"] == "full" else None)
+    except Exception as err:
+        _forget(shape)  # a controller that raised mid-run is not reused
+        line = f"{type(err).__name__}: {err}".splitlines()[0]
+        store.fail(run_id, line, traceback.format_exc())
+        return {"run_id": run_id, "state": FAILED, "error": line}
+    elapsed = time.perf_counter() - start
+    return {
+        "run_id": run_id,
+        "state": DONE,
+        "metrics": metrics,
+        "elapsed_s": elapsed,
+        "cached": cached,
+    }
+
+
+def task_of(run: Run, out, save: str) -> dict:
+    """The plain-data task of a run."""
+    return {
+        "run_id": run.run_id,
+        "config": run.config,
+        "out": str(out),
+        "save": save,
+        "variant": run.variant,
+        "scenario": run.scenario,
+    }
+
+
+def pending(sweep: Sweep, store: RunStore, retry_failed: bool = False) -> list[Run]:
+    """Runs still to do: not done, and not failed unless ``retry_failed``."""
+    wanted = (TODO, FAILED) if retry_failed else (TODO,)
+    return [run for run in sweep.runs if store.state(run.run_id) in wanted]
+
+
+def open_client(workers: int | None = None, scheduler: str | None = None):
+    """A Dask client: on an existing scheduler, or on a new local cluster of processes.
+
+    Returns
+    -------
+    client, cluster
+        ``cluster`` is None for an existing scheduler (it is not ours to close).
+    """
+    from dask.distributed import Client, LocalCluster
+
+    if scheduler:
+        return Client(scheduler), None
+    os.environ.update(WORKER_ENV)  # inherited by the worker processes
+    cluster = LocalCluster(
+        n_workers=workers or os.cpu_count() or 1,
+        threads_per_worker=1,
+        processes=True,
+        env=dict(WORKER_ENV),
+        dashboard_address=":0",
+        silence_logs=logging.ERROR,
+    )
+    return Client(cluster), cluster
+
+
+def run_campaign(
+    sweep: Sweep,
+    out,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    retry_failed: bool = False,
+    progress: bool = True,
+    on_result: Callable[[dict], None] | None = None,
+    client=None,
+) -> dict:
+    """Run every pending run of ``sweep`` into ``out`` and return the counts.
+
+    Parameters
+    ----------
+    sweep : Sweep
+        The loaded sweep.
+    out : path
+        Campaign folder; runs go to ``out/runs/<run id>/``.
+    workers, scheduler :
+        Local worker processes (default: one per core), or the address of an
+        existing Dask scheduler instead.
+    retry_failed : bool
+        Rerun failed runs too (done runs are never rerun).
+    progress : bool
+        Show a progress bar with the ETA.
+    on_result : callable, optional
+        Called on the client with each task's outcome (see :func:`execute`), as runs end.
+    client : dask.distributed.Client, optional
+        Use this client (and leave it open) instead of opening one.
+
+    Returns
+    -------
+    dict
+        ``submitted``, ``done``, ``failed`` (of the submitted runs), ``wall_s``
+        and ``run_s`` (sum of the runs' own times).
+    """
+    from dask.distributed import as_completed
+
+    store = RunStore(out)
+    store.clean()
+    runs = sorted(pending(sweep, store, retry_failed), key=lambda r: controller_shape(r.config))
+    counts = {"submitted": len(runs), "done": 0, "failed": 0, "wall_s": 0.0, "run_s": 0.0}
+    if not runs:
+        return counts
+    own = client is None
+    cluster = None
+    if own:
+        client, cluster = open_client(workers, scheduler)
+    start = time.perf_counter()
+    try:
+        link = getattr(client, "dashboard_link", None)
+        log.info("dask dashboard: %s", link)
+        if progress:
+            print(f"dask dashboard: {link}  ({len(client.scheduler_info()['workers'])} workers)")
+        futures = [
+            client.submit(execute, task_of(run, out, sweep.save), key=f"run-{run.run_id}")
+            for run in runs
+        ]
+        bar = _bar(len(runs), progress)
+        for future in as_completed(futures):
+            try:
+                outcome = future.result()
+            except Exception as err:  # the worker died (KilledWorker) or the task was lost
+                line = f"{type(err).__name__}: {err}".splitlines()[0]
+                run_id = future.key.removeprefix("run-")
+                if store.state(run_id) != DONE:
+                    store.fail(run_id, line, traceback.format_exc())
+                outcome = {"run_id": run_id, "state": store.state(run_id), "error": line}
+            future.release()
+            counts[outcome["state"]] = counts.get(outcome["state"], 0) + 1
+            counts["run_s"] += outcome.get("elapsed_s", 0.0)
+            if on_result is not None:
+                on_result(outcome)
+            if bar is not None:
+                bar.set_postfix(done=counts["done"], failed=counts["failed"], refresh=False)
+                bar.update()
+        if bar is not None:
+            bar.close()
+    finally:
+        counts["wall_s"] = time.perf_counter() - start
+        if own:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+    return counts
+
+
+def _bar(total: int, enabled: bool):
+    if not enabled:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="run", desc="sweep", smoothing=0.1)

@@ -1,0 +1,156 @@
+"""Campaign figures on :class:`matplotlib.figure.Figure` (no pyplot, no backend chosen)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from toolbox.campaign.spec import canonical_json
+from toolbox.campaign.store import write_bytes
+from toolbox.campaign.summary import chi_sum
+
+MAX_LEVELS = 12
+
+
+def box_plot(records, variants) -> Figure:
+    """chi sum (rad^2, log scale) per variant over the scenarios."""
+    data = [
+        [chi_sum(r["metrics"]) for r in records if r["variant"] == v and r["metrics"] is not None]
+        for v in variants
+    ]
+    fig = Figure(figsize=(1.6 + 1.4 * len(variants), 4), layout="constrained")
+    ax = fig.add_subplot()
+    ax.boxplot(data, tick_labels=list(variants), showmeans=True)
+    ax.set_yscale("log")
+    ax.set_ylabel("chi summed over intervals and angles (rad$^2$)")
+    ax.set_title(f"chi per variant ({sum(map(len, data))} runs)")
+    ax.grid(True, axis="y", alpha=0.3)
+    return fig
+
+
+def heat_axes(records) -> list[str]:
+    """Swept keys with 2 to MAX_LEVELS distinct values among the runs, in sweep order."""
+    keys: dict[str, set] = {}
+    for r in records:
+        for k, v in r["scenario"].items():
+            keys.setdefault(k, set()).add(v)
+    return [k for k, values in keys.items() if 2 <= len(values) <= MAX_LEVELS]
+
+
+def heat_maps(records, variants, x: str, y: str) -> Figure:
+    """Mean chi sum over swept axes ``x`` and ``y`` per variant, and its difference to the first.
+
+    Other swept axes are averaged over. The second row shows each variant's
+    mean of the paired differences to the reference variant (negative: better).
+    """
+    done = [r for r in records if r["metrics"] is not None and x in r["scenario"]]
+    done = [r for r in done if y in r["scenario"]]
+    xs = sorted({r["scenario"][x] for r in done})
+    ys = sorted({r["scenario"][y] for r in done})
+    ref = "nominal" if "nominal" in variants else variants[0]
+    others = [v for v in variants if v != ref]
+    rows = 2 if others else 1
+    fig = Figure(figsize=(3.6 * len(variants), 3.2 * rows), layout="constrained")
+    axes = fig.subplots(rows, len(variants), squeeze=False)
+    ref_by = {_scenario_key(r): chi_sum(r["metrics"]) for r in done if r["variant"] == ref}
+    for j, v in enumerate(variants):
+        runs = [r for r in done if r["variant"] == v]
+        grid = _cell_means(runs, x, y, xs, ys, lambda r: chi_sum(r["metrics"]))
+        _draw(fig, axes[0, j], grid, xs, ys, x, y, f"{v}: mean chi sum (rad$^2$)", "viridis")
+        if rows == 2:
+            if v == ref:
+                axes[1, j].set_axis_off()
+                continue
+
+            def diff(r):
+                base = ref_by.get(_scenario_key(r))
+                return None if base is None else chi_sum(r["metrics"]) - base
+
+            grid = _cell_means(runs, x, y, xs, ys, diff)
+            _draw(fig, axes[1, j], grid, xs, ys, x, y, f"{v} - {ref} (rad$^2$)", "RdBu_r", True)
+    return fig
+
+
+def gain_plot(records, variants) -> Figure | None:
+    """Identified against true actuator gain at the end of each run (adaptive variants)."""
+    points = {}
+    for r in records:
+        ftc = (r["metrics"] or {}).get("ftc") or {}
+        for a, g in (ftc.get("identified_gain") or {}).items():
+            points.setdefault((r["variant"], a), []).append((ftc["true_gain"][a], g))
+    if not points:
+        return None
+    fig = Figure(figsize=(4.5, 4.2), layout="constrained")
+    ax = fig.add_subplot()
+    for (variant, actuator), xy in sorted(points.items()):
+        xy = np.array(xy)
+        ax.scatter(xy[:, 0], xy[:, 1], s=14, alpha=0.7, label=f"{variant}, actuator {actuator}")
+    ax.plot([0, 1.1], [0, 1.1], color="0.5", lw=0.8, ls="--")
+    ax.set_xlabel("true gain at the end")
+    ax.set_ylabel("identified gain at the end")
+    ax.legend(fontsize="small")
+    ax.grid(True, alpha=0.3)
+    return fig
+
+
+def campaign_figures(records, variants) -> dict[str, Figure]:
+    """Every figure the runs support: name -> Figure."""
+    variants = list(variants)
+    figures = {}
+    if any(r["metrics"] is not None for r in records):
+        figures["chi_box"] = box_plot(records, variants)
+        axes = heat_axes(records)
+        if len(axes) >= 2:
+            figures["chi_heat"] = heat_maps(records, variants, axes[0], axes[1])
+        gain = gain_plot(records, variants)
+        if gain is not None:
+            figures["identified_gain"] = gain
+    return figures
+
+
+def save_figures(figures: dict[str, Figure], folder: str | Path) -> list[Path]:
+    """Write each figure as ``folder/<name>.png`` (through a temporary file)."""
+    paths = []
+    for name, fig in figures.items():
+        path = Path(folder) / f"{name}.png"
+        write_bytes(path, lambda f, fig=fig: fig.savefig(f, format="png", dpi=110))
+        paths.append(path)
+    return paths
+
+
+def _scenario_key(r) -> str:
+    return canonical_json(r["scenario"])  # the same scenario, paired across variants
+
+
+def _cell_means(runs, x, y, xs, ys, value) -> np.ndarray:
+    sums = np.zeros((len(ys), len(xs)))
+    counts = np.zeros_like(sums)
+    for r in runs:
+        v = value(r)
+        if v is None or not np.isfinite(v):
+            continue
+        i, j = ys.index(r["scenario"][y]), xs.index(r["scenario"][x])
+        sums[i, j] += v
+        counts[i, j] += 1
+    with np.errstate(invalid="ignore"):
+        return np.where(counts > 0, sums / np.maximum(counts, 1), np.nan)
+
+
+def _draw(fig, ax, grid, xs, ys, x, y, title, cmap, centered=False):
+    kwargs = {}
+    if centered:
+        span = np.nanmax(np.abs(grid)) if np.isfinite(grid).any() else 1.0
+        kwargs = {"vmin": -span, "vmax": span}
+    image = ax.imshow(grid, origin="lower", aspect="auto", cmap=cmap, **kwargs)
+    ax.set_xticks(range(len(xs)), [f"{v:g}" if isinstance(v, float) else str(v) for v in xs])
+    ax.set_yticks(range(len(ys)), [f"{v:g}" if isinstance(v, float) else str(v) for v in ys])
+    ax.set_xlabel(x)
+    ax.set_ylabel(y)
+    ax.set_title(title, fontsize="medium")
+    for i in range(len(ys)):
+        for j in range(len(xs)):
+            if np.isfinite(grid[i, j]):
+                ax.text(j, i, f"{grid[i, j]:.3g}", ha="center", va="center", fontsize=7)
+    fig.colorbar(image, ax=ax, shrink=0.85)

@@ -1,0 +1,278 @@
+"""Campaign statistics: chi per variant, paired comparisons, the paper's claims as fractions.
+
+Input is one *record* per run: ``{"run_id", "variant", "scenario", "state",
+"metrics"}`` (metrics None unless done). chi values are the paper's per-interval
+sums of squared angle errors (rad^2); "chi sum" adds them over intervals and
+outputs (NaN intervals, past the end of a short run, count as 0).
+"""
+
+from __future__ import annotations
+
+import math
+import string
+from itertools import combinations
+
+import numpy as np
+
+from toolbox.campaign.spec import canonical_json
+
+#: metric keys not summarized as scalars (tables of their own, or not numbers)
+_SKIP = {"chi", "chi_intervals_s", "events", "step_info", "ftc.identified_gain", "ftc.true_gain"}
+
+
+def chi_sum(metrics: dict) -> float:
+    """chi summed over intervals and outputs, rad^2."""
+    return float(np.nansum([np.nansum(v) for v in metrics["chi"].values()]))
+
+
+def stats(values) -> dict:
+    """n, mean, median and 95th percentile of the finite values (None when there are none)."""
+    v = np.asarray([x for x in values if x is not None], float)
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return {"n": 0, "mean": None, "median": None, "p95": None}
+    return {
+        "n": int(v.size),
+        "mean": float(np.mean(v)),
+        "median": float(np.median(v)),
+        "p95": float(np.percentile(v, 95)),
+    }
+
+
+def flatten(metrics: dict, prefix: str = "") -> dict[str, float]:
+    """Numeric leaves of a metrics dict as dotted key -> value (None kept, lists skipped)."""
+    flat = {}
+    for key, value in metrics.items():
+        name = f"{prefix}{key}"
+        if name in _SKIP:
+            continue
+        if isinstance(value, dict):
+            flat.update(flatten(value, f"{name}."))
+        elif value is None or (isinstance(value, (int, float)) and not isinstance(value, bool)):
+            flat[name] = value
+    return flat
+
+
+def bootstrap_median_ci(diff, n_boot: int = 2000, seed: int = 0, level: float = 0.95) -> list:
+    """Percentile bootstrap interval of the median of ``diff`` (seeded)."""
+    d = np.asarray(diff, float)
+    if d.size == 0:
+        return [None, None]
+    rng = np.random.default_rng(seed)
+    medians = np.median(d[rng.integers(0, d.size, (n_boot, d.size))], axis=1)
+    tail = 100 * (1 - level) / 2
+    return [float(np.percentile(medians, tail)), float(np.percentile(medians, 100 - tail))]
+
+
+def paired(records: list[dict], a: str, b: str) -> list[tuple[dict, dict]]:
+    """Done runs of variants ``a`` and ``b`` on the same scenario, as (metrics a, metrics b)."""
+    by = {}
+    for r in records:
+        if r["metrics"] is not None and r["variant"] in (a, b):
+            by.setdefault(canonical_json(r["scenario"]), {})[r["variant"]] = r["metrics"]
+    return [(m[a], m[b]) for _, m in sorted(by.items()) if a in m and b in m]
+
+
+def compare(records, a: str, b: str, n_boot: int = 2000, seed: int = 0) -> dict:
+    """How ``a`` does against ``b`` on chi sum: win fraction, median difference (a - b), CI."""
+    pairs = paired(records, a, b)
+    diff = np.array([chi_sum(ma) - chi_sum(mb) for ma, mb in pairs])
+    return {
+        "a": a,
+        "b": b,
+        "n": len(pairs),
+        "win_fraction": float(np.mean(diff < 0)) if len(pairs) else None,
+        "median_difference": float(np.median(diff)) if len(pairs) else None,
+        "ci95": bootstrap_median_ci(diff, n_boot, seed),
+    }
+
+
+def beats_later(ma: dict, mb: dict) -> bool:
+    """Whether run a has lower chi than run b in every interval after the first, every output."""
+    return all(
+        np.all(np.asarray(ma["chi"][k][1:], float) < np.asarray(mb["chi"][k][1:], float))
+        for k in mb["chi"]
+    )
+
+
+def win_table(records, a: str, b: str) -> dict[str, list]:
+    """Output -> per interval, the fraction of paired scenarios where ``a`` has lower chi."""
+    pairs = paired(records, a, b)
+    if not pairs:
+        return {}
+    outputs = list(pairs[0][1]["chi"])
+    n_int = len(pairs[0][1]["chi"][outputs[0]])
+    return {
+        k: [float(np.mean([ma["chi"][k][i] < mb["chi"][k][i] for ma, mb in pairs])) for i in range(n_int)]
+        for k in outputs
+    }
+
+
+def claims(records, variants) -> list[dict]:
+    """The paper's claims, each as the fraction of (paired) scenarios where it holds."""
+    ref = "nominal" if "nominal" in variants else variants[0]
+    out = []
+
+    def fraction(text, pairs, test):
+        n = len(pairs)
+        holds = sum(bool(test(*p)) for p in pairs)
+        out.append({"claim": text, "n": n, "fraction": holds / n if n else None})
+
+    for v in variants:
+        if v != ref:
+            later = ", ".join(_interval_names(records)[1:])
+            fraction(
+                f"{v} beats {ref} in intervals {later} for every output",
+                paired(records, v, ref),
+                beats_later,
+            )
+    if {"adaptive", "robust"} <= set(variants):
+        groups = _by_scenario(records, variants)
+        fraction(
+            "adaptive is best overall (lowest chi sum of all variants)",
+            [(g,) for g in groups],
+            lambda g: min(g, key=lambda v: chi_sum(g[v])) == "adaptive",
+        )
+        fraction(
+            "adaptive costs less computation than robust (median step time)",
+            paired(records, "adaptive", "robust"),
+            lambda ma, mb: ma["step_time_ms"]["median"] < mb["step_time_ms"]["median"],
+        )
+    if {"robust", "nominal"} <= set(variants):
+        fraction(
+            "robust is worse than nominal before the fault (chi before the onset)",
+            [p for p in paired(records, "robust", "nominal") if p[0]["ftc"]["chi_before_fault"]],
+            lambda ma, mb: _before(ma) > _before(mb),
+        )
+    return out
+
+
+def summarize(records: list[dict], variants, n_boot: int = 2000, seed: int = 0) -> dict:
+    """The campaign's ``summary.json`` content."""
+    variants = list(variants)
+    states = [r["state"] for r in records]
+    summary = {
+        "runs": {
+            "total": len(records),
+            "done": states.count("done"),
+            "failed": states.count("failed"),
+        },
+        "intervals": _interval_names(records),
+        "variants": {},
+    }
+    for v in variants:
+        done = [r["metrics"] for r in records if r["variant"] == v and r["metrics"] is not None]
+        entry = {"runs": len(done), "chi_sum": stats(chi_sum(m) for m in done)}
+        if done:
+            entry["chi_interval"] = {
+                k: {
+                    "mean": _nan_to_none(np.nanmean([m["chi"][k] for m in done], axis=0)),
+                    "median": _nan_to_none(np.nanmedian([m["chi"][k] for m in done], axis=0)),
+                }
+                for k in done[0]["chi"]
+            }
+            flat = [flatten(m) for m in done]
+            keys = sorted({k for f in flat for k in f})
+            entry["metrics"] = {k: stats(f.get(k) for f in flat) for k in keys}
+        summary["variants"][v] = entry
+    summary["comparisons"] = [
+        compare(records, a, b, n_boot, seed) for b, a in combinations(variants, 2)
+    ]
+    ref = "nominal" if "nominal" in variants else variants[0]
+    summary["win_fractions"] = {
+        f"{v} vs {ref}": win_table(records, v, ref) for v in variants if v != ref
+    }
+    summary["claims"] = claims(records, variants)
+    return summary
+
+
+def to_markdown(summary: dict) -> str:
+    """``summary.md``: the runs, chi per variant and interval, comparisons and claims."""
+    r = summary["runs"]
+    lines = [
+        "# Campaign summary",
+        "",
+        f"Runs: {r['total']} total, {r['done']} done, {r['failed']} failed.",
+        "",
+        "## chi summed over intervals and outputs (rad^2)",
+        "",
+        "| variant | runs | mean | median | p95 |",
+        "|---|---|---|---|---|",
+    ]
+    for name, v in summary["variants"].items():
+        s = v["chi_sum"]
+        lines.append(f"| {name} | {v['runs']} | {_f(s['mean'])} | {_f(s['median'])} | {_f(s['p95'])} |")
+    names = summary["intervals"]
+    for stat in ("mean", "median"):
+        lines += ["", f"## chi per interval, {stat} over scenarios (rad^2)", ""]
+        header = None
+        for name, v in summary["variants"].items():
+            table = v.get("chi_interval", {})
+            if header is None and table:
+                cols = [f"{k} ({names[i]})" for i in range(len(names)) for k in table]
+                header = ["| variant | " + " | ".join(cols) + " |", "|---" * (len(cols) + 1) + "|"]
+                lines += header
+            if table:
+                cells = [_f(table[k][stat][i]) for i in range(len(names)) for k in table]
+                lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    lines += ["", "## Paired comparisons on chi sum (a - b)", ""]
+    lines += ["| a | b | pairs | a wins | median difference | 95 % CI |", "|---|---|---|---|---|---|"]
+    for c in summary["comparisons"]:
+        ci = c["ci95"]
+        lines.append(
+            f"| {c['a']} | {c['b']} | {c['n']} | {_pct(c['win_fraction'])} | "
+            f"{_f(c['median_difference'])} | [{_f(ci[0])}, {_f(ci[1])}] |"
+        )
+    for pair, table in summary["win_fractions"].items():
+        if table:
+            lines += ["", f"## {pair}: fraction of scenarios with lower chi", ""]
+            lines += ["| output | " + " | ".join(names) + " |", "|---" * (len(names) + 1) + "|"]
+            for k, row in table.items():
+                lines.append(f"| {k} | " + " | ".join(_pct(x) for x in row) + " |")
+    lines += ["", "## The paper's claims, as fractions of scenarios", ""]
+    for c in summary["claims"]:
+        lines.append(f"- {c['claim']}: {_pct(c['fraction'])} of {c['n']} scenarios")
+    lines += ["", "## Other metrics (median over runs)", ""]
+    keys = sorted({k for v in summary["variants"].values() for k in v.get("metrics", {})})
+    variants = list(summary["variants"])
+    lines += ["| metric | " + " | ".join(variants) + " |", "|---" * (len(variants) + 1) + "|"]
+    for k in keys:
+        cells = [
+            _f(summary["variants"][v].get("metrics", {}).get(k, {}).get("median")) for v in variants
+        ]
+        lines.append(f"| {k} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def _interval_names(records) -> list[str]:
+    for r in records:
+        if r["metrics"] is not None:
+            n = len(next(iter(r["metrics"]["chi"].values())))
+            return [string.ascii_lowercase[i] if i < 26 else str(i) for i in range(n)]
+    return []
+
+
+def _by_scenario(records, variants) -> list[dict]:
+    groups = {}
+    for r in records:
+        if r["metrics"] is not None:
+            groups.setdefault(canonical_json(r["scenario"]), {})[r["variant"]] = r["metrics"]
+    return [g for _, g in sorted(groups.items()) if set(variants) <= set(g)]
+
+
+def _before(metrics) -> float:
+    return float(sum(metrics["ftc"]["chi_before_fault"].values()))
+
+
+def _nan_to_none(values) -> list:
+    return [None if not math.isfinite(x) else float(x) for x in np.atleast_1d(values)]
+
+
+def _f(x) -> str:
+    if x is None:
+        return "-"
+    return f"{x:.3g}" if abs(x) < 1e4 else f"{x:.3e}"
+
+
+def _pct(x) -> str:
+    return "-" if x is None else f"{100 * x:.0f} %"
