@@ -1,0 +1,113 @@
+import numpy as np
+import pytest
+
+from toolbox.campaign.figures import campaign_figures
+from toolbox.campaign.summary import bootstrap_median_ci, chi_sum, summarize, to_markdown
+
+
+def metrics(th1, th2, step_ms=1.0, before=1.0):
+    return {
+        "chi": {"th1": list(th1), "th2": list(th2)},
+        "step_time_ms": {"median": step_ms, "p90": step_ms, "max": step_ms},
+        "solver_failures": 0,
+        "ftc": {
+            "chi_before_fault": {"th1": before, "th2": 0.0},
+            "detection_delay_s": None,
+            "identified_gain": {},
+            "true_gain": {},
+        },
+    }
+
+
+def record(variant, gain, onset, m, state="done"):
+    return {
+        "run_id": f"{variant}-{gain}-{onset}",
+        "variant": variant,
+        "scenario": {"faults.0.gain": gain, "faults.0.start_time": onset},
+        "state": state,
+        "metrics": m,
+    }
+
+
+@pytest.fixture
+def records():
+    """Four scenarios; adaptive beats nominal in b and c for both angles except in the last."""
+    recs = []
+    scenarios = [(0.3, 5.0), (0.3, 15.0), (0.6, 5.0), (0.6, 15.0)]
+    for i, (g, t) in enumerate(scenarios):
+        recs.append(record("nominal", g, t, metrics([1, 4, 4], [1, 2, 2], step_ms=1.0)))
+        last = i == 3
+        a_th1 = [1, 5, 5] if last else [1, 2, 1 + i]  # sums 11, 6, 7, 8 (nominal: 9 + 5 = 14)
+        recs.append(record("adaptive", g, t, metrics(a_th1, [1, 1, 1], step_ms=2.0)))
+    recs.append(record("adaptive", 0.9, 5.0, None, state="failed"))
+    return recs
+
+
+def test_chi_sum_ignores_empty_intervals():
+    assert chi_sum(metrics([1, 2, float("nan")], [3, 4, 5])) == 15.0
+
+
+def test_summary_statistics_on_hand_made_metrics(records):
+    s = summarize(records, ["nominal", "adaptive"], n_boot=500, seed=1)
+    assert s["runs"] == {"total": 9, "done": 8, "failed": 1}
+    assert s["intervals"] == ["a", "b", "c"]
+    nominal, adaptive = s["variants"]["nominal"], s["variants"]["adaptive"]
+    assert nominal["runs"] == 4 and adaptive["runs"] == 4
+    assert nominal["chi_sum"]["mean"] == 14.0 and nominal["chi_sum"]["p95"] == 14.0
+    sums = [1 + 2 + 1 + 3, 1 + 2 + 2 + 3, 1 + 2 + 3 + 3, 11 + 3]  # 7, 8, 9, 14
+    assert adaptive["chi_sum"]["mean"] == pytest.approx(np.mean(sums))
+    assert adaptive["chi_sum"]["median"] == pytest.approx(8.5)
+    assert adaptive["chi_interval"]["th1"]["mean"] == pytest.approx([1, 11 / 4, 11 / 4])
+    assert adaptive["metrics"]["step_time_ms.median"]["median"] == 2.0
+    assert adaptive["metrics"]["ftc.detection_delay_s"]["n"] == 0
+
+    (c,) = s["comparisons"]
+    assert (c["a"], c["b"], c["n"]) == ("adaptive", "nominal", 4)
+    assert c["win_fraction"] == 0.75  # the last scenario is a tie (14 vs 14)
+    assert c["median_difference"] == pytest.approx(np.median([7 - 14, 8 - 14, 9 - 14, 0]))
+    lo, hi = c["ci95"]
+    assert lo <= c["median_difference"] <= hi and lo >= -7 and hi <= 0
+
+    wins = s["win_fractions"]["adaptive vs nominal"]
+    assert wins["th1"] == [0.0, 0.75, 0.75] and wins["th2"] == [0.0, 1.0, 1.0]
+    claims = {c["claim"]: c for c in s["claims"]}
+    assert claims["adaptive beats nominal in intervals b, c for every output"]["fraction"] == 0.75
+
+    text = to_markdown(s)
+    assert "| adaptive | nominal | 4 | 75 % |" in text
+    assert "adaptive beats nominal in intervals b, c for every output: 75 % of 4" in text
+
+
+def test_claims_with_robust_and_adaptive(records):
+    extra = []
+    for r in records:
+        if r["variant"] == "nominal":
+            robust = metrics([1, 3, 3], [1, 1.5, 1.5], step_ms=5.0, before=2.0)
+            extra.append({**r, "variant": "robust", "metrics": robust, "run_id": r["run_id"] + "r"})
+    s = summarize(records + extra, ["nominal", "robust", "adaptive"], n_boot=200)
+    claims = {c["claim"]: c["fraction"] for c in s["claims"]}
+    assert claims["robust beats nominal in intervals b, c for every output"] == 1.0
+    assert claims["adaptive costs less computation than robust (median step time)"] == 1.0
+    assert claims["robust is worse than nominal before the fault (chi before the onset)"] == 1.0
+    # robust chi sum 11: adaptive (7, 8, 9, 14) is lowest in three of four scenarios
+    assert claims["adaptive is best overall (lowest chi sum of all variants)"] == 0.75
+    assert len(s["comparisons"]) == 3
+
+
+def test_bootstrap_interval_is_seeded():
+    d = np.random.default_rng(0).normal(size=40)
+    assert bootstrap_median_ci(d, seed=5) == bootstrap_median_ci(d, seed=5)
+    lo, hi = bootstrap_median_ci(d, seed=5)
+    assert lo < np.median(d) < hi
+
+
+def test_figures_box_and_heat_map(records, tmp_path):
+    figures = campaign_figures(records, ["nominal", "adaptive"])
+    assert set(figures) == {"chi_box", "chi_heat"}
+    heat = figures["chi_heat"]
+    # nominal, adaptive, and adaptive - nominal (the reference's difference panel is off)
+    images = [ax.images[0].get_array() for ax in heat.axes if ax.images]
+    assert len(images) == 3
+    assert np.allclose(images[0], 14.0)
+    assert np.allclose(images[2], [[7 - 14, 9 - 14], [8 - 14, 0]])  # rows: onset, cols: gain
+    figures["chi_box"].savefig(tmp_path / "box.png")
