@@ -18,7 +18,7 @@ TINY_BASE = {
 
 
 def write_sweep(folder, sweep: dict, base: dict | None = None):
-    """Write ``folder/configs/base.yaml`` and ``folder/sweeps/sweep.yaml`` (base named relatively)."""
+    """Write ``configs/base.yaml`` and ``sweeps/sweep.yaml`` (naming the base relatively)."""
     (folder / "configs").mkdir(parents=True, exist_ok=True)
     (folder / "sweeps").mkdir(parents=True, exist_ok=True)
     (folder / "configs" / "base.yaml").write_text(yaml.safe_dump(base or TINY_BASE))

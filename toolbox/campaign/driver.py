@@ -51,7 +51,12 @@ def write_index(out: str | Path, sweep: Sweep) -> None:
     runs = [{"run_id": r.run_id, "variant": r.variant, "scenario": r.scenario} for r in sweep.runs]
     write_json(
         Path(out) / "sweep.json",
-        {"source": sweep.source, "save": sweep.save, "variants": list(sweep.variants), "runs": runs},
+        {
+            "source": sweep.source,
+            "save": sweep.save,
+            "variants": list(sweep.variants),
+            "runs": runs,
+        },
     )
 
 

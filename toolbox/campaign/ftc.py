@@ -43,7 +43,9 @@ def ftc_metrics(result, config: dict) -> dict:
     if onset is not None:
         before = result.time < onset - 1e-9
         errors = (result.references - result.outputs)[before]
-        out["chi_before_fault"] = {n: float(np.sum(errors[:, i] ** 2)) for i, n in enumerate(labels)}
+        out["chi_before_fault"] = {
+            n: float(np.sum(errors[:, i] ** 2)) for i, n in enumerate(labels)
+        }
     identified = [w for w in config["controller"].get("wrappers", []) if w["type"] == "adaptive"]
     if identified and "gain_hat" in result.stats and len(result.stats["gain_hat"]):
         actuators = identified[-1]["actuators"]

@@ -103,7 +103,10 @@ def win_table(records, a: str, b: str) -> dict[str, list]:
     outputs = list(pairs[0][1]["chi"])
     n_int = len(pairs[0][1]["chi"][outputs[0]])
     return {
-        k: [float(np.mean([ma["chi"][k][i] < mb["chi"][k][i] for ma, mb in pairs])) for i in range(n_int)]
+        k: [
+            float(np.mean([ma["chi"][k][i] < mb["chi"][k][i] for ma, mb in pairs]))
+            for i in range(n_int)
+        ]
         for k in outputs
     }
 
@@ -201,7 +204,9 @@ def to_markdown(summary: dict) -> str:
     ]
     for name, v in summary["variants"].items():
         s = v["chi_sum"]
-        lines.append(f"| {name} | {v['runs']} | {_f(s['mean'])} | {_f(s['median'])} | {_f(s['p95'])} |")
+        lines.append(
+            f"| {name} | {v['runs']} | {_f(s['mean'])} | {_f(s['median'])} | {_f(s['p95'])} |"
+        )
     names = summary["intervals"]
     for stat in ("mean", "median"):
         lines += ["", f"## chi per interval, {stat} over scenarios (rad^2)", ""]
@@ -216,7 +221,10 @@ def to_markdown(summary: dict) -> str:
                 cells = [_f(table[k][stat][i]) for i in range(len(names)) for k in table]
                 lines.append(f"| {name} | " + " | ".join(cells) + " |")
     lines += ["", "## Paired comparisons on chi sum (a - b)", ""]
-    lines += ["| a | b | pairs | a wins | median difference | 95 % CI |", "|---|---|---|---|---|---|"]
+    lines += [
+        "| a | b | pairs | a wins | median difference | 95 % CI |",
+        "|---|---|---|---|---|---|",
+    ]
     for c in summary["comparisons"]:
         ci = c["ci95"]
         lines.append(

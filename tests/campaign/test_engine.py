@@ -1,0 +1,117 @@
+"""The campaign on a real two-worker LocalCluster, and the worker's controller cache."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from toolbox.campaign import RunStore, load_sweep, run_sweep
+from toolbox.campaign.engine import _local, execute, open_client, task_of
+from toolbox.config import ExperimentConfig
+from toolbox.experiment import run_experiment
+
+VARIANTS = {"nominal": {}, "adaptive": {"controller.wrappers": [{"type": "adaptive"}]}}
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture
+def client():
+    client, cluster = open_client(workers=2)
+    yield client
+    client.close()
+    cluster.close()
+
+
+def done_mtimes(store, sweep):
+    return {
+        r.run_id: (store.path(r.run_id) / "metrics.json").stat().st_mtime_ns
+        for r in sweep.runs
+        if (store.path(r.run_id) / "metrics.json").is_file()
+    }
+
+
+def test_cached_controller_gives_the_same_run_as_a_fresh_one(tiny_sweep, tmp_path):
+    sweep = load_sweep(tiny_sweep({"grid": {"faults.0.gain": [0.3, 0.7]}, "variants": VARIANTS}))
+    _local.controllers = None
+    adaptive = [r for r in sweep.runs if r.variant == "adaptive"]
+    outcomes = [execute(task_of(r, tmp_path, "metrics")) for r in adaptive]
+    assert [o["cached"] for o in outcomes] == [False, True]
+    for run, outcome in zip(adaptive, outcomes):
+        fresh = run_experiment(ExperimentConfig.from_dict(run.config)).metrics()
+        assert outcome["metrics"]["chi"] == fresh["chi"]
+        assert outcome["metrics"]["events"] == fresh["events"]
+
+
+def test_sweep_stores_runs_records_failures_and_skips_done_runs(tiny_sweep, tmp_path, client):
+    broken = {"controller.predictor": "fcc", "controller.fcc.model": "no_such_model.json"}
+    variants = {**VARIANTS, "broken": broken}
+    path = tiny_sweep({"grid": {"faults.0.gain": [0.3, 0.7]}, "variants": variants, "save": "full"})
+    out = tmp_path / "out"
+    first = run_sweep(path, out, client=client, progress=False)
+    assert first["counts"] == {**first["counts"], "submitted": 6, "done": 4, "failed": 2}
+    sweep = load_sweep(path)
+    store = RunStore(out)
+    for run in sweep.runs:
+        folder = store.path(run.run_id)
+        info = json.loads((folder / "run.json").read_text())
+        assert (info["variant"], info["scenario"]) == (run.variant, run.scenario)
+        assert ExperimentConfig.from_yaml(folder / "config.yaml").to_dict() == run.config
+        files = {p.name for p in folder.iterdir()}
+        if run.variant == "broken":
+            error = store.error(run.run_id)
+            assert "no_such_model.json" in error["error"] and "\n" not in error["error"]
+            assert "Traceback" in error["traceback"]
+            assert "metrics.json" not in files
+        else:
+            assert {"metrics.json", "result.npz", "result.json"} <= files
+            assert "error.json" not in files
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["runs"] == {"total": 6, "done": 4, "failed": 2}
+    assert summary["variants"]["adaptive"]["runs"] == 2
+    assert summary["variants"]["broken"]["runs"] == 0
+    assert (out / "summary.md").is_file() and (out / "chi_box.png").is_file()
+
+    before = done_mtimes(store, sweep)
+    again = run_sweep(path, out, client=client, progress=False)
+    assert again["counts"]["submitted"] == 0
+    retry = run_sweep(path, out, client=client, progress=False, retry_failed=True)
+    assert retry["counts"]["submitted"] == 2 and retry["counts"]["failed"] == 2
+    assert done_mtimes(store, sweep) == before  # done runs are never recomputed
+
+
+def test_sigkill_mid_sweep_then_rerun_recomputes_no_finished_run(tiny_sweep, tmp_path, client):
+    grid = {"faults.0.gain": [0.2, 0.4, 0.6]}
+    path = tiny_sweep({"grid": grid, "variants": VARIANTS})
+    out = tmp_path / "out"
+    sweep = load_sweep(path)
+    store = RunStore(out)
+    code = (
+        "import sys; from toolbox.campaign import run_sweep; "
+        "run_sweep(sys.argv[1], sys.argv[2], workers=2, progress=False)"
+    )
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.Popen(
+        [sys.executable, "-c", code, str(path), str(out)], env=env, start_new_session=True
+    )
+    try:
+        deadline = time.monotonic() + 120
+        while not done_mtimes(store, sweep) and time.monotonic() < deadline:
+            assert proc.poll() is None, "the sweep ended before it could be killed"
+            time.sleep(0.05)
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)  # the client and its worker processes
+        proc.wait()
+    before = done_mtimes(store, sweep)
+    assert 1 <= len(before) < len(sweep.runs)
+    outcome = run_sweep(path, out, client=client, progress=False)
+    assert outcome["counts"]["submitted"] == len(sweep.runs) - len(before)
+    after = done_mtimes(store, sweep)
+    assert set(after) == {r.run_id for r in sweep.runs}
+    assert {k: after[k] for k in before} == before  # no finished run was written again
+    assert sorted(p.name for p in store.runs_dir.iterdir()) == sorted(after)
+    assert not list(store.runs_dir.glob("*/.*.tmp"))
