@@ -78,7 +78,8 @@ def execute(task: dict) -> dict:
     -------
     dict
         ``run_id``, ``state`` (done or failed), ``metrics`` or ``error``,
-        ``elapsed_s`` (build, run and storage) and ``cached`` (controller reused).
+        ``elapsed_s`` (build, run and storage), ``loop_s`` (the closed loop alone)
+        and ``cached`` (controller reused).
     """
     import numpy as np
 
@@ -97,6 +98,7 @@ def execute(task: dict) -> dict:
         plant = build_plant(config)
         controller, cached = _cached_controller(config, shape, plant)
         meta = {"name": config.name, "config": data, "run_id": run_id}
+        loop_start = time.perf_counter()
         result = run_closed_loop(
             plant,
             controller,
@@ -105,6 +107,7 @@ def execute(task: dict) -> dict:
             x0=np.asarray(config.plant.initial_state),
             meta=meta,
         )
+        loop_s = time.perf_counter() - loop_start
         if config.chi_shift is not None:
             result.meta["chi_shift"] = config.chi_shift
         metrics = result.metrics()
@@ -121,6 +124,7 @@ def execute(task: dict) -> dict:
         "state": DONE,
         "metrics": metrics,
         "elapsed_s": elapsed,
+        "loop_s": loop_s,
         "cached": cached,
     }
 
@@ -201,14 +205,16 @@ def run_campaign(
     -------
     dict
         ``submitted``, ``done``, ``failed`` (of the submitted runs), ``wall_s``
-        and ``run_s`` (sum of the runs' own times).
+        ``run_s`` (sum of the runs' times on the workers, storage included) and
+        ``loop_s`` (sum of their closed-loop simulation times).
     """
     from dask.distributed import as_completed
 
     store = RunStore(out)
     store.clean()
     runs = sorted(pending(sweep, store, retry_failed), key=lambda r: controller_shape(r.config))
-    counts = {"submitted": len(runs), "done": 0, "failed": 0, "wall_s": 0.0, "run_s": 0.0}
+    counts = {"submitted": len(runs), "done": 0, "failed": 0, "wall_s": 0.0}
+    counts.update(run_s=0.0, loop_s=0.0)
     if not runs:
         return counts
     own = client is None
@@ -238,6 +244,7 @@ def run_campaign(
             future.release()
             counts[outcome["state"]] = counts.get(outcome["state"], 0) + 1
             counts["run_s"] += outcome.get("elapsed_s", 0.0)
+            counts["loop_s"] += outcome.get("loop_s", 0.0)
             if on_result is not None:
                 on_result(outcome)
             if bar is not None:
