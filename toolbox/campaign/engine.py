@@ -17,6 +17,7 @@ therefore see the output folder at the same path (a shared file system).
 
 from __future__ import annotations
 
+import importlib.util
 import logging
 import os
 import threading
@@ -224,6 +225,8 @@ def run_campaign(
     start = time.perf_counter()
     try:
         link = getattr(client, "dashboard_link", None)
+        if importlib.util.find_spec("bokeh") is None:
+            link = f"{link} (needs bokeh: pip install 'bokeh>=3.1')"
         log.info("dask dashboard: %s", link)
         if progress:
             print(f"dask dashboard: {link}  ({len(client.scheduler_info()['workers'])} workers)")
