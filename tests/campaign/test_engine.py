@@ -108,7 +108,8 @@ def test_sigkill_mid_sweep_then_rerun_recomputes_no_finished_run(tiny_sweep, tmp
         proc.wait()
     before = done_mtimes(store, sweep)
     assert 1 <= len(before) < len(sweep.runs)
-    outcome = run_sweep(path, out, client=client, progress=False)
+    address = client.scheduler.address  # the rerun goes through --scheduler ADDRESS
+    outcome = run_sweep(path, out, scheduler=address, progress=False)
     assert outcome["counts"]["submitted"] == len(sweep.runs) - len(before)
     after = done_mtimes(store, sweep)
     assert set(after) == {r.run_id for r in sweep.runs}
