@@ -73,6 +73,8 @@ def one_pass(path: Path, workers: int, out: Path) -> dict:
         "loop_s": counts["loop_s"],
         "worker_s": counts["run_s"],
         "overhead_fraction": 1 - counts["loop_s"] / (wall * workers),
+        "engine_wall_s": counts["wall_s"],  # without loading the sweep and the final summary
+        "engine_overhead_fraction": 1 - counts["loop_s"] / (counts["wall_s"] * workers),
         "mean_run_s": counts["loop_s"] / max(counts["done"], 1),
     }
 
