@@ -22,7 +22,8 @@ def box_plot(records, variants) -> Figure:
     ]
     fig = Figure(figsize=(1.6 + 1.4 * len(variants), 4), layout="constrained")
     ax = fig.add_subplot()
-    ax.boxplot(data, tick_labels=list(variants), showmeans=True)
+    ax.boxplot(data, showmeans=True)
+    ax.set_xticks(range(1, len(variants) + 1), list(variants))
     ax.set_yscale("log")
     ax.set_ylabel("chi summed over intervals and angles (rad$^2$)")
     ax.set_title(f"chi per variant ({sum(map(len, data))} runs)")
