@@ -31,10 +31,11 @@ from toolbox.config import ExperimentConfig  # noqa: E402
 from toolbox.experiment import (  # noqa: E402
     build_controller,
     build_plant,
+    initial_state,
     run_closed_loop,
     versions,
 )
-from toolbox.result import write_json  # noqa: E402
+from toolbox.io import write_json  # noqa: E402
 
 PREDICTORS = ("analytic", "fcc")
 OPTIMIZERS = ("bobyqa", "ipopt", "sqp")
@@ -95,7 +96,7 @@ def run_variant(predictor, optimizer, kind, steps, warmup, extra=None, nmpc=None
         controller,
         config.reference,
         config.duration,
-        x0=np.asarray(config.plant.initial_state),
+        x0=initial_state(config, plant),
     )
     step_ms = np.asarray(result.stats["step_time"][warmup:], float) * 1e3
     evals = np.asarray(result.stats["n_evals"][warmup:], float)

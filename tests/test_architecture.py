@@ -8,7 +8,13 @@ from pathlib import Path
 import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "toolbox"
-COMMANDS = {"toolbox.cli", "toolbox.paper", "toolbox.compare", "toolbox.training.cli"}
+COMMANDS = {
+    "toolbox.cli",
+    "toolbox.paper",
+    "toolbox.compare",
+    "toolbox.sweep",
+    "toolbox.training.cli",
+}
 MAX_LINES = 400
 
 

@@ -2,6 +2,7 @@
 checker that builds every registered component with its default settings."""
 
 import textwrap
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -240,12 +241,15 @@ def short_nmpc(plant, optimizer=None):
 
 
 BUILT_IN = {role: registry.names(role) for role in registry.ROLES}
+#: settings with required fields (a file to read), for the plants that have them
+REQUIRED = {"urdf": {"urdf": str(Path(__file__).parents[1] / "examples/robots/arm2dof.urdf")}}
 
 
 @pytest.mark.parametrize("name", BUILT_IN["plants"])
 def test_every_plant_builds_with_its_defaults(name):
     entry = registry.get("plants", name)
-    check_plant(entry.factory(entry.settings(), dt=0.015, faults=(), n_substeps=4))
+    settings = entry.settings(**REQUIRED.get(name, {}))
+    check_plant(entry.factory(settings, dt=0.015, faults=(), n_substeps=4))
 
 
 @pytest.mark.parametrize("name", BUILT_IN["predictors"])

@@ -17,7 +17,7 @@ from toolbox.config_loader import ConfigError
 log = logging.getLogger("toolbox")
 
 #: Modules whose ``add_subcommands(subparsers)`` registers more subcommands.
-SUBCOMMANDS = ("toolbox.training.cli", "toolbox.paper", "toolbox.compare")
+SUBCOMMANDS = ("toolbox.training.cli", "toolbox.paper", "toolbox.compare", "toolbox.sweep")
 
 
 def _run(args) -> int:

@@ -82,10 +82,9 @@ def execute(task: dict) -> dict:
         ``elapsed_s`` (build, run and storage), ``loop_s`` (the closed loop alone)
         and ``cached`` (controller reused).
     """
-    import numpy as np
 
     from toolbox.config import ExperimentConfig
-    from toolbox.experiment import build_plant, run_closed_loop
+    from toolbox.experiment import build_plant, initial_state, run_closed_loop
 
     start = time.perf_counter()
     store = RunStore(task["out"])
@@ -105,7 +104,7 @@ def execute(task: dict) -> dict:
             controller,
             config.reference,
             config.duration,
-            x0=np.asarray(config.plant.initial_state),
+            x0=initial_state(config, plant),
             meta=meta,
         )
         loop_s = time.perf_counter() - loop_start

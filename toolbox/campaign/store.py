@@ -18,7 +18,7 @@ from pathlib import Path
 import yaml
 
 # the one import of the atomic writers (they move to toolbox.io with the house plan)
-from toolbox.result import atomic_write, write_json
+from toolbox.io import atomic_write, write_json
 
 DONE, FAILED, TODO = "done", "failed", "todo"
 __all__ = ["DONE", "FAILED", "TODO", "RunStore", "write_bytes", "write_json", "write_text"]
