@@ -2,24 +2,17 @@
 
 from pathlib import Path
 
-from toolbox.controllers import NMPC, Bobyqa, NMPCSettings
+from toolbox.controllers import NMPC, Bobyqa
 from toolbox.experiment import run_closed_loop
 from toolbox.models import ActuatorFault, RobotArm2DOF
 from toolbox.predictors import AnalyticPredictor
+from toolbox.presets import PRESETS
 from toolbox.references import StepReference
 
 
 def main(out: Path = Path("runs/api_demo"), duration: float = 40.0) -> None:
     plant = RobotArm2DOF(faults=[ActuatorFault(actuator=0, gain=0.5, start_time=8.0)])
-    table2 = NMPCSettings(  # the paper's Table 2
-        move_weights=(0.01, 0.01),
-        tracking_weights=(0.07, 1.4),
-        change_weights=(900.0, 900.0),
-        torque_min=(-120.0, -60.0),
-        torque_max=(120.0, 60.0),
-        move_max=(20.0, 20.0),
-    )
-    nmpc = NMPC(AnalyticPredictor(plant), Bobyqa(), table2)
+    nmpc = NMPC(AnalyticPredictor(plant), Bobyqa(), PRESETS["table2"])  # the paper's Table 2
     result = run_closed_loop(plant, nmpc, StepReference(), duration=duration, progress=True)
     print("chi (rad^2):", result.metrics()["chi"])
     result.save(out / "result.npz")
