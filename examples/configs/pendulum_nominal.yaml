@@ -1,0 +1,23 @@
+# Nominal NMPC on a plant from a plugin: the damped pendulum of examples/plugins/pendulum.py.
+# 'plugins' lists modules or .py files (relative to this file) that register components;
+# they are imported before the rest of the config is read, so 'damped_pendulum' resolves.
+# Run: toolbox run examples/configs/pendulum_nominal.yaml
+# Compare: toolbox compare examples/configs/pendulum_{nominal,robust,adaptive}.yaml
+name: pendulum_nominal
+duration: 6.0
+plugins: [../plugins/pendulum.py]
+plant:
+  type: damped_pendulum
+  dt: 0.02
+  n_substeps: 4
+  params: {mass: 1.0, length: 0.5, damping: 0.5, torque_max: 10.0}
+reference:                      # three steps: chi intervals a, b, c
+  times: [0.0, 2.0, 4.0]
+  angles_deg: [[30.0], [-20.0], [45.0]]
+faults:                         # 50 % loss of the one actuator from 1 s on
+  - {type: loss, actuator: 0, gain: 0.5, start_time: 1.0}
+controller:
+  predictor: analytic
+  optimizer: sqp
+  nmpc: {horizon: 10, control_horizon: 3}   # weights and bounds sized from the plant
+  wrappers: []
