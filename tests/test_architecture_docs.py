@@ -2,7 +2,7 @@
 table the registry, its file listings the files, and its examples run.
 
 The ``python`` blocks are executed in order in one namespace from the repository
-root (once per test session: they register components), then each example
+root (once per module; the registrations are undone afterwards), then each example
 component is checked on its own and in the closed loop the last block runs.
 """
 
@@ -26,6 +26,23 @@ from toolbox.controllers.optimizers import Problem
 ROOT = Path(__file__).resolve().parents[1]
 DOC = ROOT / "docs/architecture.md"
 FENCE = re.compile(r"^( *)```(\w+)([^\n]*)\n(.*?)^\1```", re.S | re.M)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def registry_restored():
+    """Undo this module's registrations afterwards: other tests list the registered names.
+
+    (The registry has no public way to scope registrations, so this saves and
+    restores its tables.)
+    """
+    tables = {role: dict(table) for role, table in registry._entries.items()}
+    plugins = set(registry._plugins)
+    yield
+    for role, table in registry._entries.items():
+        table.clear()
+        table.update(tables[role])
+    registry._plugins.clear()
+    registry._plugins.update(plugins)
 
 
 def blocks(language: str) -> list[tuple[str, str]]:
@@ -119,7 +136,7 @@ def test_the_layer_figure_is_in_place():
 
 
 # -- the examples ------------------------------------------------------------------------
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def doc():
     """Namespace after running every python block of the doc, in order, from the root."""
     module = types.ModuleType("architecture_doc")  # dataclasses look their module up

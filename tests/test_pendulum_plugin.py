@@ -28,6 +28,23 @@ CONFIGS = {
 RUN_FILES = {"result.npz", "result.json", "config.yaml", "metrics.json", "trajectories.png"}
 
 
+@pytest.fixture(scope="module", autouse=True)
+def registry_restored():
+    """Undo this module's registrations afterwards: other tests list the registered names.
+
+    (The registry has no public way to scope registrations, so this saves and
+    restores its tables.)
+    """
+    tables = {role: dict(table) for role, table in registry._entries.items()}
+    plugins = set(registry._plugins)
+    yield
+    for role, table in registry._entries.items():
+        table.clear()
+        table.update(tables[role])
+    registry._plugins.clear()
+    registry._plugins.update(plugins)
+
+
 @pytest.fixture(scope="module")
 def pendulum():
     """The plugin's plant class, loaded as a config loads it."""
@@ -88,6 +105,10 @@ def test_toolbox_run_writes_the_run_folder(runs, kind):
     code, folder = runs[kind]
     assert code == 0
     assert RUN_FILES <= {p.name for p in folder.iterdir()}
+    # the saved config names the plugin by an absolute path: it loads from the run folder
+    assert ExperimentConfig.from_yaml(folder / "config.yaml") == ExperimentConfig.from_yaml(
+        CONFIGS[kind]
+    )
     metrics = json.loads((folder / "metrics.json").read_text())
     assert set(metrics["chi"]) == {"th"} and len(metrics["chi"]["th"]) == 3
     result = Result.load(folder / "result.npz")

@@ -298,10 +298,16 @@ class ExperimentConfig:
 
     @classmethod
     def load(cls, data: Any, path: str = "", base_dir: str | None = None) -> ExperimentConfig:
-        """Import the ``plugins`` of ``data``, then build the config strictly."""
+        """Import the ``plugins`` of ``data``, then build the config strictly.
+
+        A relative ``.py`` plugin is kept as an absolute path, so that the config's
+        ``to_dict`` (and a run's saved ``config.yaml``) loads from any folder.
+        """
         if isinstance(data, dict) and "plugins" in data:
             key = f"{path}.plugins" if path else "plugins"
-            registry.load_plugins(convert(tuple[str, ...], data["plugins"], key), base_dir)
+            plugins = convert(tuple[str, ...], data["plugins"], key)
+            registry.load_plugins(plugins, base_dir)
+            data = {**data, "plugins": [_plugin_path(p, base_dir) for p in plugins]}
         return load_fields(cls, data, path, base_dir=base_dir)
 
     __config_load__ = load
@@ -309,6 +315,13 @@ class ExperimentConfig:
     def __reduce__(self):
         # rebuilt from plain data, so that a spawned process first imports the plugins
         return (_rebuild, (self.to_dict(), self.base_dir))
+
+
+def _plugin_path(plugin: str, base_dir: str | None) -> str:
+    """A ``.py`` plugin relative to ``base_dir`` as an absolute path; other entries as given."""
+    if plugin.endswith(".py") and base_dir is not None and not Path(plugin).is_absolute():
+        return str((Path(base_dir) / plugin).resolve())
+    return plugin
 
 
 def _rebuild(data: dict, base_dir: str | None) -> ExperimentConfig:

@@ -15,7 +15,7 @@ reference:                      # three steps: chi intervals a, b, c
   times: [0.0, 2.0, 4.0]
   angles_deg: [[30.0], [-20.0], [45.0]]
 faults:                         # 50 % loss of the one actuator from 1 s on
-  - {type: loss, actuator: 0, gain: 0.5, start_time: 1.0}
+  - {actuator: 0, gain: 0.5, start_time: 1.0}     # type: loss, the default
 controller:
   predictor: analytic
   optimizer: sqp
