@@ -78,7 +78,7 @@ def test_switching_optimizer_is_one_key(tmp_path):
             "controller.wrappers[0].type: unknown wrapper 'kalman'; registered: adaptive, robust",
         ),
         ({"controller": {"wrappers": [{}]}}, "controller.wrappers[0].type: required key"),
-        ({"faults": [{"type": "stuck"}]}, "faults[0].type: unknown fault 'stuck'; registered:"),
+        ({"faults": [{"type": "jammed"}]}, "faults[0].type: unknown fault 'jammed'; registered:"),
         ({"reference": {"type": "sine"}}, "reference.type: unknown reference 'sine'"),
         ({"controller": {"mpc": {}}}, "controller.mpc: unknown key; expected one of optimizer"),
         ({"controller": {"options": []}}, "controller.options: unknown key"),

@@ -79,6 +79,7 @@ def test_cli_run_writes_outputs(tmp_path, capsys):
     assert len(metrics["chi"]["th1"]) == 2 and set(metrics["step_time_ms"]) == {
         "median",
         "p90",
+        "p99",
         "max",
     }
     assert "solver_failures" in metrics

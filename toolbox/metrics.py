@@ -28,13 +28,14 @@ def chi(errors: np.ndarray, bounds: list[tuple[int, int]]) -> np.ndarray:
 
 
 def time_stats_ms(seconds: np.ndarray) -> dict[str, float]:
-    """Median, 90th percentile and maximum of durations in s, reported in ms."""
+    """Median, 90th and 99th percentiles and maximum of durations in s, reported in ms."""
     ms = np.asarray(seconds, float) * 1e3
     if ms.size == 0:
-        return {"median": float("nan"), "p90": float("nan"), "max": float("nan")}
+        return {key: float("nan") for key in ("median", "p90", "p99", "max")}
     return {
         "median": float(np.median(ms)),
         "p90": float(np.percentile(ms, 90)),
+        "p99": float(np.percentile(ms, 99)),
         "max": float(np.max(ms)),
     }
 

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from toolbox.ftc import ftc_metrics
 from toolbox.io import atomic_write, write_json
 from toolbox.metrics import chi, interval_bounds, step_metrics, time_stats_ms
 
@@ -55,11 +56,14 @@ class Result:
         """Measured angles (n + 1, n_y), rad."""
         return self.states[:, list(self.meta["output_index"])]
 
-    def metrics(self) -> dict:
+    def metrics(self, recovery_band_deg: float = 1.0) -> dict:
         """Paper's chi per interval (rad^2), total squared error, step times (ms), failures.
 
         ``step_info`` holds per output and reference step the rise time (s),
-        settling time (s) and overshoot (%) of :func:`toolbox.metrics.step_metrics`.
+        settling time (s) and overshoot (%) of :func:`toolbox.metrics.step_metrics`;
+        ``ftc`` the fault-tolerance metrics of :func:`toolbox.ftc.ftc_metrics`
+        (detection delay, false alarms, identification error, recovery time
+        into ``recovery_band_deg`` and the largest deviation after each fault).
         """
         errors = self.references - self.outputs
         bounds = interval_bounds(self.meta["step_samples"], len(errors), self.meta["chi_shift"])
@@ -90,6 +94,7 @@ class Result:
                 labels,
                 shift=self.meta["chi_shift"],
             ),
+            "ftc": ftc_metrics(self, recovery_band_deg),
         }
 
     def identified_gains(self) -> dict[int, np.ndarray]:

@@ -26,7 +26,6 @@ import traceback
 from collections import OrderedDict
 from collections.abc import Callable
 
-from toolbox.campaign.ftc import ftc_metrics
 from toolbox.campaign.spec import Run, Sweep, canonical_json
 from toolbox.campaign.store import DONE, FAILED, TODO, RunStore
 
@@ -111,7 +110,6 @@ def execute(task: dict) -> dict:
         if config.chi_shift is not None:
             result.meta["chi_shift"] = config.chi_shift
         metrics = result.metrics()
-        metrics["ftc"] = ftc_metrics(result, data)
         store.finish(run_id, metrics, result if task["save"] == "full" else None)
     except Exception as err:
         _forget(shape)  # a controller that raised mid-run is not reused

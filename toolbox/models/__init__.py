@@ -1,7 +1,31 @@
 """Plants: continuous-time systems sampled with a zero-order hold, and their faults."""
 
 from toolbox.models.base import Plant, rk4
-from toolbox.models.faults import ActuatorFault, actuator_gains
+from toolbox.models.faults import (
+    ActuatorFault,
+    ActuatorFaultBase,
+    BiasFault,
+    DriftFault,
+    FloatFault,
+    StuckFault,
+    actuator_faults,
+    actuator_gains,
+    deliver,
+)
 from toolbox.models.robot_arm import ArmParams, RobotArm2DOF
 
-__all__ = ["ActuatorFault", "ArmParams", "Plant", "RobotArm2DOF", "actuator_gains", "rk4"]
+__all__ = [
+    "ActuatorFault",
+    "ActuatorFaultBase",
+    "ArmParams",
+    "BiasFault",
+    "DriftFault",
+    "FloatFault",
+    "Plant",
+    "RobotArm2DOF",
+    "StuckFault",
+    "actuator_faults",
+    "actuator_gains",
+    "deliver",
+    "rk4",
+]

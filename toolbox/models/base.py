@@ -9,7 +9,7 @@ import casadi as ca
 import numpy as np
 
 from toolbox.config_loader import ConfigError
-from toolbox.models.faults import ActuatorFault, actuator_gains
+from toolbox.models.faults import actuator_faults, actuator_gains, deliver
 
 
 class Plant(ABC):
@@ -17,15 +17,18 @@ class Plant(ABC):
 
     Subclasses define the labels and :meth:`rhs_symbolic`; the base class
     builds the sampled step once (RK4 sub-steps in CasADi) and applies the
-    actuator faults, which controllers never see.
+    actuator faults, which controllers never see: each sample it computes the
+    torque that reaches the joints numerically (:func:`toolbox.models.faults.deliver`,
+    remembering what a stuck actuator holds) and passes it to the step.
 
     Parameters
     ----------
     dt : float
         Sampling period in s.
     faults : sequence of faults
-        Faults applied by the plant (:mod:`toolbox.models.faults`); a fault
-        that does not fit raises ConfigError with key ``faults[i]...``.
+        Registered faults (:mod:`toolbox.models.faults`); the plant applies the
+        actuator faults among them, in order. Every fault is checked: one that
+        does not fit raises ConfigError with key ``faults[i]...``.
     n_substeps : int
         RK4 sub-steps per sample.
     """
@@ -38,7 +41,7 @@ class Plant(ABC):
     output_index: tuple[int, ...] = ()
     """Indices of the measured outputs in the state vector."""
 
-    def __init__(self, dt: float, faults: Sequence[ActuatorFault] = (), n_substeps: int = 10):
+    def __init__(self, dt: float, faults: Sequence = (), n_substeps: int = 10):
         if not dt > 0:
             raise ValueError(f"dt must be > 0 s, got {dt!r}")
         if int(n_substeps) < 1:
@@ -51,9 +54,12 @@ class Plant(ABC):
                 fault.check(self)
             except ConfigError as err:
                 raise err.within(f"faults[{i}]") from None
+        self._actuator_faults = actuator_faults(self.faults)
         x = ca.SX.sym("x", self.n_x)
         u = ca.SX.sym("u", self.n_u)
         g = ca.SX.sym("g", self.n_u)
+        # g multiplies the torque inside the functions (a batch simulation's gains);
+        # step() passes the delivered torque with g = 1
         self.rhs_function = ca.Function(
             "rhs", [x, u, g], [self.rhs_symbolic(x, g * u)], ["x", "u", "g"], ["dx"]
         )
@@ -66,6 +72,7 @@ class Plant(ABC):
         )
         self.t = 0.0
         self.x = np.zeros(self.n_x)
+        self._held = np.zeros(len(self._actuator_faults))
 
     @property
     def n_x(self) -> int:
@@ -96,22 +103,78 @@ class Plant(ABC):
         return np.asarray(self.rhs_function(x, u, np.ones(self.n_u))).ravel()
 
     def actuator_gains(self, t: float | None = None) -> np.ndarray:
-        """Effectiveness of each actuator at time t (default: now), shape (n_u,)."""
+        """True effectiveness of each actuator at time t (default: now), shape (n_u,).
+
+        The product of the faults' factors on the command: a loss's gain, a
+        drift's ramp, 0 for a stuck or floating actuator, 1 under a bias.
+        """
         return actuator_gains(self.faults, self.t if t is None else t, self.n_u)
 
+    def delivered_torque(self, u) -> np.ndarray:
+        """Torque the faulty actuators would deliver for command u now, shape (n_u,), N m."""
+        _, u = self._check(self.x, u)
+        return deliver(self._actuator_faults, self.t, u, self._held)[0]
+
+    def held_torques(self) -> np.ndarray:
+        """What each actuator fault let through during the last sample, (n_faults,), N m.
+
+        A stuck actuator holds this value; zeros after :meth:`reset`.
+        """
+        return self._held.copy()
+
     def reset(self, x0=None) -> np.ndarray:
-        """Set t = 0 and the state to x0 (default zeros); return the state."""
+        """Set t = 0, the state to x0 (default zeros), forget held torques; return the state."""
         self.t = 0.0
         self.x = np.zeros(self.n_x) if x0 is None else self._check(x0, np.zeros(self.n_u))[0]
+        self._held = np.zeros(len(self._actuator_faults))
         return self.x.copy()
 
     def step(self, u) -> np.ndarray:
-        """Hold u for one sample (faults applied at the sample start); return the new state."""
+        """Hold u for one sample (faults evaluated at the sample start); return the new state."""
         x, u = self._check(self.x, u)
-        gains = self.actuator_gains()
-        self.x = np.asarray(self.step_function(x, u, gains)).ravel()
+        delivered, self._held = deliver(self._actuator_faults, self.t, u, self._held)
+        self.x = np.asarray(self.step_function(x, delivered, np.ones(self.n_u))).ravel()
         self.t += self.dt
         return self.x.copy()
+
+    def to_iosys(self, name: str | None = None):
+        """The plant as a continuous-time ``control.NonlinearIOSystem``, faults included.
+
+        States, inputs and outputs carry the plant's labels; the input is the
+        commanded torque (N m) and the update function ``updfcn(t, x, u,
+        params)`` is :meth:`rhs` of the torque the faults deliver at time t
+        (:func:`~toolbox.models.faults.deliver`). Two differences from the
+        sampled plant: a drift ramps continuously (the plant holds each
+        sample's value), and, without memory, a stuck actuator holds
+        ``params["held"][i]`` N m (fault i; default :meth:`held_torques` at
+        the time of the call, so build it after the onset, or pass the
+        torque).
+
+        Parameters
+        ----------
+        name : str, optional
+            System name (default: the plant's class name).
+        """
+        import control
+
+        faults = self._actuator_faults
+
+        def updfcn(t, x, u, params):
+            delivered, _ = deliver(faults, t, np.asarray(u, float), params["held"])
+            return self.rhs(np.asarray(x, float), delivered)
+
+        def outfcn(t, x, u, params):
+            return np.asarray(x, float)[list(self.output_index)]
+
+        return control.nlsys(
+            updfcn,
+            outfcn,
+            states=list(self.state_labels),
+            inputs=list(self.input_labels),
+            outputs=list(self.output_labels),
+            params={"held": self.held_torques()},
+            name=name or type(self).__name__,
+        )
 
     def output(self, x) -> np.ndarray:
         """Measured outputs of a state, shape (n_y,)."""

@@ -1,9 +1,33 @@
-"""Actuator faults: loss of effectiveness of one actuator from a given time on.
+"""Actuator faults: what reaches a joint when its actuator is faulty.
 
-A fault (any registered ``faults`` entry) is a frozen dataclass with
-``effectiveness(t, n_u) -> ndarray (n_u,)``, the factor it applies to each
-actuator at time t, and ``check(plant)``, which raises ConfigError (key relative
-to the fault, e.g. ``actuator``) if it does not fit the plant.
+Every actuator fault acts on one input, ``actuator``, while it is active
+(``start_time <= t < end_time``, ``end_time`` None: for good), in the affine form
+
+    delivered = factor(t) * command + offset(t, held)
+
+with ``held`` the torque this fault let through during the previous sample
+(N m; 0 before the first sample), which is how a stuck actuator remembers its
+torque at onset. The plant chains its faults in config order, each acting on
+what the previous ones delivered, and keeps ``held`` per fault
+(:func:`deliver`). ``factor(t)`` is also the *true effectiveness* the plant
+reports (:func:`actuator_gains`, recorded in ``Result.actuator_gains`` and
+compared with the adaptive wrapper's identification):
+
+========  ===========================================  =================  ===============
+type      settings                                     factor (effect.)   offset, N m
+========  ===========================================  =================  ===============
+loss      actuator, gain, start_time, end_time         ``gain``           0
+drift     actuator, gain, start_time, duration, end    1 -> ``gain``      0
+stuck     actuator, start_time, end_time               0                  torque at onset
+float     actuator, start_time, end_time               0                  0
+bias      actuator, torque, start_time, end_time       1                  ``torque``
+========  ===========================================  =================  ===============
+
+Each is a frozen dataclass registered under its type name (entry points in
+setup.cfg), and has ``check(plant)``, which raises ConfigError (key relative to
+the fault, e.g. ``actuator``) if it does not fit the plant. A fault that is
+not an :class:`ActuatorFaultBase` (a sensor fault) is checked but not applied
+here.
 """
 
 from __future__ import annotations
@@ -16,41 +40,39 @@ import numpy as np
 from toolbox.config_loader import ConfigError
 from toolbox.registry import Entry
 
+#: A fault at 8 s is active at the sample computed as 7.999999... s.
+_EPS = 1e-9
 
-@dataclass(frozen=True)
-class ActuatorFault:
-    """The torque reaching joint ``actuator`` is multiplied by ``gain`` from ``start_time`` on.
 
-    Attributes
-    ----------
-    actuator : int
-        Index of the input (0 is tau1).
-    gain : float
-        Remaining effectiveness, >= 0 (0.5 is a 50 % loss).
-    start_time : float
-        Time in s at which the fault appears; it then stays.
+class ActuatorFaultBase:
+    """Shared behaviour of the actuator faults (subclasses are frozen dataclasses).
+
+    Subclasses have the fields ``actuator`` (int), ``start_time`` and
+    ``end_time`` (s, None: permanent) and override :meth:`_factor` and
+    :meth:`_offset`, their values while active.
     """
 
-    actuator: int = 0
-    gain: float = 0.5
-    start_time: float = 8.0
+    actuator: int
+    start_time: float
+    end_time: float | None
 
-    def __post_init__(self):
-        if not isinstance(self.actuator, int) or self.actuator < 0:
-            raise ValueError(f"actuator must be an integer >= 0, got {self.actuator!r}")
-        if not self.gain >= 0:
-            raise ValueError(f"gain must be >= 0, got {self.gain!r}")
-        if not self.start_time >= 0:
-            raise ValueError(f"start_time must be >= 0 s, got {self.start_time!r}")
+    def active(self, t: float) -> bool:
+        """Whether the fault acts at time t (s)."""
+        end = np.inf if self.end_time is None else self.end_time
+        return self.start_time - _EPS <= t < end - _EPS
+
+    def factor(self, t: float) -> float:
+        """Factor on the command at time t (1 when inactive); the true effectiveness."""
+        return self._factor(t) if self.active(t) else 1.0
+
+    def offset(self, t: float, held: float) -> float:
+        """Torque added at time t (0 when inactive), N m; ``held``: see the module docstring."""
+        return self._offset(t, held) if self.active(t) else 0.0
 
     def effectiveness(self, t: float, n_u: int) -> np.ndarray:
-        """Factor on each actuator at time t, shape (n_u,).
-
-        A small tolerance makes a fault at 8 s active at the sample computed as 7.999999... s.
-        """
+        """Effectiveness of each of n_u actuators at time t, shape (n_u,)."""
         gains = np.ones(n_u)
-        if t >= self.start_time - 1e-9:
-            gains[self.actuator] = self.gain
+        gains[self.actuator] = self.factor(t)
         return gains
 
     def check(self, plant) -> None:
@@ -61,14 +83,233 @@ class ActuatorFault:
                 "actuator", f"the plant has {plant.n_u} inputs ({labels}), got {self.actuator}"
             )
 
+    def _factor(self, t: float) -> float:
+        return 1.0
+
+    def _offset(self, t: float, held: float) -> float:
+        return 0.0
+
+    def _validate(self) -> None:
+        if not isinstance(self.actuator, int) or isinstance(self.actuator, bool):
+            raise ValueError(f"actuator must be an integer >= 0, got {self.actuator!r}")
+        if self.actuator < 0:
+            raise ValueError(f"actuator must be an integer >= 0, got {self.actuator!r}")
+        if not self.start_time >= 0:
+            raise ValueError(f"start_time must be >= 0 s, got {self.start_time!r}")
+        if self.end_time is not None and not self.end_time > self.start_time:
+            raise ValueError(
+                f"end_time must be > start_time ({self.start_time} s) or null, "
+                f"got {self.end_time!r}"
+            )
+
+    def __config_dump__(self) -> dict:
+        # a permanent fault is written without end_time (the configs before it existed)
+        data = {name: getattr(self, name) for name in self.__dataclass_fields__}
+        if data.get("end_time") is None:
+            data.pop("end_time", None)
+        return data
+
+
+@dataclass(frozen=True)
+class ActuatorFault(ActuatorFaultBase):
+    """Loss of effectiveness: the torque reaching joint ``actuator`` is multiplied by ``gain``.
+
+    Attributes
+    ----------
+    actuator : int
+        Index of the input (0 is tau1).
+    gain : float
+        Remaining effectiveness, >= 0 (0.5 is a 50 % loss).
+    start_time : float
+        Time in s at which the fault appears.
+    end_time : float or None
+        Time in s at which it disappears (an intermittent fault); None: it stays.
+    """
+
+    actuator: int = 0
+    gain: float = 0.5
+    start_time: float = 8.0
+    end_time: float | None = None
+
+    def __post_init__(self):
+        self._validate()
+        if not self.gain >= 0:
+            raise ValueError(f"gain must be >= 0, got {self.gain!r}")
+
+    def _factor(self, t: float) -> float:
+        return self.gain
+
+
+@dataclass(frozen=True)
+class DriftFault(ActuatorFaultBase):
+    """Incipient loss: effectiveness ramps linearly from 1 to ``gain`` over ``duration``.
+
+    Attributes
+    ----------
+    actuator : int
+        Index of the input.
+    gain : float
+        Effectiveness at the end of the ramp, >= 0.
+    start_time : float
+        Start of the ramp, s.
+    duration : float
+        Length of the ramp, s (> 0); the effectiveness then stays at ``gain``.
+    end_time : float or None
+        Time at which the fault disappears, s; None: it stays.
+    """
+
+    actuator: int = 0
+    gain: float = 0.5
+    start_time: float = 8.0
+    duration: float = 4.0
+    end_time: float | None = None
+
+    def __post_init__(self):
+        self._validate()
+        if not self.gain >= 0:
+            raise ValueError(f"gain must be >= 0, got {self.gain!r}")
+        if not self.duration > 0:
+            raise ValueError(f"duration must be > 0 s, got {self.duration!r}")
+
+    def _factor(self, t: float) -> float:
+        ramp = min(1.0, max(0.0, (t - self.start_time) / self.duration))
+        return 1.0 + (self.gain - 1.0) * ramp
+
+
+@dataclass(frozen=True)
+class StuckFault(ActuatorFaultBase):
+    """Lock-in-place: the actuator holds the torque it delivered just before onset.
+
+    The held torque is what it delivered during the last sample before
+    ``start_time`` (0 if that is the first sample); commands are ignored.
+    Effectiveness 0 while stuck.
+
+    Attributes
+    ----------
+    actuator : int
+        Index of the input.
+    start_time : float
+        Time at which the actuator locks, s.
+    end_time : float or None
+        Time at which it is released, s; None: it stays locked.
+    """
+
+    actuator: int = 0
+    start_time: float = 8.0
+    end_time: float | None = None
+
+    def __post_init__(self):
+        self._validate()
+
+    def _factor(self, t: float) -> float:
+        return 0.0
+
+    def _offset(self, t: float, held: float) -> float:
+        return held
+
+
+@dataclass(frozen=True)
+class FloatFault(ActuatorFaultBase):
+    """Floating actuator: no torque at all reaches the joint (effectiveness 0).
+
+    Attributes
+    ----------
+    actuator : int
+        Index of the input.
+    start_time : float
+        Time at which the actuator stops delivering torque, s.
+    end_time : float or None
+        Time at which it works again, s; None: never.
+    """
+
+    actuator: int = 0
+    start_time: float = 8.0
+    end_time: float | None = None
+
+    def __post_init__(self):
+        self._validate()
+
+    def _factor(self, t: float) -> float:
+        return 0.0
+
+
+@dataclass(frozen=True)
+class BiasFault(ActuatorFaultBase):
+    """An added torque on top of the command (effectiveness stays 1).
+
+    Attributes
+    ----------
+    actuator : int
+        Index of the input.
+    torque : float
+        Added torque, N m (any sign).
+    start_time : float
+        Time at which it appears, s.
+    end_time : float or None
+        Time at which it disappears, s; None: it stays.
+    """
+
+    actuator: int = 0
+    torque: float = 10.0
+    start_time: float = 8.0
+    end_time: float | None = None
+
+    def __post_init__(self):
+        self._validate()
+        if not np.isfinite(self.torque):
+            raise ValueError(f"torque must be finite (N m), got {self.torque!r}")
+
+    def _offset(self, t: float, held: float) -> float:
+        return self.torque
+
 
 ENTRY = Entry(ActuatorFault, ActuatorFault)
-"""Registered as fault ``loss`` (entry point in setup.cfg)."""
+"""Registered as fault ``loss`` (entry point in setup.cfg); the others below."""
+DRIFT = Entry(DriftFault, DriftFault)
+STUCK = Entry(StuckFault, StuckFault)
+FLOAT = Entry(FloatFault, FloatFault)
+BIAS = Entry(BiasFault, BiasFault)
+
+
+def actuator_faults(faults: Sequence) -> tuple[ActuatorFaultBase, ...]:
+    """The actuator faults among ``faults`` (sensor faults are left out), in order."""
+    return tuple(f for f in faults if isinstance(f, ActuatorFaultBase))
 
 
 def actuator_gains(faults: Sequence, t: float, n_u: int) -> np.ndarray:
-    """Product of the effectiveness of every fault at time t, per actuator, shape (n_u,)."""
+    """True effectiveness per actuator at time t: the product of every fault's factor, (n_u,)."""
     gains = np.ones(n_u)
-    for fault in faults:
-        gains *= fault.effectiveness(t, n_u)
+    for fault in actuator_faults(faults):
+        gains[fault.actuator] *= fault.factor(t)
     return gains
+
+
+def deliver(faults: Sequence, t: float, u, held) -> tuple[np.ndarray, np.ndarray]:
+    """Torque reaching the joints during the sample that starts at t.
+
+    Parameters
+    ----------
+    faults : sequence of ActuatorFaultBase
+        Applied in order, each to what the previous ones delivered.
+    t : float
+        Start of the sample, s.
+    u : array (n_u,)
+        Commanded torque, N m.
+    held : array (len(faults),)
+        What each fault let through during the previous sample, N m (zeros
+        at the first sample).
+
+    Returns
+    -------
+    delivered : ndarray (n_u,)
+        Torque at the joints, N m.
+    passed : ndarray (len(faults),)
+        What each fault lets through now: the ``held`` of the next sample.
+    """
+    delivered = np.array(u, dtype=float)
+    passed = np.empty(len(faults))
+    for i, fault in enumerate(faults):
+        a = fault.actuator
+        delivered[a] = fault.factor(t) * delivered[a] + fault.offset(t, held[i])
+        passed[i] = delivered[a]
+    return delivered, passed

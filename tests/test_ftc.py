@@ -1,0 +1,113 @@
+"""FTC metrics on hand-made trajectories with known answers."""
+
+import json
+
+import numpy as np
+import pytest
+
+from toolbox.ftc import ftc_metrics
+from toolbox.result import Result
+
+DT = 0.1
+N = 100  # 10 s; reference steps at 0 and 5 s, no shift: intervals [0, 50) and [50, 101)
+
+
+def make_result(deviation_deg, faults, alarms=(), gain_hat=None, gains=None, pre_error=0.0):
+    """A run whose th1 error is ``deviation_deg`` (n + 1,) deg; th2 error ``pre_error`` rad."""
+    time = np.arange(N + 1) * DT
+    references = np.zeros((N + 1, 2))
+    references[50:] = 0.5
+    errors = np.column_stack([np.deg2rad(deviation_deg), np.full(N + 1, pre_error)])
+    states = np.zeros((N + 1, 4))
+    states[:, :2] = references - errors
+    stats = {"step_time": np.full(N, 1e-3)}
+    if gain_hat is not None:
+        stats["gain_hat"] = gain_hat
+    return Result(
+        time=time,
+        states=states,
+        inputs=np.zeros((N, 2)),
+        references=references,
+        actuator_gains=np.ones((N, 2)) if gains is None else gains,
+        stats=stats,
+        events=[{"type": "fault_alarm", "time": t} for t in alarms],
+        meta={
+            "labels": {"outputs": ["th1", "th2"], "states": [], "inputs": ["tau1", "tau2"]},
+            "output_index": [0, 1],
+            "step_samples": [0, 50],
+            "chi_shift": 0,
+            "config": {"faults": faults, "controller": {"wrappers": []}},
+        },
+    )
+
+
+def deviation():
+    """0 before 2 s, 3 deg from 2.0 to 2.9 s, 0.5 deg after (recovered at 3.0 s); then a
+    second fault at 6 s leaves 2 deg to the end (never recovers)."""
+    d = np.zeros(N + 1)
+    d[20:30] = 3.0
+    d[30:60] = 0.5
+    d[60:] = 2.0
+    d[25] = 4.0  # the peak of the first window
+    return d
+
+
+FAULTS = [{"type": "loss", "start_time": 2.0}, {"type": "bias", "start_time": 6.0}]
+
+
+def test_detection_delay_and_false_alarms():
+    m = ftc_metrics(make_result(deviation(), FAULTS, alarms=(1.0, 2.4, 6.5)))
+    assert m["fault_time_s"] == 2.0
+    assert m["detection_delay_s"] == pytest.approx(0.4)
+    assert m["false_alarms"] == 1
+    none = ftc_metrics(make_result(deviation(), FAULTS, alarms=(0.5,)))
+    assert none["detection_delay_s"] is None and none["false_alarms"] == 1
+    # without a fault every alarm is false and nothing is detected
+    healthy = ftc_metrics(make_result(deviation(), [], alarms=(1.0, 7.0)))
+    assert healthy["false_alarms"] == 2 and healthy["detection_delay_s"] is None
+    assert healthy["recovery_time_s"] == [] and healthy["chi_before_fault"] is None
+
+
+def test_recovery_time_and_max_deviation_per_fault():
+    m = ftc_metrics(make_result(deviation(), FAULTS), recovery_band_deg=1.0)
+    assert m["recovery_time_s"][0] == pytest.approx(1.0)  # inside the band from 3.0 s on
+    assert m["recovery_time_s"][1] is None  # 2 deg at the end of its window
+    assert m["max_deviation_deg"] == pytest.approx([4.0, 2.0])
+    # a wider band: the first fault never left it, the second recovers at once
+    wide = ftc_metrics(make_result(deviation(), FAULTS), recovery_band_deg=5.0)
+    assert wide["recovery_time_s"] == [0.0, 0.0] and wide["recovery_band_deg"] == 5.0
+    # the window ends with the scoring interval: a late spike in the next one does not count
+    d = deviation()
+    d[55] = 30.0
+    assert ftc_metrics(make_result(d, FAULTS[:1]))["max_deviation_deg"] == [4.0]
+
+
+def test_a_fault_after_the_run_has_an_empty_window():
+    m = ftc_metrics(make_result(deviation(), [{"start_time": 20.0}]))
+    assert m["recovery_time_s"] == [None] and m["max_deviation_deg"] == [None]
+
+
+def test_chi_before_fault():
+    m = ftc_metrics(make_result(deviation(), FAULTS, pre_error=0.01))
+    assert m["chi_before_fault"]["th1"] == 0.0
+    assert m["chi_before_fault"]["th2"] == pytest.approx(20 * 1e-4)  # samples 0..19
+
+
+def test_identification_error_is_the_median_over_the_last_interval():
+    gains = np.ones((N, 2))
+    gains[20:, 0] = 0.5
+    gain_hat = np.full((N, 2), np.nan)  # actuator 1 is not identified
+    gain_hat[:, 0] = 1.0
+    gain_hat[50:80, 0] = 0.52
+    gain_hat[80:, 0] = 0.6
+    m = ftc_metrics(make_result(deviation(), FAULTS, gain_hat=gain_hat, gains=gains))
+    assert m["identification_error"] == {"0": pytest.approx(0.02)}
+    assert m["identified_gain"] == {"0": pytest.approx(0.52)} and m["true_gain"] == {"0": 0.5}
+    assert ftc_metrics(make_result(deviation(), FAULTS))["identification_error"] == {}
+
+
+def test_result_metrics_carry_ftc_and_p99_and_serialize():
+    metrics = make_result(deviation(), FAULTS, alarms=(2.4,)).metrics(recovery_band_deg=1.0)
+    assert metrics["ftc"]["detection_delay_s"] == pytest.approx(0.4)
+    assert metrics["step_time_ms"]["p99"] == pytest.approx(1.0)
+    json.dumps(metrics)
