@@ -104,6 +104,10 @@ def test_identification_error_is_the_median_over_the_last_interval():
     assert m["identification_error"] == {"0": pytest.approx(0.02)}
     assert m["identified_gain"] == {"0": pytest.approx(0.52)} and m["true_gain"] == {"0": 0.5}
     assert ftc_metrics(make_result(deviation(), FAULTS))["identification_error"] == {}
+    # a run shorter than its reference: the last interval that has samples
+    short = make_result(deviation(), FAULTS, gain_hat=gain_hat, gains=gains)
+    short.meta["step_samples"] = [0, 50, 200]
+    assert ftc_metrics(short)["identification_error"] == {"0": pytest.approx(0.02)}
 
 
 def test_result_metrics_carry_ftc_and_p99_and_serialize():

@@ -47,7 +47,7 @@ def ftc_metrics(result, recovery_band_deg: float = 1.0) -> dict:
         ``chi_before_fault``: output -> sum of squared errors before the first
         onset, rad^2 (None without faults).
         ``identified_gain``, ``true_gain``, ``identification_error``: actuator
-        index (str) -> median over the last scoring interval of the identified
+        index (str) -> median over the last (non-empty) scoring interval of the identified
         effectiveness, the true one (``Result.actuator_gains``) and of
         abs(identified - true); empty without identification.
         ``recovery_time_s``: one per fault, in config order: time from its onset
@@ -68,7 +68,7 @@ def ftc_metrics(result, recovery_band_deg: float = 1.0) -> dict:
         "detection_delay_s": late[0] - first if late else None,
         "false_alarms": len(alarms) - len(late),
         "chi_before_fault": _chi_before(result, errors, first),
-        **identification(result, bounds[-1]),
+        **identification(result, next(ab for ab in reversed(bounds) if ab[1] > ab[0])),
         "recovery_time_s": [],
         "max_deviation_deg": [],
         "recovery_band_deg": float(recovery_band_deg),

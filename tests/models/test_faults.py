@@ -17,6 +17,7 @@ from toolbox.models import (
     RobotArm2DOF,
     StuckFault,
     actuator_gains,
+    delivered_torques,
 )
 
 DT = 0.015
@@ -72,6 +73,14 @@ def test_stuck_is_released_at_end_time_and_holds_a_faulty_torque():
     got = delivered_sequence(faults)
     half = 0.5 * COMMANDS[:, 0]
     np.testing.assert_array_equal(got[:, 0], [*half[:3], half[2], half[2], *half[5:]])
+
+
+def test_delivered_torques_replays_a_run_as_the_plant_applied_it():
+    faults = [BiasFault(1, 2.0, 2 * DT), StuckFault(0, ONSET), ActuatorFault(0, 0.5, 5 * DT)]
+    time = np.arange(len(COMMANDS)) * DT
+    np.testing.assert_array_equal(
+        delivered_torques(faults, time, COMMANDS), delivered_sequence(faults)
+    )
 
 
 def test_stuck_memory_is_cleared_by_reset():

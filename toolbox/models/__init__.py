@@ -11,6 +11,7 @@ from toolbox.models.faults import (
     actuator_faults,
     actuator_gains,
     deliver,
+    delivered_torques,
 )
 from toolbox.models.robot_arm import ArmParams, RobotArm2DOF
 
@@ -27,5 +28,6 @@ __all__ = [
     "actuator_faults",
     "actuator_gains",
     "deliver",
+    "delivered_torques",
     "rk4",
 ]

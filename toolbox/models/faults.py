@@ -313,3 +313,28 @@ def deliver(faults: Sequence, t: float, u, held) -> tuple[np.ndarray, np.ndarray
         delivered[a] = fault.factor(t) * delivered[a] + fault.offset(t, held[i])
         passed[i] = delivered[a]
     return delivered, passed
+
+
+def delivered_torques(faults: Sequence, time, inputs) -> np.ndarray:
+    """Replay a run's commands through its faults: the torque at the joints per sample.
+
+    Parameters
+    ----------
+    faults : sequence of faults
+        The run's faults (sensor faults are skipped), as given to the plant.
+    time : array (n,)
+        Start of each sample, s.
+    inputs : array (n, n_u)
+        Commanded torques, N m (``Result.inputs``).
+
+    Returns
+    -------
+    ndarray (n, n_u)
+        Delivered torques, N m, as the plant applied them.
+    """
+    chain = actuator_faults(faults)
+    held = np.zeros(len(chain))
+    out = np.empty_like(np.asarray(inputs, float))
+    for k, (t, u) in enumerate(zip(time, inputs)):
+        out[k], held = deliver(chain, float(t), u, held)
+    return out
