@@ -25,7 +25,7 @@ from __future__ import annotations
 import typing
 from dataclasses import dataclass, field, is_dataclass
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 import yaml
 
@@ -40,6 +40,7 @@ from toolbox.config_loader import (
     require,
     to_dict,
 )
+from toolbox.measurement import MeasurementSettings
 from toolbox.references import StepReference
 
 _TYPE = type
@@ -58,6 +59,7 @@ def _tagged(role: str, default: str | None = None) -> Tagged:
 FAULT = _tagged("faults", default="loss")
 REFERENCE = _tagged("references", default="steps")
 WRAPPER = _tagged("wrappers")
+ESTIMATOR = _tagged("estimators")
 
 
 def lookup(role: str, name: Any, key: str) -> registry.Entry:
@@ -88,6 +90,9 @@ class PlantConfig:
     initial_state : tuple of float or None
         State at t = 0 (plant units); zeros if None. Its length is checked
         against the plant when it is built.
+    measurement : MeasurementSettings or None
+        The sensors (:mod:`toolbox.measurement`); None: the controller gets the
+        exact full state (not written to the dumped config).
     """
 
     type: str = "robot_arm"
@@ -95,6 +100,7 @@ class PlantConfig:
     n_substeps: int = 20
     params: Any = None
     initial_state: tuple[float, ...] | None = None
+    measurement: MeasurementSettings | None = None
 
     def __post_init__(self):
         require(self.dt > 0, "dt", f"must be > 0 s, got {self.dt}")
@@ -117,6 +123,12 @@ class PlantConfig:
         params = convert(settings, data["params"], f"{path}.params" if path else "params")
         rest = {k: v for k, v in data.items() if k != "params"}
         return load_fields(cls, rest, path, params=params)
+
+    def __config_dump__(self) -> dict:
+        data = {name: to_dict(getattr(self, name)) for name in config_fields(PlantConfig)}
+        if self.measurement is None:  # configs without sensors dump as they always did
+            del data["measurement"]
+        return data
 
 
 @dataclass(frozen=True, init=False)
@@ -142,6 +154,13 @@ class ControllerConfig:
     options : tuple of (str, settings)
         The blocks that differ from their defaults, sorted by name (canonical,
         so equal configs compare equal).
+    estimator : estimator settings or None
+        Registered state estimator (``{type: ekf, ...}``, :mod:`toolbox.estimators`):
+        the controller gets its estimate in place of the state. Required when
+        ``plant.measurement.outputs`` is ``angles``.
+    delay : {"none", "one_sample"}
+        ``one_sample``: each computed input is applied one sample late (the
+        solve runs during the sample, as on hardware); the controller is not told.
     """
 
     type: str = "nmpc"
@@ -149,6 +168,8 @@ class ControllerConfig:
     optimizer: str = "bobyqa"
     wrappers: tuple[Annotated[Any, WRAPPER], ...] = ()
     options: tuple[tuple[str, Any], ...] = ()
+    estimator: Annotated[Any, ESTIMATOR] | None = None
+    delay: Literal["none", "one_sample"] = "none"
 
     def __init__(
         self,
@@ -157,6 +178,8 @@ class ControllerConfig:
         optimizer: str = "bobyqa",
         wrappers=(),
         options=(),
+        estimator=None,
+        delay: str = "none",
         **blocks,
     ):
         blocks = {**dict(options), **blocks}
@@ -164,12 +187,19 @@ class ControllerConfig:
             if not is_dataclass(value) or isinstance(value, _TYPE):
                 raise TypeError(f"controller block {name!r} must be a settings dataclass")
         kept = sorted((n, b) for n, b in blocks.items() if not _is_default(b))
+        require(
+            delay in ("none", "one_sample"),
+            "delay",
+            f"expected one of 'none', 'one_sample', got {delay!r}",
+        )
         for key, value in (
             ("type", type),
             ("predictor", predictor),
             ("optimizer", optimizer),
             ("wrappers", tuple(wrappers)),
             ("options", tuple(kept)),
+            ("estimator", estimator),
+            ("delay", delay),
         ):
             object.__setattr__(self, key, value)
 
@@ -200,21 +230,23 @@ class ControllerConfig:
         for key, role in zip(("type", "predictor", "optimizer"), BLOCK_ROLES):
             names[key] = data.get(key, cls.__dataclass_fields__[key].default)
             lookup(role, names[key], join(key))
-        hint = typing.get_type_hints(cls, include_extras=True)["wrappers"]
-        wrappers = convert(hint, data.get("wrappers", []), join("wrappers"))
+        hints = typing.get_type_hints(cls, include_extras=True)
+        wrappers = convert(hints["wrappers"], data.get("wrappers", []), join("wrappers"))
+        loop = {k: convert(hints[k], data[k], join(k)) for k in _LOOP_KEYS if k in data}
         blocks = {}
         for key, value in data.items():
-            if key in ("type", "predictor", "optimizer", "wrappers"):
+            if key in ("type", "predictor", "optimizer", "wrappers", *_LOOP_KEYS):
                 continue
             role = _block_role(key)
             if role is None:
                 raise ConfigError(
                     join(str(key)),
-                    "unknown key; expected one of optimizer, predictor, type, wrappers or "
-                    f"an options block of a registered name: {', '.join(_block_names())}",
+                    "unknown key; expected one of delay, estimator, optimizer, predictor, "
+                    "type, wrappers or an options block of a registered name: "
+                    f"{', '.join(_block_names())}",
                 )
             blocks[key] = convert(registry.get(role, key).settings, value, join(key))
-        return cls(**names, wrappers=wrappers, **blocks)
+        return cls(**names, wrappers=wrappers, **loop, **blocks)
 
     def __config_dump__(self) -> dict:
         data: dict[str, Any] = {
@@ -225,6 +257,10 @@ class ControllerConfig:
         for name in dict.fromkeys([self.type, self.predictor, self.optimizer, *dict(self.options)]):
             data[name] = to_dict(self.block(name))
         data["wrappers"] = [WRAPPER.dump(w) for w in self.wrappers]
+        if self.estimator is not None:  # the loop's keys only when set: older dumps unchanged
+            data["estimator"] = ESTIMATOR.dump(self.estimator)
+        if self.delay != "none":
+            data["delay"] = self.delay
         return data
 
 
@@ -243,7 +279,9 @@ class ExperimentConfig:
         Registered reference (``steps``: StepReference).
     faults : tuple of fault settings
         Faults the plant applies (the controller never sees them); ``loss``
-        (ActuatorFault) unless a fault names another ``type``.
+        (ActuatorFault) unless a fault names another ``type``. Sensor faults
+        (``sensor_bias``, ``sensor_drift``: :class:`toolbox.measurement.SensorFault`)
+        act on the readings instead.
     chi_shift : int or None
         Interval shift of the chi metric in samples; the NMPC horizon by default.
     plugins : tuple of str
@@ -267,6 +305,13 @@ class ExperimentConfig:
     def __post_init__(self):
         require(self.duration > 0, "duration", f"must be > 0 s, got {self.duration}")
         require(self.chi_shift is None or self.chi_shift >= 0, "chi_shift", "must be >= 0")
+        m = self.plant.measurement
+        require(
+            m is None or m.outputs != "angles" or self.controller.estimator is not None,
+            "controller.estimator",
+            "required when plant.measurement.outputs is angles (the controller needs the "
+            "full state); for example {type: ekf}",
+        )
 
     def to_dict(self) -> dict:
         return to_dict(self)
@@ -313,6 +358,10 @@ class ExperimentConfig:
 
 def _rebuild(data: dict, base_dir: str | None) -> ExperimentConfig:
     return ExperimentConfig.load(data, base_dir=base_dir)
+
+
+#: ControllerConfig keys of the closed loop (not options blocks).
+_LOOP_KEYS = ("estimator", "delay")
 
 
 def _is_default(settings: Any) -> bool:

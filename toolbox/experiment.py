@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import inspect
 import platform
+import re
 import time
 from pathlib import Path
 
@@ -16,6 +17,8 @@ from toolbox.controllers.base import Controller
 from toolbox.controllers.lqr import LQR, LQRSettings
 from toolbox.controllers.nmpc import NMPC, NMPCSettings
 from toolbox.controllers.optimizers import Optimizer
+from toolbox.estimators import Estimator
+from toolbox.measurement import Measurement, SensorFault
 from toolbox.models.base import Plant
 from toolbox.predictors.base import Predictor
 from toolbox.references import StepReference
@@ -23,17 +26,23 @@ from toolbox.result import Result
 
 
 def build_plant(config: ExperimentConfig) -> Plant:
-    """The plant with its faults, checked against the initial state and the reference."""
+    """The plant with its faults, checked against the initial state, reference and sensors.
+
+    Sensor faults (:class:`~toolbox.measurement.SensorFault`) are not the
+    plant's: they go to :func:`build_measurement`.
+    """
     registry.load_plugins(config.plugins, config.base_dir)
     p = config.plant
     entry = lookup("plants", p.type, "plant.type")
-    options = {"dt": p.dt, "faults": config.faults, "n_substeps": p.n_substeps}
+    plant_faults = [i for i, f in enumerate(config.faults) if not isinstance(f, SensorFault)]
+    faults = tuple(config.faults[i] for i in plant_faults)
+    options = {"dt": p.dt, "faults": faults, "n_substeps": p.n_substeps}
     if "base_dir" in inspect.signature(entry.factory).parameters:  # for relative file names
         options["base_dir"] = Path(config.base_dir) if config.base_dir else None
     try:
         plant = entry.factory(p.params, **options)
-    except ConfigError:
-        raise
+    except ConfigError as err:
+        raise _renumbered(err, plant_faults) from None
     except ValueError as err:
         raise ConfigError("plant", str(err)) from None
     initial_state(config, plant)
@@ -41,7 +50,63 @@ def build_plant(config: ExperimentConfig) -> Plant:
         config.reference.check(plant)
     except ConfigError as err:
         raise err.within("reference") from None
+    build_measurement(config, plant)
     return plant
+
+
+def _renumbered(err: ConfigError, positions: list[int]) -> ConfigError:
+    """``err`` with ``faults[j]`` (j-th of a sub-list) renamed to its place in the config."""
+    match = re.fullmatch(r"faults\[(\d+)\](.*)", err.path)
+    if match is None or int(match[1]) >= len(positions):
+        return err
+    return ConfigError(f"faults[{positions[int(match[1])]}]{match[2]}", err.message)
+
+
+def build_measurement(config: ExperimentConfig, plant: Plant) -> Measurement | None:
+    """The sensors of ``plant.measurement`` with the sensor faults; None without either.
+
+    Without ``plant.measurement`` but with sensor faults, the sensors read the
+    full state without noise. ConfigError at ``plant.measurement.<key>`` or
+    ``faults[i].sensor``.
+    """
+    positions = [i for i, f in enumerate(config.faults) if isinstance(f, SensorFault)]
+    settings = config.plant.measurement
+    if settings is None and not positions:
+        return None
+    try:
+        return Measurement(plant, settings, [config.faults[i] for i in positions])
+    except ConfigError as err:
+        if err.path.startswith("faults["):
+            raise _renumbered(err, positions) from None
+        raise err.within("plant.measurement") from None
+
+
+def build_estimator(
+    config: ExperimentConfig, plant: Plant, controller: Controller, measurement: Measurement | None
+) -> Estimator | None:
+    """The registered ``controller.estimator`` on the controller's prediction model, or None.
+
+    A controller without one (``lqr``) gets the config's ``controller.predictor``.
+    """
+    settings = config.controller.estimator
+    if settings is None:
+        return None
+    predictor = controller.predictor or build_predictor(config, plant)
+    entry = registry.get("estimators", registry.name_of("estimators", type(settings)))
+    try:
+        return entry.factory(settings, predictor, measurement or Measurement(plant))
+    except ConfigError as err:
+        raise err.within("controller.estimator") from None
+
+
+def loop_options(config: ExperimentConfig, plant: Plant, controller: Controller) -> dict:
+    """Keyword arguments of :func:`run_closed_loop` for the config's sensors, estimator, delay."""
+    measurement = build_measurement(config, plant)
+    return {
+        "measurement": measurement,
+        "estimator": build_estimator(config, plant, controller, measurement),
+        "delay": config.controller.delay,
+    }
 
 
 def initial_state(config: ExperimentConfig, plant: Plant) -> np.ndarray:
@@ -133,21 +198,40 @@ def run_closed_loop(
     x0=None,
     progress: bool = False,
     meta: dict | None = None,
+    measurement: Measurement | None = None,
+    estimator: Estimator | None = None,
+    delay: str = "none",
 ) -> Result:
     """Simulate ``duration`` s of the loop and return the :class:`Result`.
 
-    Each sample k: the controller gets the measured state x(k) and the
-    references r(k), ..., r(k + preview), returns the torque, and the plant
-    holds it for one sample.
+    Each sample k: the sensors read y(k) from the true state x(k) (without a
+    ``measurement``, y(k) = x(k)); the ``estimator``, if any, turns y(k) and the
+    input applied since the last sample into the estimate; the controller gets
+    the estimate (else y(k)) and the references r(k), ..., r(k + preview) and
+    returns the torque, and the plant holds it for one sample (with
+    ``delay="one_sample"``: the torque computed at k - 1, zero at k = 0).
+
+    ``stats`` then records ``measurement`` (y(k)), the estimator's diagnostics
+    (``estimate``, ``estimate_cov``, ``gain_ekf``) and ``estimator_time`` (s),
+    and with a delay ``computed_input``; ``inputs`` are the applied torques.
     """
+    if delay not in ("none", "one_sample"):
+        raise ValueError(f"delay must be 'none' or 'one_sample', got {delay!r}")
+    if measurement is not None and estimator is None and measurement.n_y != plant.n_x:
+        raise ValueError("the sensors do not read the full state: an estimator is needed")
     dt = plant.dt
     n = int(round(duration / dt))
     preview = controller.preview
     refs = reference.sample(np.arange(n + preview + 1) * dt)
     x = plant.reset(x0)
+    if measurement is not None:
+        measurement.reset()
+    if estimator is not None:
+        estimator.reset(x)  # the prior mean: the known initial state
     controller.reset(x)
     states, inputs, gains = [x], [], []
     records: dict[str, list] = {}
+    held, applied = np.zeros(plant.n_u), None  # the delayed input; the one applied last sample
     steps = range(n)
     if progress:
         from tqdm import tqdm
@@ -155,9 +239,29 @@ def run_closed_loop(
         steps = tqdm(steps, desc=(meta or {}).get("name", "run"), unit="step", leave=False)
     for k in steps:
         gains.append(plant.actuator_gains())
+        loop: dict = {}
+        seen = x
+        if measurement is not None:
+            seen = loop["measurement"] = measurement.measure(x, k * dt)
+        plan_params = None
+        if estimator is not None:
+            start = time.perf_counter()
+            seen = estimator.update(seen, applied, controller.model_params())
+            plan_params = estimator.plan_params(controller.model_params())
+            loop["estimator_time"] = time.perf_counter() - start
+            loop.update(estimator.diagnostics())
         start = time.perf_counter()
-        u, solution = controller.step(x, refs[k : k + preview + 1])
+        if plan_params is None:
+            u, solution = controller.step(seen, refs[k : k + preview + 1])
+        else:  # Controller.step, planning with the estimator's parameters
+            controller.observe(seen)
+            solution = controller.solve(seen, refs[k : k + preview + 1], plan_params)
+            u = controller.commit(solution)
         step_time = time.perf_counter() - start
+        if delay == "one_sample":
+            loop["computed_input"] = u
+            u, held = held, np.asarray(u, float).copy()
+        applied = np.asarray(u, float)
         x = plant.step(u)
         states.append(x)
         inputs.append(u)
@@ -171,6 +275,9 @@ def run_closed_loop(
             "n_solves": solution.n_solves,
             **controller.diagnostics(),
         }
+        if "gain_ekf" in loop and plan_params is not None and "gain_hat" not in row:
+            row["gain_hat"] = loop["gain_ekf"]  # the gains the controller plans with
+        row.update(loop)
         for key, value in row.items():
             records.setdefault(key, []).append(value)
     info = {
@@ -212,6 +319,7 @@ def run_experiment(config: ExperimentConfig, progress: bool = False) -> Result:
         x0=initial_state(config, plant),
         progress=progress,
         meta=meta,
+        **loop_options(config, plant, controller),
     )
     if config.chi_shift is not None:
         result.meta["chi_shift"] = config.chi_shift

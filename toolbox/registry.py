@@ -19,7 +19,11 @@ Factory signatures, per role (and the config key that names the component):
 * ``controllers``: ``factory(config, plant) -> Controller``, ``config`` the whole
   ExperimentConfig (``controller.type``)
 * ``faults``, ``references``: the settings class is the component itself
-  (``faults[i].type``, ``reference.type``); factory is the class.
+  (``faults[i].type``, ``reference.type``); factory is the class. A fault
+  that subclasses :class:`toolbox.measurement.SensorFault` (``sensor_bias``,
+  ``sensor_drift``) acts on the measured output ``sensor``, the others on the plant
+* ``estimators``: ``factory(settings, predictor, measurement) -> Estimator``
+  (``controller.estimator.type``)
 
 ``base_dir`` is the folder of the config file (None for configs built in
 Python): relative file names in settings resolve against it. A factory raises
@@ -47,7 +51,16 @@ from pathlib import Path
 
 from toolbox.config_loader import ConfigError
 
-ROLES = ("plants", "predictors", "optimizers", "wrappers", "controllers", "faults", "references")
+ROLES = (
+    "plants",
+    "predictors",
+    "optimizers",
+    "wrappers",
+    "controllers",
+    "faults",
+    "references",
+    "estimators",
+)
 _SINGULAR = {role: role[:-1] for role in ROLES}
 
 

@@ -84,7 +84,7 @@ def execute(task: dict) -> dict:
     """
 
     from toolbox.config import ExperimentConfig
-    from toolbox.experiment import build_plant, initial_state, run_closed_loop
+    from toolbox.experiment import build_plant, initial_state, loop_options, run_closed_loop
 
     start = time.perf_counter()
     store = RunStore(task["out"])
@@ -106,6 +106,7 @@ def execute(task: dict) -> dict:
             config.duration,
             x0=initial_state(config, plant),
             meta=meta,
+            **loop_options(config, plant, controller),
         )
         loop_s = time.perf_counter() - loop_start
         if config.chi_shift is not None:

@@ -1,0 +1,140 @@
+"""The EKF: velocity tracking on a noisy run, covariance consistency (NEES), gain estimation."""
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from toolbox.config_loader import ConfigError
+from toolbox.estimators.ekf import EKF, EKFSettings
+from toolbox.measurement import Measurement, MeasurementSettings
+from toolbox.models.robot_arm import RobotArm2DOF
+from toolbox.models.faults import ActuatorFault
+from toolbox.predictors.analytic import AnalyticPredictor
+
+ANGLE_STD = np.deg2rad(0.05)  # the issue's angle noise
+X0 = np.array([0.2, -0.1, 0.0, 0.0])
+
+
+def excitation(k: int, x_hat: np.ndarray, dt: float) -> np.ndarray:
+    """PD torques (N m) on the estimate towards slow sinusoids: the arm keeps moving."""
+    t = k * dt
+    target = np.array([0.8 * np.sin(1.3 * t), 0.6 * np.sin(2.1 * t + 0.5)])
+    return np.clip(60 * (target - x_hat[:2]) - 4 * x_hat[2:], -120, 120)
+
+
+def run(plant, ekf, measurement, n, process_std=None, seed=0, x0=X0):
+    """Closed loop on the estimate (prior mean X0, true start x0); truth, estimates, P (n, ...)."""
+    rng = np.random.default_rng(seed)
+    x = plant.reset(x0)
+    measurement.reset(seed)
+    ekf.reset(X0)
+    truth, est, cov, u = [], [], [], None
+    for k in range(n):
+        x_hat = ekf.update(measurement.measure(x, k * plant.dt), u, np.ones(2))
+        truth.append(x)
+        est.append(x_hat)
+        cov.append(ekf.P.copy())
+        u = excitation(k, x_hat, plant.dt)
+        x = plant.step(u)
+        if process_std is not None:  # the filter's own model: the plant does get its noise
+            x = plant.x = x + process_std * rng.standard_normal(4)
+    return np.array(truth), np.array(est), np.array(cov)
+
+
+@pytest.fixture(scope="module")
+def arm():
+    return RobotArm2DOF()
+
+
+@pytest.fixture(scope="module")
+def predictor(arm):
+    return AnalyticPredictor(arm)
+
+
+def angles(seed=0):
+    return MeasurementSettings(outputs="angles", noise_std=(ANGLE_STD, ANGLE_STD), seed=seed)
+
+
+def make_ekf(predictor, measurement, **settings):
+    return EKF(
+        predictor,
+        measurement.index,
+        measurement.angle_index,
+        measurement.variance,
+        EKFSettings(compile=False, **settings),
+    )
+
+
+def test_velocity_estimates_track_the_true_ones(arm, predictor):
+    m = Measurement(arm, angles())
+    ekf = make_ekf(predictor, m)
+    truth, est, _ = run(arm, ekf, m, 600)
+    speed = np.sqrt(np.mean(truth[100:, 2:] ** 2))
+    error = np.sqrt(np.mean((est[100:, 2:] - truth[100:, 2:]) ** 2))
+    # finite differences of the noisy angles would err by sqrt(2) * std / dt = 0.08 rad/s
+    assert speed > 0.3, "the run does not move the arm"
+    assert error < 0.01, f"velocity RMS error {error:.4f} rad/s for speeds of {speed:.2f} rad/s"
+    angle_error = np.sqrt(np.mean((est[100:, :2] - truth[100:, :2]) ** 2))
+    assert angle_error < ANGLE_STD  # filtered angles beat the raw readings
+
+
+def test_nees_is_consistent_with_the_covariance(arm, predictor):
+    """Truth with the filter's process noise: mean NEES per time in a chi-square band."""
+    settings = {"angle_noise_std": 1e-5, "velocity_noise_std": 5e-3}
+    process_std = np.array([1e-5, 1e-5, 5e-3, 5e-3])
+    runs, n = 30, 120
+    nees = np.zeros((runs, n))
+    for r in range(runs):
+        m = Measurement(arm, angles(seed=r))
+        ekf = make_ekf(predictor, m, initial_std=(1e-3, 1e-3, 1e-2, 1e-2), **settings)
+        x0 = X0 + np.array([1e-3, 1e-3, 1e-2, 1e-2]) * np.random.default_rng(100 + r).normal(size=4)
+        truth, est, cov = run(arm, ekf, m, n, process_std=process_std, seed=r, x0=x0)
+        errors = truth - est
+        nees[r] = np.einsum("ki,kij,kj->k", errors, np.linalg.inv(cov), errors)
+    mean_per_time = nees[:, 1:].mean(axis=0)
+    lo, hi = stats.chi2.ppf([0.005, 0.995], 4 * runs) / runs
+    inside = np.mean((mean_per_time > lo) & (mean_per_time < hi))
+    assert inside > 0.9, f"{inside:.0%} of the times in [{lo:.2f}, {hi:.2f}]"
+    assert 3.6 < mean_per_time.mean() < 4.4, mean_per_time.mean()
+
+
+def test_augmented_gain_converges_to_the_fault(arm, predictor):
+    faulty = RobotArm2DOF(faults=[ActuatorFault(actuator=0, gain=0.5, start_time=1.0)])
+    m = Measurement(faulty, angles())
+    ekf = make_ekf(predictor, m, gains=(0,))
+    gains = []
+    x, u = faulty.reset(X0), None
+    ekf.reset(X0)
+    for k in range(400):
+        x_hat = ekf.update(m.measure(x, k * faulty.dt), u, np.ones(2))
+        gains.append(ekf.gain_estimates()[0])
+        u = excitation(k, x_hat, faulty.dt)
+        x = faulty.step(u)
+    gains = np.array(gains)
+    assert np.all(np.abs(gains[40:66] - 1) < 0.05)  # healthy before 1 s
+    assert np.all(np.abs(gains[200:] - 0.5) < 0.05), gains[200:].round(3)
+    assert ekf.plan_params(np.ones(2))[0] == pytest.approx(gains[-1])
+    assert np.isnan(ekf.diagnostics()["gain_ekf"][1])
+
+
+def test_noiseless_full_state_reading_is_followed_exactly(arm, predictor):
+    m = Measurement(arm)  # exact full state: the filter has nothing to smooth
+    ekf = make_ekf(predictor, m)
+    truth, est, _ = run(arm, ekf, m, 50)
+    np.testing.assert_allclose(est, truth, atol=1e-6)
+
+
+@pytest.mark.parametrize(
+    "settings, key",
+    [
+        ({"process_noise_std": (1e-5, 1e-5, 1e-3)}, "process_noise_std"),
+        ({"initial_std": (1.0,)}, "initial_std"),
+        ({"measurement_noise_std": (1e-3, 1e-3, 1e-3)}, "measurement_noise_std"),
+        ({"gains": (2,)}, "gains"),
+    ],
+)
+def test_sizes_and_indices_are_checked(arm, predictor, settings, key):
+    m = Measurement(arm, angles())
+    with pytest.raises(ConfigError) as err:
+        make_ekf(predictor, m, **settings)
+    assert err.value.path == key

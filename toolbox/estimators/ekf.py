@@ -1,0 +1,229 @@
+"""Extended Kalman filter on a predictor's CasADi model, optionally identifying actuator gains.
+
+The filter's state is ``z = [x (n_x), g (n_g)]``: the plant's state and, for
+each actuator listed in ``gains``, its effectiveness as a random walk (an
+identification alternative to the adaptive wrapper's gain search). One sample:
+
+    predict:  z- = [f(x, u, p'), g],  P- = F P F' + Q,  F = df/dz
+    correct:  K = P- H' (H P- H' + R)^-1,  z = z- + K (y - H z-),
+              P = (I - K H) P- (I - K H)' + K R K'   (Joseph form)
+
+``f`` is the predictor's ``function(x, u, p)`` (analytic or FCC alike), ``F``
+its exact CasADi Jacobian, ``p'`` the controller's model parameters with the
+entries of ``gains`` replaced by g, and ``H`` selects the measured outputs.
+Predict and correct form one CasADi function, compiled through
+:func:`toolbox.controllers.codegen.compile_function` when ``compile`` is set.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from toolbox.config_loader import ConfigError, require
+from toolbox.controllers.codegen import FAST_FLAGS, compile_function
+from toolbox.estimators.base import Estimator
+from toolbox.registry import Entry
+
+
+@dataclass(frozen=True)
+class EKFSettings:
+    """``controller.estimator: {type: ekf, ...}``.
+
+    Attributes
+    ----------
+    process_noise_std : tuple of float or None
+        Standard deviation of the model error per state and sample (rad, rad/s);
+        None: ``angle_noise_std`` on the angles, ``velocity_noise_std`` elsewhere.
+    angle_noise_std, velocity_noise_std : float
+        The defaults of ``process_noise_std`` (rad, rad/s per sample).
+    measurement_noise_std : tuple of float or None
+        Standard deviation per measured output; None: from the measurement model
+        (its noise and the quantization's q / sqrt(12)).
+    initial_std : tuple of float or None
+        Prior standard deviation per state; None: 1e-3 rad on the angles,
+        1e-2 rad/s elsewhere.
+    gains : tuple of int
+        Actuators whose effectiveness the filter estimates (augmented states).
+    gain_noise_std : float
+        Random-walk standard deviation of each estimated gain per sample.
+    initial_gain_std : float
+        Prior standard deviation of each estimated gain (prior mean 1).
+    plan_with_gains : bool
+        The controller plans with the estimated gains (only with ``gains``).
+    compile : bool
+        Compile the filter step to C (see :mod:`toolbox.controllers.codegen`).
+    """
+
+    process_noise_std: tuple[float, ...] | None = None
+    angle_noise_std: float = 1e-5
+    velocity_noise_std: float = 2e-3
+    measurement_noise_std: tuple[float, ...] | None = None
+    initial_std: tuple[float, ...] | None = None
+    gains: tuple[int, ...] = ()
+    gain_noise_std: float = 2e-3
+    initial_gain_std: float = 0.1
+    plan_with_gains: bool = True
+    compile: bool = True
+
+    def __post_init__(self):
+        for key in ("process_noise_std", "measurement_noise_std", "initial_std"):
+            values = getattr(self, key)
+            require(
+                values is None or all(v >= 0 for v in values), key, f"must be >= 0, got {values}"
+            )
+        for key in ("angle_noise_std", "velocity_noise_std", "gain_noise_std", "initial_gain_std"):
+            require(getattr(self, key) >= 0, key, f"must be >= 0, got {getattr(self, key)}")
+        require(
+            len(set(self.gains)) == len(self.gains) and all(a >= 0 for a in self.gains),
+            "gains",
+            f"must be distinct actuator indices >= 0, got {list(self.gains)}",
+        )
+
+
+class EKF(Estimator):
+    """Extended Kalman filter of a predictor's state from a measurement model's readings.
+
+    Parameters
+    ----------
+    predictor : Predictor
+        Model ``function(x, u, p) -> x_next`` and its labels.
+    index : sequence of int
+        State indices of the measured outputs (``Measurement.index``).
+    angle_index : sequence of int
+        State indices of the angles (for the default noise levels).
+    measurement_variance : array_like (n_y,)
+        Variance of each reading's error (``Measurement.variance``), unless the
+        settings give ``measurement_noise_std``.
+    settings : EKFSettings, optional
+
+    Raises
+    ------
+    ConfigError
+        Key ``process_noise_std``, ``initial_std``, ``measurement_noise_std``
+        or ``gains`` when a size or an index does not fit the model.
+    """
+
+    def __init__(self, predictor, index, angle_index, measurement_variance, settings=None):
+        self.settings = s = EKFSettings() if settings is None else settings
+        self.predictor = predictor
+        self.n_x, n_u = predictor.n_x, predictor.n_u
+        self.index = tuple(int(i) for i in index)
+        self.gains = tuple(int(a) for a in s.gains)
+        if any(a >= n_u for a in self.gains):
+            raise ConfigError("gains", f"the model has {n_u} actuators, got {list(self.gains)}")
+        self.n_z = self.n_x + len(self.gains)
+        is_angle = np.isin(np.arange(self.n_x), list(angle_index))
+        q = _sized(s.process_noise_std, self.n_x, "process_noise_std", predictor.state_labels)
+        if q is None:
+            q = np.where(is_angle, s.angle_noise_std, s.velocity_noise_std)
+        p0 = _sized(s.initial_std, self.n_x, "initial_std", predictor.state_labels)
+        if p0 is None:
+            p0 = np.where(is_angle, 1e-3, 1e-2)
+        labels = [predictor.state_labels[i] for i in self.index]
+        r = _sized(s.measurement_noise_std, len(self.index), "measurement_noise_std", labels)
+        variance = np.asarray(measurement_variance, float) if r is None else r**2
+        self.Q = np.diag(np.concatenate([q**2, np.full(len(self.gains), s.gain_noise_std**2)]))
+        self.R = np.diag(np.maximum(variance, 1e-14))  # a noiseless sensor still gets a floor
+        self.P0 = np.diag(np.concatenate([p0**2, np.full(len(self.gains), s.initial_gain_std**2)]))
+        self.H = np.zeros((len(self.index), self.n_z))
+        self.H[np.arange(len(self.index)), list(self.index)] = 1.0
+        self._step = self._build_step()
+        if s.compile:
+            self._step = compile_function(self._step, flags=FAST_FLAGS)
+        self.reset(np.zeros(self.n_x))
+
+    def _build_step(self) -> ca.Function:
+        """(z, P, u, p, y, predict) -> (z, P): one predict (if predict = 1) and correct."""
+        f, n_z = self.predictor, self.n_z
+        z = ca.SX.sym("z", n_z)
+        P = ca.SX.sym("P", n_z, n_z)
+        u = ca.SX.sym("u", f.n_u)
+        p = ca.SX.sym("p", f.n_p)
+        y = ca.SX.sym("y", len(self.index))
+        predict = ca.SX.sym("predict")
+        entries = [p[i] for i in range(f.n_p)]
+        for j, a in enumerate(self.gains):
+            entries[a] = z[self.n_x + j]
+        x_next = f.function(z[: self.n_x], u, ca.vertcat(*entries))
+        z_pred = ca.vertcat(x_next, z[self.n_x :])
+        F = ca.jacobian(z_pred, z)
+        z_pred = ca.if_else(predict, z_pred, z)
+        P_pred = ca.if_else(predict, F @ P @ F.T + self.Q, P)
+        H, R = ca.DM(self.H), ca.DM(self.R)
+        S = H @ P_pred @ H.T + R
+        K = ca.solve(S, H @ P_pred).T
+        z_new = z_pred + K @ (y - H @ z_pred)
+        A = ca.DM.eye(n_z) - K @ H
+        P_new = A @ P_pred @ A.T + K @ R @ K.T
+        P_new = (P_new + P_new.T) / 2
+        return ca.Function(
+            "ekf_step", [z, P, u, p, y, predict], [z_new, P_new],
+            ["z", "P", "u", "p", "y", "predict"], ["z_next", "P_next"],
+        )  # fmt: skip
+
+    def reset(self, x0) -> None:
+        x0 = np.asarray(x0, float)
+        if x0.shape != (self.n_x,):
+            raise ValueError(f"x0 must have shape ({self.n_x},), got {x0.shape}")
+        self.z = np.concatenate([x0, np.ones(len(self.gains))])
+        self.P = self.P0.copy()
+
+    def update(self, y, u, params) -> np.ndarray:
+        y = np.asarray(y, float)
+        if y.shape != (len(self.index),):
+            raise ValueError(f"readings must have shape ({len(self.index)},), got {y.shape}")
+        predict = u is not None
+        u = np.zeros(self.predictor.n_u) if u is None else np.asarray(u, float)
+        z, P = self._step(self.z, self.P, u, np.asarray(params, float), y, float(predict))
+        self.z = np.asarray(z, float).ravel()
+        self.P = np.asarray(P, float)
+        return self.z[: self.n_x].copy()
+
+    def gain_estimates(self) -> np.ndarray:
+        """Estimated effectiveness of the actuators in ``gains``, shape (n_g,)."""
+        return self.z[self.n_x :].copy()
+
+    def plan_params(self, params) -> np.ndarray | None:
+        if not (self.gains and self.settings.plan_with_gains):
+            return None
+        params = np.asarray(params, float).copy()
+        params[list(self.gains)] = self.z[self.n_x :]
+        return params
+
+    def diagnostics(self) -> dict[str, np.ndarray]:
+        """``estimate`` (n_x,), ``estimate_cov`` (n_x, n_x) and, with gains, ``gain_ekf`` (n_u,)."""
+        out = {"estimate": self.z[: self.n_x].copy(), "estimate_cov": self.P[: self.n_x, : self.n_x]}
+        if self.gains:
+            gain = np.full(self.predictor.n_u, np.nan)
+            gain[list(self.gains)] = self.z[self.n_x :]
+            out["gain_ekf"] = gain
+        return out
+
+    def __repr__(self) -> str:
+        return f"EKF({self.predictor!r}, measured={list(self.index)}, gains={list(self.gains)})"
+
+
+def _sized(values, n: int, key: str, labels) -> np.ndarray | None:
+    if values is None:
+        return None
+    if len(values) != n:
+        raise ConfigError(key, f"expected {n} values ({', '.join(labels)}), got {len(values)}")
+    return np.asarray(values, float)
+
+
+def build(settings: EKFSettings, predictor, measurement) -> EKF:
+    """Estimator factory of the registry (``controller.estimator: {type: ekf}``)."""
+    return EKF(
+        predictor,
+        measurement.index,
+        measurement.angle_index,
+        measurement.variance,
+        settings,
+    )
+
+
+ENTRY = Entry(build, EKFSettings)
+"""Registered as estimator ``ekf`` (entry point in setup.cfg)."""
