@@ -38,7 +38,8 @@ def tiny(**changes):
 
 def noisy(seed=0, **changes):
     measurement = {"outputs": "angles", "noise_std": [STD, STD], "seed": seed}
-    return tiny(plant__measurement=measurement, controller__estimator={"type": "ekf"}, **changes)
+    changes = {"controller__estimator": {"type": "ekf"}, **changes}
+    return tiny(plant__measurement=measurement, **changes)
 
 
 def test_exact_full_state_sensors_change_nothing():
@@ -60,7 +61,9 @@ def test_noisy_run_records_truth_readings_and_estimates(noisy_run):
     assert r.stats["estimate"].shape == (n, 4) and r.stats["estimate_cov"].shape == (n, 4, 4)
     reading_error = r.stats["measurement"] - r.states[:-1, :2]
     assert 0.5 * STD < reading_error.std() < 1.5 * STD
-    assert np.all(np.abs(r.stats["estimate"] - r.states[:-1]) < [5 * STD] * 2 + [0.05] * 2)
+    healthy = slice(0, 13)  # before the fault at 0.2 s (the EKF's model knows no fault)
+    errors = np.abs(r.stats["estimate"][healthy] - r.states[:-1][healthy])
+    assert np.all(errors < [3 * STD] * 2 + [0.05] * 2), errors.max(axis=0)
     assert np.all(r.stats["estimator_time"] > 0)
 
 

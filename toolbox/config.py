@@ -241,8 +241,8 @@ class ControllerConfig:
             if role is None:
                 raise ConfigError(
                     join(str(key)),
-                    "unknown key; expected one of delay, estimator, optimizer, predictor, "
-                    "type, wrappers or an options block of a registered name: "
+                    "unknown key; expected one of optimizer, predictor, type, wrappers, "
+                    "estimator, delay or an options block of a registered name: "
                     f"{', '.join(_block_names())}",
                 )
             blocks[key] = convert(registry.get(role, key).settings, value, join(key))

@@ -76,14 +76,26 @@ class SensorFault:
         """Error added to the reading at time t, in the output's unit."""
         raise NotImplementedError
 
-    def check(self, measurement: Measurement) -> None:
-        """ConfigError (key ``sensor``) unless the measurement has that output."""
-        if not isinstance(self.sensor, int) or not 0 <= self.sensor < measurement.n_y:
-            labels = ", ".join(measurement.labels)
+    def check(self, target) -> None:
+        """ConfigError (key ``sensor``) unless ``target`` has that output.
+
+        ``target`` is a :class:`Measurement`, or a plant (the fault contract of
+        the registry), whose full state is the most a measurement reads.
+        """
+        n, labels = (
+            (target.n_y, target.labels)
+            if isinstance(target, Measurement)
+            else (target.n_x, target.state_labels)
+        )
+        if not isinstance(self.sensor, int) or not 0 <= self.sensor < n:
             raise ConfigError(
                 "sensor",
-                f"the measurement has {measurement.n_y} outputs ({labels}), got {self.sensor!r}",
+                f"the measurement has {n} outputs ({', '.join(labels)}), got {self.sensor!r}",
             )
+
+    def effectiveness(self, t: float, n_u: int) -> np.ndarray:
+        """Ones (n_u,): a sensor fault leaves the actuators alone (the plant-fault contract)."""
+        return np.ones(n_u)
 
 
 def _check_common(fault) -> None:
