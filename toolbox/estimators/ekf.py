@@ -130,9 +130,20 @@ class EKF(Estimator):
         self.P0 = np.diag(np.concatenate([p0**2, np.full(len(self.gains), s.initial_gain_std**2)]))
         self.H = np.zeros((len(self.index), self.n_z))
         self.H[np.arange(len(self.index)), list(self.index)] = 1.0
-        self._step = self._build_step()
+        step = self._build_step()
         if s.compile:
-            self._step = compile_function(self._step, flags=FAST_FLAGS)
+            step = compile_function(step, flags=FAST_FLAGS)
+        self.step_function = step
+        # one buffered call per sample on preallocated arrays (P is symmetric: its
+        # row-major layout is CasADi's column-major one)
+        self._args = [np.zeros(n) for n in (self.n_z, self.n_z**2, n_u, predictor.n_p)]
+        self._args += [np.zeros(len(self.index)), np.zeros(1)]
+        self._out = [np.zeros(self.n_z), np.zeros(self.n_z**2)]
+        self._buffer, self._evaluate = step.buffer()
+        for i, arg in enumerate(self._args):
+            self._buffer.set_arg(i, memoryview(arg))
+        for i, res in enumerate(self._out):
+            self._buffer.set_res(i, memoryview(res))
         self.reset(np.zeros(self.n_x))
 
     def _build_step(self) -> ca.Function:
@@ -175,11 +186,16 @@ class EKF(Estimator):
         y = np.asarray(y, float)
         if y.shape != (len(self.index),):
             raise ValueError(f"readings must have shape ({len(self.index)},), got {y.shape}")
-        predict = u is not None
-        u = np.zeros(self.predictor.n_u) if u is None else np.asarray(u, float)
-        z, P = self._step(self.z, self.P, u, np.asarray(params, float), y, float(predict))
-        self.z = np.asarray(z, float).ravel()
-        self.P = np.asarray(P, float)
+        z, P, u_arg, p_arg, y_arg, predict = self._args
+        z[:] = self.z
+        P[:] = self.P.ravel()
+        u_arg[:] = 0.0 if u is None else u
+        p_arg[:] = params
+        y_arg[:] = y
+        predict[0] = u is not None
+        self._evaluate()
+        self.z = self._out[0].copy()
+        self.P = self._out[1].reshape(self.n_z, self.n_z).copy()
         return self.z[: self.n_x].copy()
 
     def gain_estimates(self) -> np.ndarray:

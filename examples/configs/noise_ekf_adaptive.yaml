@@ -1,0 +1,30 @@
+# The paper's adaptive NMPC (FCC predictor, BOBYQA) on noisy angle readings: the EKF
+# estimates the full state, the gain search replays its estimates (docs/estimation.md).
+name: noise_ekf_adaptive
+duration: 40.0
+reference:
+  times: [0.0, 10.0, 20.0, 30.0]
+  angles_deg: [[40.0, -30.0], [-20.0, 30.0], [30.0, -20.0], [-30.0, 40.0]]
+faults:
+  - {actuator: 0, gain: 0.5, start_time: 8.0}   # 50 % loss on tau1 from 8 s
+plant:
+  measurement:          # encoders only: the EKF estimates the velocities
+    outputs: angles
+    noise_std: [0.000872665, 0.000872665]    # 0.05 deg per angle, rad
+    seed: 0
+controller:
+  predictor: fcc
+  optimizer: bobyqa
+  estimator: {type: ekf}   # noise levels: EKFSettings defaults; R from plant.measurement
+  nmpc:                 # the paper's Table 2 with the tuned lambda_d (presets.PRESETS["tuned"])
+    horizon: 15
+    control_horizon: 6
+    move_weights: [0.01, 0.01]
+    tracking_weights: [0.07, 1.4]
+    change_weights: [9000.0, 9000.0]
+    tracking_unit: deg
+    change_unit: rad
+    torque_min: [-120.0, -60.0]
+    torque_max: [120.0, 60.0]
+    move_max: [20.0, 20.0]
+  wrappers: [{type: adaptive}]

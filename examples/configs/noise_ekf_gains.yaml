@@ -1,0 +1,33 @@
+# Nominal NMPC whose EKF also estimates tau1's effectiveness (an augmented random-walk
+# state) and plans with it: the identification alternative to the adaptive wrapper.
+name: noise_ekf_gains
+duration: 40.0
+reference:
+  times: [0.0, 10.0, 20.0, 30.0]
+  angles_deg: [[40.0, -30.0], [-20.0, 30.0], [30.0, -20.0], [-30.0, 40.0]]
+faults:
+  - {actuator: 0, gain: 0.5, start_time: 8.0}
+plant:
+  measurement:          # encoders only: the EKF estimates the velocities
+    outputs: angles
+    noise_std: [0.000872665, 0.000872665]    # 0.05 deg per angle, rad
+    seed: 0
+controller:
+  predictor: fcc
+  optimizer: bobyqa
+  estimator:
+    type: ekf
+    gains: [0]              # augmented effectiveness of tau1 (prior 1 +- initial_gain_std)
+    gain_noise_std: 0.002   # random walk per sample
+    plan_with_gains: true
+  nmpc:                 # the paper's Table 2 with the tuned lambda_d (presets.PRESETS["tuned"])
+    horizon: 15
+    control_horizon: 6
+    move_weights: [0.01, 0.01]
+    tracking_weights: [0.07, 1.4]
+    change_weights: [9000.0, 9000.0]
+    tracking_unit: deg
+    change_unit: rad
+    torque_min: [-120.0, -60.0]
+    torque_max: [120.0, 60.0]
+    move_max: [20.0, 20.0]
