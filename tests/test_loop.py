@@ -111,3 +111,33 @@ def test_angle_sensors_without_estimator_are_refused_by_the_loop():
     options = {**loop_options(config, plant, controller), "estimator": None}
     with pytest.raises(ValueError, match="estimator"):
         run_closed_loop(plant, controller, config.reference, config.duration, **options)
+
+
+def gain_search(fault: bool) -> ExperimentConfig:
+    """A 5 s cut of the paper's adaptive run, fault at 1 s, on 0.05 deg angle noise and the EKF."""
+    return ExperimentConfig.from_dict(
+        {
+            "duration": 5.0,
+            "reference": {"times": [0.0, 2.5], "angles_deg": [[40.0, -30.0], [-20.0, 30.0]]},
+            "faults": [{"actuator": 0, "gain": 0.5, "start_time": 1.0}] if fault else [],
+            "plant": {"measurement": {"outputs": "angles", "noise_std": [STD, STD], "seed": 0}},
+            "controller": {
+                "predictor": "analytic",
+                "optimizer": "sqp",
+                "sqp": {"compile": False},
+                "estimator": {"type": "ekf", "compile": False},
+                "nmpc": {"horizon": 10, "control_horizon": 3},
+                "wrappers": [{"type": "adaptive", "compile": False}],
+            },
+        }
+    )
+
+
+def test_gain_search_under_noise_finds_the_fault_without_false_alarms():
+    healthy = run_experiment(gain_search(fault=False))
+    assert healthy.events == []
+    assert np.all(np.abs(healthy.identified_gains()[0] - 1) < 0.05)
+    faulty = run_experiment(gain_search(fault=True))
+    assert [e["type"] for e in faulty.events] == ["fault_alarm"]
+    gain, t = faulty.identified_gains()[0], faulty.time[:-1]
+    assert abs(np.median(gain[t >= 4.0]) - 0.5) <= 0.05
