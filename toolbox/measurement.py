@@ -63,7 +63,9 @@ class MeasurementSettings:
                 "noise_std",
                 f"must be >= 0, got {list(self.noise_std)}",
             )
-        require(self.quantization >= 0, "quantization", f"must be >= 0 rad, got {self.quantization}")
+        require(
+            self.quantization >= 0, "quantization", f"must be >= 0 rad, got {self.quantization}"
+        )
 
 
 class SensorFault:
@@ -124,7 +126,7 @@ class SensorBias(SensorFault):
 
 @dataclass(frozen=True)
 class SensorDrift(SensorFault):
-    """Output ``sensor``'s error grows by ``rate`` per s from ``start_time`` on (rad/s or rad/s^2)."""
+    """Output ``sensor``'s error grows by ``rate`` per s from ``start_time`` on (rad/s, rad/s^2)."""
 
     sensor: int = 0
     rate: float = 0.0
@@ -173,9 +175,7 @@ class Measurement:
         Which outputs are angles (quantized).
     """
 
-    def __init__(
-        self, plant, settings: MeasurementSettings | None = None, faults: Sequence = ()
-    ):
+    def __init__(self, plant, settings: MeasurementSettings | None = None, faults: Sequence = ()):
         self.settings = MeasurementSettings() if settings is None else settings
         s = self.settings
         angles = tuple(int(i) for i in plant.output_index)

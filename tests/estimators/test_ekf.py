@@ -7,8 +7,8 @@ from scipy import stats
 from toolbox.config_loader import ConfigError
 from toolbox.estimators.ekf import EKF, EKFSettings
 from toolbox.measurement import Measurement, MeasurementSettings
-from toolbox.models.robot_arm import RobotArm2DOF
 from toolbox.models.faults import ActuatorFault
+from toolbox.models.robot_arm import RobotArm2DOF
 from toolbox.predictors.analytic import AnalyticPredictor
 
 ANGLE_STD = np.deg2rad(0.05)  # the angle noise

@@ -211,7 +211,10 @@ class EKF(Estimator):
 
     def diagnostics(self) -> dict[str, np.ndarray]:
         """``estimate`` (n_x,), ``estimate_cov`` (n_x, n_x) and, with gains, ``gain_ekf`` (n_u,)."""
-        out = {"estimate": self.z[: self.n_x].copy(), "estimate_cov": self.P[: self.n_x, : self.n_x]}
+        out = {
+            "estimate": self.z[: self.n_x].copy(),
+            "estimate_cov": self.P[: self.n_x, : self.n_x],
+        }
         if self.gains:
             gain = np.full(self.predictor.n_u, np.nan)
             gain[list(self.gains)] = self.z[self.n_x :]
