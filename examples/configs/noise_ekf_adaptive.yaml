@@ -15,7 +15,9 @@ plant:
 controller:
   predictor: fcc
   optimizer: bobyqa
-  estimator: {type: ekf}   # noise levels: EKFSettings defaults; R from plant.measurement
+  estimator:               # R from plant.measurement
+    type: ekf
+    velocity_noise_std: 0.02   # rad/s per sample: follows the readings through the fault
   nmpc:                 # the paper's Table 2 with the tuned lambda_d (presets.PRESETS["tuned"])
     horizon: 15
     control_horizon: 6
