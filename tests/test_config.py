@@ -5,7 +5,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from toolbox.config import ControllerConfig, ExperimentConfig, PlantConfig
+from toolbox.config import ESTIMATOR, FAULT, ControllerConfig, ExperimentConfig, PlantConfig
 from toolbox.config_loader import ConfigError, to_dict
 from toolbox.controllers import AdaptiveSettings, IpoptSettings, NMPCSettings, RobustSettings
 from toolbox.models import ActuatorFault, ArmParams
@@ -119,11 +119,16 @@ def test_every_example_experiment_keeps_its_meaning(path):
     assert c.type == data["controller"].get("type", "nmpc")
     assert c.optimizer == data["controller"].get("optimizer", "bobyqa")
     for key, block in data["controller"].items():
-        if isinstance(block, dict):
+        if isinstance(block, dict) and key != "estimator":
             for name, value in block.items():
                 got = getattr(c.block(key), name)
                 assert to_dict(got) == value, (key, name)
-    assert [to_dict(f) for f in config.faults] == data["faults"]
+    if "estimator" in data["controller"]:
+        dumped = ESTIMATOR.dump(c.estimator)
+        assert {k: dumped[k] for k in data["controller"]["estimator"]} == data["controller"][
+            "estimator"
+        ]
+    assert [FAULT.dump(f) for f in config.faults] == [{"type": "loss", **f} for f in data["faults"]]
     assert config.reference.times == tuple(data["reference"]["times"])
     assert ExperimentConfig.from_yaml(path) == ExperimentConfig.from_dict(config.to_dict())
 
