@@ -25,6 +25,7 @@ from toolbox.controllers.optimizers import (
 from toolbox.controllers.robust import Robust, RobustSettings
 from toolbox.models.base import Plant
 from toolbox.predictors.fcc import FCCPredictor
+from toolbox.predictors.pretrained import select_pretrained
 from toolbox.registry import Entry
 
 
@@ -35,8 +36,9 @@ class FCCSettings:
     Attributes
     ----------
     model : str
-        ``pretrained`` (the shipped network of the arm) or the path of a model
-        JSON file, relative to the config file's folder.
+        ``pretrained`` (the shipped network whose labels are the plant's),
+        ``pretrained:NAME`` (``arm``, ``arm3dof``) or the path of a model JSON
+        file, relative to the config file's folder.
     """
 
     model: str = "pretrained"
@@ -44,8 +46,8 @@ class FCCSettings:
 
 def build_fcc(settings: FCCSettings, plant: Plant, base_dir: Path | None) -> FCCPredictor:
     """Predictor factory: load the network and check it against the plant (key ``model``)."""
-    if settings.model == "pretrained":
-        predictor = FCCPredictor.pretrained()
+    if settings.model.startswith("pretrained"):
+        predictor = select_pretrained(settings.model, plant.state_labels, plant.input_labels)
     else:
         path = Path(settings.model)
         if not path.is_absolute() and base_dir is not None:

@@ -44,7 +44,8 @@ FORMAT = "ftnmpc-fcc"
 VERSION = 1
 ACTIVATIONS = ("linear", "tanh")
 OUTPUT_FORMS = ("increment", "state", "trapezoid")
-PRETRAINED = "fcc_arm.json"
+#: Shipped networks (``toolbox/data``) by name: the paper's arm, the upright 3-DOF URDF arm.
+PRETRAINED = {"arm": "fcc_arm.json", "arm3dof": "fcc_arm3dof.json"}
 
 
 class FCCPredictor(Predictor):
@@ -317,9 +318,12 @@ class FCCPredictor(Predictor):
         return cls.from_dict(data, dt=dt, source=str(path))
 
     @classmethod
-    def pretrained(cls, dt: float | None = None) -> FCCPredictor:
-        """The shipped model of the 2-DOF arm (``toolbox/data/fcc_arm.json``)."""
-        with resources.as_file(resources.files("toolbox") / "data" / PRETRAINED) as path:
+    def pretrained(cls, name: str = "arm", dt: float | None = None) -> FCCPredictor:
+        """A shipped model: ``arm`` (the paper's 2-DOF arm, ``toolbox/data/fcc_arm.json``)
+        or ``arm3dof`` (``examples/robots/arm3dof.urdf``, ``fcc_arm3dof.json``)."""
+        if name not in PRETRAINED:
+            raise ValueError(f"no shipped FCC model {name!r}; shipped: {', '.join(PRETRAINED)}")
+        with resources.as_file(resources.files("toolbox") / "data" / PRETRAINED[name]) as path:
             return cls.load(path, dt=dt)
 
     def __repr__(self) -> str:
@@ -327,19 +331,6 @@ class FCCPredictor(Predictor):
             f"FCCPredictor(n_inputs={self.n_inputs}, n_hidden={self.n_hidden}, "
             f"n_outputs={self.n_outputs}, dt={self.dt})"
         )
-
-
-def trapezoid_target(x, x_next, dt: float):
-    """Targets of the trapezoid form: angle deviation from trapezoidal integration, rate step.
-
-    For states ``[q, dq]`` (n_x even): ``[q' - q - dt/2 (dq + dq'), dq' - dq]``,
-    arrays of shape (..., n_x).
-    """
-    n = x.shape[-1] // 2
-    q, dq, q1, dq1 = x[..., :n], x[..., n:], x_next[..., :n], x_next[..., n:]
-    angles = q1 - q - dt / 2 * (dq + dq1)
-    rates = dq1 - dq
-    return np.concatenate([angles, rates], axis=-1)
 
 
 def _get(mapping: Any, key: str, source: str, parent: str = "") -> Any:

@@ -35,7 +35,11 @@ def add_subcommands(subparsers) -> None:
         description="Compare the free run of an FCC model with the plant on held-out test "
         "trajectories; write figures and validation.json.",
     )
-    validate.add_argument("model", help="model JSON file, or 'pretrained' for the shipped model")
+    validate.add_argument(
+        "model",
+        help="model JSON file, or a shipped one: 'pretrained' (the paper's arm) or "
+        "'pretrained:arm3dof'",
+    )
     validate.add_argument(
         "--out",
         default="fcc_validation",
@@ -45,8 +49,9 @@ def add_subcommands(subparsers) -> None:
     validate.add_argument(
         "--config",
         default=None,
-        help="training config YAML whose data section defines the test set "
-        "(default: the one stored in the model file)",
+        help="training config YAML whose plant and data sections define the test set "
+        "(default: the one stored in the model file; its relative file names are taken "
+        "from the working folder of the training run)",
     )
     validate.add_argument(
         "--closed-loop",
@@ -107,7 +112,10 @@ def run_train(args: argparse.Namespace) -> int:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as err:
         return _error(f"cannot create output directory {out}: {err.strerror}")
-    result = train(config, progress=not args.quiet)
+    try:
+        result = train(config, progress=not args.quiet)
+    except ConfigError as err:
+        return _error(f"{args.config}: {err}")
     result.predictor.save(out / MODEL_FILE)
     result.one_step_predictor.save(out / ONE_STEP_MODEL_FILE)
     result.dataset.save(out / "data.npz")
@@ -128,34 +136,44 @@ def run_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _validation_setup(args, predictor):
+    """The training config and the healthy plant that make the test set."""
+    from toolbox.training.config import TrainConfig
+    from toolbox.training.plant import build_plant
+
+    if args.config is not None:
+        config = TrainConfig.load(args.config)
+    else:
+        stored = predictor.metadata.get("config") or {}
+        config = TrainConfig.from_dict(stored, base_dir=predictor.metadata.get("config_dir"))
+    return config, build_plant(config.plant, config.data.n_substeps, config.base_dir)
+
+
 def run_validate(args: argparse.Namespace) -> int:
     """``validate MODEL [--out DIR] [--config CONFIG]``."""
     from toolbox.config_loader import ConfigError
     from toolbox.predictors.fcc import FCCPredictor
-    from toolbox.training.config import DataConfig, TrainConfig
     from toolbox.training.data import generate_test
     from toolbox.training.validate import closed_loop_trajectories, evaluate, validate
 
     try:
-        if args.model == "pretrained":
-            predictor = FCCPredictor.pretrained()
+        if args.model.startswith("pretrained"):
+            predictor = FCCPredictor.pretrained(args.model.partition(":")[2] or "arm")
         else:
             predictor = FCCPredictor.load(args.model)
     except ValueError as err:
         return _error(str(err))
     try:
-        if args.config is not None:
-            config = TrainConfig.load(args.config)
-        else:
-            stored = predictor.metadata.get("config")
-            config = TrainConfig.from_dict(stored) if stored else TrainConfig(data=DataConfig())
+        config, plant = _validation_setup(args, predictor)
+        test = generate_test(config.data, plant)
     except ConfigError as err:
         where = args.config or f"{args.model} (stored config)"
         return _error(f"{where}: {err}")
-    test = generate_test(config.data, dt=predictor.dt)
     out = Path(args.out)
     extra = {"model": args.model}
     if getattr(args, "closed_loop", False):
+        if config.plant.type != "robot_arm":
+            return _error("--closed-loop replays the paper's runs: only for the robot_arm plant")
         report = evaluate(predictor, closed_loop_trajectories(), config.validation)
         extra["closed_loop"] = {
             "trajectories": "analytic NMPC (IPOPT, tuned), paper profile 20 s, no fault / "

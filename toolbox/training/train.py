@@ -8,19 +8,22 @@ from __future__ import annotations
 
 import copy
 import logging
+import os
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import torch
 from tqdm import tqdm
 
 from toolbox.config_loader import to_dict
-from toolbox.models import RobotArm2DOF
+from toolbox.models.base import Plant
 from toolbox.predictors.fcc import FCCPredictor
 from toolbox.training.config import TrainConfig
 from toolbox.training.data import Dataset, Trajectories, generate
 from toolbox.training.fcc_torch import FCCNet
+from toolbox.training.plant import build_plant
 
 logger = logging.getLogger(__name__)
 
@@ -134,11 +137,13 @@ def train(
     """Generate data (unless given), train, and return the exported predictors.
 
     Deterministic for ``config.data.seed`` and ``config.training.seed`` (on one
-    machine and thread count).
+    machine and thread count). The network's inputs and outputs are sized from
+    ``config.plant``. Raises ConfigError (key path) if the plant cannot be built
+    or a per-joint list of ``config.data`` does not fit it.
     """
-    plant = RobotArm2DOF(n_substeps=config.data.n_substeps)
+    plant = build_plant(config.plant, config.data.n_substeps, config.base_dir)
     if dataset is None:
-        dataset = generate(config.data, dt=plant.dt)
+        dataset = generate(config.data, plant)
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # deterministic, and faster than 2 for a net this small
     try:
@@ -147,7 +152,17 @@ def train(
         torch.set_num_threads(threads)
 
 
-def _train(config: TrainConfig, dataset: Dataset, plant: RobotArm2DOF, progress: bool):
+def config_dir(config: TrainConfig) -> str | None:
+    """The config file's folder, relative to the working folder if it lies inside it
+    (stored with the model, so that ``toolbox validate`` finds the plant's files)."""
+    if config.base_dir is None:
+        return None
+    path = Path(config.base_dir)
+    inside = path.is_relative_to(Path.cwd())
+    return os.path.relpath(path) if inside else str(path)
+
+
+def _train(config: TrainConfig, dataset: Dataset, plant: Plant, progress: bool):
     opt = config.training
     start = time.perf_counter()
     torch.manual_seed(opt.seed)
@@ -194,7 +209,7 @@ def _train(config: TrainConfig, dataset: Dataset, plant: RobotArm2DOF, progress:
         }
     }
     labels = (plant.state_labels, plant.input_labels)
-    meta = {"config": to_dict(config), "phase": "one-step"}
+    meta = {"config": to_dict(config), "config_dir": config_dir(config), "phase": "one-step"}
     one_step = net.to_predictor(plant.dt, *labels, metadata=dict(meta))
     final = one_step
 

@@ -17,7 +17,11 @@ from toolbox.training.data import Trajectories
 
 logger = logging.getLogger(__name__)
 
-ANGLES = ("th1", "th2")
+
+
+def angle_labels(predictor: Predictor) -> tuple[str, ...]:
+    """Labels of the angles, the first half of the states ``[q, dq]``."""
+    return tuple(predictor.state_labels[: predictor.n_x // 2])
 
 
 def _batch_step(predictor: Predictor):
@@ -41,7 +45,7 @@ def free_run(predictor: Predictor, traj: Trajectories, horizon: int, stride: int
 
     Returns
     -------
-    ndarray, shape (n_runs, horizon, 2)
+    ndarray, shape (n_runs, horizon, n_angles)
         ``errors[r, j]``: predicted minus true angles ``j + 1`` samples after start ``r``.
     """
     step = _batch_step(predictor)
@@ -50,12 +54,13 @@ def free_run(predictor: Predictor, traj: Trajectories, horizon: int, stride: int
         raise ValueError(f"horizon {horizon} exceeds the trajectory length {n_steps}")
     starts = np.arange(0, n_steps - horizon + 1, stride)
     n_x = traj.states.shape[-1]
+    n = n_x // 2
     x = traj.states[:, starts].reshape(-1, n_x)
-    errors = np.empty((len(x), horizon, 2))
+    errors = np.empty((len(x), horizon, n))
     for j in range(horizon):
         u = traj.inputs[:, starts + j].reshape(-1, traj.inputs.shape[-1])
         x = step(x, u)
-        errors[:, j] = x[:, :2] - traj.states[:, starts + j + 1, :2].reshape(-1, 2)
+        errors[:, j] = x[:, :n] - traj.states[:, starts + j + 1, :n].reshape(-1, n)
     return errors
 
 
@@ -69,8 +74,8 @@ def evaluate(
     dict
         ``{"free_run_steps": N, "long_free_run_s": T, "long_free_run_steps": L,
         "n_samples": ..., "angles": {"th1": {"one_step_rmse_deg", "free_run_rmse_deg",
-        "free_run_max_deg", "long_free_run_max_deg"}, "th2": {...}}}``; the free run
-        has N samples (the NMPC horizon), the long one T seconds.
+        "free_run_max_deg", "long_free_run_max_deg"}, "th2": {...}}}`` (one entry per
+        angle label); the free run has N samples (the NMPC horizon), the long one T seconds.
     """
     config = ValidationConfig() if config is None else config
     long_steps = round(config.long_horizon / traj.dt)
@@ -78,7 +83,7 @@ def evaluate(
     short = np.rad2deg(free_run(predictor, traj, config.horizon, config.stride))
     long = np.rad2deg(free_run(predictor, traj, long_steps, config.stride))
     angles = {}
-    for i, name in enumerate(ANGLES):
+    for i, name in enumerate(angle_labels(predictor)):
         angles[name] = {
             "one_step_rmse_deg": float(np.sqrt(np.mean(one[:, i] ** 2))),
             "free_run_rmse_deg": float(np.sqrt(np.mean(short[..., i] ** 2))),
@@ -120,32 +125,33 @@ def plot_free_run(
     deg = np.rad2deg
     paths = []
 
-    fig = Figure(figsize=(8, 7))
-    axes = fig.subplots(3, 1, sharex=True)
-    for i, name in enumerate(ANGLES):
+    names = angle_labels(predictor)
+    fig = Figure(figsize=(8, 2.2 * (len(names) + 1) + 0.4))
+    axes = fig.subplots(len(names) + 1, 1, sharex=True)
+    for i, name in enumerate(names):
         axes[i].plot(t, deg(truth[:, i]), "k-", lw=1.5, label="plant")
         axes[i].plot(t, deg(pred[:, i]), "r--", lw=1.2, label=f"{label} free run")
         axes[i].set_ylabel(f"{name} (deg)")
         axes[i].grid(alpha=0.3)
         axes[i].legend(loc="upper right")
-    axes[2].step(t[:-1], inputs[:, 0], where="post", label="tau1")
-    axes[2].step(t[:-1], inputs[:, 1], where="post", label="tau2")
-    axes[2].set_ylabel("torque (N m)")
-    axes[2].set_xlabel("time (s)")
-    axes[2].grid(alpha=0.3)
-    axes[2].legend(loc="upper right")
+    for j, name in enumerate(predictor.input_labels):
+        axes[-1].step(t[:-1], inputs[:, j], where="post", label=name)
+    axes[-1].set_ylabel("torque (N m)")
+    axes[-1].set_xlabel("time (s)")
+    axes[-1].grid(alpha=0.3)
+    axes[-1].legend(loc="upper right")
     fig.suptitle(f"{label} vs plant on a held-out torque sequence (free run, never reset)")
     fig.tight_layout()
     paths.append(out_dir / "validation_response.png")
     fig.savefig(paths[-1], dpi=110)
 
-    fig = Figure(figsize=(8, 5))
-    axes = fig.subplots(2, 1, sharex=True)
-    for i, name in enumerate(ANGLES):
+    fig = Figure(figsize=(8, 1.6 * len(names) + 1.8))
+    axes = fig.subplots(len(names), 1, sharex=True)
+    for i, name in enumerate(names):
         axes[i].plot(t, deg(pred[:, i] - truth[:, i]), "b-", lw=1)
         axes[i].set_ylabel(f"{name} error (deg)")
         axes[i].grid(alpha=0.3)
-    axes[1].set_xlabel("time (s)")
+    axes[-1].set_xlabel("time (s)")
     fig.suptitle(f"{label} free-run angle error (prediction - plant)")
     fig.tight_layout()
     paths.append(out_dir / "validation_error.png")
