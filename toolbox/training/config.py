@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Literal
 
 from toolbox.config_loader import load_fields, load_yaml, require, to_dict
 from toolbox.training.plant import PlantSpec
@@ -160,9 +160,7 @@ class DataConfig:
         _pair(self.kick_gain, "kick_gain")
         require(all(t > 0 for t in self.torque_limit), "torque_limit", "must be > 0")
         require(all(t >= 0 for t in self.noise_torque), "noise_torque", "must be >= 0")
-        require(
-            all(t >= 0 for t in self.dither_torque or ()), "dither_torque", "must be >= 0"
-        )
+        require(all(t >= 0 for t in self.dither_torque or ()), "dither_torque", "must be >= 0")
         _pair(self.feedback_frequency, "feedback_frequency")
         require(self.feedback_frequency[0] > 0, "feedback_frequency", "low must be > 0 rad/s")
         _pair(self.feedback_damping, "feedback_damping")

@@ -26,7 +26,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from toolbox.config_loader import to_dict
+from toolbox.config_loader import ConfigError, to_dict
 from toolbox.io import atomic_write
 from toolbox.models import RobotArm2DOF
 from toolbox.models.base import Plant
@@ -310,7 +310,10 @@ def _prepare(config: DataConfig, plant: Plant | None) -> tuple[Plant, ArmStatics
     """The plant (the paper's arm by default), checked against the per-joint lists."""
     if plant is None:
         plant = RobotArm2DOF(dt=0.015, n_substeps=config.n_substeps)
-    config.check_joints(joint_names(plant))
+    try:
+        config.check_joints(joint_names(plant))
+    except ConfigError as err:
+        raise err.within("data") from None
     legacy = isinstance(plant, RobotArm2DOF) and config.excitation == "open_loop"
     return plant, None if legacy else ArmStatics(plant)
 

@@ -18,7 +18,6 @@ from toolbox.training.data import Trajectories
 logger = logging.getLogger(__name__)
 
 
-
 def angle_labels(predictor: Predictor) -> tuple[str, ...]:
     """Labels of the angles, the first half of the states ``[q, dq]``."""
     return tuple(predictor.state_labels[: predictor.n_x // 2])
