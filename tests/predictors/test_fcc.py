@@ -1,6 +1,7 @@
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -209,3 +210,84 @@ def test_metrics_detect_a_bad_model(pretrained):
     fresh = generate_test(DataConfig(seed=7, n_test=2, n_train=1, n_val=1, duration=5.0))
     report = evaluate(bad, fresh)
     assert report["angles"]["th1"]["long_free_run_max_deg"] > 2.0
+
+
+def three_joint_predictor(seed=0, n_hidden=5):
+    """A random FCC for a 3-joint arm: 9 inputs, 6 outputs."""
+    rng = np.random.default_rng(seed)
+    n_in, n_out = 9, 6
+    joints = ("base_yaw", "shoulder", "elbow")
+    return FCCPredictor(
+        hidden=[rng.normal(size=1 + n_in + k) / 3 for k in range(n_hidden)],
+        output=rng.normal(size=(n_out, 1 + n_in + n_hidden)),
+        input_offset=rng.normal(size=n_in),
+        input_scale=rng.uniform(0.5, 20, n_in),
+        output_offset=rng.normal(size=n_out) * 0.01,
+        output_scale=rng.uniform(0.01, 0.1, n_out),
+        dt=0.015,
+        state_labels=joints + tuple(f"d{j}" for j in joints),
+        input_labels=tuple(f"tau_{j}" for j in joints),
+        output_form="trapezoid",
+    )
+
+
+def test_a_three_joint_network_works_as_a_predictor(tmp_path):
+    net = three_joint_predictor()
+    assert (net.n_x, net.n_u, net.n_p) == (6, 3, 3)
+    rng = np.random.default_rng(3)
+    x, u, p = rng.normal(size=(7, 6)), rng.normal(size=(7, 3)) * 10, rng.uniform(0.5, 1, 3)
+    casadi = np.array([np.asarray(net.function(xi, ui, p)).ravel() for xi, ui in zip(x, u)])
+    np.testing.assert_allclose(net.step_many(x, u, p), casadi, rtol=0, atol=1e-12)
+    # trapezoid form over [q, dq] with 3 angles: q' = q + dt/2 (dq + dq') + out
+    y = net.step_many(x, u, p)
+    residual = y[:, :3] - x[:, :3] - 0.015 / 2 * (x[:, 3:] + y[:, 3:])
+    assert np.abs(residual).max() < 1.0  # the network's small angle correction only
+    back = FCCPredictor.load(net.save(tmp_path / "net3.json"))
+    np.testing.assert_array_equal(back.step_many(x, u, p), y)
+
+
+def test_fcc_option_picks_the_shipped_network_by_plant(tmp_path):
+    from toolbox.builtins import FCCSettings, build_fcc
+    from toolbox.config_loader import ConfigError
+    from toolbox.models import RobotArm2DOF
+    from toolbox.predictors.pretrained import select_pretrained
+
+    arm = RobotArm2DOF()
+    assert build_fcc(FCCSettings(), arm, None).to_dict() == FCCPredictor.pretrained().to_dict()
+    assert build_fcc(FCCSettings("pretrained:arm"), arm, None).state_labels == arm.state_labels
+    with pytest.raises(ConfigError, match=r"^model: unknown shipped network 'pretrained:nope'"):
+        build_fcc(FCCSettings("pretrained:nope"), arm, None)
+    joints = ("a", "b")
+    with pytest.raises(ConfigError, match=r"^model: no shipped FCC network for a plant with"):
+        select_pretrained("pretrained", joints + ("da", "db"), ("tau_a", "tau_b"))
+    with pytest.raises(ValueError, match="no shipped FCC model 'nope'"):
+        FCCPredictor.pretrained("nope")
+
+
+ROBOTS = Path(__file__).resolve().parents[2] / "examples" / "robots"
+
+
+def urdf_experiment(urdf, model):
+    from toolbox.config import ExperimentConfig
+
+    return ExperimentConfig.from_dict(
+        {
+            "plant": {"type": "urdf", "params": {"urdf": str(ROBOTS / urdf)}},
+            "reference": {"times": [0.0], "angles_deg": [[0.0] * (3 if "3" in urdf else 2)]},
+            "controller": {"predictor": "fcc", "fcc": {"model": model}},
+        }
+    )
+
+
+def test_fcc_mismatch_names_controller_fcc_model():
+    pytest.importorskip("adam.casadi")
+    from toolbox.config_loader import ConfigError
+    from toolbox.experiment import build_plant, build_predictor
+
+    config = urdf_experiment("arm2dof.urdf", "pretrained:arm")
+    plant = build_plant(config)
+    with pytest.raises(ConfigError, match=r"^controller.fcc.model: the network's states"):
+        build_predictor(config, plant)
+    config = urdf_experiment("arm2dof.urdf", "pretrained")
+    with pytest.raises(ConfigError, match=r"^controller.fcc.model: no shipped FCC network"):
+        build_predictor(config, plant)
