@@ -168,7 +168,9 @@ def test_plugin_plant_errors_name_the_key(plugin_dir):
     two_angles["reference"] = {"times": [0.0], "angles_deg": [[1.0, 2.0]]}
     with pytest.raises(ConfigError, match=r"reference.angles_deg: the plant has 1 outputs \(th\)"):
         build_plant(ExperimentConfig.from_dict(two_angles))
-    with pytest.raises(ConfigError, match=r"controller.fcc.model: the network's states"):
+    with pytest.raises(
+        ConfigError, match=r"controller.fcc.model: no shipped FCC network for a plant "
+    ):
         fcc = ExperimentConfig.from_dict(pendulum_config(plugin_dir, predictor="fcc"))
         build_controller(fcc, build_plant(fcc))
 
