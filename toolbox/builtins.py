@@ -37,7 +37,7 @@ class FCCSettings:
     ----------
     model : str
         ``pretrained`` (the shipped network whose labels are the plant's),
-        ``pretrained:NAME`` (a shipped network, ``arm``) or the path of a model JSON
+        ``pretrained:NAME`` (``arm``, ``arm3dof``) or the path of a model JSON
         file, relative to the config file's folder.
     """
 

@@ -5,7 +5,7 @@
 # +-45 deg of upright, far from the joint limits (yaw +-180, shoulder +-200, elbow +-149 deg).
 # Offset-free tracking uses the paper's parallel reference model (prediction_start: model),
 # which runs open loop: on this unstable arm it drifts from the plant (issue 12 item 4,
-# the run results are still to be written up in docs/fcc.md); the EKF-based disturbance
+# docs/fcc.md "3-DOF NMPC configs": the shoulder leaves its reference); the EKF-based disturbance
 # observer that fixes it is another piece of work.
 name: arm3dof_nominal
 duration: 20.0

@@ -45,4 +45,4 @@ validation:
   horizon: 15
   long_horizon: 0.5
   stride: 5
-  figure_duration: 10.0
+  figure_duration: 1.5                    # s: the free run of an unstable arm diverges

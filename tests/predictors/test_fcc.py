@@ -291,3 +291,26 @@ def test_fcc_mismatch_names_controller_fcc_model():
     config = urdf_experiment("arm2dof.urdf", "pretrained")
     with pytest.raises(ConfigError, match=r"^controller.fcc.model: no shipped FCC network"):
         build_predictor(config, plant)
+
+
+def test_shipped_3dof_network_is_picked_for_the_3dof_arm():
+    pytest.importorskip("adam.casadi")
+    from toolbox.experiment import build_plant, build_predictor
+
+    config = urdf_experiment("arm3dof.urdf", "pretrained")
+    plant = build_plant(config)
+    net = build_predictor(config, plant)
+    assert net.to_dict() == FCCPredictor.pretrained("arm3dof").to_dict()
+    assert (net.state_labels, net.input_labels) == (plant.state_labels, plant.input_labels)
+    assert (net.n_inputs, net.n_outputs, net.dt) == (9, 6, plant.dt)
+    # one step from held poses near upright: close to the plant's own step
+    rng = np.random.default_rng(5)
+    q = np.deg2rad(rng.uniform(-30, 30, (20, 3)))
+    x = np.hstack([q, rng.normal(size=(20, 3)) * 0.5])
+    u = np.array([plant.holding_torque(qi) for qi in q]) + rng.normal(size=(20, 3))
+    true = np.array(
+        [np.asarray(plant.step_function(a, b, np.ones(3))).ravel() for a, b in zip(x, u)]
+    )
+    err = np.rad2deg(np.abs(net.step_many(x, u) - true)[:, :3]).max()
+    # deg, one step; p99 of the one-step error on its test split: 0.17 / 0.05 / 0.10 deg
+    assert err < 0.2, err

@@ -44,9 +44,8 @@ FORMAT = "ftnmpc-fcc"
 VERSION = 1
 ACTIVATIONS = ("linear", "tanh")
 OUTPUT_FORMS = ("increment", "state", "trapezoid")
-#: Shipped networks (``toolbox/data``) by name; the upright 3-DOF URDF arm's
-#: (``"arm3dof": "fcc_arm3dof.json"``) joins when its training run is done (docs/fcc.md).
-PRETRAINED = {"arm": "fcc_arm.json"}
+#: Shipped networks (``toolbox/data``) by name: the paper's arm, the upright 3-DOF URDF arm.
+PRETRAINED = {"arm": "fcc_arm.json", "arm3dof": "fcc_arm3dof.json"}
 
 
 class FCCPredictor(Predictor):
@@ -320,8 +319,8 @@ class FCCPredictor(Predictor):
 
     @classmethod
     def pretrained(cls, name: str = "arm", dt: float | None = None) -> FCCPredictor:
-        """A shipped model by name (``PRETRAINED``): ``arm``, the paper's 2-DOF arm
-        (``toolbox/data/fcc_arm.json``)."""
+        """A shipped model: ``arm`` (the paper's 2-DOF arm, ``toolbox/data/fcc_arm.json``)
+        or ``arm3dof`` (``examples/robots/arm3dof.urdf``, ``fcc_arm3dof.json``)."""
         if name not in PRETRAINED:
             raise ValueError(f"no shipped FCC model {name!r}; shipped: {', '.join(PRETRAINED)}")
         with resources.as_file(resources.files("toolbox") / "data" / PRETRAINED[name]) as path:
