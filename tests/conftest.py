@@ -7,6 +7,15 @@ import yaml
 from toolbox.predictors.base import Predictor
 
 
+@pytest.fixture(autouse=True)
+def _registry_scoped():
+    """Registrations a test makes (plugins) do not leak into the next test."""
+    from toolbox import registry
+
+    with registry.scoped():
+        yield
+
+
 def pytest_configure(config):
     """Tests run on CasADi's VM (fast, no compiler needed); compile tests opt in."""
     os.environ["FTNMPC_COMPILE"] = "0"

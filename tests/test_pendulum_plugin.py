@@ -30,19 +30,9 @@ RUN_FILES = {"result.npz", "result.json", "config.yaml", "metrics.json", "trajec
 
 @pytest.fixture(scope="module", autouse=True)
 def registry_restored():
-    """Undo this module's registrations afterwards: other tests list the registered names.
-
-    (The registry has no public way to scope registrations, so this saves and
-    restores its tables.)
-    """
-    tables = {role: dict(table) for role, table in registry._entries.items()}
-    plugins = set(registry._plugins)
-    yield
-    for role, table in registry._entries.items():
-        table.clear()
-        table.update(tables[role])
-    registry._plugins.clear()
-    registry._plugins.update(plugins)
+    """Undo this module's registrations afterwards: other tests list the registered names."""
+    with registry.scoped():
+        yield
 
 
 @pytest.fixture(scope="module")

@@ -44,7 +44,8 @@ import importlib
 import importlib.util
 import sys
 import zlib
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from importlib.metadata import entry_points
 from pathlib import Path
@@ -104,6 +105,25 @@ def register(role: str, name: str, factory: Callable, settings: type) -> Entry:
         )
     table[name] = entry
     return entry
+
+
+@contextmanager
+def scoped() -> Iterator[None]:
+    """Undo every registration and plugin import made inside the ``with`` block.
+
+    For tests and notebooks: ``with registry.scoped(): register(...)`` leaves the
+    registry as it was (the plugin modules stay imported in ``sys.modules``).
+    """
+    tables = {role: dict(table) for role, table in _entries.items()}
+    plugins = set(_plugins)
+    try:
+        yield
+    finally:
+        for role, table in _entries.items():
+            table.clear()
+            table.update(tables[role])
+        _plugins.clear()
+        _plugins.update(plugins)
 
 
 def get(role: str, name: str) -> Entry:
