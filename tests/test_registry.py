@@ -291,3 +291,28 @@ def test_every_fault_and_reference_fits_the_arm_with_its_defaults(role):
         else:
             assert component.sample([0.0, 1.0]).shape == (2, component.n_y)
             assert component.step_samples(plant.dt).ndim == 1
+
+
+def test_the_same_code_registered_again_replaces_the_entry(tmp_path):
+    """A plugin file imported twice (a notebook cell run again) is not a name clash."""
+    source = textwrap.dedent(
+        """
+        from dataclasses import dataclass
+        from toolbox import registry
+
+        @dataclass(frozen=True)
+        class TwiceSettings:
+            step: float = 1.0
+
+        def twice(settings):
+            return settings
+
+        registry.register("optimizers", "twice", twice, TwiceSettings)
+        """
+    )
+    for _ in range(2):
+        namespace = {"__name__": "twice_plugin"}
+        exec(compile(source, str(tmp_path / "twice.py"), "exec"), namespace)
+    assert registry.get("optimizers", "twice").settings is namespace["TwiceSettings"]
+    with pytest.raises(ValueError, match="already registered"):
+        registry.register("optimizers", "twice", lambda s: None, namespace["TwiceSettings"])

@@ -90,6 +90,9 @@ _plugins: set[str] = set()
 def register(role: str, name: str, factory: Callable, settings: type) -> Entry:
     """Register ``name`` for ``role``; registering the same entry again is a no-op.
 
+    The same entry is also one defined again by the same code (a plugin module
+    imported again, a notebook cell run twice): it replaces the old one.
+
     Raises
     ------
     ValueError
@@ -98,7 +101,7 @@ def register(role: str, name: str, factory: Callable, settings: type) -> Entry:
     entry = Entry(factory, settings)
     table = _table(role)
     old = table.get(name, entry)
-    if old != entry:
+    if old != entry and _source(old) != _source(entry):
         raise ValueError(
             f"{_SINGULAR[role]} {name!r} is already registered ({_describe(old)}); "
             f"cannot register {_describe(entry)}"
@@ -219,6 +222,14 @@ def _entry_points(role: str) -> dict:
     if role not in _discovered:
         _discovered[role] = {ep.name: ep for ep in entry_points(group=f"ftnmpc.{role}")}
     return _discovered[role]
+
+
+def _source(entry: Entry) -> tuple[str, ...]:
+    """Where an entry's factory and settings are defined (module and qualified name)."""
+    return tuple(
+        f"{getattr(obj, '__module__', '')}.{getattr(obj, '__qualname__', repr(obj))}"
+        for obj in (entry.factory, entry.settings)
+    )
 
 
 def _describe(entry: Entry) -> str:
