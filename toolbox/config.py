@@ -142,6 +142,9 @@ class ControllerConfig:
     options : tuple of (str, settings)
         The blocks that differ from their defaults, sorted by name (canonical,
         so equal configs compare equal).
+    time_budget : float or None
+        Wall time per control step, s (``0.005``): every optimizer stops at it
+        and applies the best plan found so far; None: no limit.
     """
 
     type: str = "nmpc"
@@ -149,6 +152,7 @@ class ControllerConfig:
     optimizer: str = "bobyqa"
     wrappers: tuple[Annotated[Any, WRAPPER], ...] = ()
     options: tuple[tuple[str, Any], ...] = ()
+    time_budget: float | None = None
 
     def __init__(
         self,
@@ -157,6 +161,7 @@ class ControllerConfig:
         optimizer: str = "bobyqa",
         wrappers=(),
         options=(),
+        time_budget: float | None = None,
         **blocks,
     ):
         blocks = {**dict(options), **blocks}
@@ -170,8 +175,14 @@ class ControllerConfig:
             ("optimizer", optimizer),
             ("wrappers", tuple(wrappers)),
             ("options", tuple(kept)),
+            ("time_budget", None if time_budget is None else float(time_budget)),
         ):
             object.__setattr__(self, key, value)
+        require(
+            time_budget is None or time_budget > 0,
+            "time_budget",
+            f"must be > 0 s, got {time_budget}",
+        )
 
     def block(self, name: str) -> Any:
         """Settings of the options block ``name``; ConfigError if no such name is registered."""
@@ -202,19 +213,24 @@ class ControllerConfig:
             lookup(role, names[key], join(key))
         hint = typing.get_type_hints(cls, include_extras=True)["wrappers"]
         wrappers = convert(hint, data.get("wrappers", []), join("wrappers"))
+        budget = convert(float | None, data.get("time_budget"), join("time_budget"))
         blocks = {}
         for key, value in data.items():
-            if key in ("type", "predictor", "optimizer", "wrappers"):
+            if key in ("type", "predictor", "optimizer", "wrappers", "time_budget"):
                 continue
             role = _block_role(key)
             if role is None:
                 raise ConfigError(
                     join(str(key)),
-                    "unknown key; expected one of optimizer, predictor, type, wrappers or "
+                    "unknown key; expected one of optimizer, predictor, time_budget, type, "
+                    "wrappers or "
                     f"an options block of a registered name: {', '.join(_block_names())}",
                 )
             blocks[key] = convert(registry.get(role, key).settings, value, join(key))
-        return cls(**names, wrappers=wrappers, **blocks)
+        try:
+            return cls(**names, wrappers=wrappers, time_budget=budget, **blocks)
+        except ConfigError as err:
+            raise err.within(path) from None
 
     def __config_dump__(self) -> dict:
         data: dict[str, Any] = {
@@ -225,6 +241,8 @@ class ControllerConfig:
         for name in dict.fromkeys([self.type, self.predictor, self.optimizer, *dict(self.options)]):
             data[name] = to_dict(self.block(name))
         data["wrappers"] = [WRAPPER.dump(w) for w in self.wrappers]
+        if self.time_budget is not None:
+            data["time_budget"] = self.time_budget
         return data
 
 

@@ -106,6 +106,7 @@ def build_nmpc(config: ExperimentConfig, plant: Plant) -> NMPC:
             config.controller.nmpc,
             output_index=plant.output_index,
             input_limits=plant.input_limits,
+            time_budget=config.controller.time_budget,
         )
     except ConfigError as err:
         raise err.within("controller.nmpc") from None

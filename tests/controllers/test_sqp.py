@@ -25,6 +25,7 @@ from toolbox.controllers.optimizers import Problem, box_qp
 from toolbox.experiment import build_optimizer
 from toolbox.models import RobotArm2DOF
 from toolbox.predictors import AnalyticPredictor
+from toolbox.predictors.base import Predictor
 
 #: The paper's Table 2 for the two-joint arm (no longer the generic defaults).
 TABLE2 = NMPCSettings(
@@ -162,9 +163,45 @@ def test_sqp_from_residuals_only(toy_predictor):
     packed = nmpc.pack([0.1, -0.1, 0.0, 0.2], [1.0, -1.0], [0.0, 0.0], np.full((5, 2), 0.4), [1, 1])
     a = generic.solve(packed, np.zeros(nmpc.n_z))
     b = structured.solver_.solve(packed, np.zeros(nmpc.n_z))
-    assert a.success and b.success
+    # both stop at the same kink of the torque saturation (see the next test)
+    assert (a.success, a.status) == (b.success, b.status)
     assert a.cost == pytest.approx(b.cost, rel=1e-10)
     np.testing.assert_allclose(a.z, b.z, atol=1e-6)
+
+
+def test_sqp_reports_a_line_search_that_fails_off_the_optimum_as_failure(toy_predictor):
+    """At a kink of the torque saturation the Gauss-Newton step promises a decrease that
+    no step length gives: that is a failure (BOBYQA finds a much lower cost from there)."""
+    s = table2(horizon=5, control_horizon=2, torque_min=(-5, -5), torque_max=(5, 5))
+    nmpc = NMPC(toy_predictor, Sqp(SqpSettings(xtol=1e-9, ftol_rel=0.0, model_tol=0.0)), s)
+    nmpc.build()
+    packed = nmpc.pack([0.1, -0.1, 0.0, 0.2], [1.0, -1.0], [0.0, 0.0], np.full((5, 2), 0.4), [1, 1])
+    result = nmpc.solver_.solve(packed, np.zeros(nmpc.n_z))
+    assert not result.success and result.status == "line search failed (no decrease)"
+    bobyqa = NMPC(toy_predictor, Bobyqa(BobyqaSettings(ftol_rel=1e-12, max_evals=5000)), s).build()
+    better = bobyqa.solver_.solve(packed, result.z)
+    assert better.cost < result.cost - 10.0
+
+
+class NanForPositiveTau1(Predictor):
+    """The toy double integrator, NaN wherever tau1 > 0: a predictor with a NaN region."""
+
+    state_labels = ("th1", "th2", "dth1", "dth2")
+    input_labels = ("tau1", "tau2")
+
+    def expression(self, x, u, p):
+        nxt = ca.vertcat(x[:2] + self.dt * x[2:], x[2:] + self.dt * p * u)
+        return ca.if_else(u[0] > 0, ca.DM.nan(4), nxt)
+
+
+def test_sqp_line_search_on_a_nan_step_is_a_failure():
+    """The step raises tau1 into the NaN region at every step length: a failure, at z0."""
+    nmpc = NMPC(NanForPositiveTau1(dt=0.1), Sqp(), table2(horizon=3, control_horizon=1)).build()
+    packed = nmpc.pack([0.0, 0.0, 0.0, 0.0], [0.0, 0.0], [0.0, 0.0], np.full((3, 2), 0.5), [1, 1])
+    result = nmpc.solver_.solve(packed, np.zeros(nmpc.n_z))
+    assert not result.success and result.status == "line search failed (non-finite cost)"
+    np.testing.assert_array_equal(result.z, np.zeros(nmpc.n_z))  # the start, never a NaN point
+    assert np.isfinite(result.cost)
 
 
 def test_sqp_needs_residuals(toy_predictor):

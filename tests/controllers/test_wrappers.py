@@ -32,7 +32,7 @@ class CostIsGain(Controller):
     def reset(self, x0, u0=None):
         self.committed = []
 
-    def solve(self, x, ref, params, warm_plan=None):
+    def solve(self, x, ref, params, warm_plan=None, deadline=None):
         return Solution(
             u=np.array(params), params=np.array(params), cost=10 * params[0] - params[1], n_evals=3
         )
@@ -60,7 +60,7 @@ def test_robust_applies_the_worst_cost_scenario():
 
 def test_robust_never_picks_a_failed_scenario():
     class NanFirst(CostIsGain):
-        def solve(self, x, ref, params, warm_plan=None):
+        def solve(self, x, ref, params, warm_plan=None, deadline=None):
             s = super().solve(x, ref, params)
             s.cost = float("nan") if params[0] == 1.0 else s.cost
             return s
@@ -223,7 +223,7 @@ def test_robust_warm_starts_each_scenario_from_its_own_plan():
             super().__init__()
             self.warm = []
 
-        def solve(self, x, ref, params, warm_plan=None):
+        def solve(self, x, ref, params, warm_plan=None, deadline=None):
             self.warm.append(warm_plan)
             s = super().solve(x, ref, params)
             s.plan = np.array(params) * 100

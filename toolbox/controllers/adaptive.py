@@ -201,6 +201,8 @@ class Adaptive(ControllerWrapper):
         self._alarmed = np.zeros(len(s.actuators), bool)
         self._events: list[dict] = []
         self._k = 0
+        self._non_finite = 0  # non-finite replays in the current step
+        self._last_non_finite = -2  # step of the last one
 
     def candidates(self, base) -> np.ndarray:
         """Parameter vectors to compare, shape (n_p, 1 + 2 n_a): g0, then g0 -/+ dg per actuator."""
@@ -227,6 +229,7 @@ class Adaptive(ControllerWrapper):
         self.inner.reset(x0, u0)
 
     def observe(self, x) -> None:
+        self._non_finite = 0
         self._x_hist[:-1] = self._x_hist[1:]
         self._x_hist[-1] = x
         if self._n_inputs == self.settings.n_samples:
@@ -248,10 +251,13 @@ class Adaptive(ControllerWrapper):
         return u
 
     def diagnostics(self) -> dict:
-        """The inner diagnostics and ``gain_hat`` (n_p,): identified gains, NaN elsewhere."""
+        """The inner diagnostics, ``gain_hat`` (n_p,): identified gains, NaN elsewhere, and
+        ``non_finite``: the inner count plus this step's non-finite replays (0 or 1)."""
         gain_hat = np.full(self._n_p, np.nan)
         gain_hat[list(self.settings.actuators)] = self.gains
-        return {**self.inner.diagnostics(), "gain_hat": gain_hat}
+        inner = self.inner.diagnostics()
+        non_finite = inner.get("non_finite", 0) + self._non_finite
+        return {**inner, "gain_hat": gain_hat, "non_finite": non_finite}
 
     def events(self) -> list[dict]:
         return self.inner.events() + list(self._events)
@@ -260,9 +266,17 @@ class Adaptive(ControllerWrapper):
     def _update_search(self) -> None:
         s = self.settings
         sse = self._replay(self.inner.model_params())
+        finite = np.isfinite(sse)
+        if not finite.all():
+            self._flag_non_finite(sse)
         for i in range(len(s.actuators)):
-            # compare g0 (column 0) with this actuator's two neighbours
-            local = np.array([sse[0], sse[1 + 2 * i], sse[2 + 2 * i]])
+            # compare g0 (column 0) with this actuator's two neighbours; a non-finite
+            # error is never best, and with none finite the search waits
+            columns = [0, 1 + 2 * i, 2 + 2 * i]
+            if not finite[columns].any():
+                self._count[i] = 0
+                continue
+            local = np.where(finite[columns], sse[columns], np.inf)
             best = int(np.argmin(local))
             self._count[i] = self._count[i] + 1 if best == self._best[i] else 1
             self._best[i] = best
@@ -276,6 +290,20 @@ class Adaptive(ControllerWrapper):
                 )
                 self._dg[i] = s.step_init
             self._count[i] = 0
+
+    def _flag_non_finite(self, sse: np.ndarray) -> None:
+        """Count a replay with non-finite errors; record the first of a run of them."""
+        self._non_finite += 1
+        if self._last_non_finite < self._k - 1:
+            self._events.append(
+                {
+                    "type": "non_finite",
+                    "what": "gain_search",
+                    "time": round(self._k * self._dt, 9),
+                    "candidates": [int(j) for j in np.flatnonzero(~np.isfinite(sse))],
+                }
+            )
+        self._last_non_finite = self._k
 
     def _replay(self, base) -> np.ndarray:
         """SSE per candidate (columns of :meth:`candidates`) over the held history."""

@@ -3,17 +3,20 @@
 A control step is three hooks, so that wrappers can change one of them:
 
 1. ``observe(x)``: take the measured state (update internal models, offsets);
-2. ``solve(x, ref, params) -> Solution``: plan the input with the model
-   parameters ``params`` (one input gain per actuator), without changing state;
+2. ``solve(x, ref, params, deadline=None) -> Solution``: plan the input with the
+   model parameters ``params`` (one input gain per actuator), without changing
+   state, by the absolute :func:`time.perf_counter` time ``deadline``;
 3. ``commit(solution) -> u``: adopt a plan and return the input to apply.
 
-``step(x, ref)`` runs the three with ``params = model_params()``. ``solve``
-changes no state: what a plan changes (reference models to keep, a
-wrapper's bookkeeping) travels in the :class:`Solution` to ``commit``.
+``step(x, ref)`` runs the three with ``params = model_params()`` and, when the
+controller has a ``time_budget``, the deadline ``time_budget`` s after the
+step began. ``solve`` changes no state: what a plan changes (reference models
+to keep, a wrapper's bookkeeping) travels in the :class:`Solution` to ``commit``.
 """
 
 from __future__ import annotations
 
+import time
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
@@ -49,6 +52,12 @@ class Solution:
         warm starts.
     n_solves : int
         Optimizations behind this plan (a robust wrapper runs several).
+    timed_out : bool
+        Whether an optimization behind this plan was stopped at its deadline
+        (the plan is then the best found so far).
+    n_non_finite : int
+        Optimizations behind this plan whose cost was not finite (the plan is
+        then a finite fallback, or the held torque).
     tracked_params : tuple of ndarray (n_p,)
         Further parameter vectors whose parallel reference models the controller
         keeps after :meth:`Controller.commit`, besides ``params`` (a robust
@@ -68,6 +77,8 @@ class Solution:
     solve_time: float = 0.0
     plan: np.ndarray | None = None
     n_solves: int = 1
+    timed_out: bool = False
+    n_non_finite: int = 0
     tracked_params: tuple[np.ndarray, ...] = ()
     extra: dict = field(default_factory=dict)
 
@@ -99,12 +110,16 @@ class Controller(ABC):
         None for controllers without one.
     output_index : tuple of int or None
         Indices of the controlled outputs in the state, None if unknown.
+    time_budget : float or None
+        Wall time per control step, s: :meth:`step` gives :meth:`solve` the
+        deadline ``time_budget`` s after the step began; None: no limit.
     """
 
     preview: int = 0
     dt: float | None = None
     predictor: Predictor | None = None
     output_index: tuple[int, ...] | None = None
+    time_budget: float | None = None
 
     def build(self) -> Controller:  # noqa: B027 - optional hook
         """Compile what the controller needs (idempotent); return ``self``."""
@@ -118,12 +133,14 @@ class Controller(ABC):
         """Take the measured state x (n_x,) at the start of a step."""
 
     @abstractmethod
-    def solve(self, x, ref, params, warm_plan=None) -> Solution:
+    def solve(self, x, ref, params, warm_plan=None, deadline=None) -> Solution:
         """Plan the input for state x, references ref (preview + 1, n_y), model params (n_p,).
 
         ``warm_plan``: a previous :attr:`Solution.plan` to start from (shifted by one
         step) instead of the committed one; controllers without plans ignore it.
-        Changes no state.
+        ``deadline``: absolute :func:`time.perf_counter` time, s, by which to
+        answer (None: ``time_budget`` from now, if any); controllers that do not
+        optimize ignore it. Changes no state.
         """
 
     def commit(self, solution: Solution) -> np.ndarray:
@@ -142,10 +159,17 @@ class Controller(ABC):
         """Events raised so far in this run (for example fault alarms with their time)."""
         return []
 
+    def deadline(self, start: float | None = None) -> float | None:
+        """``start`` (default: now, :func:`time.perf_counter`) plus :attr:`time_budget`, or None."""
+        if self.time_budget is None:
+            return None
+        return (time.perf_counter() if start is None else start) + self.time_budget
+
     def step(self, x, ref) -> tuple[np.ndarray, Solution]:
-        """One control step: observe, solve with :meth:`model_params`, commit."""
+        """One control step: observe, solve with :meth:`model_params` by the deadline, commit."""
+        deadline = self.deadline()
         self.observe(x)
-        solution = self.solve(x, ref, self.model_params())
+        solution = self.solve(x, ref, self.model_params(), deadline=deadline)
         return self.commit(solution), solution
 
     @property
@@ -159,8 +183,8 @@ class ControllerWrapper(Controller):
 
     Subclasses override one or two hooks and call ``self.inner`` for the rest;
     they use only the documented :class:`Controller` interface of the inner
-    controller (its attributes ``preview``, ``dt``, ``predictor`` and
-    ``output_index`` are forwarded here). The wrapper prints as ``Name<Inner>``.
+    controller (its attributes ``preview``, ``dt``, ``predictor``,
+    ``output_index`` and ``time_budget`` are forwarded here). The wrapper prints as ``Name<Inner>``.
     """
 
     def __init__(self, inner: Controller):
@@ -184,6 +208,10 @@ class ControllerWrapper(Controller):
     def output_index(self) -> tuple[int, ...] | None:
         return self.inner.output_index
 
+    @property
+    def time_budget(self) -> float | None:
+        return self.inner.time_budget
+
     def build(self) -> ControllerWrapper:
         self.inner.build()
         return self
@@ -194,8 +222,8 @@ class ControllerWrapper(Controller):
     def observe(self, x) -> None:
         self.inner.observe(x)
 
-    def solve(self, x, ref, params, warm_plan=None) -> Solution:
-        return self.inner.solve(x, ref, params, warm_plan)
+    def solve(self, x, ref, params, warm_plan=None, deadline=None) -> Solution:
+        return self.inner.solve(x, ref, params, warm_plan, deadline)
 
     def commit(self, solution: Solution) -> np.ndarray:
         return self.inner.commit(solution)

@@ -258,7 +258,7 @@ class LQR(Controller):
         self.build()
         self._integral = np.zeros(self.n_y)
 
-    def solve(self, x, ref, params, warm_plan=None) -> Solution:
+    def solve(self, x, ref, params, warm_plan=None, deadline=None) -> Solution:
         """Torque for state x (n_x,), reference ref (1, n_y) in rad, assumed input gains params.
 
         Does not change the controller's state: the next integral travels in

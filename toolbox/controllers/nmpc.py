@@ -56,6 +56,15 @@ class NMPC(Controller):
     input_limits : pair of array_like (n_u,), optional
         The plant's actuator limits ``(lo, hi)`` in N m, the default torque
         bounds (and, through them, move bounds).
+    time_budget : float, optional
+        Wall time per control step, s (see :class:`Controller`): the solve
+        stops at the deadline and applies the best plan found so far.
+
+    A non-finite prediction never propagates: a reference model whose state
+    goes non-finite restarts from the measured state, a solve whose cost is not
+    finite falls back to the best finite candidate (else holds the torque); each
+    is counted (``diagnostics()["non_finite"]``, per step) and recorded as a
+    ``{"type": "non_finite", ...}`` event when a run of such steps begins.
 
     Attributes
     ----------
@@ -72,6 +81,7 @@ class NMPC(Controller):
         settings: NMPCSettings | None = None,
         output_index: tuple[int, ...] | None = None,
         input_limits=None,
+        time_budget: float | None = None,
     ):
         if not isinstance(optimizer, Optimizer):
             raise TypeError(f"optimizer must be an Optimizer, got {type(optimizer).__name__}")
@@ -79,6 +89,9 @@ class NMPC(Controller):
         self.optimizer = optimizer
         self.settings = NMPCSettings() if settings is None else settings
         self.input_limits = input_limits
+        if time_budget is not None and not time_budget > 0:
+            raise ValueError(f"time_budget must be > 0 s or None, got {time_budget}")
+        self.time_budget = None if time_budget is None else float(time_budget)
         if output_index is None:
             output_index = getattr(predictor, "output_index", None)
         if output_index is None:
@@ -175,6 +188,11 @@ class NMPC(Controller):
         self._x = np.asarray(x0, float).copy()
         self._plan = np.tile(self._u_prev, self.settings_.control_horizon)
         self._started = False
+        self._k = -1  # index of the current step (observe advances it)
+        self._events: list[dict] = []
+        self._non_finite = 0  # non-finite events of the current step
+        self._flagged: dict[str, int] = {}  # kind -> last step with such an event
+        self._timed_out = False
 
     def _check_reset(self) -> None:
         if self._models is None:
@@ -184,8 +202,18 @@ class NMPC(Controller):
         """Step the reference models with the last applied torque and form e(k)."""
         self._check_reset()
         self._x = np.asarray(x, float)
+        self._k += 1
+        self._non_finite = 0
         if self._started:
             self._models = [(p, self.predictor.step(s, self._u_prev, p)) for p, s in self._models]
+            bad = [p for p, state in self._models if not np.all(np.isfinite(state))]
+            if bad and np.all(np.isfinite(self._x)):
+                # restart them from the measurement rather than fail every later solve
+                self._models = [
+                    (p, self._x.copy() if not np.all(np.isfinite(state)) else state)
+                    for p, state in self._models
+                ]
+                self._flag("reference_model", len(bad), params=[p.tolist() for p in bad])
         self._started = True
         self._offset = self._offset_of(self._models[0][1])
 
@@ -210,13 +238,17 @@ class NMPC(Controller):
         index = list(self.output_index)
         return self._x[index] - model_state[index]
 
-    def solve(self, x, ref, params, warm_plan=None) -> Solution:
+    def solve(self, x, ref, params, warm_plan=None, deadline=None) -> Solution:
         """Optimize the moves; ``ref`` has shape (N + 1, n_y), row i = r(k + i), in rad.
 
-        Changes no state (see :class:`~toolbox.controllers.base.Controller`).
+        ``deadline`` (absolute :func:`time.perf_counter` time; None: ``time_budget``
+        from now, or no limit) stops the optimizer with the best plan found so
+        far. Changes no state (see :class:`~toolbox.controllers.base.Controller`).
         """
         self._check_reset()
         start = time.perf_counter()
+        if deadline is None:
+            deadline = self.deadline(start)
         ref = np.asarray(ref, float)
         if ref.shape != (self.preview + 1, self.n_y):
             raise ValueError(
@@ -229,9 +261,12 @@ class NMPC(Controller):
         offset = self._offset_of(model_state)
         packed = self.pack(start_state, self._u_prev, offset, ref[1:], params)
         z0 = self._initial_guess(self._plan if warm_plan is None else warm_plan)
-        result = self.solver_.solve(packed, z0)
+        result = self.solver_.solve(packed, z0, deadline)
         z, cost = result.z, result.cost
-        if not (result.success and np.isfinite(cost)):
+        finite = np.isfinite(cost) and np.all(np.isfinite(z))
+        if not (finite and (result.success or result.timed_out)):
+            # a plan stopped at the deadline is the best found so far; a failed one is
+            # compared with the warm start and with holding the torque
             z, cost = self._best_fallback(packed, [z, z0, np.zeros(self.n_z)])
         u = np.clip(self._u_prev + z[: self.n_u], s.torque_min, s.torque_max)
         return Solution(
@@ -242,6 +277,8 @@ class NMPC(Controller):
             status=result.status,
             n_evals=result.n_evals,
             solve_time=time.perf_counter() - start,
+            timed_out=result.timed_out,
+            n_non_finite=int(not np.isfinite(result.cost)),
             plan=(self._u_prev + np.cumsum(z.reshape(-1, self.n_u), axis=0)).ravel(),
             extra={"offset": offset},
         )
@@ -259,13 +296,35 @@ class NMPC(Controller):
         self._offset = solution.extra.get("offset", self._offset)
         if solution.plan is not None:
             self._plan = np.asarray(solution.plan, float).copy()
+        self._timed_out = bool(solution.timed_out)
+        if solution.n_non_finite:
+            self._flag("cost", solution.n_non_finite, cost=float(solution.cost))
         return self._u_prev.copy()
 
     def model_params(self) -> np.ndarray:
         return self.predictor.default_params()
 
     def diagnostics(self) -> dict:
-        return {"offset": self._offset.copy()} if self._models is not None else {}
+        """``offset`` (n_y,), ``non_finite`` (events this step) and, with a time
+        budget, ``deadline_missed`` (the applied plan's solve was stopped at it)."""
+        if self._models is None:
+            return {}
+        values = {"offset": self._offset.copy(), "non_finite": self._non_finite}
+        if self.time_budget is not None:
+            values["deadline_missed"] = self._timed_out
+        return values
+
+    def events(self) -> list[dict]:
+        return list(self._events) if self._models is not None else []
+
+    def _flag(self, what: str, count: int, **info) -> None:
+        """Count ``count`` non-finite events of kind ``what``; record the first of a run."""
+        self._non_finite += count
+        if self._flagged.get(what, -2) < self._k - 1:
+            self._events.append(
+                {"type": "non_finite", "what": what, "time": round(self._k * self.dt, 9), **info}
+            )
+        self._flagged[what] = self._k
 
     def _initial_guess(self, plan: np.ndarray) -> np.ndarray:
         """Moves that follow a plan's torques one step on from the current torque.

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal
@@ -98,24 +99,41 @@ class Robust(ControllerWrapper):
         self._costs = np.full(len(self.scenarios), np.nan)
         self.inner.reset(x0, u0)
 
-    def solve(self, x, ref, params, warm_plan=None) -> Solution:
-        # each scenario starts from its own previous plan: their optima differ
+    def solve(self, x, ref, params, warm_plan=None, deadline=None) -> Solution:
+        """Plan every scenario and choose the one with the largest optimal cost.
+
+        With a deadline (given, or ``time_budget`` from now), each scenario gets
+        an equal share of the time left when it starts.
+        """
         params = np.asarray(params, float)
-        solutions = [
-            self.inner.solve(x, ref, params * s, plan)
-            for s, plan in zip(self.scenarios, self._plans)
-        ]
+        if deadline is None:
+            deadline = self.deadline()
+        solutions = []
+        # each scenario starts from its own previous plan: their optima differ
+        for i, (s, plan) in enumerate(zip(self.scenarios, self._plans)):
+            share = None
+            if deadline is not None:
+                now = time.perf_counter()
+                share = now + max(deadline - now, 0.0) / (len(self.scenarios) - i)
+            solutions.append(self.inner.solve(x, ref, params * s, plan, share))
         costs = np.array([s.cost for s in solutions])
         # a non-finite cost means that scenario's solve failed; never pick it as the worst
         ranked = np.where(np.isfinite(costs), costs, -np.inf)
         chosen = int(np.argmax(ranked))
         tracked = [p for s in solutions for p in (s.params, *s.tracked_params)]
+        failed = [i for i, s in enumerate(solutions) if not s.success]
+        status = solutions[chosen].status
+        if failed and chosen not in failed:  # name the scenario that failed
+            status = "; ".join(f"scenario {i}: {solutions[i].status}" for i in failed)
         return dataclasses.replace(
             solutions[chosen],
             n_evals=sum(s.n_evals for s in solutions),
             n_solves=sum(s.n_solves for s in solutions),
             solve_time=sum(s.solve_time for s in solutions),
-            success=all(s.success for s in solutions),
+            success=not failed,
+            status=status,
+            timed_out=any(s.timed_out for s in solutions),
+            n_non_finite=sum(s.n_non_finite for s in solutions),
             tracked_params=tuple(tracked),
             extra={
                 **solutions[chosen].extra,

@@ -35,6 +35,9 @@ class OptimizerResult:
         Cost evaluations (BOBYQA) or iterations (IPOPT, SQP).
     solve_time : float
         Wall time in s.
+    timed_out : bool
+        Whether the solve was stopped at its deadline (``success`` is then
+        False and ``z`` is the best point, or last iterate, found so far).
     """
 
     z: np.ndarray
@@ -43,6 +46,7 @@ class OptimizerResult:
     status: str
     n_evals: int
     solve_time: float
+    timed_out: bool = False
 
 
 class Solver(ABC):
@@ -57,8 +61,15 @@ class Solver(ABC):
     problem: Problem
 
     @abstractmethod
-    def solve(self, params: np.ndarray, z0: np.ndarray) -> OptimizerResult:
-        """Minimize for the parameter vector ``params`` (n_P,) from the guess ``z0`` (n_z,)."""
+    def solve(
+        self, params: np.ndarray, z0: np.ndarray, deadline: float | None = None
+    ) -> OptimizerResult:
+        """Minimize for the parameter vector ``params`` (n_P,) from the guess ``z0`` (n_z,).
+
+        ``deadline``: an absolute :func:`time.perf_counter` time, s; the solve
+        stops there (or at its first check after it) and returns the best point
+        found so far with ``timed_out`` set. None: no time limit.
+        """
 
 
 class Optimizer(ABC):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import math
 import time
 from dataclasses import dataclass
 
@@ -23,6 +24,8 @@ _NLOPT_STATUS = {
     5: "maxeval_reached",
     6: "maxtime_reached",
 }
+#: NLopt results that are convergence (maxeval and maxtime are not).
+_CONVERGED = frozenset({1, 2, 3, 4})
 
 
 @dataclass(frozen=True)
@@ -99,6 +102,7 @@ class BobyqaSolver(Solver):
         self._buffer.set_arg(1, memoryview(self._p))
         self._buffer.set_res(0, memoryview(self._out))
         self._evals = 0
+        self._best, self._best_cost = np.zeros(problem.n_z), math.inf
         opt = nlopt.opt(nlopt.LN_BOBYQA, problem.n_z)
         opt.set_lower_bounds(self._lb)
         opt.set_upper_bounds(self._ub)
@@ -115,35 +119,77 @@ class BobyqaSolver(Solver):
         self._z[:] = z
         self._eval()
         self._evals += 1
-        return float(self._out[0])
+        cost = float(self._out[0])
+        if not math.isfinite(cost):
+            raise _NonFinite(cost)
+        if cost < self._best_cost:
+            self._best_cost = cost
+            self._best[:] = z
+        return cost
 
     def evaluate(self, params: np.ndarray, z: np.ndarray) -> float:
         """Cost at z for params, through the same fast path the optimizer uses."""
         self._p[:] = params
-        return self._objective(z, None)
+        self._z[:] = z
+        self._eval()
+        return float(self._out[0])
 
-    def solve(self, params: np.ndarray, z0: np.ndarray) -> OptimizerResult:
+    def solve(
+        self, params: np.ndarray, z0: np.ndarray, deadline: float | None = None
+    ) -> OptimizerResult:
+        """Run LN_BOBYQA; the answer is the best point it evaluated.
+
+        Success is NLopt's convergence (ftol, xtol, stopval); the eval cap, the
+        deadline (NLopt's ``maxtime``, checked after each evaluation), a
+        non-finite cost (the solve stops there) and NLopt's errors (round-off
+        limited, ...) are failures, with NLopt's reason in ``status``.
+        """
         import nlopt
 
         start = time.perf_counter()
         self._p[:] = params
         self._evals = 0
         z0 = np.clip(z0, self._lb, self._ub)
-        try:
-            z = self._opt.optimize(z0)
-            cost = self._opt.last_optimum_value()
-            code = self._opt.last_optimize_result()
-            status = _NLOPT_STATUS.get(code, str(code))
-            success = code > 0 and code != nlopt.MAXEVAL_REACHED
-        except (nlopt.RoundoffLimited, RuntimeError, ValueError) as err:
-            # NLopt raises on round-off or internal errors; keep the initial guess
-            log.debug("BOBYQA failed: %s", err)
-            z, cost, status, success = z0, self.evaluate(params, z0), f"error: {err}", False
+        self._best[:] = z0
+        self._best_cost = math.inf
+        timed_out = False
+        remaining = math.inf if deadline is None else deadline - start
+        if remaining <= 0:
+            status, success, timed_out = "deadline_reached", False, True
+            self._objective_or_nan(z0)
+        else:
+            self._opt.set_maxtime(0.0 if deadline is None else remaining)
+            try:
+                self._opt.optimize(z0)
+                code = self._opt.last_optimize_result()
+                status = _NLOPT_STATUS.get(code, str(code))
+                success = code in _CONVERGED
+                timed_out = code == nlopt.MAXTIME_REACHED
+            except _NonFinite as err:
+                status, success = f"non-finite cost {err.args[0]}", False
+            except (nlopt.RoundoffLimited, RuntimeError, ValueError) as err:
+                # NLopt raises on round-off or internal errors; the best point evaluated stands
+                log.debug("BOBYQA failed: %s", err)
+                status, success = f"error: {type(err).__name__} {err}".strip(), False
+        cost = self._best_cost
+        if not math.isfinite(cost):  # nothing finite was evaluated
+            cost = float("nan")
         return OptimizerResult(
-            np.asarray(z, float),
-            float(cost),
+            self._best.copy(),
+            cost,
             success,
             status,
             self._evals,
             time.perf_counter() - start,
+            timed_out,
         )
+
+    def _objective_or_nan(self, z) -> None:
+        try:
+            self._objective(z, None)
+        except _NonFinite:
+            pass
+
+
+class _NonFinite(Exception):
+    """Raised by the objective on a non-finite cost, to stop NLopt."""

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import math
 import time
 from dataclasses import dataclass
 from typing import Literal
@@ -114,14 +115,22 @@ class IpoptSolver(Solver):
                 }
             )
         self._lb, self._ub = problem.lower, problem.upper
-        cost = problem.cost
+        self._options = options
+        self._timed: ca.Function | None = None  # with the deadline callback, on first use
+        self._callback: _DeadlineCallback | None = None
+        self._solver = self._make(options)
+
+    def _make(self, options: dict) -> ca.Function:
+        """The ``nlpsol`` with ``options`` (a copy is changed)."""
+        s, problem = self.settings, self.problem
+        options = {**options}
         if s.hessian == "gauss-newton" and s.compile and problem.gauss_newton is not None:
-            self._solver = self._compiled(options)
-            return
+            return self._compiled(options)
         z, p = ca.SX.sym("z", problem.n_z), ca.SX.sym("P", problem.n_p)
         if s.hessian == "gauss-newton":
             options["hess_lag"] = _gauss_newton_hessian(problem.residuals, z, p)
-        self._solver = ca.nlpsol("nmpc_ipopt", "ipopt", {"x": z, "p": p, "f": cost(z, p)}, options)
+        cost = problem.cost(z, p)
+        return ca.nlpsol("nmpc_ipopt", "ipopt", {"x": z, "p": p, "f": cost}, options)
 
     def _compiled(self, options: dict) -> ca.Function:
         """IPOPT on compiled cost, gradient ``2 D'r`` and Gauss-Newton Hessian ``2 D'D``."""
@@ -147,25 +156,72 @@ class IpoptSolver(Solver):
         options["calc_lam_p"] = False  # would differentiate the compiled cost
         return ca.nlpsol("nmpc_ipopt", "ipopt", {"x": z, "p": p, "f": cost_c(z, p)}, options)
 
-    def solve(self, params: np.ndarray, z0: np.ndarray) -> OptimizerResult:
+    def solve(
+        self, params: np.ndarray, z0: np.ndarray, deadline: float | None = None
+    ) -> OptimizerResult:
+        """Run IPOPT from ``z0``; success is IPOPT's own (solved, or to its acceptable level).
+
+        With a deadline, a solver with an iteration callback (built on first
+        use) stops IPOPT at its first iteration after it; the answer is then its
+        last iterate, which an interior point keeps within the bounds.
+        """
         start = time.perf_counter()
         z0 = np.clip(z0, self._lb, self._ub)
+        solver = self._solver
+        if deadline is not None:
+            if self._timed is None:
+                self._callback = _DeadlineCallback(self.problem.n_z, self.problem.n_p)
+                options = {**self._options, "iteration_callback": self._callback}
+                self._timed = self._make(options)
+            self._callback.deadline = deadline
+            solver = self._timed
         try:
-            sol = self._solver(x0=z0, p=params, lbx=self._lb, ubx=self._ub)
+            sol = solver(x0=z0, p=params, lbx=self._lb, ubx=self._ub)
         except RuntimeError as err:
             log.debug("IPOPT failed: %s", err)
             return OptimizerResult(
                 z0, float("nan"), False, f"error: {err}", 0, time.perf_counter() - start
             )
-        stats = self._solver.stats()
+        stats = solver.stats()
+        status = str(stats["return_status"])
+        timed_out = deadline is not None and status == "User_Requested_Stop"
         return OptimizerResult(
             np.asarray(sol["x"]).ravel(),
             float(sol["f"]),
             bool(stats["success"]),
-            str(stats["return_status"]),
+            "deadline_reached" if timed_out else status,
             int(stats.get("iter_count", 0)),
             time.perf_counter() - start,
+            timed_out,
         )
+
+
+class _DeadlineCallback(ca.Callback):
+    """IPOPT iteration callback: returns 1 (stop) once ``perf_counter() >= deadline``."""
+
+    def __init__(self, n_z: int, n_p: int):
+        ca.Callback.__init__(self)
+        self._sizes = {"x": n_z, "f": 1, "g": 0, "lam_x": n_z, "lam_g": 0, "lam_p": n_p}
+        self.deadline = math.inf
+        self.construct("ipopt_deadline", {})
+
+    def get_n_in(self):
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self):
+        return 1
+
+    def get_name_in(self, i):
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i):
+        return "stop"
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense(self._sizes[ca.nlpsol_out(i)], 1)
+
+    def eval(self, arg):
+        return [1.0 if time.perf_counter() >= self.deadline else 0.0]
 
 
 def _gauss_newton_hessian(residuals: ca.Function, z: ca.SX, p: ca.SX) -> ca.Function:

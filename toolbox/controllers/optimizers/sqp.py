@@ -132,14 +132,26 @@ class SqpSolver(Solver):
         self._gn_eval()
         return float(self._c[0])
 
-    def solve(self, params: np.ndarray, z0: np.ndarray) -> OptimizerResult:
+    def solve(
+        self, params: np.ndarray, z0: np.ndarray, deadline: float | None = None
+    ) -> OptimizerResult:
+        """Gauss-Newton iterations from ``z0``; the answer is the last accepted iterate.
+
+        Success: a stationary point (no model decrease), a step below ``xtol``,
+        the model or the cost converged (``model_tol``, ``ftol_rel``), or a line
+        search that fails where the predicted decrease is below ``ftol_rel`` of
+        the cost (round-off). Failure: the iteration cap, a non-finite cost or
+        step, a line search that fails farther from stationarity, the deadline
+        (checked before each iteration).
+        """
         start = time.perf_counter()
         s = self.settings
         self._p[:] = params
         lb, ub = self._lb, self._ub
         z = np.clip(np.asarray(z0, float), lb, ub)
         cost = self._linearize(z)
-        success, status, iters = False, "max_iter_reached", 0
+        success, status, iters, timed_out = False, "max_iter_reached", 0, False
+        round_off = max(s.ftol_rel, 64 * np.finfo(float).eps)
         # g, H and the Newton step are read from the output buffers before the next
         # linearization overwrites them (no copies: about 1 us per numpy call counts here)
         g, h = self._g, self._hess
@@ -147,8 +159,14 @@ class SqpSolver(Solver):
             if not math.isfinite(cost):
                 status = "non-finite cost"
                 break
+            if deadline is not None and time.perf_counter() >= deadline:
+                status, timed_out, iters = "deadline_reached", True, iters - 1
+                break
             d, lo, hi = self._newton, lb - z, ub - z
             slope = float(g @ d)  # half the directional derivative of the cost
+            if not math.isfinite(slope):
+                status = "non-finite step"
+                break
             if np.all(d >= lo) and np.all(d <= hi):  # the Newton step solves the QP
                 predicted = -slope  # decrease of the Gauss-Newton model, d'Hd = -g'd
             else:
@@ -167,8 +185,15 @@ class SqpSolver(Solver):
                     break
                 z_new = np.clip(z + alpha * d, lb, ub)
                 trial = self._cost(z_new)
-            if alpha < 1e-6 or (small_step and alpha < 1.0):
-                success, status = True, "no further decrease"  # stationary to round-off
+            if small_step and alpha < 1.0:
+                success, status = True, "xtol_reached"  # a step below xtol does not decrease
+                break
+            if alpha < 1e-6:
+                if predicted <= round_off * abs(cost):
+                    success, status = True, "stationary to round-off"
+                else:
+                    reason = "non-finite cost" if not math.isfinite(trial) else "no decrease"
+                    status = f"line search failed ({reason})"
                 break
             actual = cost - trial
             z, cost = z_new, trial
@@ -184,7 +209,9 @@ class SqpSolver(Solver):
                 success, status = True, "ftol_reached"
                 break
             cost = self._linearize(z)
-        return OptimizerResult(z, cost, success, status, iters, time.perf_counter() - start)
+        return OptimizerResult(
+            z, cost, success, status, iters, time.perf_counter() - start, timed_out
+        )
 
 
 def box_qp(h: np.ndarray, g: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
