@@ -278,7 +278,7 @@ class NMPC(Controller):
             n_evals=result.n_evals,
             solve_time=time.perf_counter() - start,
             timed_out=result.timed_out,
-            n_non_finite=int(not np.isfinite(result.cost)),
+            n_non_finite=int(result.n_non_finite > 0 or not np.isfinite(result.cost)),
             plan=(self._u_prev + np.cumsum(z.reshape(-1, self.n_u), axis=0)).ravel(),
             extra={"offset": offset},
         )

@@ -38,6 +38,9 @@ class OptimizerResult:
     timed_out : bool
         Whether the solve was stopped at its deadline (``success`` is then
         False and ``z`` is the best point, or last iterate, found so far).
+    n_non_finite : int
+        Cost evaluations (BOBYQA) or line-search trials (SQP) that were not
+        finite; ``z`` and ``cost`` are never such a point.
     """
 
     z: np.ndarray
@@ -47,6 +50,7 @@ class OptimizerResult:
     n_evals: int
     solve_time: float
     timed_out: bool = False
+    n_non_finite: int = 0
 
 
 class Solver(ABC):

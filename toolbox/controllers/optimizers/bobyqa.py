@@ -24,6 +24,8 @@ _NLOPT_STATUS = {
     5: "maxeval_reached",
     6: "maxtime_reached",
 }
+#: What the objective gives NLopt for a non-finite cost (at least; see BobyqaSolver.solve).
+NON_FINITE_PENALTY = 1e10
 #: NLopt results that are convergence (maxeval and maxtime are not).
 _CONVERGED = frozenset({1, 2, 3, 4})
 
@@ -101,7 +103,7 @@ class BobyqaSolver(Solver):
         self._buffer.set_arg(0, memoryview(self._z))
         self._buffer.set_arg(1, memoryview(self._p))
         self._buffer.set_res(0, memoryview(self._out))
-        self._evals = 0
+        self._evals = self._non_finite = 0
         self._best, self._best_cost = np.zeros(problem.n_z), math.inf
         opt = nlopt.opt(nlopt.LN_BOBYQA, problem.n_z)
         opt.set_lower_bounds(self._lb)
@@ -121,7 +123,9 @@ class BobyqaSolver(Solver):
         self._evals += 1
         cost = float(self._out[0])
         if not math.isfinite(cost):
-            raise _NonFinite(cost)
+            # a high finite value steers the quadratic model away from the region
+            self._non_finite += 1
+            return max(NON_FINITE_PENALTY, 1e3 * (1.0 + abs(self._best_cost)))
         if cost < self._best_cost:
             self._best_cost = cost
             self._best[:] = z
@@ -140,15 +144,17 @@ class BobyqaSolver(Solver):
         """Run LN_BOBYQA; the answer is the best point it evaluated.
 
         Success is NLopt's convergence (ftol, xtol, stopval); the eval cap, the
-        deadline (NLopt's ``maxtime``, checked after each evaluation), a
-        non-finite cost (the solve stops there) and NLopt's errors (round-off
-        limited, ...) are failures, with NLopt's reason in ``status``.
+        deadline (NLopt's ``maxtime``, checked after each evaluation) and NLopt's
+        errors (round-off limited, ...) are failures, with NLopt's reason in
+        ``status``. A non-finite cost is given to NLopt as a high penalty
+        (:data:`NON_FINITE_PENALTY`, or 1000 times the best cost if higher) and
+        counted in ``n_non_finite``; the answer is never such a point.
         """
         import nlopt
 
         start = time.perf_counter()
         self._p[:] = params
-        self._evals = 0
+        self._evals = self._non_finite = 0
         z0 = np.clip(z0, self._lb, self._ub)
         self._best[:] = z0
         self._best_cost = math.inf
@@ -156,7 +162,7 @@ class BobyqaSolver(Solver):
         remaining = math.inf if deadline is None else deadline - start
         if remaining <= 0:
             status, success, timed_out = "deadline_reached", False, True
-            self._objective_or_nan(z0)
+            self._objective(z0, None)
         else:
             self._opt.set_maxtime(0.0 if deadline is None else remaining)
             try:
@@ -165,15 +171,13 @@ class BobyqaSolver(Solver):
                 status = _NLOPT_STATUS.get(code, str(code))
                 success = code in _CONVERGED
                 timed_out = code == nlopt.MAXTIME_REACHED
-            except _NonFinite as err:
-                status, success = f"non-finite cost {err.args[0]}", False
             except (nlopt.RoundoffLimited, RuntimeError, ValueError) as err:
                 # NLopt raises on round-off or internal errors; the best point evaluated stands
                 log.debug("BOBYQA failed: %s", err)
                 status, success = f"error: {type(err).__name__} {err}".strip(), False
         cost = self._best_cost
         if not math.isfinite(cost):  # nothing finite was evaluated
-            cost = float("nan")
+            cost, success, status = float("nan"), False, "non-finite cost"
         return OptimizerResult(
             self._best.copy(),
             cost,
@@ -182,14 +186,5 @@ class BobyqaSolver(Solver):
             self._evals,
             time.perf_counter() - start,
             timed_out,
+            self._non_finite,
         )
-
-    def _objective_or_nan(self, z) -> None:
-        try:
-            self._objective(z, None)
-        except _NonFinite:
-            pass
-
-
-class _NonFinite(Exception):
-    """Raised by the objective on a non-finite cost, to stop NLopt."""

@@ -193,6 +193,7 @@ class IpoptSolver(Solver):
             int(stats.get("iter_count", 0)),
             time.perf_counter() - start,
             timed_out,
+            int(status == "Invalid_Number_Detected"),  # IPOPT cuts other NaN trials silently
         )
 
 

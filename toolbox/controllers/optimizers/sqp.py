@@ -151,6 +151,7 @@ class SqpSolver(Solver):
         z = np.clip(np.asarray(z0, float), lb, ub)
         cost = self._linearize(z)
         success, status, iters, timed_out = False, "max_iter_reached", 0, False
+        non_finite = 0
         round_off = max(s.ftol_rel, 64 * np.finfo(float).eps)
         # g, H and the Newton step are read from the output buffers before the next
         # linearization overwrites them (no copies: about 1 us per numpy call counts here)
@@ -180,6 +181,7 @@ class SqpSolver(Solver):
             alpha, z_new = 1.0, np.clip(z + d, lb, ub)
             trial = self._cost(z_new)
             while not (math.isfinite(trial) and trial <= cost + 1e-4 * alpha * 2 * slope):
+                non_finite += not math.isfinite(trial)
                 alpha *= 0.5
                 if alpha < 1e-6 or small_step:
                     break
@@ -209,9 +211,8 @@ class SqpSolver(Solver):
                 success, status = True, "ftol_reached"
                 break
             cost = self._linearize(z)
-        return OptimizerResult(
-            z, cost, success, status, iters, time.perf_counter() - start, timed_out
-        )
+        elapsed = time.perf_counter() - start
+        return OptimizerResult(z, cost, success, status, iters, elapsed, timed_out, non_finite)
 
 
 def box_qp(h: np.ndarray, g: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
