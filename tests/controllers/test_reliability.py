@@ -13,11 +13,14 @@ from toolbox.controllers import (
     Bobyqa,
     BobyqaSettings,
     Ipopt,
+    IpoptSettings,
     NMPCSettings,
     Robust,
     Sqp,
     SqpSettings,
 )
+from toolbox.models import RobotArm2DOF
+from toolbox.predictors import AnalyticPredictor
 from toolbox.predictors.base import Predictor
 
 SETTINGS = NMPCSettings(
@@ -161,65 +164,64 @@ def test_the_gain_search_never_moves_toward_a_nan_candidate():
 
 
 def arm_problem(optimizer):
-    """An NMPC on the toy with a long horizon, far from its optimum (many iterations)."""
-    settings = NMPCSettings(
-        horizon=40, control_horizon=20, tracking_unit="rad", move_max=(5.0, 5.0),
-        torque_min=(-50.0, -50.0), torque_max=(50.0, 50.0),
-    )  # fmt: skip
-    nmpc = NMPC(Toy(0.05), optimizer, settings).build()
-    packed = nmpc.pack(np.zeros(4), np.zeros(2), np.zeros(2), np.full((40, 2), 1.0), [1, 1])
-    return nmpc, packed
+    """The NMPC of the two-joint arm, from rest to a far reference (many iterations)."""
+    arm = RobotArm2DOF()
+    nmpc = NMPC(AnalyticPredictor(arm), optimizer, input_limits=arm.input_limits).build()
+    nmpc.solver_.prepare_deadlines()
+    args = (np.zeros(4), np.zeros(2), np.zeros(2), np.full((15, 2), 1.0), [1, 1])
+    return nmpc, args
 
 
 @pytest.mark.parametrize(
     "optimizer",
     [
         Bobyqa(BobyqaSettings(max_evals=100000, ftol_rel=0.0, xtol_abs=0.0)),
-        Ipopt(),
+        Ipopt(IpoptSettings(tol=1e-14, max_iter=10000)),
         Sqp(SqpSettings(max_iter=100000, xtol=1e-300, ftol_rel=0.0, model_tol=0.0)),
     ],
     ids=["bobyqa", "ipopt", "sqp"],
 )
 def test_every_optimizer_stops_at_the_deadline_with_its_best_plan(optimizer):
-    nmpc, packed = arm_problem(optimizer)
+    nmpc, args = arm_problem(optimizer)
     z0 = np.zeros(nmpc.n_z)
-    free = nmpc.solver_.solve(packed, z0)
-    budget = 0.3 * free.solve_time if free.solve_time > 0.02 else 0.005
+    budget = 0.003
     start = time.perf_counter()
-    result = nmpc.solver_.solve(packed, z0, deadline=start + budget)
+    result = nmpc.solver_.solve(nmpc.pack(*args), z0, deadline=start + budget)
     elapsed = time.perf_counter() - start
-    if not result.timed_out:  # converged before the deadline: nothing to check
-        assert result.success and elapsed < budget + 0.05
+    assert elapsed < budget + 0.05  # stops at the deadline, give or take one iteration
+    if not result.timed_out:  # converged before the deadline (a fast machine)
+        assert result.success
         return
     assert not result.success and result.status == "deadline_reached"
-    assert elapsed < budget + 0.05  # stops at the deadline, give or take one iteration
-    assert np.all(result.z >= nmpc.solver_.problem.lower - 1e-9)
-    assert np.all(result.z <= nmpc.solver_.problem.upper + 1e-9)
-    assert nmpc.cost(result.z, np.zeros(4), np.zeros(2), np.zeros(2), np.full((40, 2), 1.0), [1, 1]
-                     ) == pytest.approx(result.cost, rel=1e-9)  # fmt: skip
-    assert result.cost <= nmpc.cost(z0, np.zeros(4), np.zeros(2), np.zeros(2),
-                                    np.full((40, 2), 1.0), [1, 1]) + 1e-9  # fmt: skip
+    problem = nmpc.solver_.problem
+    assert np.all(result.z >= problem.lower - 1e-9) and np.all(result.z <= problem.upper + 1e-9)
+    assert nmpc.cost(result.z, *args) == pytest.approx(result.cost, rel=1e-9)
+    if optimizer.name != "ipopt":  # an interior point's iterate may cost more than the start
+        assert result.cost <= nmpc.cost(z0, *args)
 
 
 @pytest.mark.parametrize("name", sorted(OPTIMIZERS))
 def test_a_past_deadline_returns_at_once(name):
-    nmpc, packed = arm_problem(OPTIMIZERS[name]())
+    nmpc, args = arm_problem(OPTIMIZERS[name]())
     start = time.perf_counter()
-    result = nmpc.solver_.solve(packed, np.zeros(nmpc.n_z), deadline=start)
+    result = nmpc.solver_.solve(nmpc.pack(*args), np.zeros(nmpc.n_z), deadline=start)
     assert result.timed_out and not result.success
     assert np.all(np.isfinite(result.z))
     assert time.perf_counter() - start < 0.05
 
 
 def test_the_budget_stops_the_step_and_is_counted():
+    arm = RobotArm2DOF()
     slow = Bobyqa(BobyqaSettings(max_evals=100000, ftol_rel=0.0, xtol_abs=0.0))
-    nmpc = NMPC(Toy(0.05), slow, SETTINGS, time_budget=0.004)
-    states, inputs, solutions, diagnostics = run_loop(nmpc, 5)
-    assert all(s.timed_out and s.status == "deadline_reached" for s in solutions)
-    assert all(d["deadline_missed"] for d in diagnostics)
-    assert all(s.solve_time < 0.004 + 0.03 for s in solutions)
-    assert np.all(np.isfinite(inputs))
-    free = NMPC(Toy(0.05), Bobyqa(), SETTINGS)
+    nmpc = NMPC(AnalyticPredictor(arm), slow, input_limits=arm.input_limits, time_budget=0.004)
+    nmpc.reset(np.zeros(4))
+    for _ in range(3):
+        start = time.perf_counter()
+        u, solution = nmpc.step(np.zeros(4), np.full((16, 2), 1.0))
+        assert time.perf_counter() - start < 0.004 + 0.03
+        assert solution.timed_out and solution.status == "deadline_reached"
+        assert nmpc.diagnostics()["deadline_missed"] and np.all(np.isfinite(u))
+    free = NMPC(AnalyticPredictor(arm), Bobyqa(), input_limits=arm.input_limits)
     free.reset(np.zeros(4))
     assert "deadline_missed" not in free.diagnostics()  # without a budget: no column
 

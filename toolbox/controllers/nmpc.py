@@ -170,6 +170,8 @@ class NMPC(Controller):
         """Build the problem with the parts the optimizer uses and bind the optimizer to it."""
         if self.solver_ is None:
             self.solver_ = self.optimizer.setup(self.problem(self.optimizer.uses))
+            if self.time_budget is not None:
+                self.solver_.prepare_deadlines()
         return self
 
     def cost(self, z, x, u_prev, offset, ref_future, params) -> float:

@@ -75,6 +75,9 @@ class Solver(ABC):
         found so far with ``timed_out`` set. None: no time limit.
         """
 
+    def prepare_deadlines(self) -> None:  # noqa: B027 - optional hook
+        """Build now whatever solves with a deadline need (not in the first timed solve)."""
+
 
 class Optimizer(ABC):
     """Configuration of an optimizer for ``cost(z, P)`` subject to ``lower <= z <= upper``.

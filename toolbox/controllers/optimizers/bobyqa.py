@@ -168,9 +168,9 @@ class BobyqaSolver(Solver):
             try:
                 self._opt.optimize(z0)
                 code = self._opt.last_optimize_result()
-                status = _NLOPT_STATUS.get(code, str(code))
-                success = code in _CONVERGED
                 timed_out = code == nlopt.MAXTIME_REACHED
+                status = "deadline_reached" if timed_out else _NLOPT_STATUS.get(code, str(code))
+                success = code in _CONVERGED
             except (nlopt.RoundoffLimited, RuntimeError, ValueError) as err:
                 # NLopt raises on round-off or internal errors; the best point evaluated stands
                 log.debug("BOBYQA failed: %s", err)

@@ -156,6 +156,12 @@ class IpoptSolver(Solver):
         options["calc_lam_p"] = False  # would differentiate the compiled cost
         return ca.nlpsol("nmpc_ipopt", "ipopt", {"x": z, "p": p, "f": cost_c(z, p)}, options)
 
+    def prepare_deadlines(self) -> None:
+        """Build the solver with the deadline's iteration callback (once)."""
+        if self._timed is None:
+            self._callback = _DeadlineCallback(self.problem.n_z, self.problem.n_p)
+            self._timed = self._make({**self._options, "iteration_callback": self._callback})
+
     def solve(
         self, params: np.ndarray, z0: np.ndarray, deadline: float | None = None
     ) -> OptimizerResult:
@@ -169,10 +175,7 @@ class IpoptSolver(Solver):
         z0 = np.clip(z0, self._lb, self._ub)
         solver = self._solver
         if deadline is not None:
-            if self._timed is None:
-                self._callback = _DeadlineCallback(self.problem.n_z, self.problem.n_p)
-                options = {**self._options, "iteration_callback": self._callback}
-                self._timed = self._make(options)
+            self.prepare_deadlines()
             self._callback.deadline = deadline
             solver = self._timed
         try:
