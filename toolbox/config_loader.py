@@ -112,7 +112,7 @@ def load_fields(cls: type[T], data: Any, path: str = "", **extra) -> T:
         raise ConfigError(path, f"expected a mapping for {cls.__name__}, got {_kind(data)}")
     hints = typing.get_type_hints(cls, include_extras=True)
     fields = config_fields(cls)
-    unknown = sorted(set(data) - set(fields))
+    unknown = sorted((k for k in data if k not in fields), key=str)  # YAML keys may be numbers
     if unknown:
         raise ConfigError(
             _join(path, str(unknown[0])),
