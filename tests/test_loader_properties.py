@@ -16,9 +16,7 @@ from toolbox.config import ControllerConfig, ExperimentConfig
 from toolbox.config_loader import ConfigError
 from toolbox.presets import paper_configs
 
-SETTINGS = settings(
-    max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow]
-)
+SETTINGS = settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 #: YAML scalars, including the ones YAML gives for odd text (None, inf, nan, huge ints).
 SCALARS = (
@@ -32,8 +30,7 @@ SCALARS = (
 KEYS = st.text(max_size=12).filter(lambda k: k != "plugins") | st.integers() | st.booleans()
 YAML_LIKE = st.recursive(
     SCALARS,
-    lambda children: st.lists(children, max_size=4)
-    | st.dictionaries(KEYS, children, max_size=4),
+    lambda children: st.lists(children, max_size=4) | st.dictionaries(KEYS, children, max_size=4),
     max_leaves=20,
 )
 
