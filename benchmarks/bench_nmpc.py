@@ -1,17 +1,27 @@
-"""Benchmark of the NMPC step time: predictors x optimizers x controllers, and the horizon.
+"""Benchmark of the NMPC step time on the full paper profile: every variant, every step.
 
 Runs the paper profile (reference steps at 0, 10, 20, 30 s, 50 % tau1 fault
-at 8 s) in closed loop for ``--warmup + --steps`` samples and reports, per
-variant, the wall time per control step (median, p90, max over the steps after
-the warm-up), the optimizer's evaluations (BOBYQA) or iterations (IPOPT) per
-step, and the run's chi (sum over intervals and angles, rad^2). All variants
-run in the same process, one after the other, so that their ratios are
-comparable even on a loaded machine. Robust and adaptive variants are built
-from the controller config's ``wrappers``, as any run is.
+at 8 s) in closed loop for ``--duration`` s (default the whole 40 s) per
+variant: {analytic, fcc} x {bobyqa, ipopt, sqp} x {nominal, robust, adaptive},
+then robust BOBYQA with the switching hysteresis (``switch_margin``) and with a
+5 ms time budget. It reports, per variant, the wall time per control step
+(median, p90, p99, max) over two views of the same run:
+
+- ``profile``: every step of the run (transients, the fault and the rest);
+- ``rest``: steps 20 to 620 (0.3 to 9.3 s, the old benchmark's window: the
+  arm mostly at rest, the fault at 8 s included);
+
+and the optimizer's evaluations (BOBYQA) or iterations (IPOPT, SQP) per step,
+solver failures, deadline misses (budgeted variants) and chi (sum over
+intervals and angles, rad^2). All variants run in the same process, one after
+the other, so that their ratios compare even on a loaded machine;
+``--repeat`` runs the whole table again (each repeat's ratios are kept).
+``--sweeps`` adds the settings before the speed work ("slow path") and a
+horizon sweep N = 15, 30, 60, on the rest window only.
 
 Usage::
 
-    PYTHONPATH=. python benchmarks/bench_nmpc.py [--steps 600] [--out bench.json]
+    PYTHONPATH=. python benchmarks/bench_nmpc.py [--repeat 2] [--out bench.json]
 """
 
 from __future__ import annotations
@@ -41,6 +51,8 @@ PREDICTORS = ("analytic", "fcc")
 OPTIMIZERS = ("bobyqa", "ipopt", "sqp")
 CONTROLLERS = ("nominal", "robust", "adaptive")
 ROBUST_SCENARIOS = [[1.0, 1.0], [0.5, 1.0]]
+REST = (20, 620)  # the old window: steps 20 to 620
+BUDGET = 0.005  # s, the paper's Ts / 3
 
 # The settings before the speed work (issue 5): VM evaluation, NLopt's default
 # initial radius, exact IPOPT Hessian; and IPOPT's defaults before speed2 (Gauss-
@@ -55,179 +67,204 @@ SLOW_PATH = {
 }
 
 
-WRAPPERS = {
-    "nominal": [],
-    "robust": [{"type": "robust", "scenarios": ROBUST_SCENARIOS}],
-    "adaptive": [{"type": "adaptive"}],
-}
+def wrappers(kind: str, margin: float = 0.0) -> list:
+    robust = {"type": "robust", "scenarios": ROBUST_SCENARIOS, "switch_margin": margin}
+    return {"nominal": [], "robust": [robust], "adaptive": [{"type": "adaptive"}]}[kind]
 
 
-def make_config(
-    predictor: str, optimizer: str, n_samples: int, dt: float, extra=None, nmpc=None,
-    kind: str = "nominal",
-):  # fmt: skip
+def make_config(predictor, optimizer, kind, duration, extra=None, nmpc=None, margin=0.0):
     controller = {
         "predictor": predictor,
         "optimizer": optimizer,
-        "wrappers": WRAPPERS[kind],
+        "wrappers": wrappers(kind, margin),
         **(extra or {}),
     }
     if nmpc:
         controller["nmpc"] = nmpc
     return ExperimentConfig.from_dict(
         {
-            "name": f"bench_{predictor}_{optimizer}",
-            "duration": n_samples * dt,
+            "name": f"bench_{predictor}_{optimizer}_{kind}",
+            "duration": duration,
             "faults": [{"actuator": 0, "gain": 0.5, "start_time": 8.0}],
             "controller": controller,
         }
     )
 
 
-def run_variant(predictor, optimizer, kind, steps, warmup, extra=None, nmpc=None) -> dict:
-    dt = 0.015
-    config = make_config(predictor, optimizer, warmup + steps, dt, extra, nmpc, kind)
+def stats_ms(seconds: np.ndarray) -> dict:
+    ms = np.asarray(seconds, float) * 1e3
+    return {
+        "median": float(np.median(ms)),
+        "mean": float(np.mean(ms)),
+        "p90": float(np.percentile(ms, 90)),
+        "p99": float(np.percentile(ms, 99)),
+        "max": float(np.max(ms)),
+    }
+
+
+def run_variant(predictor, optimizer, kind, duration, extra=None, nmpc=None, margin=0.0):
+    config = make_config(predictor, optimizer, kind, duration, extra, nmpc, margin)
     plant = build_plant(config)
     start = time.perf_counter()
     controller = build_controller(config, plant).build()  # compile here, timed as build_s
     build_s = time.perf_counter() - start
     result = run_closed_loop(
-        plant,
-        controller,
-        config.reference,
-        config.duration,
-        x0=initial_state(config, plant),
+        plant, controller, config.reference, config.duration, x0=initial_state(config, plant)
     )
-    step_ms = np.asarray(result.stats["step_time"][warmup:], float) * 1e3
-    evals = np.asarray(result.stats["n_evals"][warmup:], float)
-    metrics = result.metrics()
-    chi = float(np.nansum([np.nansum(v) for v in metrics["chi"].values()]))
-    return {
+    steps = np.asarray(result.stats["step_time"], float)
+    evals = np.asarray(result.stats["n_evals"], float)
+    fails = ~np.asarray(result.stats["success"], bool)
+    missed = np.asarray(result.stats.get("deadline_missed", np.zeros(steps.size)), bool)
+    chi = float(np.nansum([np.nansum(v) for v in result.metrics()["chi"].values()]))
+    rest = slice(*REST) if steps.size >= REST[1] else slice(None)  # short runs: all steps
+    views = {}
+    for name, window in (("profile", slice(None)), ("rest", rest)):
+        views[name] = {
+            "steps": int(steps[window].size),
+            "step_ms": stats_ms(steps[window]),
+            "evals_median": float(np.median(evals[window])),
+            "evals_mean": float(np.mean(evals[window])),
+            "failures": int(np.sum(fails[window])),
+            "deadline_misses": int(np.sum(missed[window])),
+        }
+    row = {
         "predictor": predictor,
         "optimizer": optimizer,
         "controller": kind,
         "repr": repr(controller),
         "horizon": config.controller.nmpc.horizon,
-        "control_horizon": config.controller.nmpc.control_horizon,
-        "steps": int(step_ms.size),
         "build_s": build_s,
-        "step_ms": {
-            "median": float(np.median(step_ms)),
-            "p90": float(np.percentile(step_ms, 90)),
-            "max": float(np.max(step_ms)),
-        },
-        "evals_median": float(np.median(evals)),
-        "evals_mean": float(np.mean(evals)),
-        "failures": int(np.sum(~np.asarray(result.stats["success"][warmup:], bool))),
         "chi": chi,
+        **views,
     }
-
-
-def fmt_row(label: str, r: dict) -> str:
-    s = r["step_ms"]
-    return (
-        f"{label:34s} {s['median']:8.3f} {s['p90']:8.3f} {s['max']:8.2f} "
-        f"{r['evals_median']:6.0f} {r['evals_mean']:7.1f} {r['failures']:5d} {r['chi']:10.5f}"
-    )
+    if "scenario" in result.stats:
+        chosen = np.asarray(result.stats["scenario"])
+        row["switches"] = {
+            "profile": float(np.mean(chosen[1:] != chosen[:-1])),
+            "rest": float(np.mean(chosen[rest][1:] != chosen[rest][:-1])),
+        }
+    return row
 
 
 HEADER = (
-    f"{'variant':34s} {'med ms':>8s} {'p90 ms':>8s} {'max ms':>8s} "
-    f"{'ev med':>6s} {'ev mean':>7s} {'fails':>5s} {'chi':>10s}"
+    f"{'variant':34s} {'med':>7s} {'p90':>7s} {'p99':>7s} {'max':>7s} {'mean':>7s} | "
+    f"{'rest med':>8s} {'p99':>7s} {'mean':>7s} | {'ev':>5s} {'fails':>5s} {'miss':>5s} "
+    f"{'chi':>9s}"
 )
 
 
-def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--steps", type=int, default=600, help="timed steps per variant")
-    parser.add_argument("--warmup", type=int, default=20, help="untimed steps first")
-    parser.add_argument("--out", default="benchmarks/bench_nmpc.json", help="JSON file")
-    parser.add_argument("--horizons", default="15,30,60", help="N values of the horizon sweep")
-    parser.add_argument("--no-slow", action="store_true", help="skip the pre-speed-up variants")
-    args = parser.parse_args(argv)
+def fmt_row(label: str, r: dict) -> str:
+    p, s = r["profile"]["step_ms"], r["rest"]["step_ms"]
+    return (
+        f"{label:34s} {p['median']:7.3f} {p['p90']:7.3f} {p['p99']:7.2f} {p['max']:7.2f} "
+        f"{p['mean']:7.3f} | {s['median']:8.3f} {s['p99']:7.2f} {s['mean']:7.3f} | "
+        f"{r['profile']['evals_mean']:5.1f} {r['profile']['failures']:5d} "
+        f"{r['profile']['deadline_misses']:5d} {r['chi']:9.5f}"
+    )
 
-    out: dict = {
-        "steps": args.steps,
-        "warmup": args.warmup,
-        "machine": {
-            "platform": platform.platform(),
-            "cpus": os.cpu_count(),
-            "loadavg_start": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
-        },
-        "versions": versions(),
-        "variants": [],
-        "slow_path": [],
-        "horizon_sweep": [],
-        "ratios": {},
+
+def ratios(rows: dict, label: str, base: str) -> dict:
+    """Robust (or another variant) over its base, per view and statistic."""
+    r, b = rows[label], rows[base]
+    return {
+        f"{view} {stat}": r[view]["step_ms"][stat] / b[view]["step_ms"][stat]
+        for view in ("profile", "rest")
+        for stat in ("median", "mean")
     }
+
+
+def main_table(duration: float, out: dict, margins: list[float]) -> dict:
+    rows: dict[str, dict] = {}
     print(HEADER)
-    nominal = {}
     for predictor in PREDICTORS:
         for optimizer in OPTIMIZERS:
             for kind in CONTROLLERS:
                 label = f"{predictor}/{optimizer}/{kind}"
-                r = run_variant(predictor, optimizer, kind, args.steps, args.warmup)
-                out["variants"].append(r)
-                print(fmt_row(label, r), flush=True)
-                if kind == "nominal":
-                    nominal[(predictor, optimizer)] = r
-                else:
-                    base = nominal[(predictor, optimizer)]
-                    ratio = r["step_ms"]["median"] / base["step_ms"]["median"]
-                    out["ratios"][f"{label} / nominal"] = ratio
-
-    if not args.no_slow:
-        print("\nslow path (settings before the speed-ups), same problem:")
-        for key, (optimizer, settings) in SLOW_PATH.items():
-            label = f"analytic/{key}/nominal slow"
-            r = run_variant("analytic", optimizer, "nominal", args.steps, args.warmup, settings)
-            r["settings"] = settings
-            r["label"] = key
-            out["slow_path"].append(r)
-            print(fmt_row(label, r), flush=True)
-            fast = nominal[("analytic", optimizer)]
-            out["ratios"][f"analytic/{key} slow / fast"] = (
-                r["step_ms"]["median"] / fast["step_ms"]["median"]
+                rows[label] = run_variant(predictor, optimizer, kind, duration)
+                print(fmt_row(label, rows[label]), flush=True)
+        for margin in margins:
+            label = f"{predictor}/bobyqa/robust margin={margin:g}"
+            rows[label] = run_variant(predictor, "bobyqa", "robust", duration, margin=margin)
+            print(fmt_row(label, rows[label]), flush=True)
+        for kind in ("nominal", "robust"):
+            label = f"{predictor}/bobyqa/{kind} budget={BUDGET * 1e3:g}ms"
+            extra = {"time_budget": BUDGET}
+            rows[label] = run_variant(predictor, "bobyqa", kind, duration, extra)
+            print(fmt_row(label, rows[label]), flush=True)
+    found = {}
+    for label in rows:
+        predictor, optimizer, kind = label.split("/", 2)
+        if kind != "nominal" and " " not in kind:
+            found[f"{label} / nominal"] = ratios(rows, label, f"{predictor}/{optimizer}/nominal")
+        elif kind.startswith("robust "):
+            found[f"{label} / nominal"] = ratios(rows, label, f"{predictor}/bobyqa/nominal")
+    for predictor in PREDICTORS:
+        for kind in ("nominal", "robust"):
+            label = f"{predictor}/bobyqa/{kind} budget={BUDGET * 1e3:g}ms"
+            free = rows[f"{predictor}/bobyqa/{kind}"]
+            found[f"{label}: p99 / budget"] = rows[label]["profile"]["step_ms"]["p99"] / (
+                BUDGET * 1e3
             )
-            out["ratios"][f"analytic/{key} chi fast / slow"] = fast["chi"] / r["chi"]
-            if optimizer != "sqp" and ("analytic", "sqp") in nominal:
-                sqp = nominal[("analytic", "sqp")]
-                out["ratios"][f"analytic/{key} slow / sqp"] = (
-                    r["step_ms"]["median"] / sqp["step_ms"]["median"]
-                )
+            found[f"{label}: chi / unbudgeted chi"] = rows[label]["chi"] / free["chi"]
+    print("\nratios (robust or adaptive over nominal: median and mean step, per view):")
+    for key, value in found.items():
+        text = (
+            "  ".join(f"{k} {v:5.2f}" for k, v in value.items())
+            if isinstance(value, dict)
+            else f"{value:6.3f}"
+        )
+        print(f"  {key:52s} {text}")
+    return {"variants": rows, "ratios": found}
 
-    print("\nhorizon sweep (M = 6, nominal):")
-    horizons = [int(n) for n in args.horizons.split(",")]
+
+def sweeps(out: dict) -> None:
+    steps = REST[1] * 0.015  # s: runs as long as the rest window's end
+    print("\nslow path (settings before the speed-ups), rest window:")
+    for key, (optimizer, settings) in SLOW_PATH.items():
+        r = run_variant("analytic", optimizer, "nominal", steps, settings)
+        r["settings"], r["label"] = settings, key
+        out["slow_path"].append(r)
+        print(fmt_row(f"analytic/{key}/nominal slow", r), flush=True)
+    print("\nhorizon sweep (M = 6, nominal), rest window:")
     for predictor in PREDICTORS:
         for optimizer in OPTIMIZERS:
-            base = None
-            for n in horizons:
-                label = f"{predictor}/{optimizer}/N={n}"
-                r = run_variant(
-                    predictor,
-                    optimizer,
-                    "nominal",
-                    args.steps,
-                    args.warmup,
-                    nmpc={"horizon": n, "control_horizon": 6},
-                )
+            for n in (15, 30, 60):
+                nmpc = {"horizon": n, "control_horizon": 6}
+                r = run_variant(predictor, optimizer, "nominal", steps, nmpc=nmpc)
                 out["horizon_sweep"].append(r)
-                print(fmt_row(label, r), flush=True)
-                base = base or r
-                out["ratios"][f"{label} / N={horizons[0]}"] = (
-                    r["step_ms"]["median"] / base["step_ms"]["median"]
-                )
+                print(fmt_row(f"{predictor}/{optimizer}/N={n}", r), flush=True)
 
-    ipopt, sqp = nominal.get(("analytic", "ipopt")), nominal.get(("analytic", "sqp"))
-    if ipopt and sqp:
-        out["ratios"]["analytic/ipopt / sqp"] = (
-            ipopt["step_ms"]["median"] / sqp["step_ms"]["median"]
-        )
-        out["ratios"]["analytic/sqp chi / ipopt chi"] = sqp["chi"] / ipopt["chi"]
-    print("\nratios of medians:")
-    for key, value in out["ratios"].items():
-        print(f"  {key:45s} {value:6.2f}")
-    out["machine"]["loadavg_end"] = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--duration", type=float, default=40.0, help="simulated s per variant")
+    parser.add_argument("--repeat", type=int, default=1, help="runs of the whole table")
+    parser.add_argument("--margins", default="0.05", help="switch_margin values of robust")
+    parser.add_argument("--sweeps", action="store_true", help="slow path and horizon sweep")
+    parser.add_argument("--out", default="benchmarks/bench_nmpc.json", help="JSON file")
+    args = parser.parse_args(argv)
+    margins = [float(m) for m in args.margins.split(",") if m]
+
+    load = os.getloadavg() if hasattr(os, "getloadavg") else None
+    out: dict = {
+        "duration": args.duration,
+        "rest_window": list(REST),
+        "machine": {
+            "platform": platform.platform(),
+            "cpus": os.cpu_count(),
+            "loadavg_start": list(load) if load else None,
+        },
+        "versions": versions(),
+        "repeats": [],
+        "slow_path": [],
+        "horizon_sweep": [],
+    }
+    for i in range(args.repeat):
+        print(f"\nrepeat {i + 1} of {args.repeat}, {args.duration:g} s per variant:")
+        out["repeats"].append(main_table(args.duration, out, margins))
+    if args.sweeps:
+        sweeps(out)
+    out["machine"]["loadavg_end"] = list(os.getloadavg()) if load else None
     write_json(args.out, out)
     print(f"\nwritten {args.out}")
     return 0

@@ -237,3 +237,56 @@ def test_robust_warm_starts_each_scenario_from_its_own_plan():
     assert inner.warm[:2] == [None, None]
     np.testing.assert_allclose(inner.warm[2], [100.0, 100.0])
     np.testing.assert_allclose(inner.warm[3], [50.0, 100.0])
+
+
+class ScriptedCosts(CostIsGain):
+    """Scenario costs from a script: step k, scenario of gain g -> costs[k][index of g]."""
+
+    def __init__(self, costs, gains):
+        super().__init__()
+        self.costs, self.gains, self.k = costs, gains, 0
+
+    def reset(self, x0, u0=None):
+        super().reset(x0, u0)
+        self.k = 0
+
+    def solve(self, x, ref, params, warm_plan=None, deadline=None):
+        s = super().solve(x, ref, params)
+        s.cost = self.costs[self.k][self.gains.index(float(params[0]))]
+        return s
+
+    def commit(self, solution):
+        self.k += 1
+        return super().commit(solution)
+
+
+@pytest.mark.parametrize(
+    "margin, expected",
+    [
+        (0.0, [1, 0, 1, 0, 0]),  # SPEC A4: always the worst, switching every step
+        (0.05, [1, 1, 1, 1, 0]),  # within 5 % of the worst: keep; 20 % above: switch
+    ],
+)
+def test_robust_switch_margin_keeps_the_applied_scenario_within_the_margin(margin, expected):
+    costs = [[1.0, 1.01], [1.01, 1.0], [1.0, 1.01], [1.01, 1.0], [1.2, 1.0]]
+    inner = ScriptedCosts(costs, [1.0, 0.5])
+    robust = Robust(inner, [[1.0, 1.0], [0.5, 1.0]], switch_margin=margin)
+    robust.reset(np.zeros(4))
+    chosen = []
+    for _ in costs:
+        robust.step(np.zeros(4), np.zeros((1, 2)))
+        chosen.append(robust.diagnostics()["scenario"])
+    assert chosen == expected
+
+
+def test_robust_switch_margin_is_checked_and_loaded():
+    with pytest.raises(ValueError, match="switch_margin"):
+        Robust(CostIsGain(), switch_margin=1.0)
+    with pytest.raises(ConfigError, match="controller.wrappers\\[0\\].switch_margin"):
+        ExperimentConfig.from_dict(
+            {"controller": {"wrappers": [{"type": "robust", "switch_margin": -0.1}]}}
+        )
+    config = ExperimentConfig.from_dict(
+        {"controller": {"wrappers": [{"type": "robust", "switch_margin": 0.05}]}}
+    )
+    assert config.controller.wrappers[0].switch_margin == 0.05
