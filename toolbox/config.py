@@ -161,6 +161,9 @@ class ControllerConfig:
     delay : {"none", "one_sample"}
         ``one_sample``: each computed input is applied one sample late (the
         solve runs during the sample, as on hardware); the controller is not told.
+    time_budget : float or None
+        Wall time per control step, s (``0.005``): every optimizer stops at it
+        and applies the best plan found so far; None: no limit.
     """
 
     type: str = "nmpc"
@@ -170,6 +173,7 @@ class ControllerConfig:
     options: tuple[tuple[str, Any], ...] = ()
     estimator: Annotated[Any, ESTIMATOR] | None = None
     delay: Literal["none", "one_sample"] = "none"
+    time_budget: float | None = None
 
     def __init__(
         self,
@@ -180,6 +184,7 @@ class ControllerConfig:
         options=(),
         estimator=None,
         delay: str = "none",
+        time_budget: float | None = None,
         **blocks,
     ):
         blocks = {**dict(options), **blocks}
@@ -200,8 +205,14 @@ class ControllerConfig:
             ("options", tuple(kept)),
             ("estimator", estimator),
             ("delay", delay),
+            ("time_budget", None if time_budget is None else float(time_budget)),
         ):
             object.__setattr__(self, key, value)
+        require(
+            time_budget is None or time_budget > 0,
+            "time_budget",
+            f"must be > 0 s, got {time_budget}",
+        )
 
     def block(self, name: str) -> Any:
         """Settings of the options block ``name``; ConfigError if no such name is registered."""
@@ -242,11 +253,14 @@ class ControllerConfig:
                 raise ConfigError(
                     join(str(key)),
                     "unknown key; expected one of optimizer, predictor, type, wrappers, "
-                    "estimator, delay or an options block of a registered name: "
+                    "estimator, delay, time_budget or an options block of a registered name: "
                     f"{', '.join(_block_names())}",
                 )
             blocks[key] = convert(registry.get(role, key).settings, value, join(key))
-        return cls(**names, wrappers=wrappers, **loop, **blocks)
+        try:
+            return cls(**names, wrappers=wrappers, **loop, **blocks)
+        except ConfigError as err:
+            raise err.within(path) from None
 
     def __config_dump__(self) -> dict:
         data: dict[str, Any] = {
@@ -261,6 +275,8 @@ class ControllerConfig:
             data["estimator"] = ESTIMATOR.dump(self.estimator)
         if self.delay != "none":
             data["delay"] = self.delay
+        if self.time_budget is not None:
+            data["time_budget"] = self.time_budget
         return data
 
 
@@ -374,7 +390,7 @@ def _rebuild(data: dict, base_dir: str | None) -> ExperimentConfig:
 
 
 #: ControllerConfig keys of the closed loop (not options blocks).
-_LOOP_KEYS = ("estimator", "delay")
+_LOOP_KEYS = ("estimator", "delay", "time_budget")
 
 
 def _is_default(settings: Any) -> bool:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal
@@ -29,10 +30,16 @@ class RobustSettings:
         parameters the wrapper is asked to plan with. Default: the paper's two
         for the two-joint arm, healthy and 50 % loss on tau1 (other plants
         must give their own).
+    switch_margin : float
+        Hysteresis of the min-max choice: the scenario applied last step stays
+        applied while its optimal cost is at least ``1 - switch_margin`` times
+        the largest (0: SPEC A4's plain worst case, every step; see
+        docs/decisions.md).
     """
 
     type: Literal["robust"] = "robust"
     scenarios: tuple[tuple[float, ...], ...] = PAPER_SCENARIOS
+    switch_margin: float = 0.0
 
     def __post_init__(self):
         require(len(self.scenarios) >= 1, "scenarios", "needs at least one scenario")
@@ -45,6 +52,11 @@ class RobustSettings:
             all(g > 0 for s in self.scenarios for g in s),
             "scenarios",
             "gains must be > 0",
+        )
+        require(
+            0.0 <= self.switch_margin < 1.0,
+            "switch_margin",
+            f"must be in [0, 1), got {self.switch_margin}",
         )
 
 
@@ -65,10 +77,17 @@ class Robust(ControllerWrapper):
     scenarios : sequence of array_like (n_p,), optional
         Actuator-gain vectors. Default: the paper's :data:`PAPER_SCENARIOS`,
         which need n_p = 2; for other plants they must be given.
+    switch_margin : float, optional
+        Hysteresis of the choice (see :class:`RobustSettings`); 0: none.
     """
 
-    def __init__(self, inner: Controller, scenarios: Sequence | None = None):
+    def __init__(
+        self, inner: Controller, scenarios: Sequence | None = None, switch_margin: float = 0.0
+    ):
         super().__init__(inner)
+        if not 0.0 <= switch_margin < 1.0:
+            raise ValueError(f"switch_margin must be in [0, 1), got {switch_margin}")
+        self.switch_margin = float(switch_margin)
         n_p = len(inner.model_params())
         if scenarios is None:
             if n_p != len(PAPER_SCENARIOS[0]):
@@ -90,7 +109,7 @@ class Robust(ControllerWrapper):
 
     @classmethod
     def from_settings(cls, inner: Controller, settings: RobustSettings) -> Robust:
-        return cls(inner, settings.scenarios)
+        return cls(inner, settings.scenarios, settings.switch_margin)
 
     def reset(self, x0, u0=None) -> None:
         self._plans = [None] * len(self.scenarios)
@@ -98,24 +117,49 @@ class Robust(ControllerWrapper):
         self._costs = np.full(len(self.scenarios), np.nan)
         self.inner.reset(x0, u0)
 
-    def solve(self, x, ref, params, warm_plan=None) -> Solution:
-        # each scenario starts from its own previous plan: their optima differ
+    def solve(self, x, ref, params, warm_plan=None, deadline=None) -> Solution:
+        """Plan every scenario and choose the one with the largest optimal cost.
+
+        With a deadline (given, or ``time_budget`` from now), each scenario gets
+        an equal share of the time left when it starts.
+        """
         params = np.asarray(params, float)
-        solutions = [
-            self.inner.solve(x, ref, params * s, plan)
-            for s, plan in zip(self.scenarios, self._plans)
-        ]
+        if deadline is None:
+            deadline = self.deadline()
+        solutions = []
+        # each scenario starts from its own previous plan: their optima differ
+        for i, (s, plan) in enumerate(zip(self.scenarios, self._plans)):
+            share = None
+            if deadline is not None:
+                now = time.perf_counter()
+                share = now + max(deadline - now, 0.0) / (len(self.scenarios) - i)
+            solutions.append(self.inner.solve(x, ref, params * s, plan, share))
         costs = np.array([s.cost for s in solutions])
         # a non-finite cost means that scenario's solve failed; never pick it as the worst
         ranked = np.where(np.isfinite(costs), costs, -np.inf)
         chosen = int(np.argmax(ranked))
+        last = self._chosen
+        if (
+            self.switch_margin > 0
+            and last >= 0
+            and chosen != last
+            and ranked[last] >= (1.0 - self.switch_margin) * ranked[chosen]
+        ):
+            chosen = last  # within the margin of the worst: keep the plan applied last step
         tracked = [p for s in solutions for p in (s.params, *s.tracked_params)]
+        failed = [i for i, s in enumerate(solutions) if not s.success]
+        status = solutions[chosen].status
+        if failed and chosen not in failed:  # name the scenario that failed
+            status = "; ".join(f"scenario {i}: {solutions[i].status}" for i in failed)
         return dataclasses.replace(
             solutions[chosen],
             n_evals=sum(s.n_evals for s in solutions),
             n_solves=sum(s.n_solves for s in solutions),
             solve_time=sum(s.solve_time for s in solutions),
-            success=all(s.success for s in solutions),
+            success=not failed,
+            status=status,
+            timed_out=any(s.timed_out for s in solutions),
+            n_non_finite=sum(s.n_non_finite for s in solutions),
             tracked_params=tuple(tracked),
             extra={
                 **solutions[chosen].extra,
