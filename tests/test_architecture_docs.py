@@ -184,7 +184,7 @@ def test_clip_wrapper_keeps_solve_pure_and_counts_on_commit(doc):
         def reset(self, x0, u0=None):
             pass
 
-        def solve(self, x, ref, params, warm_plan=None):
+        def solve(self, x, ref, params, warm_plan=None, deadline=None):
             return Solution(u=np.array([8.0, -1.0]), params=params)
 
         def model_params(self):

@@ -30,9 +30,19 @@ from typing import Annotated, Any, Literal
 import yaml
 
 from toolbox import registry
+from toolbox.config_blocks import (
+    BLOCK_ROLES,
+    ESTIMATOR,
+    FAULT,
+    REFERENCE,
+    WRAPPER,
+    block_names,
+    block_role,
+    is_default,
+    lookup,
+)
 from toolbox.config_loader import (
     ConfigError,
-    Tagged,
     config_fields,
     convert,
     load_fields,
@@ -44,32 +54,6 @@ from toolbox.measurement import MeasurementSettings
 from toolbox.references import StepReference
 
 _TYPE = type
-#: Roles whose names key an options block of the controller config.
-BLOCK_ROLES = ("controllers", "predictors", "optimizers")
-
-
-def _tagged(role: str, default: str | None = None) -> Tagged:
-    return Tagged(
-        resolve=lambda name: registry.get(role, name).settings,
-        name_of=lambda cls: registry.name_of(role, cls),
-        default=default,
-    )
-
-
-FAULT = _tagged("faults", default="loss")
-REFERENCE = _tagged("references", default="steps")
-WRAPPER = _tagged("wrappers")
-ESTIMATOR = _tagged("estimators")
-
-
-def lookup(role: str, name: Any, key: str) -> registry.Entry:
-    """The registry entry of ``name``; ConfigError at ``key`` if it is unknown or not a string."""
-    if not isinstance(name, str):
-        raise ConfigError(key, f"expected a string, got {type(name).__name__} {name!r}")
-    try:
-        return registry.get(role, name)
-    except ConfigError as err:
-        raise err.within(key) from None
 
 
 @dataclass(frozen=True)
@@ -191,7 +175,7 @@ class ControllerConfig:
         for name, value in blocks.items():
             if not is_dataclass(value) or isinstance(value, _TYPE):
                 raise TypeError(f"controller block {name!r} must be a settings dataclass")
-        kept = sorted((n, b) for n, b in blocks.items() if not _is_default(b))
+        kept = sorted((n, b) for n, b in blocks.items() if not is_default(b))
         require(
             delay in ("none", "one_sample"),
             "delay",
@@ -219,9 +203,9 @@ class ControllerConfig:
         for key, value in self.options:
             if key == name:
                 return value
-        role = _block_role(name)
+        role = block_role(name)
         if role is None:
-            raise ConfigError(name, f"no options block; registered: {', '.join(_block_names())}")
+            raise ConfigError(name, f"no options block; registered: {', '.join(block_names())}")
         return registry.get(role, name).settings()
 
     def __getattr__(self, name: str) -> Any:
@@ -248,13 +232,13 @@ class ControllerConfig:
         for key, value in data.items():
             if key in ("type", "predictor", "optimizer", "wrappers", *_LOOP_KEYS):
                 continue
-            role = _block_role(key)
+            role = block_role(key)
             if role is None:
                 raise ConfigError(
                     join(str(key)),
                     "unknown key; expected one of optimizer, predictor, type, wrappers, "
                     "estimator, delay, time_budget or an options block of a registered name: "
-                    f"{', '.join(_block_names())}",
+                    f"{', '.join(block_names())}",
                 )
             blocks[key] = convert(registry.get(role, key).settings, value, join(key))
         try:
@@ -391,18 +375,3 @@ def _rebuild(data: dict, base_dir: str | None) -> ExperimentConfig:
 
 #: ControllerConfig keys of the closed loop (not options blocks).
 _LOOP_KEYS = ("estimator", "delay", "time_budget")
-
-
-def _is_default(settings: Any) -> bool:
-    try:
-        return settings == type(settings)()
-    except (TypeError, ValueError):
-        return False
-
-
-def _block_role(name: str) -> str | None:
-    return next((role for role in BLOCK_ROLES if name in registry.names(role)), None)
-
-
-def _block_names() -> list[str]:
-    return sorted({n for role in BLOCK_ROLES for n in registry.names(role)})
