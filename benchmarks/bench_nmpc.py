@@ -3,9 +3,10 @@
 Runs the paper profile (reference steps at 0, 10, 20, 30 s, 50 % tau1 fault
 at 8 s) in closed loop for ``--duration`` s (default the whole 40 s) per
 variant: {analytic, fcc} x {bobyqa, ipopt, sqp} x {nominal, robust, adaptive},
-then robust BOBYQA with the switching hysteresis (``switch_margin``) and with a
-5 ms time budget. It reports, per variant, the wall time per control step
-(median, p90, p99, max) over two views of the same run:
+then BOBYQA nominal and robust with a smaller initial trust region
+(``initial_step``, ``--steps``) and with a 5 ms time budget. It reports, per
+variant, the wall time per control step (median, p90, p99, max) over two views
+of the same run:
 
 - ``profile``: every step of the run (transients, the fault and the rest);
 - ``rest``: steps 20 to 620 (0.3 to 9.3 s, the old benchmark's window: the
@@ -67,16 +68,18 @@ SLOW_PATH = {
 }
 
 
-def wrappers(kind: str, margin: float = 0.0) -> list:
-    robust = {"type": "robust", "scenarios": ROBUST_SCENARIOS, "switch_margin": margin}
-    return {"nominal": [], "robust": [robust], "adaptive": [{"type": "adaptive"}]}[kind]
+WRAPPERS = {
+    "nominal": [],
+    "robust": [{"type": "robust", "scenarios": ROBUST_SCENARIOS}],
+    "adaptive": [{"type": "adaptive"}],
+}
 
 
-def make_config(predictor, optimizer, kind, duration, extra=None, nmpc=None, margin=0.0):
+def make_config(predictor, optimizer, kind, duration, extra=None, nmpc=None):
     controller = {
         "predictor": predictor,
         "optimizer": optimizer,
-        "wrappers": wrappers(kind, margin),
+        "wrappers": WRAPPERS[kind],
         **(extra or {}),
     }
     if nmpc:
@@ -102,8 +105,8 @@ def stats_ms(seconds: np.ndarray) -> dict:
     }
 
 
-def run_variant(predictor, optimizer, kind, duration, extra=None, nmpc=None, margin=0.0):
-    config = make_config(predictor, optimizer, kind, duration, extra, nmpc, margin)
+def run_variant(predictor, optimizer, kind, duration, extra=None, nmpc=None):
+    config = make_config(predictor, optimizer, kind, duration, extra, nmpc)
     plant = build_plant(config)
     start = time.perf_counter()
     controller = build_controller(config, plant).build()  # compile here, timed as build_s
@@ -173,7 +176,7 @@ def ratios(rows: dict, label: str, base: str) -> dict:
     }
 
 
-def main_table(duration: float, out: dict, margins: list[float]) -> dict:
+def main_table(duration: float, out: dict, initial_steps: list[float]) -> dict:
     rows: dict[str, dict] = {}
     print(HEADER)
     for predictor in PREDICTORS:
@@ -182,10 +185,12 @@ def main_table(duration: float, out: dict, margins: list[float]) -> dict:
                 label = f"{predictor}/{optimizer}/{kind}"
                 rows[label] = run_variant(predictor, optimizer, kind, duration)
                 print(fmt_row(label, rows[label]), flush=True)
-        for margin in margins:
-            label = f"{predictor}/bobyqa/robust margin={margin:g}"
-            rows[label] = run_variant(predictor, "bobyqa", "robust", duration, margin=margin)
-            print(fmt_row(label, rows[label]), flush=True)
+        for step in initial_steps:
+            for kind in ("nominal", "robust"):
+                label = f"{predictor}/bobyqa/{kind} initial_step={step:g}"
+                extra = {"bobyqa": {"initial_step": step}}
+                rows[label] = run_variant(predictor, "bobyqa", kind, duration, extra)
+                print(fmt_row(label, rows[label]), flush=True)
         for kind in ("nominal", "robust"):
             label = f"{predictor}/bobyqa/{kind} budget={BUDGET * 1e3:g}ms"
             extra = {"time_budget": BUDGET}
@@ -196,8 +201,9 @@ def main_table(duration: float, out: dict, margins: list[float]) -> dict:
         predictor, optimizer, kind = label.split("/", 2)
         if kind != "nominal" and " " not in kind:
             found[f"{label} / nominal"] = ratios(rows, label, f"{predictor}/{optimizer}/nominal")
-        elif kind.startswith("robust "):
-            found[f"{label} / nominal"] = ratios(rows, label, f"{predictor}/bobyqa/nominal")
+        elif kind.startswith("robust initial_step"):  # over the nominal with the same setting
+            base = f"{predictor}/{optimizer}/nominal{kind[len('robust') :]}"
+            found[f"{label} / nominal"] = ratios(rows, label, base)
     for predictor in PREDICTORS:
         for kind in ("nominal", "robust"):
             label = f"{predictor}/bobyqa/{kind} budget={BUDGET * 1e3:g}ms"
@@ -239,11 +245,11 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--duration", type=float, default=40.0, help="simulated s per variant")
     parser.add_argument("--repeat", type=int, default=1, help="runs of the whole table")
-    parser.add_argument("--margins", default="0.05", help="switch_margin values of robust")
+    parser.add_argument("--steps", default="0.03", help="BOBYQA initial_step values, N m")
     parser.add_argument("--sweeps", action="store_true", help="slow path and horizon sweep")
     parser.add_argument("--out", default="benchmarks/bench_nmpc.json", help="JSON file")
     args = parser.parse_args(argv)
-    margins = [float(m) for m in args.margins.split(",") if m]
+    initial_steps = [float(m) for m in args.steps.split(",") if m]
 
     load = os.getloadavg() if hasattr(os, "getloadavg") else None
     out: dict = {
@@ -261,7 +267,7 @@ def main(argv=None) -> int:
     }
     for i in range(args.repeat):
         print(f"\nrepeat {i + 1} of {args.repeat}, {args.duration:g} s per variant:")
-        out["repeats"].append(main_table(args.duration, out, margins))
+        out["repeats"].append(main_table(args.duration, out, initial_steps))
     if args.sweeps:
         sweeps(out)
     out["machine"]["loadavg_end"] = list(os.getloadavg()) if load else None

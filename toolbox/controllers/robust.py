@@ -30,16 +30,10 @@ class RobustSettings:
         parameters the wrapper is asked to plan with. Default: the paper's two
         for the two-joint arm, healthy and 50 % loss on tau1 (other plants
         must give their own).
-    switch_margin : float
-        Hysteresis of the min-max choice: the scenario applied last step stays
-        applied while its optimal cost is at least ``1 - switch_margin`` times
-        the largest (0: SPEC A4's plain worst case, every step; see
-        docs/decisions.md).
     """
 
     type: Literal["robust"] = "robust"
     scenarios: tuple[tuple[float, ...], ...] = PAPER_SCENARIOS
-    switch_margin: float = 0.0
 
     def __post_init__(self):
         require(len(self.scenarios) >= 1, "scenarios", "needs at least one scenario")
@@ -52,11 +46,6 @@ class RobustSettings:
             all(g > 0 for s in self.scenarios for g in s),
             "scenarios",
             "gains must be > 0",
-        )
-        require(
-            0.0 <= self.switch_margin < 1.0,
-            "switch_margin",
-            f"must be in [0, 1), got {self.switch_margin}",
         )
 
 
@@ -77,17 +66,10 @@ class Robust(ControllerWrapper):
     scenarios : sequence of array_like (n_p,), optional
         Actuator-gain vectors. Default: the paper's :data:`PAPER_SCENARIOS`,
         which need n_p = 2; for other plants they must be given.
-    switch_margin : float, optional
-        Hysteresis of the choice (see :class:`RobustSettings`); 0: none.
     """
 
-    def __init__(
-        self, inner: Controller, scenarios: Sequence | None = None, switch_margin: float = 0.0
-    ):
+    def __init__(self, inner: Controller, scenarios: Sequence | None = None):
         super().__init__(inner)
-        if not 0.0 <= switch_margin < 1.0:
-            raise ValueError(f"switch_margin must be in [0, 1), got {switch_margin}")
-        self.switch_margin = float(switch_margin)
         n_p = len(inner.model_params())
         if scenarios is None:
             if n_p != len(PAPER_SCENARIOS[0]):
@@ -109,7 +91,7 @@ class Robust(ControllerWrapper):
 
     @classmethod
     def from_settings(cls, inner: Controller, settings: RobustSettings) -> Robust:
-        return cls(inner, settings.scenarios, settings.switch_margin)
+        return cls(inner, settings.scenarios)
 
     def reset(self, x0, u0=None) -> None:
         self._plans = [None] * len(self.scenarios)
@@ -138,14 +120,6 @@ class Robust(ControllerWrapper):
         # a non-finite cost means that scenario's solve failed; never pick it as the worst
         ranked = np.where(np.isfinite(costs), costs, -np.inf)
         chosen = int(np.argmax(ranked))
-        last = self._chosen
-        if (
-            self.switch_margin > 0
-            and last >= 0
-            and chosen != last
-            and ranked[last] >= (1.0 - self.switch_margin) * ranked[chosen]
-        ):
-            chosen = last  # within the margin of the worst: keep the plan applied last step
         tracked = [p for s in solutions for p in (s.params, *s.tracked_params)]
         failed = [i for i, s in enumerate(solutions) if not s.success]
         status = solutions[chosen].status
