@@ -150,7 +150,7 @@ def run_variant(predictor, optimizer, kind, duration, extra=None, nmpc=None):
 
 
 HEADER = (
-    f"{'variant':34s} {'med':>7s} {'p90':>7s} {'p99':>7s} {'max':>7s} {'mean':>7s} | "
+    f"{'variant':42s} {'med':>7s} {'p90':>7s} {'p99':>7s} {'max':>7s} {'mean':>7s} | "
     f"{'rest med':>8s} {'p99':>7s} {'mean':>7s} | {'ev':>5s} {'fails':>5s} {'miss':>5s} "
     f"{'chi':>9s}"
 )
@@ -159,7 +159,7 @@ HEADER = (
 def fmt_row(label: str, r: dict) -> str:
     p, s = r["profile"]["step_ms"], r["rest"]["step_ms"]
     return (
-        f"{label:34s} {p['median']:7.3f} {p['p90']:7.3f} {p['p99']:7.2f} {p['max']:7.2f} "
+        f"{label:42s} {p['median']:7.3f} {p['p90']:7.3f} {p['p99']:7.2f} {p['max']:7.2f} "
         f"{p['mean']:7.3f} | {s['median']:8.3f} {s['p99']:7.2f} {s['mean']:7.3f} | "
         f"{r['profile']['evals_mean']:5.1f} {r['profile']['failures']:5d} "
         f"{r['profile']['deadline_misses']:5d} {r['chi']:9.5f}"

@@ -237,4 +237,3 @@ def test_robust_warm_starts_each_scenario_from_its_own_plan():
     assert inner.warm[:2] == [None, None]
     np.testing.assert_allclose(inner.warm[2], [100.0, 100.0])
     np.testing.assert_allclose(inner.warm[3], [50.0, 100.0])
-

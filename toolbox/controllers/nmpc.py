@@ -269,7 +269,8 @@ class NMPC(Controller):
         if not (finite and (result.success or result.timed_out)):
             # a plan stopped at the deadline is the best found so far; a failed one is
             # compared with the warm start and with holding the torque
-            z, cost = self._best_fallback(packed, [z, z0, np.zeros(self.n_z)])
+            fast = deadline is not None  # under a budget: the solver's (compiled) cost
+            z, cost = self._best_fallback(packed, [z, z0, np.zeros(self.n_z)], fast)
         u = np.clip(self._u_prev + z[: self.n_u], s.torque_min, s.torque_max)
         return Solution(
             u=u,
@@ -342,14 +343,21 @@ class NMPC(Controller):
         shifted = np.vstack([torques[1:], torques[-1:]])
         return np.diff(np.vstack([self._u_prev, shifted]), axis=0).ravel()
 
-    def _best_fallback(self, packed, candidates) -> tuple[np.ndarray, float]:
-        """Lowest-cost finite candidate within the move bounds (zeros hold the torque)."""
+    def _best_fallback(self, packed, candidates, fast=False) -> tuple[np.ndarray, float]:
+        """Lowest-cost finite candidate within the move bounds (zeros hold the torque).
+
+        Costs on the VM (as the paper's runs were made), or with ``fast`` through
+        :meth:`Solver.evaluate` (compiled: an FCC cost on the VM takes about 1 ms).
+        """
         s = self.settings_
         move_max = np.tile(np.asarray(s.move_max, float), s.control_horizon)
         best, best_cost = np.zeros(self.n_z), float("inf")
         for z in candidates:
             z = np.clip(np.nan_to_num(np.asarray(z, float)), -move_max, move_max)
-            cost = float(self.cost_function(z, packed))
+            if fast:
+                cost = self.solver_.evaluate(packed, z)
+            else:
+                cost = float(self.cost_function(z, packed))
             if np.isfinite(cost) and cost < best_cost:
                 best, best_cost = z, cost
         return best, best_cost

@@ -75,6 +75,10 @@ class Solver(ABC):
         found so far with ``timed_out`` set. None: no time limit.
         """
 
+    def evaluate(self, params: np.ndarray, z: np.ndarray) -> float:
+        """The cost at ``z`` for ``params``, on the solver's fastest path (default: the VM)."""
+        return float(self.problem.cost(z, params))
+
     def prepare_deadlines(self) -> None:  # noqa: B027 - optional hook
         """Build now whatever solves with a deadline need (not in the first timed solve)."""
 

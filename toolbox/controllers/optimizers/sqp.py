@@ -127,6 +127,11 @@ class SqpSolver(Solver):
         self._cost_eval()
         return float(self._j[0])
 
+    def evaluate(self, params: np.ndarray, z: np.ndarray) -> float:
+        """Cost at z for params, on the compiled cost when it is."""
+        self._p[:] = params
+        return self._cost(z)
+
     def _linearize(self, z) -> float:
         self._z[:] = z
         self._gn_eval()
