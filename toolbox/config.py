@@ -39,7 +39,9 @@ from toolbox.config_blocks import (
     block_names,
     block_role,
     is_default,
+    load_plant_block,
     lookup,
+    plant_params,
 )
 from toolbox.config_loader import (
     ConfigError,
@@ -89,24 +91,11 @@ class PlantConfig:
     def __post_init__(self):
         require(self.dt > 0, "dt", f"must be > 0 s, got {self.dt}")
         require(self.n_substeps >= 1, "n_substeps", f"must be >= 1, got {self.n_substeps}")
-        settings = lookup("plants", self.type, "type").settings
-        if self.params is None:
-            object.__setattr__(self, "params", settings())
-        require(
-            isinstance(self.params, settings),
-            "params",
-            f"plant {self.type!r} takes {settings.__name__}, got {type(self.params).__name__}",
-        )
+        object.__setattr__(self, "params", plant_params(self.type, self.params))
 
     @classmethod
     def __config_load__(cls, data: Any, path: str) -> PlantConfig:
-        if not isinstance(data, dict) or "params" not in data:
-            return load_fields(cls, data, path)
-        key = f"{path}.type" if path else "type"
-        settings = lookup("plants", data.get("type", "robot_arm"), key).settings
-        params = convert(settings, data["params"], f"{path}.params" if path else "params")
-        rest = {k: v for k, v in data.items() if k != "params"}
-        return load_fields(cls, rest, path, params=params)
+        return load_plant_block(cls, data, path)
 
     def __config_dump__(self) -> dict:
         data = {name: to_dict(getattr(self, name)) for name in config_fields(PlantConfig)}

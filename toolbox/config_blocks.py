@@ -11,7 +11,7 @@ from __future__ import annotations
 from typing import Any
 
 from toolbox import registry
-from toolbox.config_loader import ConfigError, Tagged
+from toolbox.config_loader import ConfigError, Tagged, convert, load_fields, require
 
 #: Roles whose names key an options block of the controller config.
 BLOCK_ROLES = ("controllers", "predictors", "optimizers")
@@ -58,3 +58,27 @@ def block_role(name: str) -> str | None:
 def block_names() -> list[str]:
     """Every registered name that may key an options block, sorted."""
     return sorted({n for role in BLOCK_ROLES for n in registry.names(role)})
+
+
+def plant_params(plant_type: str, params: Any) -> Any:
+    """``params`` checked against plant ``plant_type``'s settings (its defaults if None)."""
+    settings = lookup("plants", plant_type, "type").settings
+    if params is None:
+        params = settings()
+    require(
+        isinstance(params, settings),
+        "params",
+        f"plant {plant_type!r} takes {settings.__name__}, got {type(params).__name__}",
+    )
+    return params
+
+
+def load_plant_block(cls: type, data: Any, path: str) -> Any:
+    """A plant block: ``type``, ``params`` as that plant's settings, ``cls``'s other fields."""
+    if not isinstance(data, dict) or "params" not in data:
+        return load_fields(cls, data, path)
+    key = f"{path}.type" if path else "type"
+    settings = lookup("plants", data.get("type", "robot_arm"), key).settings
+    params = convert(settings, data["params"], f"{path}.params" if path else "params")
+    rest = {k: v for k, v in data.items() if k != "params"}
+    return load_fields(cls, rest, path, params=params)

@@ -14,8 +14,8 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from toolbox.config import lookup
-from toolbox.config_loader import ConfigError, convert, load_fields, require
+from toolbox.config_blocks import load_plant_block, lookup, plant_params
+from toolbox.config_loader import ConfigError, require
 from toolbox.models.base import Plant
 
 
@@ -40,24 +40,11 @@ class PlantSpec:
 
     def __post_init__(self):
         require(self.dt > 0, "dt", f"must be > 0 s, got {self.dt}")
-        settings = lookup("plants", self.type, "type").settings
-        if self.params is None:
-            object.__setattr__(self, "params", settings())
-        require(
-            isinstance(self.params, settings),
-            "params",
-            f"plant {self.type!r} takes {settings.__name__}, got {type(self.params).__name__}",
-        )
+        object.__setattr__(self, "params", plant_params(self.type, self.params))
 
     @classmethod
     def __config_load__(cls, data: Any, path: str) -> PlantSpec:
-        if not isinstance(data, dict) or "params" not in data:
-            return load_fields(cls, data, path)
-        key = f"{path}.type" if path else "type"
-        settings = lookup("plants", data.get("type", "robot_arm"), key).settings
-        params = convert(settings, data["params"], f"{path}.params" if path else "params")
-        rest = {k: v for k, v in data.items() if k != "params"}
-        return load_fields(cls, rest, path, params=params)
+        return load_plant_block(cls, data, path)
 
 
 def build_plant(spec: PlantSpec, n_substeps: int = 20, base_dir: str | None = None) -> Plant:
