@@ -18,16 +18,10 @@ from toolbox.controllers import (
 )
 from toolbox.models import RobotArm2DOF
 from toolbox.predictors import AnalyticPredictor
+from toolbox.presets import PRESETS
 
 #: The paper's Table 2 for the two-joint arm (no longer the generic defaults).
-TABLE2 = NMPCSettings(
-    move_weights=(0.01, 0.01),
-    tracking_weights=(0.07, 1.4),
-    change_weights=(900.0, 900.0),
-    torque_min=(-120.0, -60.0),
-    torque_max=(120.0, 60.0),
-    move_max=(20.0, 20.0),
-)
+TABLE2 = PRESETS["table2"]
 
 
 def small_settings(**kw):

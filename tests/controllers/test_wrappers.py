@@ -11,13 +11,13 @@ from toolbox.controllers import (
     AdaptiveSettings,
     Bobyqa,
     Controller,
-    NMPCSettings,
     Robust,
     Solution,
 )
 from toolbox.experiment import build_controller, build_plant, run_closed_loop
 from toolbox.models import ActuatorFault, RobotArm2DOF
 from toolbox.predictors import AnalyticPredictor
+from toolbox.presets import PRESETS
 from toolbox.references import StepReference
 
 
@@ -76,14 +76,7 @@ def test_robust_rejects_wrong_scenario_size():
 
 
 #: The paper's Table 2 for the two-joint arm (no longer the generic defaults).
-TABLE2 = NMPCSettings(
-    move_weights=(0.01, 0.01),
-    tracking_weights=(0.07, 1.4),
-    change_weights=(900.0, 900.0),
-    torque_min=(-120.0, -60.0),
-    torque_max=(120.0, 60.0),
-    move_max=(20.0, 20.0),
-)
+TABLE2 = PRESETS["table2"]
 
 
 def small_nmpc(plant):
