@@ -172,10 +172,37 @@ def arm_problem(optimizer):
     return nmpc, args
 
 
+class SlowBobyqa(Bobyqa):
+    """BOBYQA whose every cost evaluation takes at least ``seconds``, so that a budget of a
+    few milliseconds stops it on any machine, however fast (it needs 2 n_z + 1 evaluations
+    before its first step)."""
+
+    def __init__(self, settings=None, seconds=0.0005, on_solve=None):
+        super().__init__(settings)
+        self.seconds, self.on_solve = seconds, on_solve
+
+    def setup(self, problem):
+        solver = super().setup(problem)
+        fast_objective, real_solve = solver._objective, solver.solve
+
+        def objective(z, grad):
+            time.sleep(self.seconds)
+            return fast_objective(z, grad)
+
+        def solve(params, z0, deadline=None):
+            if self.on_solve is not None:
+                self.on_solve(deadline)
+            return real_solve(params, z0, deadline)
+
+        solver._opt.set_min_objective(objective)
+        solver.solve = solve
+        return solver
+
+
 @pytest.mark.parametrize(
     "optimizer",
     [
-        Bobyqa(BobyqaSettings(max_evals=100000, ftol_rel=0.0, xtol_abs=0.0)),
+        SlowBobyqa(BobyqaSettings(max_evals=100000, ftol_rel=0.0, xtol_abs=0.0)),
         Ipopt(IpoptSettings(tol=1e-14, max_iter=10000)),
         Sqp(SqpSettings(max_iter=100000, xtol=1e-300, ftol_rel=0.0, model_tol=0.0)),
     ],
@@ -212,7 +239,7 @@ def test_a_past_deadline_returns_at_once(name):
 
 def test_the_budget_stops_the_step_and_is_counted():
     arm = RobotArm2DOF()
-    slow = Bobyqa(BobyqaSettings(max_evals=100000, ftol_rel=0.0, xtol_abs=0.0))
+    slow = SlowBobyqa(BobyqaSettings(max_evals=100000, ftol_rel=0.0, xtol_abs=0.0))
     nmpc = NMPC(AnalyticPredictor(arm), slow, input_limits=arm.input_limits, time_budget=0.004)
     nmpc.reset(np.zeros(4))
     for _ in range(3):
@@ -227,20 +254,11 @@ def test_the_budget_stops_the_step_and_is_counted():
 
 
 def test_robust_shares_the_deadline_among_its_scenarios():
-    class Records(Bobyqa):
-        def setup(self, problem):
-            solver = super().setup(problem)
-            real = solver.solve
-
-            def solve(params, z0, deadline=None):
-                shares.append(None if deadline is None else deadline - time.perf_counter())
-                return real(params, z0, deadline)
-
-            solver.solve = solve
-            return solver
+    def record(deadline):
+        shares.append(None if deadline is None else deadline - time.perf_counter())
 
     shares = []
-    slow = Records(BobyqaSettings(max_evals=100000, ftol_rel=0.0, xtol_abs=0.0))
+    slow = SlowBobyqa(BobyqaSettings(max_evals=100000, ftol_rel=0.0, xtol_abs=0.0), on_solve=record)
     robust = Robust(NMPC(Toy(0.05), slow, SETTINGS, time_budget=0.01), [[1, 1], [0.5, 1], [2, 1]])
     assert robust.time_budget == 0.01
     robust.reset(np.zeros(4))
