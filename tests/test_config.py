@@ -177,6 +177,23 @@ def test_plant_params_follow_the_plant_type():
         PlantConfig(params=NMPCSettings())
 
 
+def test_plant_settings_may_be_given_flat_beside_the_type(tmp_path):
+    flat = ExperimentConfig.from_dict({"plant": {"m1": 2.0, "dt": 0.01}})
+    assert flat.plant.params == ArmParams(m1=2.0) and flat.plant.dt == 0.01
+    assert flat == ExperimentConfig.from_dict({"plant": {"params": {"m1": 2.0}, "dt": 0.01}})
+    urdf = {"type": "urdf", "urdf": "arm.urdf", "joints": ["a", "b"], "n_substeps": 4}
+    config = ExperimentConfig.from_dict({"plant": urdf})
+    assert config.plant.params.urdf == "arm.urdf" and config.plant.params.joints == ("a", "b")
+    assert config.plant.n_substeps == 4
+    assert config.to_dict()["plant"]["params"]["urdf"] == "arm.urdf"  # dumped in one form
+    with pytest.raises(ConfigError, match="plant.m1: .*both flat and under params"):
+        ExperimentConfig.from_dict({"plant": {"m1": 2.0, "params": {"m2": 1.0}}})
+    with pytest.raises(ConfigError, match="plant: ArmParams.m1 must be > 0"):
+        ExperimentConfig.from_dict({"plant": {"m1": -1.0}})
+    with pytest.raises(ConfigError, match="plant.urdf: unknown key"):  # not robot_arm's
+        ExperimentConfig.from_dict({"plant": {"urdf": "arm.urdf"}})
+
+
 def test_base_dir_is_recorded_but_neither_written_nor_compared(tmp_path):
     path = tmp_path / "c.yaml"
     path.write_text("name: here\n")

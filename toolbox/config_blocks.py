@@ -8,10 +8,18 @@ predictor, optimizer and controller names.
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 from toolbox import registry
-from toolbox.config_loader import ConfigError, Tagged, convert, load_fields, require
+from toolbox.config_loader import (
+    ConfigError,
+    Tagged,
+    config_fields,
+    convert,
+    load_fields,
+    require,
+)
 
 #: Roles whose names key an options block of the controller config.
 BLOCK_ROLES = ("controllers", "predictors", "optimizers")
@@ -74,11 +82,33 @@ def plant_params(plant_type: str, params: Any) -> Any:
 
 
 def load_plant_block(cls: type, data: Any, path: str) -> Any:
-    """A plant block: ``type``, ``params`` as that plant's settings, ``cls``'s other fields."""
-    if not isinstance(data, dict) or "params" not in data:
+    """A plant block: ``type``, the plant's settings, ``cls``'s other fields.
+
+    The settings are given either as ``params: {...}`` or flat beside ``type``
+    (``{type: urdf, urdf: arm.urdf}``): a key that is not a field of ``cls`` but is
+    one of the plant's settings goes to them. Both forms at once is an error.
+    """
+    if not isinstance(data, dict):
         return load_fields(cls, data, path)
-    key = f"{path}.type" if path else "type"
-    settings = lookup("plants", data.get("type", "robot_arm"), key).settings
-    params = convert(settings, data["params"], f"{path}.params" if path else "params")
-    rest = {k: v for k, v in data.items() if k != "params"}
+    own = config_fields(cls)
+    plant_type = data.get("type", "robot_arm")
+    settings = lookup("plants", plant_type, _join(path, "type")).settings
+    setting_keys = set(config_fields(settings)) if dataclasses.is_dataclass(settings) else set()
+    flat = {k: v for k, v in data.items() if k not in own and k in setting_keys}
+    if flat and "params" in data:
+        raise ConfigError(
+            _join(path, next(iter(flat))),
+            f"plant {plant_type!r} settings given both flat and under params; use one",
+        )
+    if flat:
+        params = convert(settings, flat, path)
+    elif "params" in data:
+        params = convert(settings, data["params"], _join(path, "params"))
+    else:
+        return load_fields(cls, data, path)
+    rest = {k: v for k, v in data.items() if k != "params" and k not in flat}
     return load_fields(cls, rest, path, params=params)
+
+
+def _join(path: str, key: str) -> str:
+    return f"{path}.{key}" if path else key
