@@ -183,8 +183,8 @@ def closed_loop_trajectories(duration: float = 20.0, faults: tuple[bool, ...] = 
     """Closed-loop trajectories of the plant: analytic-model NMPC (IPOPT, ``tuned``
     preset) on the paper profile, without and with the 50 % tau1 fault at 8 s.
 
-    The inputs are the effective torques ``p * u``, so a predictor driven by them
-    with healthy gains sees what the plant saw. These are the fast, large torque
+    The inputs are the torques delivered at the joints (the commands through the
+    faults), so a predictor driven by them with healthy gains sees what the plant saw. These are the fast, large torque
     transients (20 N m per sample, up to the actuator bounds) that the open-loop
     data design rarely produces (``docs/fcc.md``, "Closed loop").
 
@@ -195,6 +195,7 @@ def closed_loop_trajectories(duration: float = 20.0, faults: tuple[bool, ...] = 
     """
     from toolbox.config import ControllerConfig, ExperimentConfig
     from toolbox.experiment import run_experiment
+    from toolbox.models.faults import delivered_torques
     from toolbox.presets import PAPER_FAULT, PRESETS
 
     states, inputs, dt = [], [], None
@@ -208,6 +209,6 @@ def closed_loop_trajectories(duration: float = 20.0, faults: tuple[bool, ...] = 
         )
         result = run_experiment(config)
         states.append(result.states)
-        inputs.append(result.inputs * result.actuator_gains)
+        inputs.append(delivered_torques(config.faults, result.time, result.inputs))
         dt = float(result.meta["dt"])
     return Trajectories(np.stack(states), np.stack(inputs), dt)
