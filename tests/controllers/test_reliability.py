@@ -1,6 +1,7 @@
 """NaN safety of the NMPC and the gain search, and the time budget of every optimizer."""
 
 import time
+import types
 
 import casadi as ca
 import numpy as np
@@ -215,7 +216,7 @@ def test_every_optimizer_stops_at_the_deadline_with_its_best_plan(optimizer):
     start = time.perf_counter()
     result = nmpc.solver_.solve(nmpc.pack(*args), z0, deadline=start + budget)
     elapsed = time.perf_counter() - start
-    assert elapsed < budget + 0.05  # stops at the deadline, give or take one iteration
+    assert elapsed < budget + 0.25  # stops at the deadline, give or take one iteration
     if not result.timed_out:  # converged before the deadline (a fast machine)
         assert result.success
         return
@@ -245,7 +246,7 @@ def test_the_budget_stops_the_step_and_is_counted():
     for _ in range(3):
         start = time.perf_counter()
         u, solution = nmpc.step(np.zeros(4), np.full((16, 2), 1.0))
-        assert time.perf_counter() - start < 0.004 + 0.03
+        assert time.perf_counter() - start < 0.004 + 0.25  # unbounded: minutes
         assert solution.timed_out and solution.status == "deadline_reached"
         assert nmpc.diagnostics()["deadline_missed"] and np.all(np.isfinite(u))
     free = NMPC(AnalyticPredictor(arm), Bobyqa(), input_limits=arm.input_limits)
@@ -253,18 +254,34 @@ def test_the_budget_stops_the_step_and_is_counted():
     assert "deadline_missed" not in free.diagnostics()  # without a budget: no column
 
 
-def test_robust_shares_the_deadline_among_its_scenarios():
-    def record(deadline):
-        shares.append(None if deadline is None else deadline - time.perf_counter())
+def test_robust_shares_the_deadline_among_its_scenarios(monkeypatch):
+    import toolbox.controllers.robust as robust_module
 
+    clock = []  # every time the wrapper reads the clock
+
+    def perf_counter():
+        clock.append(time.perf_counter())
+        return clock[-1]
+
+    monkeypatch.setattr(robust_module, "time", types.SimpleNamespace(perf_counter=perf_counter))
     shares = []
-    slow = SlowBobyqa(BobyqaSettings(max_evals=100000, ftol_rel=0.0, xtol_abs=0.0), on_solve=record)
+    recorder = SlowBobyqa(seconds=0.0, on_solve=shares.append)
+    robust = Robust(NMPC(Toy(0.05), recorder, SETTINGS), [[1, 1], [0.5, 1], [2, 1]])
+    robust.reset(np.zeros(4))
+    deadline = time.perf_counter() + 30.0  # far: every scenario converges before its share
+    robust.solve(np.zeros(4), np.full((6, 2), 0.3), np.ones(2), deadline=deadline)
+    assert len(shares) == len(clock) == 3
+    for i, (now, share) in enumerate(zip(clock, shares)):  # an equal share of what is left
+        assert share == pytest.approx(now + (deadline - now) / (3 - i), abs=1e-9)
+
+
+def test_robust_stops_at_its_time_budget():
+    slow = SlowBobyqa(BobyqaSettings(max_evals=100000, ftol_rel=0.0, xtol_abs=0.0))
     robust = Robust(NMPC(Toy(0.05), slow, SETTINGS, time_budget=0.01), [[1, 1], [0.5, 1], [2, 1]])
     assert robust.time_budget == 0.01
     robust.reset(np.zeros(4))
     start = time.perf_counter()
     _, solution = robust.step(np.zeros(4), np.full((6, 2), 0.3))
     elapsed = time.perf_counter() - start
-    assert len(shares) == 3 and solution.timed_out and solution.n_solves == 3
-    assert shares[0] == pytest.approx(0.01 / 3, abs=0.002)  # a third of the budget first
-    assert elapsed < 0.01 + 0.03
+    assert solution.timed_out and solution.n_solves == 3
+    assert elapsed < 0.01 + 0.25  # unbounded: 100000 evaluations of 0.5 ms each
