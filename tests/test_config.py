@@ -201,3 +201,19 @@ def test_base_dir_is_recorded_but_neither_written_nor_compared(tmp_path):
     assert config.base_dir == str(tmp_path.resolve())
     assert "base_dir" not in config.to_dict() and config == ExperimentConfig(name="here")
     assert config.replace(duration=1.0).base_dir == config.base_dir
+
+
+def test_a_saved_config_keeps_its_relative_paths(tmp_path):
+    source = Path(__file__).parents[1] / "examples/configs/arm3dof_nominal.yaml"
+    config = ExperimentConfig.from_yaml(source)
+    assert config.plant.params.urdf.startswith("../")  # relative to examples/configs
+    saved = tmp_path / "run" / "config.yaml"
+    saved.parent.mkdir()
+    saved.write_text(config.to_yaml(keep_paths=True))
+    again = ExperimentConfig.from_yaml(saved)
+    assert again == config and again.base_dir == config.base_dir
+    assert (Path(again.base_dir) / again.plant.params.urdf).is_file()
+    assert "relative_to" not in config.to_yaml() and config.to_yaml() in saved.read_text()
+    saved.write_text("relative_to: nowhere\n" + config.to_yaml())
+    with pytest.raises(ConfigError, match="relative_to: no such folder: .*nowhere"):
+        ExperimentConfig.from_yaml(saved)

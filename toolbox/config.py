@@ -305,8 +305,15 @@ class ExperimentConfig:
     def to_dict(self) -> dict:
         return to_dict(self)
 
-    def to_yaml(self) -> str:
-        return yaml.safe_dump(self.to_dict(), sort_keys=False)
+    def to_yaml(self, keep_paths: bool = False) -> str:
+        """The config as YAML; ``keep_paths``: with a ``relative_to`` line naming
+        :attr:`base_dir`, so that the file's relative paths (URDF, model, plugin
+        files) still resolve when it is saved in another folder (a run's
+        ``config.yaml``)."""
+        text = yaml.safe_dump(self.to_dict(), sort_keys=False)
+        if keep_paths and self.base_dir is not None:
+            return yaml.safe_dump({RELATIVE_TO: self.base_dir}) + text
+        return text
 
     def replace(self, **changes) -> ExperimentConfig:
         """A copy with top-level fields changed (validated again)."""
@@ -323,10 +330,20 @@ class ExperimentConfig:
 
     @classmethod
     def from_yaml(cls, path: str | Path) -> ExperimentConfig:
-        """Load and validate a YAML file; errors name the file and the key path."""
+        """Load and validate a YAML file; errors name the file and the key path.
+
+        Relative paths in it resolve against its folder, or against the folder
+        its top-level ``relative_to`` key names (see :meth:`to_yaml`).
+        """
         data = load_yaml(path)
         try:
-            return cls.load(data, base_dir=str(Path(path).resolve().parent))
+            base_dir = Path(path).resolve().parent
+            if isinstance(data, dict) and RELATIVE_TO in data:
+                data = dict(data)
+                folder = convert(str, data.pop(RELATIVE_TO), RELATIVE_TO)
+                base_dir = base_dir / Path(folder).expanduser()
+                require(base_dir.is_dir(), RELATIVE_TO, f"no such folder: {base_dir}")
+            return cls.load(data, base_dir=str(base_dir.resolve()))
         except ConfigError as err:
             raise ConfigError(err.path, f"{err.message} (in {path})") from None
 
@@ -361,6 +378,9 @@ def _plugin_path(plugin: str, base_dir: str | None) -> str:
 def _rebuild(data: dict, base_dir: str | None) -> ExperimentConfig:
     return ExperimentConfig.load(data, base_dir=base_dir)
 
+
+#: Top-level key of a config file: the folder its relative paths resolve against.
+RELATIVE_TO = "relative_to"
 
 #: ControllerConfig keys of the closed loop (not options blocks).
 _LOOP_KEYS = ("estimator", "delay", "time_budget")

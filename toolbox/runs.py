@@ -142,7 +142,7 @@ def write_run(
     staging = Path(tempfile.mkdtemp(dir=out, prefix=".staging-"))
     try:
         result.save(staging / "result.npz")
-        write_text(staging / "config.yaml", config.to_yaml())
+        write_text(staging / "config.yaml", config.to_yaml(keep_paths=True))
         metrics = result.metrics()
         write_json(staging / "metrics.json", metrics)
         if figure:

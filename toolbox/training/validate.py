@@ -184,9 +184,10 @@ def closed_loop_trajectories(duration: float = 20.0, faults: tuple[bool, ...] = 
     preset) on the paper profile, without and with the 50 % tau1 fault at 8 s.
 
     The inputs are the torques delivered at the joints (the commands through the
-    faults), so a predictor driven by them with healthy gains sees what the plant saw. These are the fast, large torque
-    transients (20 N m per sample, up to the actuator bounds) that the open-loop
-    data design rarely produces (``docs/fcc.md``, "Closed loop").
+    faults), so a predictor driven by them with healthy gains sees what the plant
+    saw. These are the fast, large torque transients (20 N m per sample, up to
+    the actuator bounds) that the open-loop data design rarely produces
+    (``docs/fcc.md``, "Closed loop").
 
     Returns
     -------
