@@ -1,8 +1,14 @@
+from pathlib import Path
+
 import casadi as ca
 import numpy as np
 import pytest
 
 from toolbox.models import ActuatorFault, ArmParams, Plant, RobotArm2DOF, actuator_gains
+from toolbox.models.base import rk4
+from toolbox.models.urdf_arm import UrdfArm
+
+URDF_2DOF = Path(__file__).parents[2] / "examples/robots/arm2dof.urdf"
 
 
 def test_holding_torques_match_spec_and_give_zero_acceleration():
@@ -110,3 +116,17 @@ def test_input_limits_are_the_actuators_and_unbounded_by_default():
 
     lo, hi = Free().input_limits
     assert np.all(np.isneginf(lo)) and np.all(np.isposinf(hi)) and lo.shape == (2,)
+
+
+@pytest.mark.parametrize("make", [RobotArm2DOF, lambda: UrdfArm(URDF_2DOF, dt=0.015)])
+def test_the_step_is_rk4_of_the_plant_equations_bit_for_bit(make):
+    plant = make()
+    x, u = ca.SX.sym("x", plant.n_x), ca.SX.sym("u", plant.n_u)
+    direct = ca.Function(
+        "direct", [x, u], [rk4(plant.rhs_symbolic, x, u, plant.dt, plant.n_substeps)]
+    )
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        xv, uv = rng.normal(size=plant.n_x) * 2, rng.normal(size=plant.n_u) * 10
+        fast = np.asarray(plant.step_function(xv, uv, np.ones(plant.n_u))).ravel()
+        assert np.array_equal(fast, np.asarray(direct(xv, uv)).ravel())
