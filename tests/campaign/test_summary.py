@@ -111,3 +111,34 @@ def test_figures_box_and_heat_map(records, tmp_path):
     assert np.allclose(images[0], 14.0)
     assert np.allclose(images[2], [[7 - 14, 9 - 14], [8 - 14, 0]])  # rows: onset, cols: gain
     figures["chi_box"].savefig(tmp_path / "box.png")
+
+
+def test_per_fault_lists_are_summarized_per_index_and_none_is_counted():
+    """recovery_time_s and max_deviation_deg: one key per fault; None (never recovered) counted."""
+    recoveries = [[1.0, 4.0], [3.0, None], [None, None], [2.0]]  # the last run has one fault
+    deviations = [[5.0, 7.0], [6.0, 9.0], [20.0, None], [8.0]]
+    recs = []
+    for i, (rec, dev) in enumerate(zip(recoveries, deviations)):
+        m = metrics([1, 2, 3], [1, 1, 1])
+        m["ftc"].update({"recovery_time_s": rec, "max_deviation_deg": dev, "labels": ["x", 1]})
+        recs.append(record("adaptive", 0.3, float(i), m))
+    recs.append(record("adaptive", 0.5, 0.0, metrics([1, 2, 3], [1, 1, 1])))  # no fault lists
+    s = summarize(recs, ["adaptive"], n_boot=50)["variants"]["adaptive"]["metrics"]
+
+    first = s["ftc.recovery_time_s.0"]
+    assert (first["n"], first["n_none"]) == (3, 1)
+    assert first["median"] == 2.0 and first["mean"] == 2.0
+    second = s["ftc.recovery_time_s.1"]  # the one-fault run and the run without lists: absent
+    assert (second["n"], second["n_none"], second["median"]) == (1, 2, 4.0)
+    assert s["ftc.max_deviation_deg.0"]["median"] == 7.0
+    assert s["ftc.max_deviation_deg.0"]["n_none"] == 0
+    assert s["ftc.max_deviation_deg.1"]["n"] == 2 and s["ftc.max_deviation_deg.1"]["n_none"] == 1
+    assert not any(k.startswith("ftc.labels") for k in s)  # a list of non-numbers is skipped
+    assert s["ftc.detection_delay_s"] == {
+        "n": 0, "n_none": 5, "mean": None, "median": None, "p95": None,
+    }  # fmt: skip
+
+    text = to_markdown(summarize(recs, ["adaptive"], n_boot=50))
+    assert "| ftc.recovery_time_s.0 | 2 (1 None) |" in text
+    assert "| ftc.recovery_time_s.1 | 4 (2 None) |" in text
+    assert "| ftc.max_deviation_deg.0 | 7 |" in text

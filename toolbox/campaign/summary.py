@@ -4,6 +4,12 @@ Input is one *record* per run: ``{"run_id", "variant", "scenario", "state",
 "metrics"}`` (metrics None unless done). chi values are the paper's per-interval
 sums of squared angle errors (rad^2); "chi sum" adds them over intervals and
 outputs (NaN intervals, past the end of a short run, count as 0).
+
+Scalar metrics are summarized under their dotted key; a list of numbers (the
+per-fault ``ftc.recovery_time_s`` and ``ftc.max_deviation_deg``, one item per
+fault in config order) per index, ``ftc.recovery_time_s.0`` for the first
+fault, as the sweep's keys name faults. A None value (never recovered, no
+alarm) is counted in ``n_none``, apart from the ``n`` finite values.
 """
 
 from __future__ import annotations
@@ -26,21 +32,32 @@ def chi_sum(metrics: dict) -> float:
 
 
 def stats(values) -> dict:
-    """n, mean, median and 95th percentile of the finite values (None when there are none)."""
+    """n, mean, median and 95th percentile of the finite values (None when there are none).
+
+    ``n_none`` counts the None values (a run without recovery, without an
+    alarm): they are not numbers, but they are not dropped either.
+    """
+    values = list(values)
+    n_none = sum(x is None for x in values)
     v = np.asarray([x for x in values if x is not None], float)
     v = v[np.isfinite(v)]
     if v.size == 0:
-        return {"n": 0, "mean": None, "median": None, "p95": None}
+        return {"n": 0, "n_none": n_none, "mean": None, "median": None, "p95": None}
     return {
         "n": int(v.size),
+        "n_none": n_none,
         "mean": float(np.mean(v)),
         "median": float(np.median(v)),
         "p95": float(np.percentile(v, 95)),
     }
 
 
-def flatten(metrics: dict, prefix: str = "") -> dict[str, float]:
-    """Numeric leaves of a metrics dict as dotted key -> value (None kept, lists skipped)."""
+def flatten(metrics: dict, prefix: str = "") -> dict[str, float | None]:
+    """Numeric leaves of a metrics dict as dotted key -> value (None kept).
+
+    A list of numbers and Nones gives one key per index (``ftc.recovery_time_s.0``);
+    lists holding anything else are skipped.
+    """
     flat = {}
     for key, value in metrics.items():
         name = f"{prefix}{key}"
@@ -48,9 +65,16 @@ def flatten(metrics: dict, prefix: str = "") -> dict[str, float]:
             continue
         if isinstance(value, dict):
             flat.update(flatten(value, f"{name}."))
-        elif value is None or (isinstance(value, (int, float)) and not isinstance(value, bool)):
+        elif isinstance(value, list):
+            if all(x is None or _is_number(x) for x in value):
+                flat.update({f"{name}.{i}": x for i, x in enumerate(value)})
+        elif value is None or _is_number(value):
             flat[name] = value
     return flat
+
+
+def _is_number(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
 
 
 def bootstrap_median_ci(diff, n_boot: int = 2000, seed: int = 0, level: float = 0.95) -> list:
@@ -176,7 +200,7 @@ def summarize(records: list[dict], variants, n_boot: int = 2000, seed: int = 0) 
             }
             flat = [flatten(m) for m in done]
             keys = sorted({k for f in flat for k in f})
-            entry["metrics"] = {k: stats(f.get(k) for f in flat) for k in keys}
+            entry["metrics"] = {k: stats(f[k] for f in flat if k in f) for k in keys}
         summary["variants"][v] = entry
     summary["comparisons"] = [
         compare(records, a, b, n_boot, seed) for b, a in combinations(variants, 2)
@@ -240,16 +264,26 @@ def to_markdown(summary: dict) -> str:
     lines += ["", "## The paper's claims, as fractions of scenarios", ""]
     for c in summary["claims"]:
         lines.append(f"- {c['claim']}: {_pct(c['fraction'])} of {c['n']} scenarios")
-    lines += ["", "## Other metrics (median over runs)", ""]
+    lines += [
+        "",
+        "## Other metrics (median over runs; (k None): runs where it is None, e.g. no alarm,",
+        "never recovered; .0 is the first fault)",
+        "",
+    ]
     keys = sorted({k for v in summary["variants"].values() for k in v.get("metrics", {})})
     variants = list(summary["variants"])
     lines += ["| metric | " + " | ".join(variants) + " |", "|---" * (len(variants) + 1) + "|"]
     for k in keys:
-        cells = [
-            _f(summary["variants"][v].get("metrics", {}).get(k, {}).get("median")) for v in variants
-        ]
+        cells = [_metric_cell(summary["variants"][v].get("metrics", {}).get(k)) for v in variants]
         lines.append(f"| {k} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
+
+
+def _metric_cell(s: dict | None) -> str:
+    if s is None:
+        return ""
+    cell = _f(s["median"])
+    return f"{cell} ({s['n_none']} None)" if s.get("n_none") else cell
 
 
 def _interval_names(records) -> list[str]:
