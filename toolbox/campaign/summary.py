@@ -266,8 +266,11 @@ def to_markdown(summary: dict) -> str:
         lines.append(f"- {c['claim']}: {_pct(c['fraction'])} of {c['n']} scenarios")
     lines += [
         "",
-        "## Other metrics (median over runs; (k None): runs where it is None, e.g. no alarm,",
-        "never recovered; .0 is the first fault)",
+        "## Other metrics (median over runs)",
+        "",
+        "(k None): in k runs the metric is None (no alarm, never recovered). A list's items",
+        "are per fault (`ftc.recovery_time_s.0`: faults.0), a mapping's per its key",
+        "(`ftc.identification_error.0`: actuator 0).",
         "",
     ]
     keys = sorted({k for v in summary["variants"].values() for k in v.get("metrics", {})})
