@@ -153,5 +153,10 @@ def _draw(fig, ax, grid, xs, ys, x, y, title, cmap, centered=False):
     for i in range(len(ys)):
         for j in range(len(xs)):
             if np.isfinite(grid[i, j]):
-                ax.text(j, i, f"{grid[i, j]:.3g}", ha="center", va="center", fontsize=7)
+                r, g, b, _ = image.cmap(image.norm(grid[i, j]))
+                dark = 0.299 * r + 0.587 * g + 0.114 * b < 0.5  # white text on dark cells
+                color = "white" if dark else "black"
+                ax.text(
+                    j, i, f"{grid[i, j]:.3g}", ha="center", va="center", fontsize=7, color=color
+                )
     fig.colorbar(image, ax=ax, shrink=0.85)
