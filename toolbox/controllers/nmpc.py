@@ -195,6 +195,10 @@ class NMPC(Controller):
         self._non_finite = 0  # non-finite events of the current step
         self._flagged: dict[str, int] = {}  # kind -> last step with such an event
         self._timed_out = False
+        self._moved: dict[
+            bytes, float
+        ] = {}  # params -> how far its last committed-step solve moved
+        self._moving: dict[bytes, float] = {}  # the same for this step's solves (scratch)
 
     def _check_reset(self) -> None:
         if self._models is None:
@@ -263,7 +267,7 @@ class NMPC(Controller):
         offset = self._offset_of(model_state)
         packed = self.pack(start_state, self._u_prev, offset, ref[1:], params)
         z0 = self._initial_guess(self._plan if warm_plan is None else warm_plan)
-        result = self.solver_.solve(packed, z0, deadline)
+        result = self._optimize(packed, z0, deadline, params.tobytes())
         z, cost = result.z, result.cost
         finite = np.isfinite(cost) and np.all(np.isfinite(z))
         if not (finite and (result.success or result.timed_out)):
@@ -300,6 +304,10 @@ class NMPC(Controller):
         if solution.plan is not None:
             self._plan = np.asarray(solution.plan, float).copy()
         self._timed_out = bool(solution.timed_out)
+        self._moved = {
+            k: v for k, v in self._moving.items() if any(k == p.tobytes() for p, _ in kept)
+        }
+        self._moving = {}
         if solution.n_non_finite:
             self._flag("cost", solution.n_non_finite, cost=float(solution.cost))
         return self._u_prev.copy()
@@ -328,6 +336,19 @@ class NMPC(Controller):
                 {"type": "non_finite", "what": what, "time": round(self._k * self.dt, 9), **info}
             )
         self._flagged[what] = self._k
+
+    def _optimize(self, packed, z0, deadline, key: bytes):
+        """Run the solver; one that adapts its initial step (BOBYQA's ``step_floor``) is told
+        how far the last step's solve with the same params moved from its warm start.
+
+        That distance is noted for the params in a scratch record that :meth:`commit`
+        keeps for the params it keeps (no answer depends on it within a step).
+        """
+        if not getattr(self.solver_, "adapts_step", False):
+            return self.solver_.solve(packed, z0, deadline)
+        result = self.solver_.solve(packed, z0, deadline, moved=self._moved.get(key))
+        self._moving[key] = float(np.max(np.abs(result.z - z0))) if result.z.size else 0.0
+        return result
 
     def _initial_guess(self, plan: np.ndarray) -> np.ndarray:
         """Moves that follow a plan's torques one step on from the current torque.

@@ -46,6 +46,14 @@ class BobyqaSettings:
         Initial trust-region radius, N m (0: NLopt's default from the bounds,
         which is far too large for warm-started solves: slower and farther
         from the optimum, docs/performance.md).
+    step_floor : float
+        Adaptive initial radius, N m (0 disables, the default): when > 0, a
+        solve told how far the previous solve of the same problem moved from
+        its warm start (``solve(..., moved=d)``, inf-norm) starts with the
+        radius ``d`` clipped to ``[step_floor, initial_step]``: a warm start
+        whose optimum barely moves needs no 0.3 N m region, which BOBYQA
+        would otherwise spend evaluations shrinking (docs/performance.md,
+        "Robust BOBYQA"). Needs ``initial_step > 0``.
     compile : bool
         Evaluate the cost through C code compiled with the system's compiler
         (cached on disk, see :mod:`toolbox.controllers.codegen`); falls back to
@@ -57,12 +65,20 @@ class BobyqaSettings:
     xtol_abs: float = 1e-2
     max_evals: int = 400
     initial_step: float = 0.3
+    step_floor: float = 0.0
     compile: bool = True
 
     def __post_init__(self):
-        for key in ("xtol_rel", "ftol_rel", "xtol_abs", "initial_step"):
+        for key in ("xtol_rel", "ftol_rel", "xtol_abs", "initial_step", "step_floor"):
             require(getattr(self, key) >= 0, key, f"must be >= 0, got {getattr(self, key)}")
         require(self.max_evals >= 1, "max_evals", f"must be >= 1, got {self.max_evals}")
+        if self.step_floor > 0:
+            require(
+                0 < self.step_floor <= self.initial_step,
+                "step_floor",
+                f"needs 0 < step_floor <= initial_step, got {self.step_floor} and "
+                f"initial_step {self.initial_step}",
+            )
 
 
 class Bobyqa(Optimizer):
@@ -88,6 +104,8 @@ class BobyqaSolver(Solver):
     ----------
     function_ : casadi.Function
         The cost as evaluated (compiled, or the given Function on the VM).
+    adapts_step : bool
+        Whether :meth:`solve` uses ``moved`` (``settings.step_floor > 0``).
     """
 
     def __init__(self, problem: Problem, settings: BobyqaSettings):
@@ -116,6 +134,19 @@ class BobyqaSolver(Solver):
         if settings.initial_step > 0:
             opt.set_initial_step(settings.initial_step)
         self._opt = opt
+        self.adapts_step = settings.step_floor > 0
+
+    def initial_radius(self, moved: float | None) -> float:
+        """The initial trust-region radius, N m, for a solve whose predecessor moved ``moved``.
+
+        ``initial_step`` unless :attr:`adapts_step` and ``moved`` is given; then
+        ``moved`` clipped to ``[step_floor, initial_step]`` (a non-finite
+        ``moved`` gives ``initial_step``).
+        """
+        s = self.settings
+        if not self.adapts_step or moved is None or not math.isfinite(moved):
+            return s.initial_step
+        return float(min(max(moved, s.step_floor), s.initial_step))
 
     def _objective(self, z, grad):
         self._z[:] = z
@@ -139,9 +170,17 @@ class BobyqaSolver(Solver):
         return float(self._out[0])
 
     def solve(
-        self, params: np.ndarray, z0: np.ndarray, deadline: float | None = None
+        self,
+        params: np.ndarray,
+        z0: np.ndarray,
+        deadline: float | None = None,
+        moved: float | None = None,
     ) -> OptimizerResult:
         """Run LN_BOBYQA; the answer is the best point it evaluated.
+
+        ``moved``: how far (inf-norm, N m) the previous solve of this problem
+        moved from its warm start; with ``step_floor > 0`` it sets this solve's
+        initial radius (:meth:`initial_radius`), else it is ignored.
 
         Success is NLopt's convergence (ftol, xtol, stopval); the eval cap, the
         deadline (NLopt's ``maxtime``, checked after each evaluation) and NLopt's
@@ -159,6 +198,8 @@ class BobyqaSolver(Solver):
         self._best[:] = z0
         self._best_cost = math.inf
         timed_out = False
+        if self.adapts_step:
+            self._opt.set_initial_step(self.initial_radius(moved))
         remaining = math.inf if deadline is None else deadline - start
         if remaining <= 0:
             status, success, timed_out = "deadline_reached", False, True
