@@ -4,13 +4,16 @@ Runs the paper profile (reference steps at 0, 10, 20, 30 s, 50 % tau1 fault
 at 8 s) in closed loop for ``--duration`` s (default the whole 40 s) per
 variant: {analytic, fcc} x {bobyqa, ipopt, sqp} x {nominal, robust, adaptive},
 then BOBYQA nominal and robust with a smaller initial trust region
-(``initial_step``, ``--steps``) and with a 5 ms time budget. It reports, per
+(``initial_step``, ``--steps``), with the adaptive initial radius
+(``step_floor``, ``--floors``) and with a 5 ms time budget (``--only REGEX``
+runs the matching variants). It reports, per
 variant, the wall time per control step (median, p90, p99, max) over two views
 of the same run:
 
 - ``profile``: every step of the run (transients, the fault and the rest);
 - ``rest``: steps 20 to 620 (0.3 to 9.3 s, the old benchmark's window: the
   arm mostly at rest, the fault at 8 s included);
+- ``settled``: steps 100 to 500 (1.5 to 7.5 s: at rest, before the fault);
 
 and the optimizer's evaluations (BOBYQA) or iterations (IPOPT, SQP) per step,
 solver failures, deadline misses (budgeted variants) and chi (sum over
@@ -30,6 +33,7 @@ from __future__ import annotations
 import argparse
 import os
 import platform
+import re
 import sys
 import time
 from pathlib import Path
@@ -53,6 +57,8 @@ OPTIMIZERS = ("bobyqa", "ipopt", "sqp")
 CONTROLLERS = ("nominal", "robust", "adaptive")
 ROBUST_SCENARIOS = [[1.0, 1.0], [0.5, 1.0]]
 REST = (20, 620)  # the old window: steps 20 to 620
+SETTLED = (100, 500)  # 1.5 to 7.5 s: at rest before the fault, the first transient over
+VIEWS = ("profile", "rest", "settled")
 BUDGET = 0.005  # s, the paper's Ts / 3
 
 # The settings before the speed work (issue 5): VM evaluation, NLopt's default
@@ -121,7 +127,8 @@ def run_variant(predictor, optimizer, kind, duration, extra=None, nmpc=None):
     chi = float(np.nansum([np.nansum(v) for v in result.metrics()["chi"].values()]))
     rest = slice(*REST) if steps.size >= REST[1] else slice(None)  # short runs: all steps
     views = {}
-    for name, window in (("profile", slice(None)), ("rest", rest)):
+    settled = slice(*SETTLED) if steps.size >= SETTLED[1] else slice(None)
+    for name, window in (("profile", slice(None)), ("rest", rest), ("settled", settled)):
         views[name] = {
             "steps": int(steps[window].size),
             "step_ms": stats_ms(steps[window]),
@@ -151,7 +158,8 @@ def run_variant(predictor, optimizer, kind, duration, extra=None, nmpc=None):
 
 HEADER = (
     f"{'variant':42s} {'med':>7s} {'p90':>7s} {'p99':>7s} {'max':>7s} {'mean':>7s} | "
-    f"{'rest med':>8s} {'p99':>7s} {'mean':>7s} | {'ev':>5s} {'fails':>5s} {'miss':>5s} "
+    f"{'rest med':>8s} {'p99':>7s} {'mean':>7s} | {'ev':>5s} {'ev st':>5s} {'fails':>5s} "
+    f"{'miss':>5s} "
     f"{'chi':>9s}"
 )
 
@@ -161,58 +169,70 @@ def fmt_row(label: str, r: dict) -> str:
     return (
         f"{label:42s} {p['median']:7.3f} {p['p90']:7.3f} {p['p99']:7.2f} {p['max']:7.2f} "
         f"{p['mean']:7.3f} | {s['median']:8.3f} {s['p99']:7.2f} {s['mean']:7.3f} | "
-        f"{r['profile']['evals_mean']:5.1f} {r['profile']['failures']:5d} "
+        f"{r['profile']['evals_mean']:5.1f} {r['settled']['evals_mean']:5.1f} "
+        f"{r['profile']['failures']:5d} "
         f"{r['profile']['deadline_misses']:5d} {r['chi']:9.5f}"
     )
 
 
 def ratios(rows: dict, label: str, base: str) -> dict:
-    """Robust (or another variant) over its base, per view and statistic."""
+    """Robust (or another variant) over its base, per view: step time (median, mean) and
+    BOBYQA evaluations or IPOPT/SQP iterations per step (mean; machine-independent)."""
     r, b = rows[label], rows[base]
-    return {
-        f"{view} {stat}": r[view]["step_ms"][stat] / b[view]["step_ms"][stat]
-        for view in ("profile", "rest")
-        for stat in ("median", "mean")
-    }
+    found = {}
+    for view in VIEWS:
+        for stat in ("median", "mean"):
+            found[f"{view} {stat}"] = r[view]["step_ms"][stat] / b[view]["step_ms"][stat]
+        found[f"{view} evals"] = r[view]["evals_mean"] / b[view]["evals_mean"]
+    return found
 
 
-def main_table(duration: float, out: dict, initial_steps: list[float]) -> dict:
-    rows: dict[str, dict] = {}
-    print(HEADER)
+def variants(initial_steps: list[float], floors: list[float]) -> list[tuple[str, tuple]]:
+    """(label, run_variant arguments) of the main table, in the order they run."""
+    table = []
     for predictor in PREDICTORS:
         for optimizer in OPTIMIZERS:
             for kind in CONTROLLERS:
-                label = f"{predictor}/{optimizer}/{kind}"
-                rows[label] = run_variant(predictor, optimizer, kind, duration)
-                print(fmt_row(label, rows[label]), flush=True)
-        for step in initial_steps:
+                table.append((f"{predictor}/{optimizer}/{kind}", (predictor, optimizer, kind)))
+        options = [(f"initial_step={m:g}", {"bobyqa": {"initial_step": m}}) for m in initial_steps]
+        options += [(f"step_floor={m:g}", {"bobyqa": {"step_floor": m}}) for m in floors]
+        options.append((f"budget={BUDGET * 1e3:g}ms", {"time_budget": BUDGET}))
+        for name, extra in options:
             for kind in ("nominal", "robust"):
-                label = f"{predictor}/bobyqa/{kind} initial_step={step:g}"
-                extra = {"bobyqa": {"initial_step": step}}
-                rows[label] = run_variant(predictor, "bobyqa", kind, duration, extra)
-                print(fmt_row(label, rows[label]), flush=True)
-        for kind in ("nominal", "robust"):
-            label = f"{predictor}/bobyqa/{kind} budget={BUDGET * 1e3:g}ms"
-            extra = {"time_budget": BUDGET}
-            rows[label] = run_variant(predictor, "bobyqa", kind, duration, extra)
-            print(fmt_row(label, rows[label]), flush=True)
+                label = f"{predictor}/bobyqa/{kind} {name}"
+                table.append((label, (predictor, "bobyqa", kind, extra)))
+    return table
+
+
+def main_table(duration: float, table: list[tuple[str, tuple]]) -> dict:
+    rows: dict[str, dict] = {}
+    print(HEADER)
+    for label, (predictor, optimizer, kind, *extra) in table:
+        rows[label] = run_variant(predictor, optimizer, kind, duration, *extra)
+        print(fmt_row(label, rows[label]), flush=True)
     found = {}
     for label in rows:
         predictor, optimizer, kind = label.split("/", 2)
-        if kind != "nominal" and " " not in kind:
-            found[f"{label} / nominal"] = ratios(rows, label, f"{predictor}/{optimizer}/nominal")
-        elif kind.startswith("robust initial_step"):  # over the nominal with the same setting
-            base = f"{predictor}/{optimizer}/nominal{kind[len('robust') :]}"
+        base = f"{predictor}/{optimizer}/nominal"
+        if kind != "nominal" and " " not in kind and base in rows:
             found[f"{label} / nominal"] = ratios(rows, label, base)
+        elif kind.startswith("robust ") and "budget" not in kind:
+            same = f"{base}{kind[len('robust') :]}"  # the nominal with the same setting
+            if same in rows:
+                found[f"{label} / nominal same setting"] = ratios(rows, label, same)
+            if base in rows:
+                found[f"{label} / nominal default"] = ratios(rows, label, base)
     for predictor in PREDICTORS:
         for kind in ("nominal", "robust"):
             label = f"{predictor}/bobyqa/{kind} budget={BUDGET * 1e3:g}ms"
-            free = rows[f"{predictor}/bobyqa/{kind}"]
+            free = rows.get(f"{predictor}/bobyqa/{kind}")
+            if label not in rows or free is None:
+                continue
             found[f"{label}: p99 / budget"] = rows[label]["profile"]["step_ms"]["p99"] / (
                 BUDGET * 1e3
             )
             found[f"{label}: chi / unbudgeted chi"] = rows[label]["chi"] / free["chi"]
-    print("\nratios (robust or adaptive over nominal: median and mean step, per view):")
+    print("\nratios (over nominal: median and mean step, mean evaluations, per view):")
     for key, value in found.items():
         text = (
             "  ".join(f"{k} {v:5.2f}" for k, v in value.items())
@@ -246,10 +266,14 @@ def main(argv=None) -> int:
     parser.add_argument("--duration", type=float, default=40.0, help="simulated s per variant")
     parser.add_argument("--repeat", type=int, default=1, help="runs of the whole table")
     parser.add_argument("--steps", default="0.03", help="BOBYQA initial_step values, N m")
+    parser.add_argument("--floors", default="0.01", help="BOBYQA step_floor values, N m")
+    parser.add_argument("--only", default="", help="run only the variants matching this regex")
     parser.add_argument("--sweeps", action="store_true", help="slow path and horizon sweep")
     parser.add_argument("--out", default="benchmarks/bench_nmpc.json", help="JSON file")
     args = parser.parse_args(argv)
     initial_steps = [float(m) for m in args.steps.split(",") if m]
+    floors = [float(m) for m in args.floors.split(",") if m]
+    table = [v for v in variants(initial_steps, floors) if re.search(args.only, v[0])]
 
     load = os.getloadavg() if hasattr(os, "getloadavg") else None
     out: dict = {
@@ -267,7 +291,7 @@ def main(argv=None) -> int:
     }
     for i in range(args.repeat):
         print(f"\nrepeat {i + 1} of {args.repeat}, {args.duration:g} s per variant:")
-        out["repeats"].append(main_table(args.duration, out, initial_steps))
+        out["repeats"].append(main_table(args.duration, table))
     if args.sweeps:
         sweeps(out)
     out["machine"]["loadavg_end"] = list(os.getloadavg()) if load else None

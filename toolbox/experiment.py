@@ -172,6 +172,7 @@ def build_nmpc(config: ExperimentConfig, plant: Plant) -> NMPC:
             output_index=plant.output_index,
             input_limits=plant.input_limits,
             time_budget=config.controller.time_budget,
+            input_delay=1 if config.controller.delay == "one_sample" else 0,
         )
     except ConfigError as err:
         raise err.within("controller.nmpc") from None
@@ -210,7 +211,9 @@ def run_closed_loop(
     input applied since the last sample into the estimate; the controller gets
     the estimate (else y(k)) and the references r(k), ..., r(k + preview) and
     returns the torque, and the plant holds it for one sample (with
-    ``delay="one_sample"``: the torque computed at k - 1, zero at k = 0).
+    ``delay="one_sample"``: the torque computed at k - 1, zero at k = 0; a
+    controller built for it, ``NMPC(input_delay=1)``, plans for it, any other
+    is not told).
 
     ``stats`` then records ``measurement`` (y(k)), the estimator's diagnostics
     (``estimate``, ``estimate_cov``, ``gain_ekf``) and ``estimator_time`` (s),
@@ -218,6 +221,11 @@ def run_closed_loop(
     """
     if delay not in ("none", "one_sample"):
         raise ValueError(f"delay must be 'none' or 'one_sample', got {delay!r}")
+    planned = getattr(controller.unwrapped, "input_delay", 0)  # samples the controller plans for
+    if planned and delay != "one_sample":
+        raise ValueError(
+            f"the controller plans for a {planned}-sample input delay, the loop has none"
+        )
     if measurement is not None and estimator is None and measurement.n_y != plant.n_x:
         raise ValueError("the sensors do not read the full state: an estimator is needed")
     dt = plant.dt
@@ -289,7 +297,7 @@ def run_closed_loop(
         },
         "output_index": list(plant.output_index),
         "step_samples": reference.step_samples(dt).tolist(),
-        "chi_shift": preview,
+        "chi_shift": preview - planned,  # the horizon: the plant's input moves this early
         "dt": dt,
         "controller": repr(controller),
         "versions": versions(),

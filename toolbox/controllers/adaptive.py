@@ -227,6 +227,10 @@ class Adaptive(ControllerWrapper):
         self.build()
         self.reset_search()
         self.inner.reset(x0, u0)
+        # with a one-sample input delay (the NMPC's input_delay), the input the plant holds
+        # in the coming sample is the one committed last step: that is what the history needs
+        self._delayed = getattr(self.unwrapped, "input_delay", 0) == 1
+        self._held = np.zeros(self._u_hist.shape[1]) if u0 is None else np.asarray(u0, float)
 
     def observe(self, x) -> None:
         self._non_finite = 0
@@ -246,7 +250,8 @@ class Adaptive(ControllerWrapper):
     def commit(self, solution: Solution) -> np.ndarray:
         u = self.inner.commit(solution)
         self._u_hist[:-1] = self._u_hist[1:]
-        self._u_hist[-1] = u
+        self._u_hist[-1] = self._held if self._delayed else u
+        self._held = np.asarray(u, float).copy()
         self._n_inputs = min(self._n_inputs + 1, self.settings.n_samples)
         return u
 

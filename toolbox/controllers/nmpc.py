@@ -59,6 +59,13 @@ class NMPC(Controller):
     time_budget : float, optional
         Wall time per control step, s (see :class:`Controller`): the solve
         stops at the deadline and applies the best plan found so far.
+    input_delay : {0, 1}
+        Samples between computing an input and its application (1: the loop's
+        ``delay: one_sample``). With 1 the NMPC plans for it: the input of the
+        coming sample is the one committed last step, so the prediction starts
+        from the state one sample ahead under it, the moves act from the sample
+        after (``preview`` is N + 1), and the reference models step with the
+        input the plant actually had.
 
     A non-finite prediction never propagates: a reference model whose state
     goes non-finite restarts from the measured state, a solve whose cost is not
@@ -82,6 +89,7 @@ class NMPC(Controller):
         output_index: tuple[int, ...] | None = None,
         input_limits=None,
         time_budget: float | None = None,
+        input_delay: int = 0,
     ):
         if not isinstance(optimizer, Optimizer):
             raise TypeError(f"optimizer must be an Optimizer, got {type(optimizer).__name__}")
@@ -105,7 +113,10 @@ class NMPC(Controller):
         self.n_u, self.n_y = predictor.n_u, len(self.output_index)
         self.dt = predictor.dt
         self.settings_ = self.settings.sized(self.n_u, self.n_y, input_limits)
-        self.preview = self.settings_.horizon
+        if input_delay not in (0, 1):
+            raise ValueError(f"input_delay must be 0 or 1 samples, got {input_delay!r}")
+        self.input_delay = int(input_delay)
+        self.preview = self.settings_.horizon + self.input_delay
         self.solver_: Solver | None = None
         self._residuals: ca.Function | None = None
         self._cost: ca.Function | None = None
@@ -182,6 +193,7 @@ class NMPC(Controller):
     def reset(self, x0, u0=None) -> None:
         self.build()
         self._u_prev = np.zeros(self.n_u) if u0 is None else np.asarray(u0, float).copy()
+        self._applied = self._u_prev.copy()  # the input the plant holds in the current sample
         params = np.asarray(self.predictor.default_params(), float)
         # reference models (params, state): one per parameter vector kept at the last commit,
         # the committed plan's first
@@ -211,7 +223,7 @@ class NMPC(Controller):
         self._k += 1
         self._non_finite = 0
         if self._started:
-            self._models = [(p, self.predictor.step(s, self._u_prev, p)) for p, s in self._models]
+            self._models = [(p, self.predictor.step(s, self._applied, p)) for p, s in self._models]
             bad = [p for p, state in self._models if not np.all(np.isfinite(state))]
             if bad and np.all(np.isfinite(self._x)):
                 # restart them from the measurement rather than fail every later solve
@@ -245,7 +257,7 @@ class NMPC(Controller):
         return self._x[index] - model_state[index]
 
     def solve(self, x, ref, params, warm_plan=None, deadline=None) -> Solution:
-        """Optimize the moves; ``ref`` has shape (N + 1, n_y), row i = r(k + i), in rad.
+        """Optimize the moves; ``ref`` has shape (preview + 1, n_y), row i = r(k + i), in rad.
 
         ``deadline`` (absolute :func:`time.perf_counter` time; None: ``time_budget``
         from now, or no limit) stops the optimizer with the best plan found so
@@ -264,8 +276,10 @@ class NMPC(Controller):
         params = np.asarray(params, float)
         model_state = self.reference_state(params)
         start_state = model_state if s.prediction_start == "model" else x
+        if self.input_delay:  # the coming sample's input is decided: start one sample ahead
+            start_state = self.predictor.step(start_state, self._u_prev, params)
         offset = self._offset_of(model_state)
-        packed = self.pack(start_state, self._u_prev, offset, ref[1:], params)
+        packed = self.pack(start_state, self._u_prev, offset, ref[1 + self.input_delay :], params)
         z0 = self._initial_guess(self._plan if warm_plan is None else warm_plan)
         result = self._optimize(packed, z0, deadline, params.tobytes())
         z, cost = result.z, result.cost
@@ -293,6 +307,7 @@ class NMPC(Controller):
     def commit(self, solution: Solution) -> np.ndarray:
         """Apply the plan; keep the reference models of its params and its tracked params."""
         self._check_reset()
+        self._applied = self._u_prev if self.input_delay else np.asarray(solution.u, float).copy()
         self._u_prev = np.asarray(solution.u, float).copy()
         kept: list[tuple[np.ndarray, np.ndarray]] = []
         for p in (solution.params, *solution.tracked_params):
@@ -338,12 +353,8 @@ class NMPC(Controller):
         self._flagged[what] = self._k
 
     def _optimize(self, packed, z0, deadline, key: bytes):
-        """Run the solver; one that adapts its initial step (BOBYQA's ``step_floor``) is told
-        how far the last step's solve with the same params moved from its warm start.
-
-        That distance is noted for the params in a scratch record that :meth:`commit`
-        keeps for the params it keeps (no answer depends on it within a step).
-        """
+        """Run the solver; one that adapts its initial step (BOBYQA's ``step_floor``) is told how
+        far the last step's solve with these params moved (scratch until :meth:`commit`)."""
         if not getattr(self.solver_, "adapts_step", False):
             return self.solver_.solve(packed, z0, deadline)
         result = self.solver_.solve(packed, z0, deadline, moved=self._moved.get(key))
