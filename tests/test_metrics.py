@@ -88,3 +88,31 @@ def test_step_metrics_degenerate_cases_give_nans_without_warnings():
     assert len(table["y0"]) == 4  # one segment of 1 sample and one past the end: NaNs
     for row in table["y0"][2:]:
         assert all(np.isnan(v) for v in row.values())
+
+
+def test_diagnostic_counts_sum_the_counting_diagnostics():
+    from toolbox.metrics import diagnostic_counts
+
+    stats = {"deadline_missed": np.array([0, 1, 1, 0]), "non_finite": np.array([0, 0, 2, 0])}
+    assert diagnostic_counts(stats) == {"deadline_missed": 2, "non_finite": 2}
+    assert diagnostic_counts({"success": np.ones(3, bool)}) == {
+        "deadline_missed": 0,
+        "non_finite": 0,
+    }
+
+
+def test_the_metrics_block_is_validated_and_sets_the_recovery_band():
+    from toolbox.config import ExperimentConfig
+    from toolbox.config_loader import ConfigError
+
+    with pytest.raises(ConfigError) as err:
+        ExperimentConfig.from_dict({"metrics": {"recovery_band_deg": 0.0}})
+    assert err.value.path == "metrics.recovery_band_deg"
+    with pytest.raises(ConfigError) as err:
+        ExperimentConfig.from_dict({"metrics": {"recovery_band": 2.0}})
+    assert "metrics.recovery_band" in str(err.value)
+    plain = ExperimentConfig.from_dict({})
+    assert "metrics" not in plain.to_dict()  # configs without it dump as before
+    scored = ExperimentConfig.from_dict({"metrics": {"recovery_band_deg": 2.5}})
+    assert scored.to_dict()["metrics"] == {"recovery_band_deg": 2.5}
+    assert ExperimentConfig.from_dict(scored.to_dict()) == scored

@@ -45,6 +45,7 @@ from toolbox.config_blocks import (
 )
 from toolbox.config_loader import (
     ConfigError,
+    _dump,
     config_fields,
     convert,
     load_fields,
@@ -53,6 +54,7 @@ from toolbox.config_loader import (
     to_dict,
 )
 from toolbox.measurement import MeasurementSettings
+from toolbox.metrics import MetricsSettings
 from toolbox.references import StepReference
 
 _TYPE = type
@@ -273,6 +275,9 @@ class ExperimentConfig:
         act on the readings instead.
     chi_shift : int or None
         Interval shift of the chi metric in samples; the NMPC horizon by default.
+    metrics : MetricsSettings or None
+        How the run is scored (``{recovery_band_deg: 1.0}``); None: the defaults
+        (not written to the dumped config).
     plugins : tuple of str
         Modules (or ``.py`` files, relative to the config file) imported before
         the rest of the config is read; they register their components.
@@ -288,6 +293,7 @@ class ExperimentConfig:
     faults: tuple[Annotated[Any, FAULT], ...] = ()
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     chi_shift: int | None = None
+    metrics: MetricsSettings | None = None
     plugins: tuple[str, ...] = ()
     base_dir: str | None = field(default=None, compare=False, metadata={"config": False})
 
@@ -304,6 +310,13 @@ class ExperimentConfig:
 
     def to_dict(self) -> dict:
         return to_dict(self)
+
+    def __config_dump__(self) -> dict:
+        hints = typing.get_type_hints(ExperimentConfig, include_extras=True)
+        data = {n: _dump(hints[n], getattr(self, n)) for n in config_fields(ExperimentConfig)}
+        if self.metrics is None:  # configs without it dump as they always did (same run ids)
+            del data["metrics"]
+        return data
 
     def to_yaml(self) -> str:
         return yaml.safe_dump(self.to_dict(), sort_keys=False)

@@ -2,7 +2,49 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
+
+from toolbox.config_loader import require
+
+#: Per-step diagnostics that count events; ``metrics.json`` holds their sums.
+COUNTED_DIAGNOSTICS = ("deadline_missed", "non_finite")
+
+
+@dataclass(frozen=True)
+class MetricsSettings:
+    """How a run is scored (the config's ``metrics`` block).
+
+    Attributes
+    ----------
+    recovery_band_deg : float
+        Tracking-error band, deg, of the FTC recovery time
+        (:func:`toolbox.ftc.ftc_metrics`): after a fault, the time until the
+        error stays inside it.
+    """
+
+    recovery_band_deg: float = 1.0
+
+    def __post_init__(self):
+        require(
+            self.recovery_band_deg > 0,
+            "recovery_band_deg",
+            f"must be > 0 deg, got {self.recovery_band_deg}",
+        )
+
+
+def diagnostic_counts(stats: dict) -> dict[str, int]:
+    """Sums over the run of the counting diagnostics (:data:`COUNTED_DIAGNOSTICS`).
+
+    ``deadline_missed``: steps whose applied plan was stopped at the time
+    budget; ``non_finite``: non-finite events (predictions, costs, replays).
+    0 when the controller does not record one (no budget, no NMPC).
+    """
+    return {
+        key: int(np.sum(np.asarray(stats[key], float))) if key in stats else 0
+        for key in COUNTED_DIAGNOSTICS
+    }
 
 
 def interval_bounds(step_samples, n_samples: int, shift: int) -> list[tuple[int, int]]:

@@ -10,7 +10,7 @@ import numpy as np
 
 from toolbox.ftc import ftc_metrics
 from toolbox.io import atomic_write, write_json
-from toolbox.metrics import chi, interval_bounds, step_metrics, time_stats_ms
+from toolbox.metrics import chi, diagnostic_counts, interval_bounds, step_metrics, time_stats_ms
 
 _ARRAYS = ("time", "states", "inputs", "references", "actuator_gains")
 
@@ -56,8 +56,12 @@ class Result:
         """Measured angles (n + 1, n_y), rad."""
         return self.states[:, list(self.meta["output_index"])]
 
-    def metrics(self, recovery_band_deg: float = 1.0) -> dict:
+    def metrics(self, recovery_band_deg: float | None = None) -> dict:
         """Paper's chi per interval (rad^2), total squared error, step times (ms), failures.
+
+        ``deadline_missed`` and ``non_finite`` sum the per-step diagnostics
+        (:func:`toolbox.metrics.diagnostic_counts`). ``recovery_band_deg``:
+        default the run's config ``metrics.recovery_band_deg`` (1 deg if unset).
 
         ``step_info`` holds per output and reference step the rise time (s),
         settling time (s) and overshoot (%) of :func:`toolbox.metrics.step_metrics`;
@@ -65,6 +69,9 @@ class Result:
         (detection delay, false alarms, identification error, recovery time
         into ``recovery_band_deg`` and the largest deviation after each fault).
         """
+        if recovery_band_deg is None:
+            scoring = (self.meta.get("config") or {}).get("metrics") or {}
+            recovery_band_deg = scoring.get("recovery_band_deg", 1.0)
         errors = self.references - self.outputs
         bounds = interval_bounds(self.meta["step_samples"], len(errors), self.meta["chi_shift"])
         table = chi(errors, bounds)
@@ -85,6 +92,7 @@ class Result:
             "solver_failures": int(np.sum(~self.stats["success"]))
             if "success" in self.stats
             else 0,
+            **diagnostic_counts(self.stats),
             "events": self.events,
             "step_info": step_metrics(
                 self.time,

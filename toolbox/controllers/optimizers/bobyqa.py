@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import time
@@ -79,6 +80,12 @@ class BobyqaSettings:
                 f"needs 0 < step_floor <= initial_step, got {self.step_floor} and "
                 f"initial_step {self.initial_step}",
             )
+
+    def __config_dump__(self) -> dict:
+        data = dataclasses.asdict(self)
+        if not self.step_floor:  # configs without it dump as they did (same sweep run ids)
+            del data["step_floor"]
+        return data
 
 
 class Bobyqa(Optimizer):
