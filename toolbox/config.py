@@ -130,7 +130,8 @@ class ControllerConfig:
     estimator : estimator settings or None
         Registered state estimator (``{type: ekf, ...}``, :mod:`toolbox.estimators`):
         the controller gets its estimate in place of the state. Required when
-        ``plant.measurement.outputs`` is ``angles``.
+        ``plant.measurement.outputs`` is ``angles``; with ``nmpc.offset:
+        disturbance_observer`` and none given, ``{type: ekf}`` with its defaults.
     delay : {"none", "one_sample"}
         ``one_sample``: each computed input is applied one sample late (the
         solve runs during the sample, as on hardware); the controller is not told.
@@ -165,6 +166,13 @@ class ControllerConfig:
             if not is_dataclass(value) or isinstance(value, _TYPE):
                 raise TypeError(f"controller block {name!r} must be a settings dataclass")
         kept = sorted((n, b) for n, b in blocks.items() if not is_default(b))
+        nmpc = blocks.get("nmpc")
+        if (
+            estimator is None
+            and type == "nmpc"
+            and getattr(nmpc, "offset", None) == "disturbance_observer"
+        ):  # the disturbance observer is an estimator: the EKF with its defaults
+            estimator = registry.get("estimators", "ekf").settings()
         require(
             delay in ("none", "one_sample"),
             "delay",

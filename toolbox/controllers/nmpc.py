@@ -15,6 +15,11 @@ where ``s_t`` and ``s_c`` are 1 for angles in rad and (180/pi)^2 for degrees
 reference model's. The predicted torques are clipped to the torque bounds,
 as the actuators saturate; the moves are box-bounded. The CasADi functions
 are built in :mod:`toolbox.controllers.nmpc_problem`.
+
+With ``offset: disturbance_observer`` the model is augmented with constant
+input disturbances (:mod:`toolbox.controllers.offset_free`), the prediction
+starts from the estimate [x, d] the controller is given (an EKF's), and there
+is no parallel model and no e(k).
 """
 
 from __future__ import annotations
@@ -27,6 +32,7 @@ import numpy as np
 from toolbox.controllers.base import Controller, Solution
 from toolbox.controllers.nmpc_problem import build_cost, build_gauss_newton, build_residuals
 from toolbox.controllers.nmpc_settings import NMPCSettings
+from toolbox.controllers.offset_free import InputDisturbanceModel
 from toolbox.controllers.optimizers import Optimizer, Problem, Solver
 from toolbox.predictors.base import Predictor
 
@@ -42,7 +48,9 @@ class NMPC(Controller):
     Parameters
     ----------
     predictor : Predictor
-        Prediction (and reference) model ``x_next = f(x, u, p)``.
+        Prediction (and reference) model ``x_next = f(x, u, p)``; with
+        ``offset: disturbance_observer`` :attr:`predictor` is it augmented with
+        the input disturbances, and the states given to the hooks are [x, d].
     optimizer : Optimizer
         Minimizes the cost; not changed (``optimizer.setup`` returns this
         NMPC's own solver), so one optimizer can serve several NMPCs.
@@ -85,7 +93,6 @@ class NMPC(Controller):
     ):
         if not isinstance(optimizer, Optimizer):
             raise TypeError(f"optimizer must be an Optimizer, got {type(optimizer).__name__}")
-        self.predictor = predictor
         self.optimizer = optimizer
         self.settings = NMPCSettings() if settings is None else settings
         self.input_limits = input_limits
@@ -97,6 +104,10 @@ class NMPC(Controller):
         if output_index is None:
             output_index = tuple(range(predictor.n_x // 2))
         self.output_index = tuple(int(i) for i in output_index)
+        self.disturbance_observer = self.settings.offset == "disturbance_observer"
+        if self.disturbance_observer:  # predicts [x, d] with d held (docs/offset_free.md)
+            predictor = InputDisturbanceModel(predictor)
+        self.predictor = predictor
         if not self.output_index or not all(0 <= i < predictor.n_x for i in self.output_index):
             raise ValueError(
                 f"output_index must be indices into the {predictor.n_x} states, "
@@ -183,6 +194,8 @@ class NMPC(Controller):
         self.build()
         self._u_prev = np.zeros(self.n_u) if u0 is None else np.asarray(u0, float).copy()
         params = np.asarray(self.predictor.default_params(), float)
+        if self.disturbance_observer:
+            x0 = self.predictor.augment(x0)  # a plant state starts with d = 0
         # reference models (params, state): one per parameter vector kept at the last commit,
         # the committed plan's first
         self._models = [(params, np.asarray(x0, float).copy())]
@@ -203,10 +216,10 @@ class NMPC(Controller):
     def observe(self, x) -> None:
         """Step the reference models with the last applied torque and form e(k)."""
         self._check_reset()
-        self._x = np.asarray(x, float)
+        self._x = self._checked_state(x)
         self._k += 1
         self._non_finite = 0
-        if self._started:
+        if self._started and not self.disturbance_observer:
             self._models = [(p, self.predictor.step(s, self._u_prev, p)) for p, s in self._models]
             bad = [p for p, state in self._models if not np.all(np.isfinite(state))]
             if bad and np.all(np.isfinite(self._x)):
@@ -234,8 +247,20 @@ class NMPC(Controller):
                 return state
         return self._models[0][1]
 
+    def _checked_state(self, x) -> np.ndarray:
+        """``x`` as an array; with the disturbance observer it must hold [x, d] (n_x + n_u,)."""
+        x = np.asarray(x, float)
+        if self.disturbance_observer and x.shape != (self.predictor.n_x,):
+            raise ValueError(
+                f"offset: disturbance_observer: the NMPC needs the estimate [x, d] of shape "
+                f"({self.predictor.n_x},) (the state and one input disturbance per actuator) "
+                f"from an estimator on its model (controller.estimator: {{type: ekf}}), "
+                f"got shape {x.shape}"
+            )
+        return x
+
     def _offset_of(self, model_state) -> np.ndarray:
-        if not self.settings_.offset_correction:
+        if not self.settings_.offset_correction or self.disturbance_observer:
             return np.zeros(self.n_y)
         index = list(self.output_index)
         return self._x[index] - model_state[index]
@@ -260,6 +285,8 @@ class NMPC(Controller):
         params = np.asarray(params, float)
         model_state = self.reference_state(params)
         start_state = model_state if s.prediction_start == "model" else x
+        if self.disturbance_observer:  # from the estimate, d held over the horizon
+            start_state = self._checked_state(x)
         offset = self._offset_of(model_state)
         packed = self.pack(start_state, self._u_prev, offset, ref[1:], params)
         z0 = self._initial_guess(self._plan if warm_plan is None else warm_plan)

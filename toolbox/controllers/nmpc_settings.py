@@ -44,7 +44,17 @@ class NMPCSettings:
         Bound on |dtau| per input and sample, N m [1/12 of the plant's input
         range; required when the plant declares no input limits].
     offset_correction : bool
-        Add e(k) from the parallel reference model to the predictions.
+        Add e(k) from the parallel reference model to the predictions
+        (``offset: parallel_model`` only).
+    offset : {"parallel_model", "disturbance_observer"}
+        Offset-free formulation. ``parallel_model``: the paper's parallel
+        reference model and its offset e(k) (suits open-loop stable plants);
+        ``disturbance_observer``: the prediction model augmented with one constant
+        input-disturbance torque per actuator
+        (:class:`~toolbox.controllers.offset_free.InputDisturbanceModel`),
+        predicted from an estimator's joint estimate of the state and the
+        disturbances (docs/offset_free.md); no parallel model, no e(k), and
+        ``prediction_start`` does not apply.
     prediction_start : {"model", "measured"}
         Start the predictions from the reference model's state (the consistent
         internal-model form, default) or from the measured state (SPEC section 4
@@ -66,6 +76,7 @@ class NMPCSettings:
     offset_correction: bool = True
     prediction_start: Literal["model", "measured"] = "model"
     warm_start: bool = True
+    offset: Literal["parallel_model", "disturbance_observer"] = "parallel_model"
 
     def __post_init__(self):
         require(
@@ -92,6 +103,20 @@ class NMPCSettings:
                 f"must be below torque_max entry by entry, got {list(self.torque_min)} "
                 f"and {list(self.torque_max)}",
             )
+        require(
+            self.offset in ("parallel_model", "disturbance_observer"),
+            "offset",
+            f"expected parallel_model or disturbance_observer, got {self.offset!r}",
+        )
+        if self.offset == "disturbance_observer":  # the parallel model's keys do not apply
+            for key, default in (("prediction_start", "model"), ("offset_correction", True)):
+                require(
+                    getattr(self, key) == default,
+                    key,
+                    f"applies to offset: parallel_model only (offset: disturbance_observer "
+                    f"predicts from the estimate of the state and the disturbances), "
+                    f"got {getattr(self, key)!r}",
+                )
         if self.move_max is not None:
             require(
                 all(v > 0 for v in self.move_max),

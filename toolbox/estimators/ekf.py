@@ -13,6 +13,12 @@ its exact CasADi Jacobian, ``p'`` the controller's model parameters with the
 entries of ``gains`` replaced by g, and ``H`` selects the measured outputs.
 Predict and correct form one CasADi function, compiled through
 :func:`toolbox.controllers.codegen.compile_function` when ``compile`` is set.
+
+A predictor with ``disturbance_index`` (the NMPC's offset-free model,
+:class:`toolbox.controllers.offset_free.InputDisturbanceModel`, state
+``[x, d]``) has its disturbance states estimated with the rest as random walks
+(``disturbance_noise_std``, prior mean 0, ``initial_disturbance_std``);
+``process_noise_std`` and ``initial_std`` then size over the other states only.
 """
 
 from __future__ import annotations
@@ -53,6 +59,11 @@ class EKFSettings:
         Prior standard deviation of each estimated gain (prior mean 1).
     plan_with_gains : bool
         The controller plans with the estimated gains (only with ``gains``).
+    disturbance_noise_std : float
+        Random-walk standard deviation of each disturbance state per sample
+        (N m; only for a model with disturbance states).
+    initial_disturbance_std : float
+        Prior standard deviation of each disturbance state (N m; prior mean 0).
     compile : bool
         Compile the filter step to C (see :mod:`toolbox.controllers.codegen`).
     """
@@ -66,6 +77,8 @@ class EKFSettings:
     gain_noise_std: float = 2e-3
     initial_gain_std: float = 0.1
     plan_with_gains: bool = True
+    disturbance_noise_std: float = 0.05
+    initial_disturbance_std: float = 1.0
     compile: bool = True
 
     def __post_init__(self):
@@ -74,7 +87,14 @@ class EKFSettings:
             require(
                 values is None or all(v >= 0 for v in values), key, f"must be >= 0, got {values}"
             )
-        for key in ("angle_noise_std", "velocity_noise_std", "gain_noise_std", "initial_gain_std"):
+        for key in (
+            "angle_noise_std",
+            "velocity_noise_std",
+            "gain_noise_std",
+            "initial_gain_std",
+            "disturbance_noise_std",
+            "initial_disturbance_std",
+        ):
             require(getattr(self, key) >= 0, key, f"must be >= 0, got {getattr(self, key)}")
         require(
             len(set(self.gains)) == len(self.gains) and all(a >= 0 for a in self.gains),
@@ -115,13 +135,18 @@ class EKF(Estimator):
         if any(a >= n_u for a in self.gains):
             raise ConfigError("gains", f"the model has {n_u} actuators, got {list(self.gains)}")
         self.n_z = self.n_x + len(self.gains)
-        is_angle = np.isin(np.arange(self.n_x), list(angle_index))
-        q = _sized(s.process_noise_std, self.n_x, "process_noise_std", predictor.state_labels)
+        self.disturbance_index = tuple(getattr(predictor, "disturbance_index", ()))
+        n_d = len(self.disturbance_index)
+        n_plant, plant_labels = self.n_x - n_d, predictor.state_labels[: self.n_x - n_d]
+        is_angle = np.isin(np.arange(n_plant), list(angle_index))
+        q = _sized(s.process_noise_std, n_plant, "process_noise_std", plant_labels)
         if q is None:
             q = np.where(is_angle, s.angle_noise_std, s.velocity_noise_std)
-        p0 = _sized(s.initial_std, self.n_x, "initial_std", predictor.state_labels)
+        p0 = _sized(s.initial_std, n_plant, "initial_std", plant_labels)
         if p0 is None:
             p0 = np.where(is_angle, 1e-3, 1e-2)
+        q = np.concatenate([q, np.full(n_d, s.disturbance_noise_std)])
+        p0 = np.concatenate([p0, np.full(n_d, s.initial_disturbance_std)])
         labels = [predictor.state_labels[i] for i in self.index]
         r = _sized(s.measurement_noise_std, len(self.index), "measurement_noise_std", labels)
         variance = np.asarray(measurement_variance, float) if r is None else r**2
@@ -176,7 +201,11 @@ class EKF(Estimator):
         )  # fmt: skip
 
     def reset(self, x0) -> None:
+        """Prior mean x0 (n_x,); with disturbance states a plant state (n_x - n_d,) gets d = 0."""
         x0 = np.asarray(x0, float)
+        n_d = len(self.disturbance_index)
+        if n_d and x0.shape == (self.n_x - n_d,):
+            x0 = np.concatenate([x0, np.zeros(n_d)])
         if x0.shape != (self.n_x,):
             raise ValueError(f"x0 must have shape ({self.n_x},), got {x0.shape}")
         self.z = np.concatenate([x0, np.ones(len(self.gains))])
@@ -209,12 +238,22 @@ class EKF(Estimator):
         params[list(self.gains)] = self.z[self.n_x :]
         return params
 
+    def disturbance_estimates(self) -> np.ndarray:
+        """Estimated disturbance states, shape (n_d,) (N m; empty without them)."""
+        return self.z[list(self.disturbance_index)].copy()
+
     def diagnostics(self) -> dict[str, np.ndarray]:
-        """``estimate`` (n_x,), ``estimate_cov`` (n_x, n_x) and, with gains, ``gain_ekf`` (n_u,)."""
-        out = {
-            "estimate": self.z[: self.n_x].copy(),
-            "estimate_cov": self.P[: self.n_x, : self.n_x],
-        }
+        """``estimate`` (n_x,), ``estimate_cov`` (n_x, n_x), with gains ``gain_ekf`` (n_u,).
+
+        With disturbance states ``estimate`` and ``estimate_cov`` cover the plant's
+        states and ``disturbance`` (n_d,) and ``disturbance_std`` (n_d,) the rest.
+        """
+        n = self.n_x - len(self.disturbance_index)
+        out = {"estimate": self.z[:n].copy(), "estimate_cov": self.P[:n, :n]}
+        if self.disturbance_index:
+            index = list(self.disturbance_index)
+            out["disturbance"] = self.disturbance_estimates()
+            out["disturbance_std"] = np.sqrt(np.diag(self.P)[index])
         if self.gains:
             gain = np.full(self.predictor.n_u, np.nan)
             gain[list(self.gains)] = self.z[self.n_x :]
