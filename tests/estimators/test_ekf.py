@@ -138,3 +138,33 @@ def test_sizes_and_indices_are_checked(arm, predictor, settings, key):
     with pytest.raises(ConfigError) as err:
         make_ekf(predictor, m, **settings)
     assert err.value.path == key
+
+
+def test_disturbance_states_converge_to_an_unmodelled_torque_bias(arm, predictor):
+    from toolbox.controllers.offset_free import InputDisturbanceModel
+    from toolbox.models.faults import BiasFault
+
+    bias = np.array([12.0, -4.0])  # N m from 1 s, unknown to the filter's model
+    plant = RobotArm2DOF(faults=[BiasFault(a, float(b), 1.0) for a, b in enumerate(bias)])
+    m = Measurement(plant, angles())
+    ekf = make_ekf(InputDisturbanceModel(predictor), m, disturbance_noise_std=0.05)
+    assert ekf.n_x == 6 and ekf.disturbance_index == (4, 5)
+    x = plant.reset(X0)
+    m.reset(0)
+    ekf.reset(X0)  # a plant state: d starts at 0
+    u, d_hat, x_err = None, [], []
+    for k in range(400):
+        z = ekf.update(m.measure(x, k * plant.dt), u, np.ones(2))
+        d_hat.append(z[4:])
+        x_err.append(z[:4] - x)
+        u = excitation(k, z[:4], plant.dt)
+        x = plant.step(u)
+    d_hat = np.array(d_hat)
+    assert np.all(np.abs(d_hat[40:60]) < 1.0)  # before the bias: no disturbance
+    late = d_hat[-100:]  # the last 1.5 s
+    assert np.all(np.abs(late.mean(axis=0) - bias) < 0.3), f"mean {late.mean(axis=0)} N m"
+    assert np.all(late.std(axis=0) < 0.5)
+    assert np.sqrt(np.mean(np.array(x_err)[-100:, 2:] ** 2)) < 0.02  # velocities still good
+    diag = ekf.diagnostics()
+    assert diag["estimate"].shape == (4,) and diag["disturbance"].shape == (2,)
+    assert np.all(diag["disturbance_std"] > 0)
