@@ -3,10 +3,12 @@
 #   toolbox run examples/configs/arm3dof_robust.yaml
 # The arm stands above its joints (open-loop unstable); the reference keeps it within
 # +-45 deg of upright, far from the joint limits (yaw +-180, shoulder +-200, elbow +-149 deg).
-# Offset-free tracking uses the paper's parallel reference model (prediction_start: model),
-# which runs open loop: on this unstable arm it drifts from the plant (issue 12 item 4,
-# docs/fcc.md "3-DOF NMPC configs": the shoulder leaves its reference); the EKF-based disturbance
-# observer that fixes it is another piece of work.
+# Offset-free tracking: the disturbance observer (docs/offset_free.md). The paper's parallel
+# reference model runs open loop and drifts from this unstable plant (the shoulder leaves its
+# reference); here the model carries one constant input-disturbance torque per joint, estimated
+# with the state by the EKF, and the prediction starts from that estimate.
+# compile: false: gcc needs minutes for the 3-DOF functions on a loaded machine (docs/urdf.md);
+# CasADi's virtual machine runs the 20 s in about 5 min there.
 name: arm3dof_robust
 duration: 20.0
 plant:
@@ -21,7 +23,8 @@ faults:
 controller:
   predictor: analytic
   optimizer: sqp
-  sqp: {max_iter: 30, xtol: 1.0e-4, ftol_rel: 1.0e-10, model_tol: 0.01, compile: true}
+  sqp: {max_iter: 30, xtol: 1.0e-4, ftol_rel: 1.0e-10, model_tol: 0.01, compile: false}
+  estimator: {type: ekf, compile: false}   # estimates [x, d]; full, exact state readings
   nmpc:
     horizon: 15
     control_horizon: 6
@@ -31,5 +34,6 @@ controller:
     tracking_unit: deg
     change_unit: rad
     move_max: [20.0, 20.0, 20.0]        # N m per sample; torque bounds: the URDF's efforts
+    offset: disturbance_observer        # parallel_model: the paper's form
   wrappers:
     - {type: robust, scenarios: [[1.0, 1.0, 1.0], [1.0, 1.0, 0.5]]}
