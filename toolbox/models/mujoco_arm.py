@@ -1,0 +1,325 @@
+"""A fixed-base arm simulated by MuJoCo (optional extra ``mujoco``), its model from a URDF.
+
+The plant steps MuJoCo; its symbolic equations, which the analytic predictor, the LQR,
+the EKF and the training's statics use, are those of a *nominal* :class:`UrdfArm`.
+So the controller's model is no longer the plant's own equations. mujoco is imported
+when a plant is built, not with this module: the toolbox works without the extra.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from toolbox.models.base import Plant
+from toolbox.models.faults import ActuatorFault
+from toolbox.models.urdf_arm import UrdfArm
+from toolbox.registry import Entry
+
+#: Lower bound on body masses (kg) and inertias (kg m^2) in MuJoCo, which rejects a
+#: moving body without rotational inertia (the point masses of arm2dof.urdf).
+MIN_INERTIA = 1e-12
+
+
+def import_mujoco():
+    """The mujoco module; ImportError with the install command if the extra is missing."""
+    try:
+        import mujoco
+    except ImportError as error:
+        raise ImportError(
+            f"the mujoco plant needs the mujoco extra (pip install 'ftnmpc[mujoco]'): {error}"
+        ) from None
+    return mujoco
+
+
+class MujocoArm(Plant):
+    """Fixed-base arm of hinge joints, stepped by MuJoCo, with a nominal :class:`UrdfArm`.
+
+    State ``[q (n), dq (n)]`` (rad, rad/s), input the joint torques (n,) in N m (applied
+    as generalized forces, ``qfrc_applied``; the model's actuators get no control),
+    outputs the joint angles, as :class:`UrdfArm`. Each sample MuJoCo takes
+    ``n_substeps`` RK4 steps of ``dt / n_substeps`` with the torque held, after the
+    actuator faults (:meth:`Plant.step`). MuJoCo's model is the file as written, except:
+    gravity ``gravity`` m/s^2 along world -z; every constraint off (joint limits,
+    contacts, friction loss, equalities), as the URDF arm has none; no automatic reset
+    on divergence; masses and inertias below :data:`MIN_INERTIA` raised to it. A URDF
+    loses its geometry (meshes need not exist) and takes its inertias from
+    ``<inertial>`` only, as adam does; its ``<dynamics damping>`` is MuJoCo's joint
+    damping and its armature is 0.
+
+    Parameters
+    ----------
+    model : str or Path
+        MuJoCo model: an MJCF ``.xml`` or a URDF file.
+    nominal : str or Path, optional
+        URDF of the controller's equations (:meth:`rhs_symbolic`); ``model`` by
+        default if that is a URDF, required for an MJCF model.
+    joints : sequence of str, optional
+        Joint order, base to tip; the model's joints in order by default. Every
+        joint of the model must be a hinge and be listed (MuJoCo locks none).
+    gravity : float
+        m/s^2, for MuJoCo and the nominal model.
+    viscous_friction : sequence of float, optional
+        N m s/rad per joint, for both; MuJoCo's joint damping and the nominal URDF's
+        ``<dynamics damping>`` by default.
+    dt, faults, n_substeps
+        As :class:`UrdfArm`.
+
+    Attributes
+    ----------
+    model_file : Path
+        The resolved MuJoCo model.
+    nominal : UrdfArm
+        The controller's model (healthy); its limits are this plant's.
+    damping : ndarray (n,)
+        MuJoCo's joint damping, N m s/rad.
+    """
+
+    def __init__(
+        self,
+        model: str | Path,
+        nominal: str | Path | None = None,
+        joints: Sequence[str] | None = None,
+        gravity: float = 9.81,
+        viscous_friction: Sequence[float] | None = None,
+        dt: float = 0.015,
+        faults: Sequence[ActuatorFault] = (),
+        n_substeps: int = 20,
+    ):
+        mujoco = import_mujoco()
+        self.model_file = Path(model).expanduser().resolve()
+        if not self.model_file.is_file():
+            raise ValueError(f"MuJoCo model file not found: {self.model_file}")
+        is_urdf = self.model_file.suffix.lower() == ".urdf"
+        if nominal is None and not is_urdf:
+            raise ValueError(
+                f"{self.model_file}: an MJCF model needs `nominal`, a URDF of the same arm "
+                "for the controller's equations"
+            )
+        if not np.isfinite(gravity):
+            raise ValueError(f"gravity must be a finite number in m/s^2, got {gravity!r}")
+        self._mj = mujoco
+        self.model = _compile(mujoco, self.model_file, is_urdf)
+        self.joint_names = _hinge_chain(mujoco, self.model, self.model_file, joints)
+        n = len(self.joint_names)
+        self.nominal = UrdfArm(
+            self.model_file if nominal is None else Path(nominal).expanduser(),
+            joints=self.joint_names,
+            gravity=gravity,
+            viscous_friction=viscous_friction,
+            dt=dt,
+            n_substeps=1,  # only its equations are used
+        )
+        ids = [mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, j) for j in self.joint_names]
+        self._qpos = self.model.jnt_qposadr[ids].copy()
+        self._dof = self.model.jnt_dofadr[ids].copy()
+        if viscous_friction is not None:
+            self.model.dof_damping[self._dof] = self.nominal.damping
+        self.damping = self.model.dof_damping[self._dof].copy()
+        self.gravity = float(gravity)
+        options = self.model.opt
+        options.gravity[:] = (0.0, 0.0, -self.gravity)
+        options.integrator = mujoco.mjtIntegrator.mjINT_RK4
+        options.timestep = dt / n_substeps
+        options.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONSTRAINT
+        options.disableflags |= mujoco.mjtDisableBit.mjDSBL_AUTORESET
+        self.data = mujoco.MjData(self.model)
+        self.state_labels = self.nominal.state_labels
+        self.state_units = self.nominal.state_units
+        self.input_labels = self.nominal.input_labels
+        self.input_units = self.nominal.input_units
+        self.output_labels = self.nominal.output_labels
+        self.output_index = tuple(range(n))
+        super().__init__(dt=dt, faults=faults, n_substeps=n_substeps)
+        # MuJoCo replaces the nominal equations the base class compiled for the numeric paths
+        self._callbacks = (
+            _NumericFunction("mujoco_rhs", self, self.accelerations),
+            _NumericFunction("mujoco_step", self, self.simulate),
+        )
+        self.rhs_function, self.step_function = self._callbacks
+
+    @property
+    def n_joints(self) -> int:
+        return len(self.joint_names)
+
+    @property
+    def input_limits(self) -> tuple[np.ndarray, np.ndarray]:
+        """Torque bounds (lo (n_u,), hi (n_u,)) in N m, the nominal URDF's ``<limit effort>``."""
+        return self.nominal.input_limits
+
+    def rhs_symbolic(self, x, u):
+        """The nominal :class:`UrdfArm`'s dx/dt (CasADi), not MuJoCo's: the controller's model."""
+        return self.nominal.rhs_symbolic(x, u)
+
+    def holding_torque(self, q) -> np.ndarray:
+        """The nominal model's torques (N m, (n,)) that hold the arm still at angles q (rad)."""
+        return self.nominal.holding_torque(q)
+
+    def accelerations(self, x, tau) -> np.ndarray:
+        """MuJoCo's dx/dt = [dq, ddq], (n_x,), at state x (n_x,) under joint torques tau (n,)."""
+        self._load(x, tau)
+        self._mj.mj_forward(self.model, self.data)
+        return np.concatenate([x[self.n_joints :], self.data.qacc[self._dof]])
+
+    def simulate(self, x, tau) -> np.ndarray:
+        """State (n_x,) after one sample of MuJoCo from x (n_x,) with torques tau (n,) held."""
+        self._load(x, tau)
+        self._mj.mj_step(self.model, self.data, nstep=self.n_substeps)
+        return np.concatenate([self.data.qpos[self._qpos], self.data.qvel[self._dof]])
+
+    def _load(self, x, tau) -> None:
+        self._mj.mj_resetData(self.model, self.data)
+        n = self.n_joints
+        self.data.qpos[self._qpos] = x[:n]
+        self.data.qvel[self._dof] = x[n:]
+        self.data.qfrc_applied[self._dof] = tau
+
+    def __repr__(self) -> str:
+        return (
+            f"MujocoArm({str(self.model_file)!r}, nominal={str(self.nominal.urdf)!r}, "
+            f"joints={list(self.joint_names)}, gravity={self.gravity}, dt={self.dt}, "
+            f"faults={list(self.faults)})"
+        )
+
+
+def _compile(mujoco, path: Path, is_urdf: bool):
+    """The MjModel of ``path``; a URDF without geometry, its inertias from ``<inertial>``."""
+    try:
+        spec = mujoco.MjSpec.from_file(str(path))
+        if is_urdf:
+            for element in list(spec.geoms) + list(spec.meshes):
+                spec.delete(element)
+            spec.compiler.inertiafromgeom = mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_FALSE
+        spec.compiler.boundmass = max(spec.compiler.boundmass, MIN_INERTIA)
+        spec.compiler.boundinertia = max(spec.compiler.boundinertia, MIN_INERTIA)
+        return spec.compile()
+    except ValueError as error:  # mujoco's parse and compile errors
+        message = " ".join(str(error).split())
+        raise ValueError(f"{path}: MuJoCo cannot load it ({message})") from None
+
+
+def _hinge_chain(mujoco, model, path: Path, joints: Sequence[str] | None) -> tuple[str, ...]:
+    """The joint names in state order, checked: all hinges, each of the model's once."""
+    names = [
+        mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, i) or f"#{i}" for i in range(model.njnt)
+    ]
+    hinge = mujoco.mjtJoint.mjJNT_HINGE
+    others = [name for i, name in enumerate(names) if model.jnt_type[i] != hinge]
+    if others:
+        raise ValueError(f"{path}: joints {others} are not hinges; MujocoArm needs hinge joints")
+    if not names:
+        raise ValueError(f"{path}: the model has no joint to actuate")
+    chosen = list(names if joints is None else joints)
+    if sorted(chosen) != sorted(names):
+        raise ValueError(
+            f"{path}: joints {chosen} must list each of the model's joints {names} once "
+            "(MuJoCo locks none)"
+        )
+    return tuple(chosen)
+
+
+class _NumericFunction(ca.Callback):
+    """``f(x (n_x,), u (n_u,), g (n_u,))`` of a MujocoArm as a CasADi function (numeric only).
+
+    Stands in for the base class's ``rhs_function`` and ``step_function`` (same inputs:
+    the torque is ``g * u``), so that batch users (``step_function.map(n)``, the
+    training data) simulate MuJoCo. No derivatives.
+    """
+
+    def __init__(self, name: str, arm: MujocoArm, method):
+        ca.Callback.__init__(self)
+        self._sizes = (arm.n_x, arm.n_u, arm.n_u)
+        self._n_out = arm.n_x
+        self._method = method
+        self.construct(name, {})
+
+    def get_n_in(self):
+        return 3
+
+    def get_n_out(self):
+        return 1
+
+    def get_name_in(self, i):
+        return ("x", "u", "g")[i]
+
+    def get_name_out(self, i):
+        return "x_next" if self.name() == "mujoco_step" else "dx"
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense(self._sizes[i], 1)
+
+    def get_sparsity_out(self, i):
+        return ca.Sparsity.dense(self._n_out, 1)
+
+    def eval(self, args):
+        x, u, g = (np.asarray(a, float).ravel() for a in args)
+        return [ca.DM(self._method(x, g * u))]
+
+
+@dataclass(frozen=True)
+class MujocoArmSettings:
+    """Config of a MuJoCo plant (``plant: {type: mujoco, params: {model: FILE, ...}}``).
+
+    Attributes
+    ----------
+    model : str
+        MJCF (.xml) or URDF file, relative to the config file's folder unless absolute.
+    nominal : str, optional
+        URDF of the controller's equations (same rule for relative paths); ``model``
+        by default if it is a URDF.
+    joints : tuple of str, optional
+        Joint order, base to tip; the model's by default.
+    gravity : float
+        m/s^2 along -z.
+    viscous_friction : tuple of float, optional
+        N m s/rad per joint; the files' damping by default.
+    """
+
+    model: str
+    nominal: str | None = None
+    joints: tuple[str, ...] | None = None
+    gravity: float = 9.81
+    viscous_friction: tuple[float, ...] | None = None
+
+
+def mujoco_arm(
+    settings: MujocoArmSettings,
+    dt: float,
+    faults: Sequence[ActuatorFault] = (),
+    n_substeps: int = 20,
+    base_dir: str | Path | None = None,
+) -> MujocoArm:
+    """Registry factory: the :class:`MujocoArm` of ``settings``.
+
+    Relative files are taken from ``base_dir`` (the config file's folder). Without
+    mujoco installed: ValueError (the config loader's ``plant: ...`` error).
+    """
+
+    def resolve(name: str | None) -> Path | None:
+        if name is None:
+            return None
+        path = Path(name).expanduser()
+        return Path(base_dir) / path if not path.is_absolute() and base_dir is not None else path
+
+    try:
+        import_mujoco()
+    except ImportError as error:
+        raise ValueError(str(error)) from None
+    return MujocoArm(
+        resolve(settings.model),
+        nominal=resolve(settings.nominal),
+        joints=settings.joints,
+        gravity=settings.gravity,
+        viscous_friction=settings.viscous_friction,
+        dt=dt,
+        faults=faults,
+        n_substeps=n_substeps,
+    )
+
+
+ENTRY = Entry(mujoco_arm, MujocoArmSettings)
+"""Registered as plant ``mujoco`` (entry point in setup.cfg)."""
