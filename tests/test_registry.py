@@ -244,11 +244,14 @@ def short_nmpc(plant, optimizer=None):
 
 BUILT_IN = {role: registry.names(role) for role in registry.ROLES}
 #: settings with required fields (a file to read), for the plants that have them
-REQUIRED = {"urdf": {"urdf": str(Path(__file__).parents[1] / "examples/robots/arm2dof.urdf")}}
+ARM2DOF_URDF = str(Path(__file__).parents[1] / "examples/robots/arm2dof.urdf")
+REQUIRED = {"urdf": {"urdf": ARM2DOF_URDF}, "mujoco": {"model": ARM2DOF_URDF}}
 
 
 @pytest.mark.parametrize("name", BUILT_IN["plants"])
 def test_every_plant_builds_with_its_defaults(name):
+    if name == "mujoco":
+        pytest.importorskip("mujoco")  # an optional extra
     entry = registry.get("plants", name)
     settings = entry.settings(**REQUIRED.get(name, {}))
     check_plant(entry.factory(settings, dt=0.015, faults=(), n_substeps=4))

@@ -13,6 +13,7 @@ from toolbox.models.faults import (
     deliver,
     delivered_torques,
 )
+from toolbox.models.mujoco_arm import MujocoArm
 from toolbox.models.robot_arm import ArmParams, RobotArm2DOF
 
 __all__ = [
@@ -22,6 +23,7 @@ __all__ = [
     "BiasFault",
     "DriftFault",
     "FloatFault",
+    "MujocoArm",
     "Plant",
     "RobotArm2DOF",
     "StuckFault",

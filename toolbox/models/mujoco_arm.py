@@ -114,7 +114,9 @@ class MujocoArm(Plant):
             dt=dt,
             n_substeps=1,  # only its equations are used
         )
-        ids = [mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, j) for j in self.joint_names]
+        ids = [
+            mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, j) for j in self.joint_names
+        ]
         self._qpos = self.model.jnt_qposadr[ids].copy()
         self._dof = self.model.jnt_dofadr[ids].copy()
         if viscous_friction is not None:
