@@ -1,3 +1,4 @@
+import dataclasses
 import importlib.util
 import sys
 import textwrap
@@ -13,7 +14,8 @@ from toolbox.experiment import build_measurement, build_plant
 from toolbox.models import ActuatorFault, StuckFault
 from toolbox.models.mujoco_arm import MujocoArm, MujocoArmSettings, mujoco_arm
 from toolbox.models.urdf_arm import UrdfArm
-from toolbox.training.data import simulate
+from toolbox.training.config import TrainConfig
+from toolbox.training.data import generate, simulate
 from toolbox.training.plant import PlantSpec
 from toolbox.training.plant import build_plant as build_training_plant
 
@@ -22,6 +24,7 @@ needs_mujoco = pytest.mark.skipif(
     importlib.util.find_spec("mujoco") is None, reason="the mujoco extra is not installed"
 )
 ROBOTS = Path(__file__).resolve().parents[2] / "examples" / "robots"
+CONFIGS = ROBOTS.parent / "configs"
 URDFS = [ROBOTS / "arm2dof.urdf", ROBOTS / "arm3dof.urdf"]
 
 
@@ -203,6 +206,26 @@ def test_training_builds_the_mujoco_plant_of_its_plant_block(tmp_path):
     write_config(tmp_path)
     plant = build_training_plant(spec, n_substeps=5, base_dir=str(tmp_path))
     assert isinstance(plant, MujocoArm) and plant.n_substeps == 5
+
+
+@needs_mujoco
+def test_fcc_training_data_come_from_mujoco():
+    """train_fcc_arm3dof_mujoco.yaml, shortened: its feedback-excited data are MuJoCo's
+    trajectories, equal to those of the UrdfArm config (the same arm) to 1e-9."""
+    sets = []
+    for name in ("train_fcc_arm3dof_mujoco.yaml", "train_fcc_arm3dof.yaml"):
+        config = TrainConfig.load(CONFIGS / name)
+        data = dataclasses.replace(config.data, n_train=2, n_val=1, n_test=1, duration=1.0)
+        plant = build_training_plant(config.plant, data.n_substeps, config.base_dir)
+        sets.append((plant, generate(data, plant)))
+    (sim, mujoco_data), (model, urdf_data) = sets
+    assert isinstance(sim, MujocoArm) and isinstance(model, UrdfArm)
+    assert sim.step_function.name() == "mujoco_step"  # what the data generation maps
+    assert np.ptp(urdf_data.train.states[..., :3]) > 0.1
+    for split in ("train", "val", "test"):
+        a, b = getattr(mujoco_data, split), getattr(urdf_data, split)
+        np.testing.assert_allclose(a.inputs, b.inputs, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(a.states, b.states, rtol=0, atol=1e-9)
 
 
 def test_without_mujoco_a_mujoco_config_is_a_one_line_error(tmp_path, monkeypatch, capsys):
