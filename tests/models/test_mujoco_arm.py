@@ -143,6 +143,21 @@ def test_an_mjcf_model_loads_with_its_nominal_urdf(tmp_path):
 
 
 @needs_mujoco
+def test_the_geared_mjcf_arm_is_the_urdf_arm_plus_motor_armature():
+    """examples/robots/arm2dof_geared.xml: its nominal URDF's dynamics once the armature
+    (what the controller's model lacks) is taken out; with it, slower accelerations."""
+    sim = MujocoArm(ROBOTS / "arm2dof_geared.xml", nominal=ROBOTS / "arm2dof.urdf")
+    np.testing.assert_array_equal(sim.model.dof_armature, [0.05, 0.05])
+    rng = np.random.default_rng(4)
+    x, tau = random_state(sim.nominal, rng), np.array([30.0, 10.0])
+    geared = sim.rhs(x, tau)
+    sim.model.dof_armature[:] = 0.0
+    nominal = sim.nominal.rhs(x, tau)
+    np.testing.assert_allclose(sim.rhs(x, tau), nominal, rtol=0, atol=1e-9)
+    assert np.abs(geared - nominal).max() > 0.05 * np.abs(nominal).max()
+
+
+@needs_mujoco
 def test_bad_models_and_joints_are_named(tmp_path):
     with pytest.raises(ValueError, match="MuJoCo model file not found"):
         MujocoArm(tmp_path / "none.urdf")
