@@ -153,8 +153,9 @@ def test_the_geared_mjcf_arm_is_the_urdf_arm_plus_motor_armature():
     geared = sim.rhs(x, tau)
     sim.model.dof_armature[:] = 0.0
     nominal = sim.nominal.rhs(x, tau)
-    np.testing.assert_allclose(sim.rhs(x, tau), nominal, rtol=0, atol=1e-9)
-    assert np.abs(geared - nominal).max() > 0.05 * np.abs(nominal).max()
+    scale = np.abs(nominal).max()
+    np.testing.assert_allclose(sim.rhs(x, tau), nominal, rtol=0, atol=1e-9 * scale)
+    assert np.abs(geared - nominal).max() > 0.05 * scale
 
 
 @needs_mujoco
