@@ -71,7 +71,10 @@ def test_switching_optimizer_is_one_key(tmp_path):
             "controller.ipopt.hessian: expected one of",
         ),
         ({"duration": "long"}, "duration: expected a number"),
-        ({"plant": {"type": "crane"}}, "plant.type: unknown plant 'crane'; registered: robot_arm"),
+        (
+            {"plant": {"type": "crane"}},
+            "plant.type: unknown plant 'crane'; registered: mujoco, robot_arm",
+        ),
         ({"controller": {"type": "pid"}}, "controller.type: unknown controller 'pid'; registered:"),
         (
             {"controller": {"wrappers": [{"type": "kalman"}]}},

@@ -123,13 +123,6 @@ class MujocoArm(Plant):
             self.model.dof_damping[self._dof] = self.nominal.damping
         self.damping = self.model.dof_damping[self._dof].copy()
         self.gravity = float(gravity)
-        options = self.model.opt
-        options.gravity[:] = (0.0, 0.0, -self.gravity)
-        options.integrator = mujoco.mjtIntegrator.mjINT_RK4
-        options.timestep = dt / n_substeps
-        options.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONSTRAINT
-        options.disableflags |= mujoco.mjtDisableBit.mjDSBL_AUTORESET
-        self.data = mujoco.MjData(self.model)
         self.state_labels = self.nominal.state_labels
         self.state_units = self.nominal.state_units
         self.input_labels = self.nominal.input_labels
@@ -137,12 +130,16 @@ class MujocoArm(Plant):
         self.output_labels = self.nominal.output_labels
         self.output_index = tuple(range(n))
         super().__init__(dt=dt, faults=faults, n_substeps=n_substeps)
+        options = self.model.opt
+        options.gravity[:] = (0.0, 0.0, -self.gravity)
+        options.integrator = mujoco.mjtIntegrator.mjINT_RK4
+        options.timestep = self.dt / self.n_substeps
+        options.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONSTRAINT
+        options.disableflags |= mujoco.mjtDisableBit.mjDSBL_AUTORESET
+        self.data = mujoco.MjData(self.model)
         # MuJoCo replaces the nominal equations the base class compiled for the numeric paths
-        self._callbacks = (
-            _NumericFunction("mujoco_rhs", self, self.accelerations),
-            _NumericFunction("mujoco_step", self, self.simulate),
-        )
-        self.rhs_function, self.step_function = self._callbacks
+        self.rhs_function = _NumericFunction("mujoco_rhs", self, self.accelerations)
+        self.step_function = _NumericFunction("mujoco_step", self, self.simulate)
 
     @property
     def n_joints(self) -> int:
