@@ -44,6 +44,7 @@ from toolbox.config_blocks import (
     plant_params,
 )
 from toolbox.config_loader import (
+    RELATIVE_TO,
     ConfigError,
     _dump,
     config_fields,
@@ -399,9 +400,6 @@ def _plugin_path(plugin: str, base_dir: str | None) -> str:
 def _rebuild(data: dict, base_dir: str | None) -> ExperimentConfig:
     return ExperimentConfig.load(data, base_dir=base_dir)
 
-
-#: Top-level key of a config file: the folder its relative paths resolve against.
-RELATIVE_TO = "relative_to"
 
 #: ControllerConfig keys of the closed loop (not options blocks).
 _LOOP_KEYS = ("estimator", "delay", "time_budget")

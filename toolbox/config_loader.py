@@ -25,6 +25,9 @@ from typing import Annotated, Any, Literal, TypeVar, get_args, get_origin
 
 import yaml
 
+#: Top-level key of a saved config naming the folder its relative paths resolve against.
+RELATIVE_TO = "relative_to"
+
 T = TypeVar("T")
 
 

@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 
 import pytest
+import yaml
 
 from toolbox.campaign import RunStore, load_sweep, run_sweep
 from toolbox.campaign.engine import _local, execute, open_client, task_of
@@ -116,3 +117,37 @@ def test_sigkill_mid_sweep_then_rerun_recomputes_no_finished_run(tiny_sweep, tmp
     assert {k: after[k] for k in before} == before  # no finished run was written again
     assert sorted(p.name for p in store.runs_dir.iterdir()) == sorted(after)
     assert not list(store.runs_dir.glob("*/.*.tmp"))
+
+
+def test_relative_paths_resolve_against_the_base_configs_folder(tmp_path, monkeypatch):
+    """A URDF named relative to the base config loads in the sweep's validation, in the
+    worker and from a run's saved config.yaml, whatever the working directory."""
+    (tmp_path / "robots").mkdir()
+    (tmp_path / "robots" / "arm.urdf").write_text(
+        (ROOT / "examples/robots/arm2dof.urdf").read_text()
+    )
+    (tmp_path / "configs").mkdir()
+    base = {
+        "name": "urdf_base",
+        "duration": 0.09,
+        "plant": {"type": "urdf", "urdf": "../robots/arm.urdf"},
+        "controller": {"optimizer": "sqp", "sqp": {"compile": False}},
+    }
+    (tmp_path / "configs" / "base.yaml").write_text(yaml.safe_dump(base))
+    (tmp_path / "configs" / "sweep.yaml").write_text(
+        yaml.safe_dump({"base": "base.yaml", "grid": {"faults": [[]]}})
+    )
+    elsewhere = tmp_path / "a" / "b"  # where ../robots/arm.urdf is not
+    elsewhere.mkdir(parents=True)
+    monkeypatch.chdir(elsewhere)
+    sweep = load_sweep(tmp_path / "configs" / "sweep.yaml")
+    assert sweep.base_dir == str((tmp_path / "configs").resolve())
+    (run,) = sweep.runs
+    assert run.config["plant"]["params"]["urdf"] == "../robots/arm.urdf"  # the id keeps it relative
+    _local.controllers = None
+    outcome = execute(task_of(run, tmp_path / "out", "metrics", sweep.base_dir))
+    assert outcome["state"] == "done", outcome
+    saved = RunStore(tmp_path / "out").path(run.run_id) / "config.yaml"
+    assert ExperimentConfig.from_yaml(saved).to_dict() == run.config
+    without = execute(task_of(run, tmp_path / "out2", "metrics"))  # no base_dir: against cwd
+    assert without["state"] == "failed" and "arm.urdf" in without["error"]

@@ -1,4 +1,4 @@
-"""Offset-free NMPC with a disturbance observer (``controller.nmpc.offset: disturbance_observer``)."""
+"""Offset-free NMPC with a disturbance observer (`offset: disturbance_observer`)."""
 
 import numpy as np
 import pytest
@@ -50,7 +50,12 @@ def test_disturbance_model_adds_d_to_the_torques_and_holds_it():
     model = InputDisturbanceModel(base)
     assert model.n_x == 6 and model.n_p == 2 and model.disturbance_index == (4, 5)
     assert model.state_labels[4:] == ("d_tau1", "d_tau2")
-    x, u, d, p = np.array([0.3, -0.2, 0.1, 0.4]), np.array([5.0, -2.0]), np.array([3.0, 1.0]), [1.0, 0.5]
+    x, u, d, p = (
+        np.array([0.3, -0.2, 0.1, 0.4]),
+        np.array([5.0, -2.0]),
+        np.array([3.0, 1.0]),
+        [1.0, 0.5],
+    )
     np.testing.assert_allclose(
         model.step(np.concatenate([x, d]), u, p),
         np.concatenate([base.step(x, u + d, p), d]),
@@ -118,7 +123,9 @@ def test_nmpc_refuses_a_plant_state_without_the_disturbances():
         input_limits=RobotArm2DOF().input_limits,
     )
     nmpc.reset(np.zeros(4))  # a plant state starts with d = 0
-    with pytest.raises(ValueError, match=r"estimate \[x, d\] of shape \(6,\).*controller\.estimator"):
+    with pytest.raises(
+        ValueError, match=r"estimate \[x, d\] of shape \(6,\).*controller\.estimator"
+    ):
         nmpc.observe(np.zeros(4))
     nmpc.observe(np.zeros(6))
     solution = nmpc.solve(np.zeros(6), np.zeros((5, 2)), nmpc.model_params())

@@ -128,7 +128,7 @@ def dry_run(sweep: Sweep, out: str | Path, workers: int | None = None, probe_s: 
     for run in todo:
         if run.variant in per_variant:
             continue
-        config = ExperimentConfig.from_dict(run.config)
+        config = ExperimentConfig.load(run.config, base_dir=sweep.base_dir)
         duration = min(probe_s, config.duration)
         start = time.perf_counter()
         plant = build_plant(config)

@@ -71,7 +71,8 @@ def execute(task: dict) -> dict:
     Parameters
     ----------
     task : dict
-        ``run_id``, ``config`` (resolved config dict), ``out`` (campaign folder),
+        ``run_id``, ``config`` (resolved config dict), ``base_dir`` (the folder its
+        relative paths resolve against, or None), ``out`` (campaign folder),
         ``save`` (``metrics`` or ``full``), ``variant`` and ``scenario``.
 
     Returns
@@ -90,10 +91,11 @@ def execute(task: dict) -> dict:
     run_id, data = task["run_id"], task["config"]
     if store.state(run_id) == DONE:  # finished before (a rescheduled task): never recompute
         return {"run_id": run_id, "state": DONE, "metrics": store.metrics(run_id), "cached": True}
-    store.begin(run_id, data, {k: task[k] for k in ("variant", "scenario")})
+    base_dir = task.get("base_dir")
+    store.begin(run_id, data, {k: task[k] for k in ("variant", "scenario")}, base_dir)
     shape = controller_shape(data)
     try:
-        config = ExperimentConfig.from_dict(data)
+        config = ExperimentConfig.load(data, base_dir=base_dir)
         plant = build_plant(config)
         controller, cached = _cached_controller(config, shape, plant)
         meta = {"name": config.name, "config": data, "run_id": run_id}
@@ -128,11 +130,12 @@ def execute(task: dict) -> dict:
     }
 
 
-def task_of(run: Run, out, save: str) -> dict:
-    """The plain-data task of a run."""
+def task_of(run: Run, out, save: str, base_dir: str | None = None) -> dict:
+    """The plain-data task of a run (``base_dir``: :attr:`Sweep.base_dir`)."""
     return {
         "run_id": run.run_id,
         "config": run.config,
+        "base_dir": base_dir,
         "out": str(out),
         "save": save,
         "variant": run.variant,
@@ -229,7 +232,9 @@ def run_campaign(
         if progress:
             print(f"dask dashboard: {link}  ({len(client.scheduler_info()['workers'])} workers)")
         futures = [
-            client.submit(execute, task_of(run, out, sweep.save), key=f"run-{run.run_id}")
+            client.submit(
+                execute, task_of(run, out, sweep.save, sweep.base_dir), key=f"run-{run.run_id}"
+            )
             for run in runs
         ]
         bar = _bar(len(runs), progress)

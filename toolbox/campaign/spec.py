@@ -78,13 +78,18 @@ class Run:
 
 @dataclass(frozen=True)
 class Sweep:
-    """A loaded sweep: its runs (in a fixed order), save mode, swept axes and source file."""
+    """A loaded sweep: its runs (in a fixed order), save mode, swept axes and source file.
+
+    ``base_dir``: the folder the base config's relative paths (URDF, model and
+    plugin files) resolve against, passed to every run; not part of a run's id.
+    """
 
     runs: tuple[Run, ...]
     save: str
     axes: dict
     variants: tuple[str, ...]
     source: str = ""
+    base_dir: str | None = None
 
 
 def canonical_json(data) -> str:
@@ -157,7 +162,8 @@ def expand(data, base_dir: Path, version: str | None = None, source: str = "") -
     if "base" not in data or not isinstance(data["base"], str):
         raise ConfigError("base", "required: the path of the base experiment YAML")
     base_path = Path(base_dir) / data["base"]
-    base = ExperimentConfig.from_yaml(base_path).to_dict()
+    base_config = ExperimentConfig.from_yaml(base_path)
+    base, folder = base_config.to_dict(), base_config.base_dir
     save = data.get("save", "metrics")
     if save not in SAVE_MODES:
         raise ConfigError("save", f"expected one of {', '.join(SAVE_MODES)}, got {save!r}")
@@ -184,15 +190,17 @@ def expand(data, base_dir: Path, version: str | None = None, source: str = "") -
     runs, seen = [], set()
     for scenario in scenarios:
         for name, changes in variants.items():
-            run = _build_run(start, name, changes or {}, scenario, version)
+            run = _build_run(start, name, changes or {}, scenario, version, folder)
             if run.run_id not in seen:  # identical configs run once
                 seen.add(run.run_id)
                 runs.append(run)
     axes = _axes(grid, data.get("random"))
-    return Sweep(tuple(runs), save, axes, tuple(variants), source)
+    return Sweep(tuple(runs), save, axes, tuple(variants), source, folder)
 
 
-def _build_run(start: dict, variant: str, changes: dict, scenario: dict, version) -> Run:
+def _build_run(
+    start: dict, variant: str, changes: dict, scenario: dict, version, base_dir: str | None
+) -> Run:
     config = copy.deepcopy(start)
     label = Run("", variant, scenario, {}).label
     for key, value in changes.items():
@@ -202,7 +210,7 @@ def _build_run(start: dict, variant: str, changes: dict, scenario: dict, version
     if config.get("name") == start.get("name") and not any(k == "name" for k in changes):
         config["name"] = f"{start.get('name', 'experiment')}_{variant}"
     try:
-        resolved = ExperimentConfig.from_dict(config).to_dict()
+        resolved = ExperimentConfig.load(config, base_dir=base_dir).to_dict()
     except ConfigError as err:
         raise ConfigError(err.path, f"{err.message} [run: {label}]") from None
     return Run(run_id(resolved, version), variant, dict(scenario), resolved)

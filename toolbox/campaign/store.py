@@ -18,6 +18,7 @@ from pathlib import Path
 import yaml
 
 # the one import of the atomic writers (they move to toolbox.io with the house plan)
+from toolbox.config_loader import RELATIVE_TO
 from toolbox.io import atomic_write, write_json
 
 DONE, FAILED, TODO = "done", "failed", "todo"
@@ -62,10 +63,16 @@ class RunStore:
     def states(self, run_ids) -> dict[str, str]:
         return {run_id: self.state(run_id) for run_id in run_ids}
 
-    def begin(self, run_id: str, config: dict, info: dict) -> None:
-        """Write ``config.yaml`` and ``run.json`` (variant, scenario) of a run about to start."""
+    def begin(self, run_id: str, config: dict, info: dict, base_dir: str | None = None) -> None:
+        """Write ``config.yaml`` and ``run.json`` (variant, scenario) of a run about to start.
+
+        With ``base_dir``, ``config.yaml`` names it (``relative_to``), so that the
+        file loads with its relative paths from the run's folder.
+        """
         folder = self.path(run_id)
         text = yaml.safe_dump(config, sort_keys=False)
+        if base_dir is not None:
+            text = yaml.safe_dump({RELATIVE_TO: base_dir}) + text
         atomic_write(folder / "config.yaml", lambda f: f.write(text.encode()))
         write_json(folder / "run.json", {"run_id": run_id, **info})
 

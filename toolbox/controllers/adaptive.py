@@ -107,6 +107,8 @@ class Adaptive(ControllerWrapper):
         f = inner.predictor
         self._x_hist = np.zeros((n + 1, f.n_x))  # rows: x(k - n) ... x(k)
         self._u_hist = np.zeros((n, f.n_u))  # rows: u(k - n) ... u(k - 1)
+        self._delayed = False  # set at reset from the NMPC's input_delay
+        self._held = np.zeros(f.n_u)  # the input the plant holds in the coming sample
         self._search_args = [
             self._x_hist,
             self._u_hist,

@@ -1,0 +1,98 @@
+"""Both offset-free formulations on a config's arm, with and without its faults.
+
+    python examples/offset_free_study.py examples/configs/arm3dof_nominal.yaml \
+        examples/configs/nominal_fault_sqp.yaml --jobs 2
+
+For each config it runs ``controller.nmpc.offset`` = ``parallel_model`` and
+``disturbance_observer``, each with the config's faults and without them, and prints
+a Markdown table (docs/offset_free.md, "Measured"): chi (rad^2, summed over the
+joints) per reference interval, the steady-state offset and the step time. The
+offset is the largest |error| over all joints in the 0.5 s before the NMPC starts
+anticipating each next reference step (``horizon`` samples before it) and in the
+last 0.5 s of the run, deg.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+from pathlib import Path
+
+import numpy as np
+
+from toolbox.config import ExperimentConfig
+from toolbox.config_loader import load_yaml
+from toolbox.result import Result
+from toolbox.runs import run_all
+
+OFFSETS = ("parallel_model", "disturbance_observer")
+WINDOW_S = 0.5
+
+
+def variants(path: Path, duration: float | None = None) -> dict[str, ExperimentConfig]:
+    """name -> config for each offset formulation, with and without the faults."""
+    base = load_yaml(path)
+    if duration is not None:
+        base["duration"] = duration
+    configs = {}
+    for offset in OFFSETS:
+        for faulty in (True, False):
+            data = copy.deepcopy(base)
+            data.setdefault("controller", {}).setdefault("nmpc", {})["offset"] = offset
+            if not faulty:
+                data["faults"] = []
+            name = f"{data.get('name', path.stem)} {offset} {'fault' if faulty else 'no fault'}"
+            data["name"] = name
+            configs[name] = ExperimentConfig.load(data, str(path), base_dir=str(path.parent))
+    return configs
+
+
+def steady_offset_deg(result: Result, horizon: int) -> float:
+    """Largest |error|, deg, in the windows before each anticipation and at the end."""
+    dt = float(result.time[1] - result.time[0])
+    width = int(round(WINDOW_S / dt))
+    n = len(result.time)
+    ends = [
+        int(k) - horizon for k in result.meta["step_samples"][1:] if width < int(k) - horizon < n
+    ]
+    ends.append(n)
+    errors = np.abs(np.rad2deg(result.references - result.outputs))
+    return float(max(errors[max(end - width, 0) : end].max() for end in ends))
+
+
+def row(name: str, result: Result, horizon: int) -> str:
+    metrics = result.metrics()
+    chi = np.sum([values for values in metrics["chi"].values()], axis=0)
+    step = metrics["step_time_ms"]
+    cells = [f"{c:.3g}" for c in chi] + [
+        f"{steady_offset_deg(result, horizon):.3g}",
+        f"{step['median']:.1f} / {step['max']:.0f}",
+    ]
+    return f"| {name} | " + " | ".join(cells) + " |"
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("configs", nargs="+", type=Path)
+    parser.add_argument("--jobs", type=int, default=1)
+    parser.add_argument("--duration", type=float, help="s (default: each config's)")
+    args = parser.parse_args(argv)
+    configs = {}
+    for path in args.configs:
+        configs.update(variants(path, args.duration))
+    runs = run_all(configs, jobs=args.jobs)
+    for name, error in runs.failures.items():
+        print(f"{name}: failed: {error}")
+    header_done = set()
+    for name, result in runs.results.items():
+        n_intervals = len(result.meta["step_samples"])
+        if n_intervals not in header_done:
+            labels = " | ".join(f"chi {chr(ord('a') + i)}" for i in range(n_intervals))
+            print(f"\n| run | {labels} | offset, deg | step ms (median / max) |")
+            print("|---" * (n_intervals + 3) + "|")
+            header_done.add(n_intervals)
+        print(row(name, result, configs[name].controller.nmpc.horizon))
+
+
+if __name__ == "__main__":
+    main()
