@@ -44,9 +44,9 @@ from toolbox.config_blocks import (
     plant_params,
 )
 from toolbox.config_loader import (
+    OMIT_DEFAULT,
     RELATIVE_TO,
     ConfigError,
-    _dump,
     config_fields,
     convert,
     load_fields,
@@ -302,7 +302,7 @@ class ExperimentConfig:
     faults: tuple[Annotated[Any, FAULT], ...] = ()
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     chi_shift: int | None = None
-    metrics: MetricsSettings | None = None
+    metrics: MetricsSettings | None = field(default=None, metadata={OMIT_DEFAULT: True})
     plugins: tuple[str, ...] = ()
     base_dir: str | None = field(default=None, compare=False, metadata={"config": False})
 
@@ -319,13 +319,6 @@ class ExperimentConfig:
 
     def to_dict(self) -> dict:
         return to_dict(self)
-
-    def __config_dump__(self) -> dict:
-        hints = typing.get_type_hints(ExperimentConfig, include_extras=True)
-        data = {n: _dump(hints[n], getattr(self, n)) for n in config_fields(ExperimentConfig)}
-        if self.metrics is None:  # configs without it dump as they always did (same run ids)
-            del data["metrics"]
-        return data
 
     def to_yaml(self, keep_paths: bool = False) -> str:
         """The config as YAML; ``keep_paths``: with a ``relative_to`` line naming

@@ -27,6 +27,9 @@ import yaml
 
 #: Top-level key of a saved config naming the folder its relative paths resolve against.
 RELATIVE_TO = "relative_to"
+#: Field metadata key: ``to_dict`` leaves the field out while it has its default (a setting
+#: added later, so that the configs without it dump, and hash to run ids, as before).
+OMIT_DEFAULT = "omit_default"
 
 T = TypeVar("T")
 
@@ -147,7 +150,15 @@ def to_dict(obj: Any) -> Any:
         return obj.__config_dump__()
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
         hints = typing.get_type_hints(type(obj), include_extras=True)
-        return {name: _dump(hints[name], getattr(obj, name)) for name in config_fields(type(obj))}
+        fields = {f.name: f for f in dataclasses.fields(obj)}
+        return {
+            name: _dump(hints[name], getattr(obj, name))
+            for name in config_fields(type(obj))
+            if not (
+                fields[name].metadata.get(OMIT_DEFAULT)
+                and getattr(obj, name) == fields[name].default
+            )
+        }
     if isinstance(obj, (list, tuple)):
         return [to_dict(v) for v in obj]
     if isinstance(obj, dict):

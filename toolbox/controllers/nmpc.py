@@ -30,7 +30,13 @@ import casadi as ca
 import numpy as np
 
 from toolbox.controllers.base import Controller, Solution
-from toolbox.controllers.nmpc_problem import build_cost, build_gauss_newton, build_residuals
+from toolbox.controllers.nmpc_problem import (
+    best_candidate,
+    build_cost,
+    build_gauss_newton,
+    build_residuals,
+    shifted_moves,
+)
 from toolbox.controllers.nmpc_settings import NMPCSettings
 from toolbox.controllers.offset_free import InputDisturbanceModel
 from toolbox.controllers.optimizers import Optimizer, Problem, Solver
@@ -141,15 +147,8 @@ class NMPC(Controller):
 
     def pack(self, x, u_prev, offset, ref_future, params) -> np.ndarray:
         """Parameter vector P of the cost: [x (n_x), u_prev (n_u), e (n_y), r (N*n_y), p (n_p)]."""
-        return np.concatenate(
-            [
-                np.asarray(x, float),
-                np.asarray(u_prev, float),
-                np.asarray(offset, float),
-                np.asarray(ref_future, float).ravel(),
-                np.asarray(params, float),
-            ]
-        )
+        parts = (x, u_prev, offset, ref_future, params)
+        return np.concatenate([np.asarray(part, float).ravel() for part in parts])
 
     def residual_function(self) -> ca.Function:
         """Residuals ``r(z, P)`` with ``J(z, P) = sum(r**2)`` (built on first use).
@@ -220,10 +219,9 @@ class NMPC(Controller):
         self._non_finite = 0  # non-finite events of the current step
         self._flagged: dict[str, int] = {}  # kind -> last step with such an event
         self._timed_out = False
-        self._moved: dict[
-            bytes, float
-        ] = {}  # params -> how far its last committed-step solve moved
-        self._moving: dict[bytes, float] = {}  # the same for this step's solves (scratch)
+        # params -> how far its last committed-step solve moved; this step's solves (scratch)
+        self._moved: dict[bytes, float] = {}
+        self._moving: dict[bytes, float] = {}
 
     def _check_reset(self) -> None:
         if self._models is None:
@@ -265,15 +263,9 @@ class NMPC(Controller):
 
     def _checked_state(self, x) -> np.ndarray:
         """``x`` as an array; with the disturbance observer it must hold [x, d] (n_x + n_u,)."""
-        x = np.asarray(x, float)
-        if self.disturbance_observer and x.shape != (self.predictor.n_x,):
-            raise ValueError(
-                f"offset: disturbance_observer: the NMPC needs the estimate [x, d] of shape "
-                f"({self.predictor.n_x},) (the state and one input disturbance per actuator) "
-                f"from an estimator on its model (controller.estimator: {{type: ekf}}), "
-                f"got shape {x.shape}"
-            )
-        return x
+        if self.disturbance_observer:
+            return self.predictor.check_estimate(x)
+        return np.asarray(x, float)
 
     def _offset_of(self, model_state) -> np.ndarray:
         if not self.settings_.offset_correction or self.disturbance_observer:
@@ -389,37 +381,19 @@ class NMPC(Controller):
         return result
 
     def _initial_guess(self, plan: np.ndarray) -> np.ndarray:
-        """Moves that follow a plan's torques one step on from the current torque.
-
-        ``plan`` holds the planned torques (M x n_u, flattened) of an earlier
-        solve; shifting them in torque, not in moves, keeps a warm start right
-        when another plan was applied in between (a robust wrapper's scenarios).
-        Zeros without warm start.
-        """
+        """Moves following an earlier solve's planned torques one step on (zeros without
+        warm start); in torque, not in moves, so that a warm start stays right when another
+        plan was applied in between (a robust wrapper's scenarios)."""
         if not self.settings_.warm_start:
             return np.zeros(self.n_z)
-        torques = np.asarray(plan, float).reshape(-1, self.n_u)
-        shifted = np.vstack([torques[1:], torques[-1:]])
-        return np.diff(np.vstack([self._u_prev, shifted]), axis=0).ravel()
+        return shifted_moves(plan, self._u_prev)
 
     def _best_fallback(self, packed, candidates, fast=False) -> tuple[np.ndarray, float]:
-        """Lowest-cost finite candidate within the move bounds (zeros hold the torque).
-
-        Costs on the VM (as the paper's runs were made), or with ``fast`` through
-        :meth:`Solver.evaluate` (compiled: an FCC cost on the VM takes about 1 ms).
-        """
-        s = self.settings_
-        move_max = np.tile(np.asarray(s.move_max, float), s.control_horizon)
-        best, best_cost = np.zeros(self.n_z), float("inf")
-        for z in candidates:
-            z = np.clip(np.nan_to_num(np.asarray(z, float)), -move_max, move_max)
-            if fast:
-                cost = self.solver_.evaluate(packed, z)
-            else:
-                cost = float(self.cost_function(z, packed))
-            if np.isfinite(cost) and cost < best_cost:
-                best, best_cost = z, cost
-        return best, best_cost
+        """Lowest-cost finite candidate within the move bounds (zeros hold the torque); costs
+        on the VM (as the paper's runs were made), or with ``fast`` through
+        :meth:`Solver.evaluate` (compiled: an FCC cost on the VM takes about 1 ms)."""
+        cost = self.solver_.evaluate if fast else (lambda p, z: float(self.cost_function(z, p)))
+        return best_candidate(candidates, self.solver_.problem, lambda z: cost(packed, z))
 
     def __repr__(self) -> str:
         return f"NMPC({type(self.predictor).__name__}, {self.optimizer.name})"

@@ -167,3 +167,26 @@ def build_gauss_newton(
         "nmpc_gauss_newton", z, big_p, ca.sumsqr(res), ca.mtimes(d_res.T, res),
         ca.mtimes(d_res.T, d_res),
     )  # fmt: skip
+
+
+def shifted_moves(plan, u_prev) -> np.ndarray:
+    """Moves (n_z,) that follow a plan's torques (M x n_u, flattened) one step on from
+    ``u_prev`` (n_u,), N m; the last planned torque is held."""
+    u_prev = np.asarray(u_prev, float)
+    torques = np.asarray(plan, float).reshape(-1, len(u_prev))
+    shifted = np.vstack([torques[1:], torques[-1:]])
+    return np.diff(np.vstack([u_prev, shifted]), axis=0).ravel()
+
+
+def best_candidate(candidates, problem, cost) -> tuple[np.ndarray, float]:
+    """The lowest-cost finite candidate, each clipped into the problem's bounds.
+
+    ``cost(z) -> float``; zeros (inf cost) when none is finite.
+    """
+    best, best_cost = np.zeros(problem.n_z), float("inf")
+    for z in candidates:
+        z = np.clip(np.nan_to_num(np.asarray(z, float)), problem.lower, problem.upper)
+        value = cost(z)
+        if np.isfinite(value) and value < best_cost:
+            best, best_cost = z, value
+    return best, best_cost

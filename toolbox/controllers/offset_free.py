@@ -74,5 +74,17 @@ class InputDisturbanceModel(Predictor):
             )
         return x
 
+    def check_estimate(self, x) -> np.ndarray:
+        """``x`` as an array, which must be an estimate [x, d] (n_x,): a ValueError otherwise."""
+        x = np.asarray(x, float)
+        if x.shape != (self.n_x,):
+            raise ValueError(
+                f"offset: disturbance_observer: the NMPC needs the estimate [x, d] of shape "
+                f"({self.n_x},) (the state and one input disturbance per actuator) "
+                f"from an estimator on its model (controller.estimator: {{type: ekf}}), "
+                f"got shape {x.shape}"
+            )
+        return x
+
     def __repr__(self) -> str:
         return f"InputDisturbanceModel({self.base!r})"

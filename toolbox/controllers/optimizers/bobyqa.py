@@ -2,15 +2,14 @@
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from toolbox.config_loader import require
+from toolbox.config_loader import OMIT_DEFAULT, require
 from toolbox.controllers.codegen import compile_function
 from toolbox.controllers.optimizers.base import Optimizer, OptimizerResult, Solver
 from toolbox.controllers.optimizers.problem import Problem
@@ -66,7 +65,7 @@ class BobyqaSettings:
     xtol_abs: float = 1e-2
     max_evals: int = 400
     initial_step: float = 0.3
-    step_floor: float = 0.0
+    step_floor: float = field(default=0.0, metadata={OMIT_DEFAULT: True})
     compile: bool = True
 
     def __post_init__(self):
@@ -80,12 +79,6 @@ class BobyqaSettings:
                 f"needs 0 < step_floor <= initial_step, got {self.step_floor} and "
                 f"initial_step {self.initial_step}",
             )
-
-    def __config_dump__(self) -> dict:
-        data = dataclasses.asdict(self)
-        if not self.step_floor:  # configs without it dump as they did (same sweep run ids)
-            del data["step_floor"]
-        return data
 
 
 class Bobyqa(Optimizer):
