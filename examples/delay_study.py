@@ -56,7 +56,8 @@ def main(argv=None) -> None:
             chi = [", ".join(f"{v:.2f}" for v in values) for values in metrics["chi"].values()]
             alarms = [e["time"] for e in metrics["events"] if e.get("type") == "fault_alarm"]
             alarm = f"{alarms[0]:.3f} s" if alarms else "-"
-            print(f"| {key}, {case} | {chi[0]} | {chi[1]} | {metrics['solver_failures']} | {alarm} |")
+            failures = metrics["solver_failures"]
+            print(f"| {key}, {case} | {chi[0]} | {chi[1]} | {failures} | {alarm} |")
 
 
 if __name__ == "__main__":

@@ -130,3 +130,16 @@ def test_nmpc_refuses_a_plant_state_without_the_disturbances():
     nmpc.observe(np.zeros(6))
     solution = nmpc.solve(np.zeros(6), np.zeros((5, 2)), nmpc.model_params())
     assert solution.extra["offset"].tolist() == [0.0, 0.0]
+
+
+def test_the_gain_search_sees_a_fault_the_disturbance_observer_would_explain_away():
+    """The adaptive replay runs with d = 0: the estimate d, which takes up the lost torque
+    within samples, would otherwise make the healthy gain fit the data after the fault."""
+    data = config(duration=3.0).to_dict()
+    data["faults"] = [{"actuator": 0, "gain": 0.5, "start_time": 0.5}]
+    data["controller"]["wrappers"] = [{"type": "adaptive", "compile": False}]
+    data["controller"]["estimator"] = {"type": "ekf", "compile": False}
+    result = run_experiment(ExperimentConfig.from_dict(data))
+    gain = result.stats["gain_hat"][:, 0]
+    assert abs(gain[-1] - 0.5) < 0.05, gain[-1]
+    assert final_error_deg(result).max() < 0.1  # still settling as the gain converges
