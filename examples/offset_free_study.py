@@ -9,7 +9,8 @@ a Markdown table (docs/offset_free.md, "Measured"): chi (rad^2, summed over the
 joints) per reference interval, the steady-state offset and the step time. The
 offset is the largest |error| over all joints in the 0.5 s before the NMPC starts
 anticipating each next reference step (``horizon`` samples before it) and in the
-last 0.5 s of the run, deg.
+last 0.5 s of the run, deg. ``--figures DIR`` draws the angles of both formulations
+per config and fault case (``DIR/<name>_fault.png``, ``DIR/<name>_no_fault.png``).
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ import numpy as np
 
 from toolbox.config import ExperimentConfig
 from toolbox.config_loader import load_yaml
+from toolbox.plotting import plot_overlay
 from toolbox.result import Result
 from toolbox.runs import run_all
 
@@ -76,11 +78,22 @@ def main(argv=None) -> None:
     parser.add_argument("configs", nargs="+", type=Path)
     parser.add_argument("--jobs", type=int, default=1)
     parser.add_argument("--duration", type=float, help="s (default: each config's)")
+    parser.add_argument("--figures", type=Path, help="folder for the overlay figures")
     args = parser.parse_args(argv)
-    configs = {}
+    configs, groups = {}, {}
     for path in args.configs:
-        configs.update(variants(path, args.duration))
+        names = variants(path, args.duration)
+        configs.update(names)
+        for name in names:  # "<config> <offset> <case>" -> figure "<config>_<case>"
+            stem, _, case = name.split(" ", 2)
+            groups.setdefault(f"{stem}_{case.replace(' ', '_')}", []).append(name)
     runs = run_all(configs, jobs=args.jobs)
+    if args.figures is not None:
+        for figure, names in groups.items():
+            done = {n.split(" ")[1]: runs.results[n] for n in names if n in runs.results}
+            if done:
+                title = figure.replace("_", " ")
+                plot_overlay(done, args.figures / f"{figure}.png", title, panels=("angles",))
     for name, error in runs.failures.items():
         print(f"{name}: failed: {error}")
     header_done = set()
