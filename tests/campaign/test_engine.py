@@ -151,3 +151,19 @@ def test_relative_paths_resolve_against_the_base_configs_folder(tmp_path, monkey
     assert ExperimentConfig.from_yaml(saved).to_dict() == run.config
     without = execute(task_of(run, tmp_path / "out2", "metrics"))  # no base_dir: against cwd
     assert without["state"] == "failed" and "arm.urdf" in without["error"]
+
+
+def test_dry_run_probes_each_variant_in_its_own_loop_and_writes_nothing(tiny_sweep, tmp_path):
+    """The probe runs the loop a run would (estimator, initial state): a disturbance
+    observer needs its EKF's estimate [x, d]."""
+    from toolbox.campaign.driver import dry_run
+
+    observer = {"controller.nmpc.offset": "disturbance_observer"}
+    sweep = load_sweep(tiny_sweep({"grid": {"faults.0.gain": [0.3, 0.7]},
+                                   "variants": {"nominal": {}, "observer": observer}}))  # fmt: skip
+    out = tmp_path / "never"
+    found = dry_run(sweep, out, workers=2, probe_s=0.06)
+    assert found["runs"] == found["todo"] == 4 and found["done"] == found["failed"] == 0
+    assert set(found["probe"]) == {"nominal", "observer"}
+    assert found["estimate_s"] > 0
+    assert not out.exists()
