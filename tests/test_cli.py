@@ -56,6 +56,14 @@ def test_missing_config_file_exits_2(tmp_path, capsys):
     assert not (tmp_path / "o").exists()
 
 
+def test_an_empty_config_exits_2_naming_the_file(tmp_path, capsys):
+    path = tmp_path / "empty.yaml"
+    path.write_text("# only a comment\n\n")
+    assert main(["run", str(path), "--out", str(tmp_path / "o")]) == 2
+    assert "empty.yaml: the file is empty" in one_error_line(capsys)
+    assert not (tmp_path / "o").exists()
+
+
 def test_bad_key_exits_2_naming_it(tmp_path, capsys):
     path = write_config(tmp_path, "bad", controller={"nmpc": {"horizn": 8}})
     assert main(["run", path, "--out", str(tmp_path / "o")]) == 2

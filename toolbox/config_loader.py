@@ -186,9 +186,12 @@ def load_yaml(path: str | Path) -> Any:
     if not path.is_file():
         raise ConfigError("", f"config file not found: {path}")
     try:
-        return yaml.safe_load(path.read_text()) or {}
+        data = yaml.safe_load(path.read_text())
     except yaml.YAMLError as err:
         raise ConfigError("", f"{path}: not valid YAML ({err})") from None
+    if data is None:  # nothing but blanks and comments: a mistake, not "every default"
+        raise ConfigError("", f"{path}: the file is empty (write {{}} for every default)")
+    return data
 
 
 def convert(hint: Any, value: Any, path: str) -> Any:
