@@ -119,6 +119,36 @@ def test_sigkill_mid_sweep_then_rerun_recomputes_no_finished_run(tiny_sweep, tmp
     assert not list(store.runs_dir.glob("*/.*.tmp"))
 
 
+def test_a_worker_killed_mid_sweep_loses_no_run(tiny_sweep, tmp_path, client):
+    """SIGKILL of one worker process while runs are in flight: its nanny restarts it, the
+    scheduler reruns its task, every run ends done once and no finished run is rewritten."""
+    import threading
+
+    grid = {"faults.0.gain": [0.2, 0.35, 0.5, 0.65, 0.8, 0.95]}
+    path = tiny_sweep({"grid": grid, "set": {"duration": 0.6}})
+    out = tmp_path / "out"
+    sweep, store = load_sweep(path), RunStore(out)
+    outcome = {}
+    thread = threading.Thread(
+        target=lambda: outcome.update(run_sweep(path, out, client=client, progress=False))
+    )
+    thread.start()
+    deadline = time.monotonic() + 120
+    while not done_mtimes(store, sweep) and time.monotonic() < deadline:
+        time.sleep(0.02)
+    before = done_mtimes(store, sweep)
+    assert 1 <= len(before) < len(sweep.runs), "no run in flight to kill"
+    victim = next(iter(client.run(os.getpid).values()))
+    os.kill(victim, signal.SIGKILL)
+    thread.join(timeout=240)
+    assert not thread.is_alive()
+    after = done_mtimes(store, sweep)
+    assert set(after) == {r.run_id for r in sweep.runs}
+    assert {k: after[k] for k in before} == before
+    assert outcome["counts"]["failed"] == 0
+    assert sorted(p.name for p in store.runs_dir.iterdir()) == sorted(after)
+
+
 def test_relative_paths_resolve_against_the_base_configs_folder(tmp_path, monkeypatch):
     """A URDF named relative to the base config loads in the sweep's validation, in the
     worker and from a run's saved config.yaml, whatever the working directory."""
