@@ -2,7 +2,9 @@
 
 For each optimizer (bobyqa, ipopt, sqp) both arms run in closed loop, one after
 the other in the same process, with the same NMPC horizons (N = 15, M = 6), the
-same optimizer options and the analytic predictor:
+same optimizer options, the analytic predictor and the same offset-free form (the
+disturbance observer with its EKF, which the upright arm needs; the EKF's update is
+not in the NMPC step time), on CasADi's VM unless ``--compile``:
 
 * 2-DOF: ``examples/configs/nominal_fault_sqp.yaml`` (paper profile, 50 % tau1 fault);
 * 3-DOF: ``examples/configs/arm3dof_nominal.yaml`` (upright arm, 50 % elbow fault).
@@ -36,6 +38,7 @@ from toolbox.experiment import (  # noqa: E402
     build_controller,
     build_plant,
     initial_state,
+    loop_options,
     run_closed_loop,
     versions,
 )
@@ -48,8 +51,10 @@ CONFIGS = {
 }
 
 
-def make_config(arm: str, optimizer: str, n_samples: int) -> ExperimentConfig:
-    """The arm's example config with ``optimizer`` (its options as in the sqp example)."""
+def make_config(arm: str, optimizer: str, n_samples: int, compile_: bool) -> ExperimentConfig:
+    """The arm's example config with ``optimizer`` (its options as in the sqp example),
+    the same on both arms: the disturbance observer (the upright arm needs it) with its
+    EKF, and compiled functions or CasADi's VM for all of them (``compile_``)."""
     base = ExperimentConfig.from_yaml(CONFIGS[arm])
     data = base.to_dict()
     controller = data["controller"]
@@ -59,18 +64,26 @@ def make_config(arm: str, optimizer: str, n_samples: int) -> ExperimentConfig:
         if name != optimizer:
             controller.pop(name, None)
     controller["optimizer"] = optimizer
+    controller[optimizer] = {**(controller.get(optimizer) or {}), "compile": compile_}
+    controller["nmpc"]["offset"] = "disturbance_observer"
+    controller["estimator"] = {"type": "ekf", "compile": compile_}
     data.update(controller=controller, duration=n_samples * base.plant.dt)
     return ExperimentConfig.load(data, base_dir=base.base_dir)
 
 
-def run_variant(arm: str, optimizer: str, steps: int, warmup: int) -> dict:
-    config = make_config(arm, optimizer, warmup + steps)
+def run_variant(arm: str, optimizer: str, steps: int, warmup: int, compile_: bool) -> dict:
+    config = make_config(arm, optimizer, warmup + steps, compile_)
     plant = build_plant(config)
     start = time.perf_counter()
     controller = build_controller(config, plant).build()  # compile here, timed as build_s
     build_s = time.perf_counter() - start
     result = run_closed_loop(
-        plant, controller, config.reference, config.duration, x0=initial_state(config, plant)
+        plant,
+        controller,
+        config.reference,
+        config.duration,
+        x0=initial_state(config, plant),
+        **loop_options(config, plant, controller),
     )
     step_ms = np.asarray(result.stats["step_time"][warmup:], float) * 1e3
     nmpc = config.controller.nmpc
@@ -96,11 +109,15 @@ def main(argv=None) -> int:
     parser.add_argument("--steps", type=int, default=300, help="timed steps per variant")
     parser.add_argument("--warmup", type=int, default=20, help="untimed steps first")
     parser.add_argument("--optimizers", default=",".join(OPTIMIZERS))
+    parser.add_argument(
+        "--compile", action="store_true", help="compiled functions (default: CasADi's VM)"
+    )
     parser.add_argument("--out", default="benchmarks/bench_arm3dof.json", help="JSON file")
     args = parser.parse_args(argv)
     out: dict = {
         "steps": args.steps,
         "warmup": args.warmup,
+        "compile": args.compile,
         "machine": {"cpus": os.cpu_count(), "platform": platform.platform()},
         "versions": versions(),
         "results": [],
@@ -112,7 +129,7 @@ def main(argv=None) -> int:
     for optimizer in args.optimizers.split(","):
         rows = {}
         for arm in CONFIGS:
-            r = run_variant(arm, optimizer, args.steps, args.warmup)
+            r = run_variant(arm, optimizer, args.steps, args.warmup, args.compile)
             rows[arm] = r
             out["results"].append(r)
             s = r["step_ms"]
