@@ -2,7 +2,8 @@
 
 For each optimizer (bobyqa, ipopt, sqp) both arms run in closed loop, one after
 the other in the same process, with the same NMPC horizons (N = 15, M = 6), the
-same optimizer options, the analytic predictor and the same offset-free form (the
+same optimizer options, the same predictor (``--predictor``: the analytic model, or
+the shipped FCC network of each arm) and the same offset-free form (the
 disturbance observer with its EKF, which the upright arm needs; the EKF's update is
 not in the NMPC step time), on CasADi's VM unless ``--compile``:
 
@@ -51,7 +52,9 @@ CONFIGS = {
 }
 
 
-def make_config(arm: str, optimizer: str, n_samples: int, compile_: bool) -> ExperimentConfig:
+def make_config(
+    arm: str, optimizer: str, n_samples: int, compile_: bool, predictor: str = "analytic"
+) -> ExperimentConfig:
     """The arm's example config with ``optimizer`` (its options as in the sqp example),
     the same on both arms: the disturbance observer (the upright arm needs it) with its
     EKF, and compiled functions or CasADi's VM for all of them (``compile_``)."""
@@ -64,6 +67,7 @@ def make_config(arm: str, optimizer: str, n_samples: int, compile_: bool) -> Exp
         if name != optimizer:
             controller.pop(name, None)
     controller["optimizer"] = optimizer
+    controller["predictor"] = predictor  # fcc: the shipped network of the arm
     controller[optimizer] = {**(controller.get(optimizer) or {}), "compile": compile_}
     controller["nmpc"]["offset"] = "disturbance_observer"
     controller["estimator"] = {"type": "ekf", "compile": compile_}
@@ -71,8 +75,10 @@ def make_config(arm: str, optimizer: str, n_samples: int, compile_: bool) -> Exp
     return ExperimentConfig.load(data, base_dir=base.base_dir)
 
 
-def run_variant(arm: str, optimizer: str, steps: int, warmup: int, compile_: bool) -> dict:
-    config = make_config(arm, optimizer, warmup + steps, compile_)
+def run_variant(
+    arm: str, optimizer: str, steps: int, warmup: int, compile_: bool, predictor: str
+) -> dict:
+    config = make_config(arm, optimizer, warmup + steps, compile_, predictor)
     plant = build_plant(config)
     start = time.perf_counter()
     controller = build_controller(config, plant).build()  # compile here, timed as build_s
@@ -90,6 +96,7 @@ def run_variant(arm: str, optimizer: str, steps: int, warmup: int, compile_: boo
     return {
         "arm": arm,
         "optimizer": optimizer,
+        "predictor": predictor,
         "n_joints": plant.n_u,
         "horizon": nmpc.horizon,
         "control_horizon": nmpc.control_horizon,
@@ -109,6 +116,7 @@ def main(argv=None) -> int:
     parser.add_argument("--steps", type=int, default=300, help="timed steps per variant")
     parser.add_argument("--warmup", type=int, default=20, help="untimed steps first")
     parser.add_argument("--optimizers", default=",".join(OPTIMIZERS))
+    parser.add_argument("--predictor", default="analytic", choices=("analytic", "fcc"))
     parser.add_argument(
         "--compile", action="store_true", help="compiled functions (default: CasADi's VM)"
     )
@@ -118,6 +126,7 @@ def main(argv=None) -> int:
         "steps": args.steps,
         "warmup": args.warmup,
         "compile": args.compile,
+        "predictor": args.predictor,
         "machine": {"cpus": os.cpu_count(), "platform": platform.platform()},
         "versions": versions(),
         "results": [],
@@ -129,7 +138,7 @@ def main(argv=None) -> int:
     for optimizer in args.optimizers.split(","):
         rows = {}
         for arm in CONFIGS:
-            r = run_variant(arm, optimizer, args.steps, args.warmup, args.compile)
+            r = run_variant(arm, optimizer, args.steps, args.warmup, args.compile, args.predictor)
             rows[arm] = r
             out["results"].append(r)
             s = r["step_ms"]

@@ -15,6 +15,7 @@ from toolbox.models.faults import (
 )
 from toolbox.models.mujoco_arm import MujocoArm
 from toolbox.models.robot_arm import ArmParams, RobotArm2DOF
+from toolbox.models.urdf_arm import UrdfArm
 
 __all__ = [
     "ActuatorFault",
@@ -27,6 +28,7 @@ __all__ = [
     "Plant",
     "RobotArm2DOF",
     "StuckFault",
+    "UrdfArm",
     "actuator_faults",
     "actuator_gains",
     "deliver",
