@@ -142,3 +142,14 @@ def test_per_fault_lists_are_summarized_per_index_and_none_is_counted():
     assert "| ftc.recovery_time_s.0 | 2 (1 None) |" in text
     assert "| ftc.recovery_time_s.1 | 4 (2 None) |" in text
     assert "| ftc.max_deviation_deg.0 | 7 |" in text
+
+
+def test_an_interval_no_run_reached_is_not_counted_as_a_loss(recwarn):
+    nan = float("nan")
+    recs = [record("nominal", 0.3, 5.0, metrics([1, 2, nan], [1, 2, nan]))]
+    recs.append(record("adaptive", 0.3, 5.0, metrics([1, 1, nan], [1, 1, nan])))
+    s = summarize(recs, ["nominal", "adaptive"], n_boot=50)
+    assert s["win_fractions"]["adaptive vs nominal"]["th1"] == [0.0, 1.0, None]
+    assert s["variants"]["adaptive"]["chi_interval"]["th1"]["mean"] == [1.0, 1.0, None]
+    assert not [w for w in recwarn if issubclass(w.category, RuntimeWarning)]
+    assert "| th1 | 0 % | 100 % | - |" in to_markdown(s)

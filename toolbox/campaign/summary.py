@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 import string
+import warnings
 from itertools import combinations
 
 import numpy as np
@@ -120,19 +121,33 @@ def beats_later(ma: dict, mb: dict) -> bool:
 
 
 def win_table(records, a: str, b: str) -> dict[str, list]:
-    """Output -> per interval, the fraction of paired scenarios where ``a`` has lower chi."""
+    """Output -> per interval, the fraction of paired scenarios where ``a`` has lower chi
+    (among the pairs where both are finite; None where there is none: an interval
+    after the end of the runs)."""
     pairs = paired(records, a, b)
     if not pairs:
         return {}
     outputs = list(pairs[0][1]["chi"])
     n_int = len(pairs[0][1]["chi"][outputs[0]])
-    return {
-        k: [
-            float(np.mean([ma["chi"][k][i] < mb["chi"][k][i] for ma, mb in pairs]))
-            for i in range(n_int)
-        ]
-        for k in outputs
-    }
+
+    def fraction(k, i):
+        both = [(ma["chi"][k][i], mb["chi"][k][i]) for ma, mb in pairs]
+        both = [(x, y) for x, y in both if _finite(x) and _finite(y)]
+        return float(np.mean([x < y for x, y in both])) if both else None
+
+    return {k: [fraction(k, i) for i in range(n_int)] for k in outputs}
+
+
+def _over_runs(reduce, values) -> np.ndarray:
+    """``reduce`` (nanmean, nanmedian) over runs per interval; NaN, without a warning, for
+    an interval that no run reached."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return reduce(np.asarray(values, float), axis=0)
+
+
+def _finite(x) -> bool:
+    return x is not None and math.isfinite(x)
 
 
 def claims(records, variants) -> list[dict]:
@@ -193,8 +208,8 @@ def summarize(records: list[dict], variants, n_boot: int = 2000, seed: int = 0) 
         if done:
             entry["chi_interval"] = {
                 k: {
-                    "mean": _nan_to_none(np.nanmean([m["chi"][k] for m in done], axis=0)),
-                    "median": _nan_to_none(np.nanmedian([m["chi"][k] for m in done], axis=0)),
+                    "mean": _nan_to_none(_over_runs(np.nanmean, [m["chi"][k] for m in done])),
+                    "median": _nan_to_none(_over_runs(np.nanmedian, [m["chi"][k] for m in done])),
                 }
                 for k in done[0]["chi"]
             }
