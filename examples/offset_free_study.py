@@ -31,22 +31,24 @@ OFFSETS = ("parallel_model", "disturbance_observer")
 WINDOW_S = 0.5
 
 
-def variants(path: Path, duration: float | None = None) -> dict[str, ExperimentConfig]:
-    """name -> config for each offset formulation, with and without the faults."""
+def variants(path: Path, duration: float | None = None) -> dict[str, tuple]:
+    """name -> (config, figure, offset) for each offset formulation, with and without the
+    faults; ``figure`` names the overlay the run is drawn in (one per config and case)."""
     base = load_yaml(path)
     if duration is not None:
         base["duration"] = duration
-    configs = {}
+    stem = base.get("name", path.stem)
+    found = {}
     for offset in OFFSETS:
-        for faulty in (True, False):
+        for case in ("fault", "no fault"):
             data = copy.deepcopy(base)
             data.setdefault("controller", {}).setdefault("nmpc", {})["offset"] = offset
-            if not faulty:
+            if case == "no fault":
                 data["faults"] = []
-            name = f"{data.get('name', path.stem)} {offset} {'fault' if faulty else 'no fault'}"
-            data["name"] = name
-            configs[name] = ExperimentConfig.load(data, str(path), base_dir=str(path.parent))
-    return configs
+            data["name"] = name = f"{stem} {offset} {case}"
+            config = ExperimentConfig.load(data, str(path), base_dir=str(path.parent))
+            found[name] = (config, f"{stem}_{case.replace(' ', '_')}", offset)
+    return found
 
 
 def steady_offset_deg(result: Result, horizon: int) -> float:
@@ -80,20 +82,19 @@ def main(argv=None) -> None:
     parser.add_argument("--duration", type=float, help="s (default: each config's)")
     parser.add_argument("--figures", type=Path, help="folder for the overlay figures")
     args = parser.parse_args(argv)
-    configs, groups = {}, {}
+    studied = {}
     for path in args.configs:
-        names = variants(path, args.duration)
-        configs.update(names)
-        for name in names:  # "<config> <offset> <case>" -> figure "<config>_<case>"
-            stem, _, case = name.split(" ", 2)
-            groups.setdefault(f"{stem}_{case.replace(' ', '_')}", []).append(name)
+        studied.update(variants(path, args.duration))
+    configs = {name: config for name, (config, _, _) in studied.items()}
     runs = run_all(configs, jobs=args.jobs)
     if args.figures is not None:
-        for figure, names in groups.items():
-            done = {n.split(" ")[1]: runs.results[n] for n in names if n in runs.results}
-            if done:
-                title = figure.replace("_", " ")
-                plot_overlay(done, args.figures / f"{figure}.png", title, panels=("angles",))
+        figures: dict[str, dict] = {}
+        for name, (_, figure, offset) in studied.items():
+            if name in runs.results:
+                figures.setdefault(figure, {})[offset] = runs.results[name]
+        for figure, results in figures.items():
+            title = figure.replace("_", " ")
+            plot_overlay(results, args.figures / f"{figure}.png", title, panels=("angles",))
     for name, error in runs.failures.items():
         print(f"{name}: failed: {error}")
     header_done = set()

@@ -1,0 +1,34 @@
+"""The study scripts of examples/ on short runs: they run and print their tables."""
+
+import runpy
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def run_script(name, args, monkeypatch, capsys) -> str:
+    monkeypatch.setattr(sys, "argv", [name, *args])
+    runpy.run_path(str(ROOT / "examples" / name), run_name="__main__")
+    return capsys.readouterr().out
+
+
+def test_offset_free_study_prints_both_formulations_and_draws(tmp_path, monkeypatch, capsys):
+    config = str(ROOT / "examples/configs/nominal_fault_sqp.yaml")
+    args = [config, "--duration", "0.3", "--figures", str(tmp_path)]
+    out = run_script("offset_free_study.py", args, monkeypatch, capsys)
+    for offset in ("parallel_model", "disturbance_observer"):
+        for case in ("fault", "no fault"):
+            assert f"| nominal_fault_sqp {offset} {case} |" in out
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "nominal_fault_sqp_fault.png",
+        "nominal_fault_sqp_no_fault.png",
+    ]
+
+
+def test_delay_study_prints_the_three_cases(monkeypatch, capsys):
+    args = ["--predictor", "analytic", "--optimizer", "sqp", "--duration", "0.3"]
+    out = run_script("delay_study.py", args, monkeypatch, capsys)
+    for key in ("adaptive", "nominal"):
+        for case in ("no delay", "delay, planned for", "delay, not told"):
+            assert f"| {key}, {case} |" in out
