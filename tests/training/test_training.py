@@ -185,3 +185,9 @@ def test_cli_bad_input_returns_2(tmp_path, capsys):
     assert cli(["train", str(bad), "--out", str(tmp_path)]) == 2
     assert "training.max_epochs: must be >= 1" in capsys.readouterr().err
     assert cli(["validate", "pretrained", "--config", str(bad)]) == 2
+
+
+@pytest.mark.parametrize("path", sorted(EXAMPLE.parent.glob("train_*.yaml")), ids=lambda p: p.name)
+def test_every_example_training_config_loads(path):
+    config = TrainConfig.load(path)
+    assert config.data.n_train >= 1 and config.network.n_hidden >= 1
