@@ -38,9 +38,7 @@ from toolbox.config import ExperimentConfig  # noqa: E402
 from toolbox.experiment import (  # noqa: E402
     build_controller,
     build_plant,
-    initial_state,
-    loop_options,
-    run_closed_loop,
+    run_config,
     versions,
 )
 from toolbox.io import write_json  # noqa: E402
@@ -83,14 +81,7 @@ def run_variant(
     start = time.perf_counter()
     controller = build_controller(config, plant).build()  # compile here, timed as build_s
     build_s = time.perf_counter() - start
-    result = run_closed_loop(
-        plant,
-        controller,
-        config.reference,
-        config.duration,
-        x0=initial_state(config, plant),
-        **loop_options(config, plant, controller),
-    )
+    result = run_config(config, plant, controller)
     step_ms = np.asarray(result.stats["step_time"][warmup:], float) * 1e3
     nmpc = config.controller.nmpc
     return {

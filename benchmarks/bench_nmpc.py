@@ -46,8 +46,7 @@ from toolbox.config import ExperimentConfig  # noqa: E402
 from toolbox.experiment import (  # noqa: E402
     build_controller,
     build_plant,
-    initial_state,
-    run_closed_loop,
+    run_config,
     versions,
 )
 from toolbox.io import write_json  # noqa: E402
@@ -117,9 +116,7 @@ def run_variant(predictor, optimizer, kind, duration, extra=None, nmpc=None):
     start = time.perf_counter()
     controller = build_controller(config, plant).build()  # compile here, timed as build_s
     build_s = time.perf_counter() - start
-    result = run_closed_loop(
-        plant, controller, config.reference, config.duration, x0=initial_state(config, plant)
-    )
+    result = run_config(config, plant, controller)
     steps = np.asarray(result.stats["step_time"], float)
     evals = np.asarray(result.stats["n_evals"], float)
     fails = ~np.asarray(result.stats["success"], bool)

@@ -14,7 +14,7 @@ from __future__ import annotations
 import argparse
 from dataclasses import replace
 
-from toolbox.experiment import build_controller, build_plant, initial_state, run_closed_loop
+from toolbox.experiment import build_controller, build_plant, run_config
 from toolbox.presets import paper_configs
 
 CASES = {  # name -> (controller.delay, the loop's delay)
@@ -27,15 +27,8 @@ CASES = {  # name -> (controller.delay, the loop's delay)
 def run(config, loop_delay: str):
     plant = build_plant(config)
     controller = build_controller(config, plant)
-    return run_closed_loop(
-        plant,
-        controller,
-        config.reference,
-        config.duration,
-        x0=initial_state(config, plant),
-        delay=loop_delay,
-        meta={"name": config.name, "config": config.to_dict()},
-    )
+    meta = {"name": config.name, "config": config.to_dict()}
+    return run_config(config, plant, controller, meta=meta, delay=loop_delay)
 
 
 def main(argv=None) -> None:

@@ -315,24 +315,39 @@ def run_closed_loop(
     )
 
 
+def run_config(
+    config: ExperimentConfig,
+    plant: Plant,
+    controller: Controller,
+    duration: float | None = None,
+    progress: bool = False,
+    meta: dict | None = None,
+    **loop,
+) -> Result:
+    """Run ``controller`` on ``plant`` as ``config`` says: its reference, duration (s; or
+    ``duration``), initial state, sensors, estimator and delay (``loop`` overrides those
+    keyword arguments of :func:`run_closed_loop`); with the config's ``chi_shift``."""
+    result = run_closed_loop(
+        plant,
+        controller,
+        config.reference,
+        config.duration if duration is None else duration,
+        x0=initial_state(config, plant),
+        progress=progress,
+        meta=meta,
+        **{**loop_options(config, plant, controller), **loop},
+    )
+    if config.chi_shift is not None:
+        result.meta["chi_shift"] = config.chi_shift
+    return result
+
+
 def run_experiment(config: ExperimentConfig, progress: bool = False) -> Result:
     """Build everything from ``config`` and run it."""
     plant = build_plant(config)
     controller = build_controller(config, plant)
     meta = {"name": config.name, "config": config.to_dict()}
-    result = run_closed_loop(
-        plant,
-        controller,
-        config.reference,
-        config.duration,
-        x0=initial_state(config, plant),
-        progress=progress,
-        meta=meta,
-        **loop_options(config, plant, controller),
-    )
-    if config.chi_shift is not None:
-        result.meta["chi_shift"] = config.chi_shift
-    return result
+    return run_config(config, plant, controller, progress=progress, meta=meta)
 
 
 def load_and_run(path: str | Path, duration: float | None = None, progress: bool = False):

@@ -117,13 +117,7 @@ def dry_run(sweep: Sweep, out: str | Path, workers: int | None = None, probe_s: 
     divided over the workers.
     """
     from toolbox.config import ExperimentConfig
-    from toolbox.experiment import (
-        build_controller,
-        build_plant,
-        initial_state,
-        loop_options,
-        run_closed_loop,
-    )
+    from toolbox.experiment import build_controller, build_plant, run_config
 
     store = RunStore(out)
     states = store.states(r.run_id for r in sweep.runs)
@@ -140,14 +134,7 @@ def dry_run(sweep: Sweep, out: str | Path, workers: int | None = None, probe_s: 
         plant = build_plant(config)
         controller = build_controller(config, plant)
         built = time.perf_counter()
-        run_closed_loop(
-            plant,
-            controller,
-            config.reference,
-            duration,
-            x0=initial_state(config, plant),
-            **loop_options(config, plant, controller),
-        )
+        run_config(config, plant, controller, duration)
         per_variant[run.variant] = {
             "build_s": built - start,
             "s_per_sim_s": (time.perf_counter() - built) / duration,

@@ -84,7 +84,7 @@ def execute(task: dict) -> dict:
     """
 
     from toolbox.config import ExperimentConfig
-    from toolbox.experiment import build_plant, initial_state, loop_options, run_closed_loop
+    from toolbox.experiment import build_plant, run_config
 
     start = time.perf_counter()
     store = RunStore(task["out"])
@@ -100,18 +100,8 @@ def execute(task: dict) -> dict:
         controller, cached = _cached_controller(config, shape, plant)
         meta = {"name": config.name, "config": data, "run_id": run_id}
         loop_start = time.perf_counter()
-        result = run_closed_loop(
-            plant,
-            controller,
-            config.reference,
-            config.duration,
-            x0=initial_state(config, plant),
-            meta=meta,
-            **loop_options(config, plant, controller),
-        )
+        result = run_config(config, plant, controller, meta=meta)
         loop_s = time.perf_counter() - loop_start
-        if config.chi_shift is not None:
-            result.meta["chi_shift"] = config.chi_shift
         metrics = result.metrics()
         store.finish(run_id, metrics, result if task["save"] == "full" else None)
     except Exception as err:
