@@ -12,7 +12,7 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-from toolbox.config_loader import ConfigError
+from toolbox.config_loader import ConfigError, resolve_path
 from toolbox.controllers.adaptive import Adaptive, AdaptiveSettings
 from toolbox.controllers.optimizers import (
     Bobyqa,
@@ -49,9 +49,7 @@ def build_fcc(settings: FCCSettings, plant: Plant, base_dir: Path | None) -> FCC
     if settings.model.startswith("pretrained"):
         predictor = select_pretrained(settings.model, plant.state_labels, plant.input_labels)
     else:
-        path = Path(settings.model)
-        if not path.is_absolute() and base_dir is not None:
-            path = Path(base_dir) / path
+        path = resolve_path(settings.model, base_dir)
         if not path.is_file():
             raise ConfigError("model", f"FCC model file not found: {path}")
         try:

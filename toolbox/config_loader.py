@@ -34,6 +34,15 @@ OMIT_DEFAULT = "omit_default"
 T = TypeVar("T")
 
 
+def resolve_path(name: str | Path, base_dir: str | Path | None) -> Path:
+    """A file named in a config: ``~`` expanded, and a relative name taken from
+    ``base_dir`` (the config file's folder; None: the working folder)."""
+    path = Path(name).expanduser()
+    if path.is_absolute() or base_dir is None:
+        return path
+    return Path(base_dir) / path
+
+
 class ConfigError(ValueError):
     """Invalid configuration; ``str()`` starts with the key path of the bad value."""
 

@@ -15,6 +15,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from toolbox.config_loader import resolve_path
 from toolbox.models.base import Plant
 from toolbox.models.faults import ActuatorFault
 from toolbox.models.urdf_arm import UrdfArm
@@ -298,19 +299,13 @@ def mujoco_arm(
     mujoco installed: ValueError (the config loader's ``plant: ...`` error).
     """
 
-    def resolve(name: str | None) -> Path | None:
-        if name is None:
-            return None
-        path = Path(name).expanduser()
-        return Path(base_dir) / path if not path.is_absolute() and base_dir is not None else path
-
     try:
         import_mujoco()
     except ImportError as error:
         raise ValueError(str(error)) from None
     return MujocoArm(
-        resolve(settings.model),
-        nominal=resolve(settings.nominal),
+        resolve_path(settings.model, base_dir),
+        nominal=None if settings.nominal is None else resolve_path(settings.nominal, base_dir),
         joints=settings.joints,
         gravity=settings.gravity,
         viscous_friction=settings.viscous_friction,

@@ -10,6 +10,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from toolbox.config_loader import resolve_path
 from toolbox.models.base import Plant
 from toolbox.models.faults import ActuatorFault
 from toolbox.registry import Entry
@@ -323,11 +324,8 @@ def urdf_arm(
 
     A relative ``settings.urdf`` is taken from ``base_dir`` (the config file's folder).
     """
-    path = Path(settings.urdf).expanduser()
-    if not path.is_absolute() and base_dir is not None:
-        path = Path(base_dir) / path
     return UrdfArm(
-        path,
+        resolve_path(settings.urdf, base_dir),
         joints=settings.joints,
         gravity=settings.gravity,
         viscous_friction=settings.viscous_friction,
