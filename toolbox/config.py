@@ -27,8 +27,6 @@ from dataclasses import dataclass, field, is_dataclass
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-import yaml
-
 from toolbox import registry
 from toolbox.config_blocks import (
     BLOCK_ROLES,
@@ -48,6 +46,7 @@ from toolbox.config_loader import (
     RELATIVE_TO,
     ConfigError,
     config_fields,
+    config_yaml,
     convert,
     load_fields,
     load_yaml,
@@ -325,10 +324,7 @@ class ExperimentConfig:
         :attr:`base_dir`, so that the file's relative paths (URDF, model, plugin
         files) still resolve when it is saved in another folder (a run's
         ``config.yaml``)."""
-        text = yaml.safe_dump(self.to_dict(), sort_keys=False)
-        if keep_paths and self.base_dir is not None:
-            return yaml.safe_dump({RELATIVE_TO: self.base_dir}) + text
-        return text
+        return config_yaml(self.to_dict(), self.base_dir if keep_paths else None)
 
     def replace(self, **changes) -> ExperimentConfig:
         """A copy with top-level fields changed (validated again)."""

@@ -34,6 +34,13 @@ OMIT_DEFAULT = "omit_default"
 T = TypeVar("T")
 
 
+def config_yaml(data: dict, relative_to: str | None = None) -> str:
+    """A config dict as YAML (keys in order); with ``relative_to``, first the top-level
+    :data:`RELATIVE_TO` line naming the folder its relative paths resolve against."""
+    text = yaml.safe_dump(data, sort_keys=False)
+    return text if relative_to is None else yaml.safe_dump({RELATIVE_TO: relative_to}) + text
+
+
 def resolve_path(name: str | Path, base_dir: str | Path | None) -> Path:
     """A file named in a config: ``~`` expanded, and a relative name taken from
     ``base_dir`` (the config file's folder; None: the working folder)."""

@@ -15,10 +15,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import yaml
-
-# the one import of the atomic writers (they move to toolbox.io with the house plan)
-from toolbox.config_loader import RELATIVE_TO
+from toolbox.config_loader import config_yaml
 from toolbox.io import atomic_write, write_json
 
 DONE, FAILED, TODO = "done", "failed", "todo"
@@ -70,9 +67,7 @@ class RunStore:
         file loads with its relative paths from the run's folder.
         """
         folder = self.path(run_id)
-        text = yaml.safe_dump(config, sort_keys=False)
-        if base_dir is not None:
-            text = yaml.safe_dump({RELATIVE_TO: base_dir}) + text
+        text = config_yaml(config, base_dir)
         atomic_write(folder / "config.yaml", lambda f: f.write(text.encode()))
         write_json(folder / "run.json", {"run_id": run_id, **info})
 
