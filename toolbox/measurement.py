@@ -27,6 +27,7 @@ from typing import Literal
 import numpy as np
 
 from toolbox.config_loader import ConfigError, require
+from toolbox.models.faults import checked_faults
 from toolbox.registry import Entry
 
 _EPS_T = 1e-9  # a fault at 8 s is active at the sample computed as 7.999999... s
@@ -190,12 +191,7 @@ class Measurement:
                 f"({', '.join(self.labels)}), got {len(s.noise_std)}",
             )
         self.noise_std = np.zeros(self.n_y) if s.noise_std is None else np.array(s.noise_std)
-        self.faults = tuple(faults)
-        for i, fault in enumerate(self.faults):
-            try:
-                fault.check(self)
-            except ConfigError as err:
-                raise err.within(f"faults[{i}]") from None
+        self.faults = checked_faults(faults, self)
         self.reset()
 
     @property

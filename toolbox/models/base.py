@@ -8,8 +8,7 @@ from collections.abc import Sequence
 import casadi as ca
 import numpy as np
 
-from toolbox.config_loader import ConfigError
-from toolbox.models.faults import actuator_faults, actuator_gains, deliver
+from toolbox.models.faults import actuator_faults, actuator_gains, checked_faults, deliver
 
 
 class Plant(ABC):
@@ -48,12 +47,7 @@ class Plant(ABC):
             raise ValueError(f"n_substeps must be >= 1, got {n_substeps!r}")
         self.dt = float(dt)
         self.n_substeps = int(n_substeps)
-        self.faults = tuple(faults)
-        for i, fault in enumerate(self.faults):
-            try:
-                fault.check(self)
-            except ConfigError as err:
-                raise err.within(f"faults[{i}]") from None
+        self.faults = checked_faults(faults, self)
         self._actuator_faults = actuator_faults(self.faults)
         x = ca.SX.sym("x", self.n_x)
         u = ca.SX.sym("u", self.n_u)

@@ -271,6 +271,18 @@ FLOAT = Entry(FloatFault, FloatFault)
 BIAS = Entry(BiasFault, BiasFault)
 
 
+def checked_faults(faults, owner) -> tuple:
+    """``faults`` as a tuple, each checked against ``owner`` (a plant, or the sensors of
+    one: :meth:`check`); a ConfigError is named after its list entry (``faults[i].actuator``)."""
+    faults = tuple(faults)
+    for i, fault in enumerate(faults):
+        try:
+            fault.check(owner)
+        except ConfigError as err:
+            raise err.within(f"faults[{i}]") from None
+    return faults
+
+
 def actuator_faults(faults: Sequence) -> tuple[ActuatorFaultBase, ...]:
     """The actuator faults among ``faults`` (sensor faults are left out), in order."""
     return tuple(f for f in faults if isinstance(f, ActuatorFaultBase))
