@@ -53,8 +53,7 @@ def variants(path: Path, duration: float | None = None) -> dict[str, tuple]:
 
 def steady_offset_deg(result: Result, horizon: int) -> float:
     """Largest |error|, deg, in the windows before each anticipation and at the end."""
-    dt = float(result.time[1] - result.time[0])
-    width = int(round(WINDOW_S / dt))
+    width = int(round(WINDOW_S / result.meta["dt"]))
     n = len(result.time)
     ends = [
         int(k) - horizon for k in result.meta["step_samples"][1:] if width < int(k) - horizon < n

@@ -238,10 +238,6 @@ class EKF(Estimator):
         params[list(self.gains)] = self.z[self.n_x :]
         return params
 
-    def disturbance_estimates(self) -> np.ndarray:
-        """Estimated disturbance states, shape (n_d,) (N m; empty without them)."""
-        return self.z[list(self.disturbance_index)].copy()
-
     def diagnostics(self) -> dict[str, np.ndarray]:
         """``estimate`` (n_x,), ``estimate_cov`` (n_x, n_x), with gains ``gain_ekf`` (n_u,).
 
@@ -252,7 +248,7 @@ class EKF(Estimator):
         out = {"estimate": self.z[:n].copy(), "estimate_cov": self.P[:n, :n]}
         if self.disturbance_index:
             index = list(self.disturbance_index)
-            out["disturbance"] = self.disturbance_estimates()
+            out["disturbance"] = self.z[index].copy()
             out["disturbance_std"] = np.sqrt(np.diag(self.P)[index])
         if self.gains:
             gain = np.full(self.predictor.n_u, np.nan)
