@@ -83,7 +83,9 @@ class Adaptive(ControllerWrapper):
     parameters times g0 (hook: :meth:`model_params`).
 
     Uses the documented members ``inner.predictor``, ``inner.output_index``,
-    ``inner.dt`` and ``inner.model_params()`` (see :class:`Controller`). The
+    ``inner.dt`` and ``inner.model_params()`` (see :class:`Controller`), and the
+    innermost controller's ``applied_input`` where it has one (:class:`NMPC`: the
+    input the plant holds, which a one-sample input delay makes the previous one). The
     replay of the candidate models is compiled by :meth:`build` (called by
     :meth:`reset`, or on first use).
     """
@@ -107,8 +109,6 @@ class Adaptive(ControllerWrapper):
         f = inner.predictor
         self._x_hist = np.zeros((n + 1, f.n_x))  # rows: x(k - n) ... x(k)
         self._u_hist = np.zeros((n, f.n_u))  # rows: u(k - n) ... u(k - 1)
-        self._delayed = False  # set at reset from the NMPC's input_delay
-        self._held = np.zeros(f.n_u)  # the input the plant holds in the coming sample
         self._search_args = [
             self._x_hist,
             self._u_hist,
@@ -233,10 +233,6 @@ class Adaptive(ControllerWrapper):
         self.build()
         self.reset_search()
         self.inner.reset(x0, u0)
-        # with a one-sample input delay (the NMPC's input_delay), the input the plant holds
-        # in the coming sample is the one committed last step: that is what the history needs
-        self._delayed = getattr(self.unwrapped, "input_delay", 0) == 1
-        self._held = np.zeros(self._u_hist.shape[1]) if u0 is None else np.asarray(u0, float)
 
     def observe(self, x) -> None:
         self._non_finite = 0
@@ -256,8 +252,8 @@ class Adaptive(ControllerWrapper):
     def commit(self, solution: Solution) -> np.ndarray:
         u = self.inner.commit(solution)
         self._u_hist[:-1] = self._u_hist[1:]
-        self._u_hist[-1] = self._held if self._delayed else u
-        self._held = np.asarray(u, float).copy()
+        # what the plant holds in this sample: u, or with the NMPC's input delay the one before
+        self._u_hist[-1] = getattr(self.unwrapped, "applied_input", u)
         self._n_inputs = min(self._n_inputs + 1, self.settings.n_samples)
         return u
 

@@ -207,8 +207,7 @@ class NMPC(Controller):
         params = np.asarray(self.predictor.default_params(), float)
         if self.disturbance_observer:
             x0 = self.predictor.augment(x0)  # a plant state starts with d = 0
-        # reference models (params, state): one per parameter vector kept at the last commit,
-        # the committed plan's first
+        # reference models (params, state), one per params kept at the last commit, the plan's first
         self._models = [(params, np.asarray(x0, float).copy())]
         self._offset = np.zeros(self.n_y)
         self._x = np.asarray(x0, float).copy()
@@ -338,13 +337,18 @@ class NMPC(Controller):
         if solution.plan is not None:
             self._plan = np.asarray(solution.plan, float).copy()
         self._timed_out = bool(solution.timed_out)
-        self._moved = {
-            k: v for k, v in self._moving.items() if any(k == p.tobytes() for p, _ in kept)
-        }
+        kept_keys = {p.tobytes() for p, _ in kept}
+        self._moved = {k: v for k, v in self._moving.items() if k in kept_keys}
         self._moving = {}
         if solution.n_non_finite:
             self._flag("cost", solution.n_non_finite, cost=float(solution.cost))
         return self._u_prev.copy()
+
+    @property
+    def applied_input(self) -> np.ndarray:
+        """Torque (n_u,), N m, held this sample: the last committed (input_delay: the previous)."""
+        self._check_reset()
+        return self._applied.copy()
 
     def model_params(self) -> np.ndarray:
         return self.predictor.default_params()
@@ -366,9 +370,8 @@ class NMPC(Controller):
         """Count ``count`` non-finite events of kind ``what``; record the first of a run."""
         self._non_finite += count
         if self._flagged.get(what, -2) < self._k - 1:
-            self._events.append(
-                {"type": "non_finite", "what": what, "time": round(self._k * self.dt, 9), **info}
-            )
+            time_s = round(self._k * self.dt, 9)
+            self._events.append({"type": "non_finite", "what": what, "time": time_s, **info})
         self._flagged[what] = self._k
 
     def _optimize(self, packed, z0, deadline, key: bytes):
@@ -381,12 +384,10 @@ class NMPC(Controller):
         return result
 
     def _initial_guess(self, plan: np.ndarray) -> np.ndarray:
-        """Moves following an earlier solve's planned torques one step on (zeros without
-        warm start); in torque, not in moves, so that a warm start stays right when another
-        plan was applied in between (a robust wrapper's scenarios)."""
-        if not self.settings_.warm_start:
-            return np.zeros(self.n_z)
-        return shifted_moves(plan, self._u_prev)
+        """Moves following an earlier plan's torques one step on (zeros without warm start); in
+        torque, so that it stays right when another plan was applied (robust scenarios)."""
+        warm = self.settings_.warm_start
+        return shifted_moves(plan, self._u_prev) if warm else np.zeros(self.n_z)
 
     def _best_fallback(self, packed, candidates, fast=False) -> tuple[np.ndarray, float]:
         """Lowest-cost finite candidate within the move bounds (zeros hold the torque); costs
