@@ -197,3 +197,26 @@ def test_dry_run_probes_each_variant_in_its_own_loop_and_writes_nothing(tiny_swe
     assert set(found["probe"]) == {"nominal", "observer"}
     assert found["estimate_s"] > 0
     assert not out.exists()
+
+
+def test_a_cached_controller_is_not_reused_for_another_base_folder(tmp_path):
+    """The same config with a relative URDF in two folders names two arms: the worker's
+    controller cache keys on the folder too."""
+    config = {
+        "name": "urdf_base",
+        "duration": 0.03,
+        "plant": {"type": "urdf", "urdf": "arm.urdf"},
+        "controller": {"optimizer": "sqp", "sqp": {"compile": False}},
+    }
+    data = ExperimentConfig.from_dict(config).to_dict()
+    _local.controllers = None
+    outcomes = []
+    for name in ("one", "two"):
+        folder = tmp_path / name
+        folder.mkdir()
+        (folder / "arm.urdf").write_text((ROOT / "examples/robots/arm2dof.urdf").read_text())
+        task = {"run_id": name, "config": data, "base_dir": str(folder), "out": str(tmp_path),
+                "save": "metrics", "variant": "v", "scenario": {}}  # fmt: skip
+        outcomes.append(execute(task))
+    assert [o["state"] for o in outcomes] == ["done", "done"]
+    assert [o["cached"] for o in outcomes] == [False, False]

@@ -37,9 +37,11 @@ WORKER_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THRE
 _local = threading.local()
 
 
-def controller_shape(config: dict) -> str:
-    """Cache key of the controller a config builds: its ``controller`` and ``plant`` sections."""
-    return canonical_json({"controller": config["controller"], "plant": config["plant"]})
+def controller_shape(config: dict, base_dir: str | None = None) -> str:
+    """Cache key of the controller a config builds: its ``controller`` and ``plant`` sections
+    and the folder their relative files (URDF, FCC model) resolve against."""
+    sections = {"controller": config["controller"], "plant": config["plant"]}
+    return canonical_json({**sections, "base_dir": base_dir})
 
 
 def _cached_controller(config, shape: str, plant):
@@ -93,7 +95,7 @@ def execute(task: dict) -> dict:
         return {"run_id": run_id, "state": DONE, "metrics": store.metrics(run_id), "cached": True}
     base_dir = task.get("base_dir")
     store.begin(run_id, data, {k: task[k] for k in ("variant", "scenario")}, base_dir)
-    shape = controller_shape(data)
+    shape = controller_shape(data, base_dir)
     try:
         config = ExperimentConfig.load(data, base_dir=base_dir)
         plant = build_plant(config)
