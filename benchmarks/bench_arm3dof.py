@@ -26,7 +26,6 @@ import argparse
 import os
 import platform
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -35,12 +34,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from toolbox.config import ExperimentConfig  # noqa: E402
-from toolbox.experiment import (  # noqa: E402
-    build_controller,
-    build_plant,
-    run_config,
-    versions,
-)
+from toolbox.experiment import assemble, run_closed_loop, versions  # noqa: E402
 from toolbox.io import write_json  # noqa: E402
 
 OPTIMIZERS = ("bobyqa", "ipopt", "sqp")
@@ -77,18 +71,16 @@ def run_variant(
     arm: str, optimizer: str, steps: int, warmup: int, compile_: bool, predictor: str
 ) -> dict:
     config = make_config(arm, optimizer, warmup + steps, compile_, predictor)
-    plant = build_plant(config)
-    start = time.perf_counter()
-    controller = build_controller(config, plant).build()  # compile here, timed as build_s
-    build_s = time.perf_counter() - start
-    result = run_config(config, plant, controller)
+    rig = assemble(config)  # compiles here, timed as build_s
+    build_s = rig.build["build_s"]
+    result = run_closed_loop(rig, config.duration)
     step_ms = np.asarray(result.stats["step_time"][warmup:], float) * 1e3
     nmpc = config.controller.nmpc
     return {
         "arm": arm,
         "optimizer": optimizer,
         "predictor": predictor,
-        "n_joints": plant.n_u,
+        "n_joints": rig.plant.n_u,
         "horizon": nmpc.horizon,
         "control_horizon": nmpc.control_horizon,
         "steps": int(step_ms.size),

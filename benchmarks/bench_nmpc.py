@@ -35,7 +35,6 @@ import os
 import platform
 import re
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -43,12 +42,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from toolbox.config import ExperimentConfig  # noqa: E402
-from toolbox.experiment import (  # noqa: E402
-    build_controller,
-    build_plant,
-    run_config,
-    versions,
-)
+from toolbox.experiment import assemble, run_closed_loop, versions  # noqa: E402
 from toolbox.io import write_json  # noqa: E402
 
 PREDICTORS = ("analytic", "fcc")
@@ -112,11 +106,9 @@ def stats_ms(seconds: np.ndarray) -> dict:
 
 def run_variant(predictor, optimizer, kind, duration, extra=None, nmpc=None):
     config = make_config(predictor, optimizer, kind, duration, extra, nmpc)
-    plant = build_plant(config)
-    start = time.perf_counter()
-    controller = build_controller(config, plant).build()  # compile here, timed as build_s
-    build_s = time.perf_counter() - start
-    result = run_config(config, plant, controller)
+    rig = assemble(config)  # compiles here, timed as build_s
+    build_s = rig.build["build_s"]
+    result = run_closed_loop(rig, config.duration)
     steps = np.asarray(result.stats["step_time"], float)
     evals = np.asarray(result.stats["n_evals"], float)
     fails = ~np.asarray(result.stats["success"], bool)
@@ -138,7 +130,7 @@ def run_variant(predictor, optimizer, kind, duration, extra=None, nmpc=None):
         "predictor": predictor,
         "optimizer": optimizer,
         "controller": kind,
-        "repr": repr(controller),
+        "repr": repr(rig.controller),
         "horizon": config.controller.nmpc.horizon,
         "build_s": build_s,
         "chi": chi,

@@ -14,7 +14,8 @@ from __future__ import annotations
 import argparse
 from dataclasses import replace
 
-from toolbox.experiment import build_controller, build_plant, run_config
+from toolbox.controllers.delayed import InputDelay
+from toolbox.experiment import assemble, run_closed_loop
 from toolbox.presets import paper_configs
 
 CASES = {  # name -> (controller.delay, the loop's delay)
@@ -25,10 +26,10 @@ CASES = {  # name -> (controller.delay, the loop's delay)
 
 
 def run(config, loop_delay: str):
-    plant = build_plant(config)
-    controller = build_controller(config, plant)
-    meta = {"name": config.name, "config": config.to_dict()}
-    return run_config(config, plant, controller, meta=meta, delay=loop_delay)
+    rig = assemble(config)
+    if loop_delay == "one_sample" and config.controller.delay == "none":  # the NMPC is not told
+        rig = replace(rig, controller=InputDelay(rig.controller))
+    return run_closed_loop(rig, config.duration)
 
 
 def main(argv=None) -> None:

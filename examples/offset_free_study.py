@@ -53,11 +53,9 @@ def variants(path: Path, duration: float | None = None) -> dict[str, tuple]:
 
 def steady_offset_deg(result: Result, horizon: int) -> float:
     """Largest |error|, deg, in the windows before each anticipation and at the end."""
-    width = int(round(WINDOW_S / result.meta["dt"]))
+    width = int(round(WINDOW_S / result.facts.dt))
     n = len(result.time)
-    ends = [
-        int(k) - horizon for k in result.meta["step_samples"][1:] if width < int(k) - horizon < n
-    ]
+    ends = [int(k) - horizon for k in result.facts.step_samples[1:] if width < int(k) - horizon < n]
     ends.append(n)
     errors = np.abs(np.rad2deg(result.references - result.outputs))
     return float(max(errors[max(end - width, 0) : end].max() for end in ends))
@@ -98,7 +96,7 @@ def main(argv=None) -> None:
         print(f"{name}: failed: {error}")
     header_done = set()
     for name, result in runs.results.items():
-        n_intervals = len(result.meta["step_samples"])
+        n_intervals = len(result.facts.step_samples)
         if n_intervals not in header_done:
             labels = " | ".join(f"chi {chr(ord('a') + i)}" for i in range(n_intervals))
             print(f"\n| run | {labels} | offset, deg | step ms (median / max) |")

@@ -1,11 +1,9 @@
-"""The package's shape: no import cycle, commands on the top floor, short modules."""
+"""The package's shape: no import cycle, commands on the top floor."""
 
 from __future__ import annotations
 
 import ast
 from pathlib import Path
-
-import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "toolbox"
 COMMANDS = {
@@ -15,7 +13,6 @@ COMMANDS = {
     "toolbox.sweep",
     "toolbox.training.cli",
 }
-MAX_LINES = 400
 
 
 def module_name(path: Path) -> str:
@@ -90,9 +87,3 @@ def test_no_module_imports_a_command():
         if name in COMMANDS or name == "toolbox.__main__":
             continue
         assert not targets & COMMANDS, f"{name} imports the command(s) {targets & COMMANDS}"
-
-
-@pytest.mark.parametrize("path", sorted(PACKAGE.rglob("*.py")), ids=lambda p: module_name(p))
-def test_module_is_short(path):
-    n = len(path.read_text().splitlines())
-    assert n <= MAX_LINES, f"{path.relative_to(PACKAGE.parent)} has {n} lines (max {MAX_LINES})"

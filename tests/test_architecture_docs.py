@@ -202,8 +202,8 @@ def test_clip_wrapper_keeps_solve_pure_and_counts_on_commit(doc):
 
 def test_the_closed_loop_uses_all_four_and_tracks(doc):
     result, config = doc["result"], doc["config"]
-    assert result.meta["controller"] == "Clip<NMPC(EulerPredictor, projected_gradient)>"
-    assert config.plant.type == "damped_pendulum" and result.meta["labels"]["outputs"] == ["th"]
+    assert result.facts.controller == "Clip<NMPC(EulerPredictor, projected_gradient)>"
+    assert config.plant.type == "damped_pendulum" and result.facts.labels["outputs"] == ["th"]
     assert np.abs(result.inputs).max() <= 4.0  # the wrapper's limit, below the plant's 10 N m
     clipped = result.stats["n_clipped"]
     assert np.all(np.diff(clipped) >= 0) and 0 < clipped[-1] < len(result.inputs)

@@ -6,7 +6,7 @@ import pytest
 from toolbox.cli import main
 from toolbox.config import ExperimentConfig
 from toolbox.config_loader import ConfigError
-from toolbox.experiment import build_controller, build_plant, run_experiment
+from toolbox.experiment import assemble, build_plant, build_stack, run_experiment
 from toolbox.result import Result
 
 SHORT = {
@@ -30,8 +30,8 @@ def test_runner_shapes_and_stats(short_result):
     assert r.actuator_gains.shape == (n, 2)
     for key in ("step_time", "solve_time", "cost", "success", "status", "n_evals", "offset"):
         assert len(r.stats[key]) == n
-    assert r.meta["controller"] == "NMPC(AnalyticPredictor, bobyqa)"
-    assert r.meta["versions"]["casadi"]
+    assert r.facts.controller == "NMPC(AnalyticPredictor, bobyqa)"
+    assert r.facts.versions["casadi"]
 
 
 def test_short_closed_loop_tracks_the_first_step(short_result):
@@ -46,7 +46,7 @@ def test_save_load_round_trip(short_result, tmp_path):
     loaded = Result.load(path)
     np.testing.assert_array_equal(loaded.states, short_result.states)
     np.testing.assert_array_equal(loaded.stats["status"], short_result.stats["status"])
-    assert loaded.meta["config"] == short_result.meta["config"]
+    assert loaded.facts.config == short_result.facts.config
     for angle, values in short_result.metrics()["chi"].items():
         np.testing.assert_allclose(loaded.metrics()["chi"][angle], values)
 
@@ -128,7 +128,7 @@ def test_api_demo_example_runs(tmp_path):
 def test_sizes_are_checked_against_the_plant_at_build_time(changes, message):
     config = ExperimentConfig.from_dict({**SHORT, **changes})  # loads: sizes are the plant's
     with pytest.raises(ConfigError, match=message):
-        build_plant(config)
+        assemble(config)
 
 
 def test_initial_state_defaults_to_zeros_of_the_plant():
@@ -150,10 +150,10 @@ def test_fcc_model_path_is_relative_to_the_config_file(tmp_path, monkeypatch):
     )
     monkeypatch.chdir(tmp_path)  # not the config's folder
     config = ExperimentConfig.from_yaml(path)
-    controller = build_controller(config, build_plant(config))
+    controller = build_stack(config, build_plant(config))
     assert isinstance(controller.predictor, FCCPredictor)
     path.write_text("controller:\n  predictor: fcc\n  fcc: {model: models/missing.json}\n")
     config = ExperimentConfig.from_yaml(path)
     missing = folder / "models" / "missing.json"
     with pytest.raises(ConfigError, match=f"controller.fcc.model: .*not found: {missing}"):
-        build_controller(config, build_plant(config))
+        build_stack(config, build_plant(config))

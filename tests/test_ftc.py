@@ -5,8 +5,9 @@ import json
 import numpy as np
 import pytest
 
+from toolbox.config import ExperimentConfig
 from toolbox.ftc import ftc_metrics
-from toolbox.result import Result
+from toolbox.result import Result, RunFacts
 
 DT = 0.1
 N = 100  # 10 s; reference steps at 0 and 5 s, no shift: intervals [0, 50) and [50, 101)
@@ -31,13 +32,15 @@ def make_result(deviation_deg, faults, alarms=(), gain_hat=None, gains=None, pre
         actuator_gains=np.ones((N, 2)) if gains is None else gains,
         stats=stats,
         events=[{"type": "fault_alarm", "time": t} for t in alarms],
-        meta={
-            "labels": {"outputs": ["th1", "th2"], "states": [], "inputs": ["tau1", "tau2"]},
-            "output_index": [0, 1],
-            "step_samples": [0, 50],
-            "chi_shift": 0,
-            "config": {"faults": faults, "controller": {"wrappers": []}},
-        },
+        facts=RunFacts(
+            name="made",
+            dt=DT,
+            labels={"outputs": ["th1", "th2"], "states": [], "inputs": ["tau1", "tau2"]},
+            output_index=(0, 1),
+            step_samples=(0, 50),
+            chi_shift=0,
+            faults=ExperimentConfig.from_dict({"faults": faults}).faults,
+        ),
     )
 
 
@@ -106,7 +109,7 @@ def test_identification_error_is_the_median_over_the_last_interval():
     assert ftc_metrics(make_result(deviation(), FAULTS))["identification_error"] == {}
     # a run shorter than its reference: the last interval that has samples
     short = make_result(deviation(), FAULTS, gain_hat=gain_hat, gains=gains)
-    short.meta["step_samples"] = [0, 50, 200]
+    short.facts.step_samples = (0, 50, 200)
     assert ftc_metrics(short)["identification_error"] == {"0": pytest.approx(0.02)}
 
 

@@ -4,13 +4,8 @@ import numpy as np
 import pytest
 
 from toolbox.config import ExperimentConfig
-from toolbox.experiment import (
-    build_controller,
-    build_plant,
-    loop_options,
-    run_closed_loop,
-    run_experiment,
-)
+from toolbox.controllers.estimated import Estimated
+from toolbox.experiment import Rig, assemble, run_closed_loop, run_experiment
 from toolbox.result import Result
 
 STD = float(np.deg2rad(0.05))
@@ -94,23 +89,18 @@ def test_ekf_gains_feed_the_plan_and_are_recorded_as_identified():
     assert set(r.identified_gains()) == {0}
 
 
-def test_loop_options_match_run_experiment(noisy_run):
+def test_an_assembled_rig_runs_as_run_experiment(noisy_run):
     config = noisy(seed=0)
-    plant = build_plant(config)
-    controller = build_controller(config, plant)
-    options = loop_options(config, plant, controller)
-    assert options["delay"] == "none" and options["measurement"].n_y == 2
-    r = run_closed_loop(plant, controller, config.reference, config.duration, **options)
+    rig = assemble(config)
+    assert isinstance(rig.controller, Estimated) and rig.sensors.n_y == 2
+    r = run_closed_loop(rig, config.duration)
     np.testing.assert_array_equal(r.states, noisy_run.states)
 
 
-def test_angle_sensors_without_estimator_are_refused_by_the_loop():
-    config = noisy()
-    plant = build_plant(config)
-    controller = build_controller(config, plant)
-    options = {**loop_options(config, plant, controller), "estimator": None}
+def test_angle_sensors_without_estimator_are_refused_by_the_rig():
+    rig = assemble(noisy())
     with pytest.raises(ValueError, match="estimator"):
-        run_closed_loop(plant, controller, config.reference, config.duration, **options)
+        Rig(rig.plant, rig.controller.inner, rig.reference, sensors=rig.sensors)
 
 
 def gain_search(fault: bool) -> ExperimentConfig:

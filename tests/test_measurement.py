@@ -5,7 +5,7 @@ import pytest
 
 from toolbox.config import ExperimentConfig
 from toolbox.config_loader import ConfigError
-from toolbox.experiment import build_measurement, build_plant
+from toolbox.experiment import assemble, build_plant, build_sensors
 from toolbox.measurement import Measurement, MeasurementSettings, SensorBias, SensorDrift
 from toolbox.models.robot_arm import RobotArm2DOF
 
@@ -79,7 +79,7 @@ def config(**plant):
 def test_noise_std_of_the_wrong_length_names_the_key():
     data = config(measurement={"outputs": "angles", "noise_std": [1e-3, 1e-3, 1e-3]})
     with pytest.raises(ConfigError, match="expected 2 values") as err:
-        build_plant(ExperimentConfig.from_dict(data))
+        assemble(ExperimentConfig.from_dict(data))
     assert err.value.path == "plant.measurement.noise_std"
 
 
@@ -109,11 +109,11 @@ def test_sensor_fault_index_is_checked_against_the_measured_outputs():
         ],
     }
     with pytest.raises(ConfigError, match="2 outputs") as err:
-        build_plant(ExperimentConfig.from_dict(data))
+        assemble(ExperimentConfig.from_dict(data))
     assert err.value.path == "faults[1].sensor"
     data["plant"] = {}  # full state: 4 outputs, sensor 2 is dth1
     config_ = ExperimentConfig.from_dict(data)
-    m = build_measurement(config_, build_plant(config_))
+    m = build_sensors(config_, build_plant(config_))
     assert m.labels[2] == "dth1" and len(m.faults) == 1
 
 
@@ -125,7 +125,7 @@ def test_plant_fault_errors_keep_their_place_in_the_list():
         ]
     }
     with pytest.raises(ConfigError) as err:
-        build_plant(ExperimentConfig.from_dict(data))
+        assemble(ExperimentConfig.from_dict(data))
     assert err.value.path == "faults[1].actuator"
 
 

@@ -103,7 +103,7 @@ def test_toolbox_run_writes_the_run_folder(runs, kind):
     assert set(metrics["chi"]) == {"th"} and len(metrics["chi"]["th"]) == 3
     result = Result.load(folder / "result.npz")
     assert result.states.shape == (301, 2) and result.inputs.shape == (300, 1)
-    assert result.meta["step_samples"] == [0, 100, 200]
+    assert result.facts.step_samples == (0, 100, 200)
     assert np.all(np.abs(result.inputs) <= 10.0 + 1e-9)  # the plant's own limits bound the NMPC
     # before the fault (1 s) each controller has settled near the first step (30 deg)
     assert abs(np.rad2deg(result.outputs[49, 0]) - 30.0) < 3.0, kind
@@ -111,7 +111,7 @@ def test_toolbox_run_writes_the_run_folder(runs, kind):
 
 def test_the_wrappers_are_the_configured_ones(runs):
     controllers = {
-        kind: json.loads((folder / "result.json").read_text())["meta"]["controller"]
+        kind: json.loads((folder / "result.json").read_text())["facts"]["controller"]
         for kind, (_, folder) in runs.items()
     }
     assert controllers == {

@@ -8,11 +8,17 @@ import numpy as np
 import pytest
 from matplotlib.figure import Figure
 
+from toolbox.models import ActuatorFault
 from toolbox.plotting import plot_overlay, plot_result
-from toolbox.result import Result
+from toolbox.result import Result, RunFacts
 
 
-def synthetic(n=50, n_u=2, gain_hat=None, wrappers=()):
+def facts(n_u=2, faults=()):
+    labels = {"outputs": ["th1", "th2"], "inputs": [f"tau{i + 1}" for i in range(n_u)]}
+    return RunFacts("made", 0.01, labels, (0, 1), (0,), 0, faults=tuple(faults))
+
+
+def synthetic(n=50, n_u=2, gain_hat=None):
     """A Result of a made-up run: 2 outputs, ``n_u`` inputs, a fault on every input at 0.3 s."""
     t = np.arange(n + 1) * 0.01
     true_gains = np.ones((n, n_u))
@@ -27,14 +33,7 @@ def synthetic(n=50, n_u=2, gain_hat=None, wrappers=()):
         references=np.zeros((n + 1, 2)),
         actuator_gains=true_gains,
         stats=stats,
-        meta={
-            "labels": {"outputs": ["th1", "th2"], "inputs": [f"tau{i + 1}" for i in range(n_u)]},
-            "output_index": [0, 1],
-            "config": {
-                "faults": [{"start_time": 0.3}],
-                "controller": {"wrappers": [dict(w) for w in wrappers]},
-            },
-        },
+        facts=facts(n_u, [ActuatorFault(actuator=0, gain=0.5, start_time=0.3)]),
     )
 
 
@@ -62,13 +61,13 @@ matplotlib.use("svg")
 import numpy as np
 import toolbox.plotting
 assert matplotlib.get_backend() == "svg", matplotlib.get_backend()
-from toolbox.result import Result
+from toolbox.result import Result, RunFacts
 n = 5
 r = Result(time=np.arange(n + 1) * 0.1, states=np.zeros((n + 1, 4)), inputs=np.zeros((n, 2)),
            references=np.zeros((n + 1, 2)), actuator_gains=np.ones((n, 2)),
            stats={{"step_time": np.full(n, 1e-3)}},
-           meta={{"labels": {{"outputs": ["a", "b"], "inputs": ["u", "v"]}},
-                 "output_index": [0, 1]}})
+           facts=RunFacts("x", 0.1, {{"outputs": ["a", "b"], "inputs": ["u", "v"]}}, (0, 1),
+                          (0,), 0))
 toolbox.plotting.plot_result(r, path={str(tmp_path / "x.png")!r})
 assert matplotlib.get_backend() == "svg", matplotlib.get_backend()
 assert "matplotlib.pyplot" not in sys.modules
@@ -91,17 +90,11 @@ def test_gain_panels_from_a_per_actuator_vector_with_nans():
     assert np.min(true.get_ydata()) == 0.5
 
 
-def test_gain_panels_from_identified_actuators_only():
+def test_gain_hat_needs_one_column_per_input():
     n = 50
-    both = np.column_stack([np.linspace(1, 0.5, n), np.ones(n), np.linspace(1, 0.8, n)])
-    result = synthetic(
-        n, n_u=4, gain_hat=both, wrappers=[{"type": "adaptive", "actuators": [0, 1, 3]}]
-    )
-    fig = plot_overlay({"a": result}, panels=("gain",))
-    assert gain_panels(fig) == ["tau1 gain", "tau2 gain", "tau4 gain"]
-    # today's paper case: one column, no wrapper settings in the metadata -> actuator 0
-    fig = plot_overlay({"a": synthetic(n, gain_hat=np.linspace(1, 0.5, n))}, panels=("gain",))
-    assert gain_panels(fig) == ["tau1 gain"]
+    result = synthetic(n, n_u=4, gain_hat=np.column_stack([np.linspace(1, 0.5, n)] * 3))
+    with pytest.raises(ValueError, match="one column per input"):
+        plot_overlay({"a": result}, panels=("gain",))
 
 
 def test_no_panel_to_draw_is_an_error():

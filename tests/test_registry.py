@@ -12,8 +12,10 @@ from toolbox.config import ControllerConfig, ExperimentConfig
 from toolbox.config_loader import ConfigError
 from toolbox.controllers.base import Controller
 from toolbox.controllers.nmpc import NMPC, NMPCSettings
-from toolbox.experiment import build_controller, build_plant, run_experiment
+from toolbox.experiment import assemble, build_plant, build_stack, run_experiment
+from toolbox.measurement import Measurement
 from toolbox.models.base import Plant
+from toolbox.models.faults import SensorFault
 from toolbox.models.robot_arm import RobotArm2DOF
 from toolbox.predictors.base import Predictor
 
@@ -130,8 +132,8 @@ def test_plugin_plant_from_a_config_runs_nominal_robust_and_adaptive(plugin_dir)
         config = ExperimentConfig.from_dict(pendulum_config(plugin_dir, wrappers=stack))
         result = run_experiment(config)
         assert result.states.shape == (31, 2) and result.inputs.shape == (30, 1), kind
-        assert result.meta["labels"]["outputs"] == ["th"]
-        assert result.meta["step_samples"] == [0, 15, 23]
+        assert result.facts.labels["outputs"] == ["th"]
+        assert result.facts.step_samples == (0, 15, 23)
         assert result.actuator_gains[-1, 0] == 0.5
         # 0.2 s after the first step (10 deg) the pendulum is within 3 deg of it
         assert abs(np.rad2deg(result.outputs[10, 0]) - 10.0) < 3.0, kind
@@ -163,16 +165,16 @@ def test_plugin_plant_errors_name_the_key(plugin_dir):
     bad_state["plant"]["initial_state"] = [0.0, 0.0, 0.0]
     config = ExperimentConfig.from_dict(bad_state)
     with pytest.raises(ConfigError, match=r"plant.initial_state: expected 2 values \(th, dth\)"):
-        build_plant(config)
+        assemble(config)
     two_angles = pendulum_config(plugin_dir)
     two_angles["reference"] = {"times": [0.0], "angles_deg": [[1.0, 2.0]]}
     with pytest.raises(ConfigError, match=r"reference.angles_deg: the plant has 1 outputs \(th\)"):
-        build_plant(ExperimentConfig.from_dict(two_angles))
+        assemble(ExperimentConfig.from_dict(two_angles))
     with pytest.raises(
         ConfigError, match=r"controller.fcc.model: no shipped FCC network for a plant "
     ):
         fcc = ExperimentConfig.from_dict(pendulum_config(plugin_dir, predictor="fcc"))
-        build_controller(fcc, build_plant(fcc))
+        build_stack(fcc, build_plant(fcc))
 
 
 def test_a_module_plugin_is_imported_by_name(tmp_path, monkeypatch):
@@ -280,7 +282,7 @@ def test_every_controller_builds_from_a_default_config(name):
     nmpc = NMPCSettings(horizon=4, control_horizon=2)
     config = ExperimentConfig(controller=ControllerConfig(type=name, optimizer="sqp", nmpc=nmpc))
     plant = build_plant(config)
-    check_controller(build_controller(config, plant), plant)
+    check_controller(build_stack(config, plant), plant)
 
 
 @pytest.mark.parametrize("role", ["faults", "references"])
@@ -288,10 +290,10 @@ def test_every_fault_and_reference_fits_the_arm_with_its_defaults(role):
     plant = arm()
     for name in BUILT_IN[role]:
         component = registry.get(role, name).settings()
-        component.check(plant)
         if role == "faults":
-            assert component.effectiveness(100.0, plant.n_u).shape == (plant.n_u,)
+            component.check(Measurement(plant) if isinstance(component, SensorFault) else plant)
         else:
+            component.check(plant)
             assert component.sample([0.0, 1.0]).shape == (2, component.n_y)
             assert component.step_samples(plant.dt).ndim == 1
 

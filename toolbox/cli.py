@@ -32,7 +32,7 @@ def _run(args) -> int:
     out = prepare_folder(Path(args.out) if args.out else Path("runs") / config.name)
     result = run_experiment(config, progress=not args.quiet)
     metrics = write_run(out, config, result)
-    print(format_metrics(f"{config.name} ({result.meta['controller']})", metrics))
+    print(format_metrics(f"{config.name} ({result.facts.controller})", metrics))
     print(f"wrote {out}/")
     return 0
 

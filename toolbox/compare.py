@@ -60,8 +60,7 @@ def run_compare(
 
     runs = run_all(configs, jobs=jobs, on_result=write, quiet=quiet)
     entries = {
-        name: entry(metrics[name], result.meta["controller"])
-        for name, result in runs.results.items()
+        name: entry(metrics[name], result.facts.controller) for name, result in runs.results.items()
     }
     write_json(out / "compare.json", {"runs": entries, "failures": runs.failures})
     text = "## Comparison\n\nchi (rad^2) per interval.\n\n" + chi_table(entries)

@@ -14,7 +14,6 @@ from typing import Any
 from toolbox import registry
 from toolbox.config_loader import (
     ConfigError,
-    Tagged,
     config_fields,
     convert,
     load_fields,
@@ -25,19 +24,10 @@ from toolbox.config_loader import (
 BLOCK_ROLES = ("controllers", "predictors", "optimizers")
 
 
-def _tagged(role: str, default: str | None = None) -> Tagged:
-    """A field whose ``type`` key names an entry of ``role`` (``default`` when absent)."""
-    return Tagged(
-        resolve=lambda name: registry.get(role, name).settings,
-        name_of=lambda cls: registry.name_of(role, cls),
-        default=default,
-    )
-
-
-FAULT = _tagged("faults", default="loss")
-REFERENCE = _tagged("references", default="steps")
-WRAPPER = _tagged("wrappers")
-ESTIMATOR = _tagged("estimators")
+FAULT = registry.tagged("faults", default="loss")
+REFERENCE = registry.tagged("references", default="steps")
+WRAPPER = registry.tagged("wrappers")
+ESTIMATOR = registry.tagged("estimators")
 
 
 def lookup(role: str, name: Any, key: str) -> registry.Entry:

@@ -1,112 +1,237 @@
-"""Build components from a config through the registry and run the closed loop."""
+"""Assemble a run from a config (:func:`assemble` -> :class:`Rig`) and run the closed loop.
+
+A :class:`Rig` holds the loop's parts, each built once: the plant with its
+actuator faults, the sensors (measurement and sensor faults: an observation
+stage beside the plant), the controller stack (an :class:`Estimated` stage when
+the config has an estimator, an :class:`InputDelay` stage with a one-sample
+delay, the fault-tolerant wrappers, the controller) and the reference.
+:func:`run_closed_loop` runs any rig, however it was assembled.
+"""
 
 from __future__ import annotations
 
 import inspect
 import platform
-import re
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from toolbox import registry
 from toolbox.config import ExperimentConfig, lookup
 from toolbox.config_loader import ConfigError
-from toolbox.controllers.base import Controller
+from toolbox.controllers import codegen
+from toolbox.controllers.base import Controller, ControllerWrapper
+from toolbox.controllers.delayed import InputDelay
+from toolbox.controllers.estimated import Estimated
 from toolbox.controllers.lqr import LQR, LQRSettings
 from toolbox.controllers.nmpc import NMPC, NMPCSettings
 from toolbox.controllers.optimizers import Optimizer
-from toolbox.estimators import Estimator
-from toolbox.measurement import Measurement, SensorFault
+from toolbox.measurement import Measurement
+from toolbox.metrics import MetricsSettings
 from toolbox.models.base import Plant
+from toolbox.models.faults import SensorFault
 from toolbox.predictors.base import Predictor
-from toolbox.references import StepReference
-from toolbox.result import Result
+from toolbox.result import Result, RunFacts
 
 
-def build_plant(config: ExperimentConfig) -> Plant:
-    """The plant with its faults, checked against the initial state, reference and sensors.
+@dataclass
+class Rig:
+    """The parts of one closed loop.
 
-    Sensor faults (:class:`~toolbox.measurement.SensorFault`) are not the
-    plant's: they go to :func:`build_measurement`.
+    Attributes
+    ----------
+    plant : Plant
+        The simulated plant with its actuator faults.
+    controller : Controller
+        The whole controller stack; it gets the readings (the true state
+        without ``sensors``).
+    reference : reference
+        Any reference (``sample(t)`` -> (n, n_y) rad, ``step_samples(dt)``).
+    sensors : Measurement or None
+        What the controller reads, y = sensors(x, t); None: the exact state.
+    x0 : ndarray (n_x,) or None
+        Initial state; the plant's default (zeros) if None.
+    name : str
+        Label of the run.
+    faults : tuple or None
+        The run's faults as given, for its facts; default the plant's and the sensors'.
+    scenario : dict or None
+        The campaign scenario, for the facts.
+    chi_shift : int or None
+        Chi interval shift, samples; default the controller's preview less its planned delay.
+    recovery_band_deg : float
+        FTC recovery band, deg.
+    config : dict or None
+        The resolved config the rig was assembled from.
+    build : dict
+        Build record (``build_s``, ``compiled``), for the facts.
+
+    Raises
+    ------
+    ValueError
+        If the sensors do not read the full state and no estimator stage is in
+        the stack, or the controller plans for an input delay the stack does not have.
     """
-    registry.load_plugins(config.plugins, config.base_dir)
-    p = config.plant
-    entry = lookup("plants", p.type, "plant.type")
-    plant_faults = [i for i, f in enumerate(config.faults) if not isinstance(f, SensorFault)]
-    faults = tuple(config.faults[i] for i in plant_faults)
-    options = {"dt": p.dt, "faults": faults, "n_substeps": p.n_substeps}
-    if "base_dir" in inspect.signature(entry.factory).parameters:  # for relative file names
-        options["base_dir"] = Path(config.base_dir) if config.base_dir else None
-    try:
-        plant = entry.factory(p.params, **options)
-    except ConfigError as err:
-        raise _renumbered(err, plant_faults) from None
-    except ValueError as err:
-        raise ConfigError("plant", str(err)) from None
-    initial_state(config, plant)
+
+    plant: Plant
+    controller: Controller
+    reference: Any
+    sensors: Measurement | None = None
+    x0: np.ndarray | None = None
+    name: str = "run"
+    faults: tuple | None = None
+    scenario: dict | None = None
+    chi_shift: int | None = None
+    recovery_band_deg: float = 1.0
+    config: dict | None = None
+    build: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        stages = {type(layer) for layer in layers(self.controller)}
+        if self.sensors is not None and self.sensors.n_y != self.plant.n_x:
+            if Estimated not in stages:
+                raise ValueError("the sensors do not read the full state: an estimator is needed")
+        if self.controller.unwrapped.input_delay and InputDelay not in stages:
+            raise ValueError(
+                f"the controller plans for a {self.controller.unwrapped.input_delay}-sample "
+                "input delay, the loop has none"
+            )
+
+    def facts(self) -> RunFacts:
+        """The facts of a run of this rig."""
+        plant, controller = self.plant, self.controller
+        faults = self.faults
+        if faults is None:
+            faults = plant.faults + (self.sensors.faults if self.sensors is not None else ())
+        shift = self.chi_shift
+        if shift is None:  # the horizon: the plant's input moves this early
+            shift = controller.preview - controller.unwrapped.input_delay
+        return RunFacts(
+            name=self.name,
+            dt=plant.dt,
+            labels={
+                "states": list(plant.state_labels),
+                "inputs": list(plant.input_labels),
+                "outputs": list(plant.output_labels),
+            },
+            output_index=tuple(int(i) for i in plant.output_index),
+            step_samples=tuple(int(k) for k in self.reference.step_samples(plant.dt)),
+            chi_shift=int(shift),
+            controller=repr(controller),
+            faults=tuple(faults),
+            reference=self.reference,
+            scenario=self.scenario,
+            build=dict(self.build),
+            versions=versions(),
+            recovery_band_deg=self.recovery_band_deg,
+            config=self.config,
+        )
+
+
+def layers(controller: Controller) -> list[Controller]:
+    """The stack from the outermost wrapper to the innermost controller."""
+    stack = [controller]
+    while isinstance(stack[-1], ControllerWrapper):
+        stack.append(stack[-1].inner)
+    return stack
+
+
+def assemble(config: ExperimentConfig, controller: Controller | None = None) -> Rig:
+    """The rig ``config`` describes, each part built once; errors name their config key.
+
+    ``controller``: a stack assembled before from a config with the same
+    ``plant`` and ``controller`` sections (a campaign reuses it between runs;
+    each run resets it).
+    """
+    plant = build_plant(config)
+    x0 = initial_state(config, plant)
     try:
         config.reference.check(plant)
     except ConfigError as err:
         raise err.within("reference") from None
-    build_measurement(config, plant)
-    return plant
+    sensors = build_sensors(config, plant)
+    build_start = time.perf_counter()
+    with codegen.recording() as compiled:
+        if controller is None:
+            controller = build_stack(config, plant, sensors)
+        controller.build()
+    build = {"build_s": time.perf_counter() - build_start, "compiled": compiled}
+    try:
+        return Rig(
+            plant, controller, config.reference, sensors=sensors, x0=x0, name=config.name,
+            faults=config.faults, chi_shift=config.chi_shift,
+            recovery_band_deg=(config.metrics or MetricsSettings()).recovery_band_deg,
+            config=config.to_dict(), build=build,
+        )  # fmt: skip
+    except ValueError as err:
+        raise ConfigError("controller", str(err)) from None
 
 
-def _renumbered(err: ConfigError, positions: list[int]) -> ConfigError:
-    """``err`` with ``faults[j]`` (j-th of a sub-list) renamed to its place in the config."""
-    match = re.fullmatch(r"faults\[(\d+)\](.*)", err.path)
-    if match is None or int(match[1]) >= len(positions):
-        return err
-    return ConfigError(f"faults[{positions[int(match[1])]}]{match[2]}", err.message)
+def build_plant(config: ExperimentConfig) -> Plant:
+    """The plant of ``config.plant`` with the config's actuator faults (ConfigError at a key)."""
+    p = config.plant
+    entry = lookup("plants", p.type, "plant.type")
+    options = {"dt": p.dt, "faults": config.faults, "n_substeps": p.n_substeps}
+    if "base_dir" in inspect.signature(entry.factory).parameters:  # for relative file names
+        options["base_dir"] = config.base_dir
+    try:
+        return entry.factory(p.params, **options)
+    except ConfigError:
+        raise
+    except ValueError as err:
+        raise ConfigError("plant", str(err)) from None
 
 
-def build_measurement(config: ExperimentConfig, plant: Plant) -> Measurement | None:
+def build_sensors(config: ExperimentConfig, plant: Plant) -> Measurement | None:
     """The sensors of ``plant.measurement`` with the sensor faults; None without either.
 
     Without ``plant.measurement`` but with sensor faults, the sensors read the
     full state without noise. ConfigError at ``plant.measurement.<key>`` or
     ``faults[i].sensor``.
     """
-    positions = [i for i, f in enumerate(config.faults) if isinstance(f, SensorFault)]
     settings = config.plant.measurement
-    if settings is None and not positions:
+    if settings is None and not any(isinstance(f, SensorFault) for f in config.faults):
         return None
     try:
-        return Measurement(plant, settings, [config.faults[i] for i in positions])
+        return Measurement(plant, settings, config.faults)
     except ConfigError as err:
         if err.path.startswith("faults["):
-            raise _renumbered(err, positions) from None
+            raise
         raise err.within("plant.measurement") from None
 
 
-def build_estimator(
-    config: ExperimentConfig, plant: Plant, controller: Controller, measurement: Measurement | None
-) -> Estimator | None:
-    """The registered ``controller.estimator`` on the controller's prediction model, or None.
+def build_stack(
+    config: ExperimentConfig, plant: Plant, sensors: Measurement | None = None
+) -> Controller:
+    """The controller stack: controller, wrappers (innermost first), delay, estimator.
 
-    A controller without one (``lqr``) gets the config's ``controller.predictor``.
+    The estimator reads ``sensors`` (default: the full state without noise).
     """
-    settings = config.controller.estimator
-    if settings is None:
-        return None
-    predictor = controller.predictor or build_predictor(config, plant)
-    entry = registry.get("estimators", registry.name_of("estimators", type(settings)))
-    try:
-        return entry.factory(settings, predictor, measurement or Measurement(plant))
-    except ConfigError as err:
-        raise err.within("controller.estimator") from None
-
-
-def loop_options(config: ExperimentConfig, plant: Plant, controller: Controller) -> dict:
-    """Keyword arguments of :func:`run_closed_loop` for the config's sensors, estimator, delay."""
-    measurement = build_measurement(config, plant)
-    return {
-        "measurement": measurement,
-        "estimator": build_estimator(config, plant, controller, measurement),
-        "delay": config.controller.delay,
-    }
+    c = config.controller
+    controller = lookup("controllers", c.type, "controller.type").factory(config, plant)
+    for i, settings in enumerate(c.wrappers):
+        key = f"controller.wrappers[{i}]"
+        entry = lookup("wrappers", registry.name_of("wrappers", type(settings)), f"{key}.type")
+        try:
+            controller = entry.factory(controller, settings)
+        except ConfigError as err:
+            raise err.within(key) from None
+        except ValueError as err:
+            raise ConfigError(key, str(err)) from None
+    if c.delay == "one_sample":
+        controller = InputDelay(controller)
+    if c.estimator is not None:
+        predictor = controller.predictor or build_predictor(config, plant)
+        entry = registry.get("estimators", registry.name_of("estimators", type(c.estimator)))
+        try:
+            estimator = entry.factory(c.estimator, predictor, sensors or Measurement(plant))
+        except ConfigError as err:
+            raise err.within("controller.estimator") from None
+        controller = Estimated(controller, estimator)
+    return controller
 
 
 def initial_state(config: ExperimentConfig, plant: Plant) -> np.ndarray:
@@ -192,170 +317,60 @@ NMPC_ENTRY = registry.Entry(build_nmpc, NMPCSettings)
 LQR_ENTRY = registry.Entry(build_lqr, LQRSettings)
 
 
-def run_closed_loop(
-    plant: Plant,
-    controller: Controller,
-    reference: StepReference,
-    duration: float,
-    x0=None,
-    progress: bool = False,
-    meta: dict | None = None,
-    measurement: Measurement | None = None,
-    estimator: Estimator | None = None,
-    delay: str = "none",
-) -> Result:
-    """Simulate ``duration`` s of the loop and return the :class:`Result`.
+def run_closed_loop(rig: Rig, duration: float, progress: bool = False) -> Result:
+    """Simulate ``duration`` s of the rig's loop and return the :class:`Result`.
 
-    Each sample k: the sensors read y(k) from the true state x(k) (without a
-    ``measurement``, y(k) = x(k)); the ``estimator``, if any, turns y(k) and the
-    input applied since the last sample into the estimate; the controller gets
-    the estimate (else y(k)) and the references r(k), ..., r(k + preview) and
-    returns the torque, and the plant holds it for one sample (with
-    ``delay="one_sample"``: the torque computed at k - 1, zero at k = 0; a
-    controller built for it, ``NMPC(input_delay=1)``, plans for it, any other
-    is not told).
-
-    ``stats`` then records ``measurement`` (y(k)), the estimator's diagnostics
-    (``estimate``, ``estimate_cov``, ``gain_ekf``) and ``estimator_time`` (s),
-    and with a delay ``computed_input``; ``inputs`` are the applied torques.
+    Each sample k: the sensors read y(k) from the true state x(k) (y = x
+    without sensors), the controller stack takes y(k) and the references
+    r(k), ..., r(k + preview) and returns the input, and the plant holds it
+    for one sample. ``stats["step_time"]`` is the whole decision (estimator,
+    wrappers, solve), s; with sensors ``stats["measurement"]`` holds y(k).
     """
-    if delay not in ("none", "one_sample"):
-        raise ValueError(f"delay must be 'none' or 'one_sample', got {delay!r}")
-    planned = getattr(controller.unwrapped, "input_delay", 0)  # samples the controller plans for
-    if planned and delay != "one_sample":
-        raise ValueError(
-            f"the controller plans for a {planned}-sample input delay, the loop has none"
-        )
-    if measurement is not None and estimator is None and measurement.n_y != plant.n_x:
-        raise ValueError("the sensors do not read the full state: an estimator is needed")
-    dt = plant.dt
-    n = int(round(duration / dt))
-    preview = controller.preview
-    refs = reference.sample(np.arange(n + preview + 1) * dt)
-    x = plant.reset(x0)
-    if measurement is not None:
-        measurement.reset()
-    if estimator is not None:
-        estimator.reset(x)  # the prior mean: the known initial state
+    plant, controller, sensors = rig.plant, rig.controller, rig.sensors
+    n, preview = int(round(duration / plant.dt)), controller.preview
+    refs = rig.reference.sample(np.arange(n + preview + 1) * plant.dt)
+    x = plant.reset(rig.x0)
+    if sensors is not None:
+        sensors.reset()
     controller.reset(x)
-    states, inputs, gains = [x], [], []
-    records: dict[str, list] = {}
-    held, applied = np.zeros(plant.n_u), None  # the delayed input; the one applied last sample
-    steps = range(n)
-    if progress:
-        from tqdm import tqdm
-
-        steps = tqdm(steps, desc=(meta or {}).get("name", "run"), unit="step", leave=False)
-    for k in steps:
+    states, inputs, gains, records = [x], [], [], {}
+    for k in _progress(range(n), progress, rig.name):
         gains.append(plant.actuator_gains())
-        loop: dict = {}
-        seen = x
-        if measurement is not None:
-            seen = loop["measurement"] = measurement.measure(x, k * dt)
-        plan_params = None
-        if estimator is not None:
-            start = time.perf_counter()
-            seen = estimator.update(seen, applied, controller.model_params())
-            plan_params = estimator.plan_params(controller.model_params())
-            loop["estimator_time"] = time.perf_counter() - start
-            loop.update(estimator.diagnostics())
+        y = x if sensors is None else sensors.measure(x, k * plant.dt)
         start = time.perf_counter()
-        if plan_params is None:
-            u, solution = controller.step(seen, refs[k : k + preview + 1])
-        else:  # Controller.step, planning with the estimator's parameters
-            controller.observe(seen)
-            solution = controller.solve(seen, refs[k : k + preview + 1], plan_params)
-            u = controller.commit(solution)
-        step_time = time.perf_counter() - start
-        if delay == "one_sample":
-            loop["computed_input"] = u
-            u, held = held, np.asarray(u, float).copy()
-        applied = np.asarray(u, float)
+        u, solution = controller.step(y, refs[k : k + preview + 1])
+        row = {"step_time": time.perf_counter() - start, **solution.stats()}
+        row.update(controller.diagnostics())
+        if sensors is not None:
+            row["measurement"] = y
         x = plant.step(u)
         states.append(x)
         inputs.append(u)
-        row = {
-            "step_time": step_time,
-            "solve_time": solution.solve_time,
-            "cost": solution.cost,
-            "success": solution.success,
-            "status": solution.status,
-            "n_evals": solution.n_evals,
-            "n_solves": solution.n_solves,
-            **controller.diagnostics(),
-        }
-        if "gain_ekf" in loop and plan_params is not None and "gain_hat" not in row:
-            row["gain_hat"] = loop["gain_ekf"]  # the gains the controller plans with
-        row.update(loop)
         for key, value in row.items():
             records.setdefault(key, []).append(value)
-    info = {
-        "labels": {
-            "states": list(plant.state_labels),
-            "inputs": list(plant.input_labels),
-            "outputs": list(plant.output_labels),
-        },
-        "output_index": list(plant.output_index),
-        "step_samples": reference.step_samples(dt).tolist(),
-        "chi_shift": preview - planned,  # the horizon: the plant's input moves this early
-        "dt": dt,
-        "controller": repr(controller),
-        "versions": versions(),
-        **(meta or {}),
-    }
     return Result(
-        time=np.arange(n + 1) * dt,
+        time=np.arange(n + 1) * plant.dt,
         states=np.array(states),
         inputs=np.array(inputs).reshape(n, plant.n_u),
         references=refs[: n + 1],
         actuator_gains=np.array(gains).reshape(n, plant.n_u),
         stats={k: np.array(v) for k, v in records.items()},
         events=controller.events(),
-        meta=info,
+        facts=rig.facts(),
     )
 
 
-def run_config(
-    config: ExperimentConfig,
-    plant: Plant,
-    controller: Controller,
-    duration: float | None = None,
-    progress: bool = False,
-    meta: dict | None = None,
-    **loop,
-) -> Result:
-    """Run ``controller`` on ``plant`` as ``config`` says: its reference, duration (s; or
-    ``duration``), initial state, sensors, estimator and delay (``loop`` overrides those
-    keyword arguments of :func:`run_closed_loop`); with the config's ``chi_shift``."""
-    result = run_closed_loop(
-        plant,
-        controller,
-        config.reference,
-        config.duration if duration is None else duration,
-        x0=initial_state(config, plant),
-        progress=progress,
-        meta=meta,
-        **{**loop_options(config, plant, controller), **loop},
-    )
-    if config.chi_shift is not None:
-        result.meta["chi_shift"] = config.chi_shift
-    return result
+def _progress(steps: range, shown: bool, name: str):
+    if not shown:
+        return steps
+    from tqdm import tqdm
+
+    return tqdm(steps, desc=name, unit="step", leave=False)
 
 
 def run_experiment(config: ExperimentConfig, progress: bool = False) -> Result:
-    """Build everything from ``config`` and run it."""
-    plant = build_plant(config)
-    controller = build_controller(config, plant)
-    meta = {"name": config.name, "config": config.to_dict()}
-    return run_config(config, plant, controller, progress=progress, meta=meta)
-
-
-def load_and_run(path: str | Path, duration: float | None = None, progress: bool = False):
-    """Load a YAML config (optionally overriding the duration) and run it."""
-    config = ExperimentConfig.from_yaml(path)
-    if duration is not None:
-        config = config.replace(duration=duration)
-    return config, run_experiment(config, progress=progress)
+    """Assemble ``config`` and run it for its duration."""
+    return run_closed_loop(assemble(config), config.duration, progress=progress)
 
 
 def versions() -> dict[str, str]:

@@ -1,8 +1,8 @@
 """Fault-tolerance metrics of a closed-loop run: detection, identification, recovery.
 
 One implementation for ``metrics.json`` (``Result.metrics()["ftc"]``) and the
-campaigns. The faults are read from the run's config (``meta["config"]["faults"]``,
-each with a ``start_time`` in s); the fault alarms from its events
+campaigns. The faults are the run's own (``Result.facts.faults``, each with a
+``start_time`` in s); the fault alarms from its events
 (``{"type": "fault_alarm", "time": s}``); identified gains from
 ``Result.identified_gains()``. The *window* of a fault is the part of the
 scoring interval (:func:`toolbox.metrics.interval_bounds`, the chi intervals)
@@ -22,9 +22,8 @@ _EPS = 1e-9
 
 
 def fault_onsets(result) -> list[float]:
-    """Start time (s) of each fault of the run's config, in config order."""
-    faults = result.meta.get("config", {}).get("faults", [])
-    return [float(f["start_time"]) for f in faults]
+    """Start time (s) of each fault of the run, in the order given."""
+    return [float(f.start_time) for f in result.facts.faults]
 
 
 def ftc_metrics(result, recovery_band_deg: float = 1.0) -> dict:
@@ -62,7 +61,7 @@ def ftc_metrics(result, recovery_band_deg: float = 1.0) -> dict:
     alarms = sorted(float(e["time"]) for e in result.events if e.get("type") == "fault_alarm")
     late = [t for t in alarms if first is not None and t >= first - _EPS]
     errors = result.references - result.outputs
-    bounds = interval_bounds(result.meta["step_samples"], len(errors), result.meta["chi_shift"])
+    bounds = interval_bounds(result.facts.step_samples, len(errors), result.facts.chi_shift)
     out = {
         "fault_time_s": first,
         "detection_delay_s": late[0] - first if late else None,
@@ -136,5 +135,5 @@ def _chi_before(result, errors, onset):
     if onset is None:
         return None
     before = result.time < onset - _EPS
-    labels = result.meta["labels"]["outputs"]
+    labels = result.facts.labels["outputs"]
     return {n: float(np.sum(errors[before, i] ** 2)) for i, n in enumerate(labels)}

@@ -27,7 +27,7 @@ from typing import Literal
 import numpy as np
 
 from toolbox.config_loader import ConfigError, require
-from toolbox.models.faults import checked_faults
+from toolbox.models.faults import SensorFault, checked_faults
 from toolbox.registry import Entry
 
 _EPS_T = 1e-9  # a fault at 8 s is active at the sample computed as 7.999999... s
@@ -67,38 +67,6 @@ class MeasurementSettings:
         require(
             self.quantization >= 0, "quantization", f"must be >= 0 rad, got {self.quantization}"
         )
-
-
-class SensorFault:
-    """Base of the sensor faults: an additive error ``value(t)`` on output ``sensor``."""
-
-    sensor: int
-    start_time: float
-
-    def value(self, t: float) -> float:
-        """Error added to the reading at time t, in the output's unit."""
-        raise NotImplementedError
-
-    def check(self, target) -> None:
-        """ConfigError (key ``sensor``) unless ``target`` has that output.
-
-        ``target`` is a :class:`Measurement`, or a plant (the fault contract of
-        the registry), whose full state is the most a measurement reads.
-        """
-        n, labels = (
-            (target.n_y, target.labels)
-            if isinstance(target, Measurement)
-            else (target.n_x, target.state_labels)
-        )
-        if not isinstance(self.sensor, int) or not 0 <= self.sensor < n:
-            raise ConfigError(
-                "sensor",
-                f"the measurement has {n} outputs ({', '.join(labels)}), got {self.sensor!r}",
-            )
-
-    def effectiveness(self, t: float, n_u: int) -> np.ndarray:
-        """Ones (n_u,): a sensor fault leaves the actuators alone (the plant-fault contract)."""
-        return np.ones(n_u)
 
 
 def _check_common(fault) -> None:
@@ -191,7 +159,7 @@ class Measurement:
                 f"({', '.join(self.labels)}), got {len(s.noise_std)}",
             )
         self.noise_std = np.zeros(self.n_y) if s.noise_std is None else np.array(s.noise_std)
-        self.faults = checked_faults(faults, self)
+        self.faults = checked_faults(faults, self, sensor=True)
         self.reset()
 
     @property

@@ -36,17 +36,17 @@ def summarize(result, metrics: dict | None = None) -> dict:
     before = result.time < PAPER_FAULT.start_time
     errors = result.references[before] - result.outputs[before]
     n = len(result.time)
-    shift = result.meta["chi_shift"]  # the NMPC starts moving this early
-    ends = [b - shift - 1 for b in result.meta["step_samples"][1:] if b <= n] + [n - 1]
+    shift = result.facts.chi_shift  # the NMPC starts moving this early
+    ends = [b - shift - 1 for b in result.facts.step_samples[1:] if b <= n] + [n - 1]
     end_errors = np.rad2deg(np.abs(result.references[ends] - result.outputs[ends]))
     entry = {
-        "controller": result.meta["controller"],
+        "controller": result.facts.controller,
         "chi": metrics["chi"],
         "step_info": metrics["step_info"],
         "end_error_deg_max": float(np.max(end_errors)),
         "chi_before_fault": {
             label: float(np.sum(errors[:, i] ** 2))
-            for i, label in enumerate(result.meta["labels"]["outputs"])
+            for i, label in enumerate(result.facts.labels["outputs"])
         },
         "step_time_ms": metrics["step_time_ms"],
         "evals_per_step": metrics["evals_per_step"],
@@ -179,7 +179,7 @@ def draw_figures(results: dict, out: Path) -> list[Path]:
 
     adaptive = results.get("adaptive")
     gains = adaptive.identified_gains() if adaptive is not None else {}
-    gain_labels = ", ".join(adaptive.meta["labels"]["inputs"][a] for a in gains) if gains else ""
+    gain_labels = ", ".join(adaptive.facts.labels["inputs"][a] for a in gains) if gains else ""
     specs = [
         (
             "fig5_nominal.png",

@@ -15,14 +15,14 @@ from matplotlib.figure import Figure
 
 
 def fault_times(result) -> list[float]:
-    """Start times (s) of the faults a result ran with."""
-    faults = result.meta.get("config", {}).get("faults", [])
-    return sorted({float(f["start_time"]) for f in faults})
+    """Start times (s) of the faults a result ran with, within the run."""
+    end = float(result.time[-1])
+    return sorted({float(f.start_time) for f in result.facts.faults if f.start_time <= end})
 
 
 def plot_result(result, path: str | Path | None = None, title: str | None = None) -> Figure:
     """Three panels: angles and references (deg), torques (N m), step time (ms)."""
-    return plot_overlay({title or result.meta.get("name", "run"): result}, path=path, title=title)
+    return plot_overlay({title or result.facts.name: result}, path=path, title=title)
 
 
 def _rows(results: dict, panels: Sequence[str]) -> list[tuple[str, int]]:
@@ -30,7 +30,7 @@ def _rows(results: dict, panels: Sequence[str]) -> list[tuple[str, int]]:
     first = next(iter(results.values()))
     rows = []
     if "angles" in panels:
-        rows += [("angle", i) for i in range(len(first.meta["labels"]["outputs"]))]
+        rows += [("angle", i) for i in range(len(first.facts.labels["outputs"]))]
     if "inputs" in panels:
         rows += [("input", i) for i in range(first.inputs.shape[1])]
     if "step_time" in panels:
@@ -59,7 +59,7 @@ def plot_overlay(
     """
     first = next(iter(results.values()))
     faults = sorted({t for res in results.values() for t in fault_times(res)})
-    labels = first.meta["labels"]
+    labels = first.facts.labels
     rows = _rows(results, panels)
     if not rows:
         raise ValueError(f"nothing to draw for panels {list(panels)}")

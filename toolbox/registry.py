@@ -50,7 +50,7 @@ from dataclasses import dataclass
 from importlib.metadata import entry_points
 from pathlib import Path
 
-from toolbox.config_loader import ConfigError
+from toolbox.config_loader import ConfigError, Tagged
 
 ROLES = (
     "plants",
@@ -157,6 +157,15 @@ def name_of(role: str, settings: type) -> str:
         if get(role, name).settings is settings:
             return name
     raise LookupError(f"{settings.__name__} is not the settings of any registered {role}")
+
+
+def tagged(role: str, default: str | None = None) -> Tagged:
+    """A config field whose ``type`` key names a component of ``role`` (``default`` when absent)."""
+    return Tagged(
+        resolve=lambda name: get(role, name).settings,
+        name_of=lambda cls: name_of(role, cls),
+        default=default,
+    )
 
 
 def load_plugins(modules: Iterable[str], base_dir: str | Path | None = None) -> None:

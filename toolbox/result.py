@@ -1,18 +1,97 @@
-"""The result of one closed-loop run: arrays, metadata, metrics, files and figures."""
+"""The result of one closed-loop run: arrays, the run's facts, metrics, files and figures."""
 
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
+from typing import Annotated, Any
 
 import numpy as np
 
+from toolbox import registry
+from toolbox.config_loader import convert
 from toolbox.ftc import ftc_metrics
 from toolbox.io import atomic_write, write_json
 from toolbox.metrics import chi, diagnostic_counts, interval_bounds, step_metrics, time_stats_ms
 
 _ARRAYS = ("time", "states", "inputs", "references", "actuator_gains")
+_FAULT = registry.tagged("faults", default="loss")
+_REFERENCE = registry.tagged("references", default="steps")
+
+
+@dataclass
+class RunFacts:
+    """What a run must remember besides its arrays; metrics and figures read these.
+
+    Attributes
+    ----------
+    name : str
+        Label of the run.
+    dt : float
+        Sampling period, s.
+    labels : dict of str to list of str
+        ``states``, ``inputs`` and ``outputs`` labels of the plant.
+    output_index : tuple of int
+        Indices of the controlled outputs in the state.
+    step_samples : tuple of int
+        Sample of each reference step (the chi intervals start there).
+    chi_shift : int
+        Samples by which the chi intervals start early (the horizon: the
+        controller moves this early before a step it previews).
+    controller : str
+        The controller stack as it prints (``Adaptive<NMPC(...)>``).
+    faults : tuple of fault settings
+        The faults of the run, plant and sensor ones, in the order given.
+    reference : reference settings or None
+        The reference the run followed.
+    scenario : dict or None
+        The campaign scenario of the run (dotted key -> value), if any.
+    build : dict
+        How the controller was built: ``build_s`` (s) and the compiled
+        functions' record (compile time, any fall back to CasADi's virtual machine).
+    versions : dict of str to str
+        Python and package versions.
+    recovery_band_deg : float
+        Tracking-error band, deg, of the FTC recovery time.
+    config : dict or None
+        The resolved config of a run built from one.
+    """
+
+    name: str
+    dt: float
+    labels: dict
+    output_index: tuple[int, ...]
+    step_samples: tuple[int, ...]
+    chi_shift: int
+    controller: str = ""
+    faults: tuple = ()
+    reference: Any = None
+    scenario: dict | None = None
+    build: dict = field(default_factory=dict)
+    versions: dict = field(default_factory=dict)
+    recovery_band_deg: float = 1.0
+    config: dict | None = None
+
+    def to_json(self) -> dict:
+        """Plain data (faults and reference as their config mappings)."""
+        data = asdict(self) | {"faults": [_FAULT.dump(f) for f in self.faults]}
+        data["reference"] = None if self.reference is None else _REFERENCE.dump(self.reference)
+        return data
+
+    @classmethod
+    def from_json(cls, data: dict) -> RunFacts:
+        """The facts :meth:`to_json` wrote (faults and reference through the registry)."""
+        known = {f.name for f in fields(cls)}
+        data = {k: v for k, v in data.items() if k in known}
+        data["faults"] = convert(
+            tuple[Annotated[Any, _FAULT], ...], data.get("faults", []), "faults"
+        )
+        if data.get("reference") is not None:
+            data["reference"] = convert(Annotated[Any, _REFERENCE], data["reference"], "reference")
+        for key in ("output_index", "step_samples"):
+            data[key] = tuple(int(i) for i in data[key])
+        return cls(**data)
 
 
 @dataclass
@@ -24,7 +103,8 @@ class Result:
     time : ndarray (n + 1,)
         Sample times, s.
     states : ndarray (n + 1, n_x)
-        Measured states (rad, rad/s).
+        True states of the plant (rad, rad/s), not the sensor readings
+        (``stats["measurement"]`` when there are sensors).
     inputs : ndarray (n, n_u)
         Applied torques, N m (before the actuator fault).
     references : ndarray (n + 1, n_y)
@@ -32,14 +112,14 @@ class Result:
     actuator_gains : ndarray (n, n_u)
         True actuator effectiveness during each step (the faults).
     stats : dict of str to ndarray (n, ...)
-        Per-step records: ``step_time`` and ``solve_time`` (s), ``cost``,
+        Per-step records: ``step_time`` (s, the whole decision: estimator,
+        wrappers and solve), ``solve_time`` (s), ``cost``,
         ``success``, ``n_evals``, ``n_solves``, ``status`` and the controller's
         diagnostics (for example ``gain_hat``).
     events : list of dict
         Controller events (for example ``{"type": "fault_alarm", "time": 8.6}``).
-    meta : dict
-        ``labels``, ``output_index``, ``step_samples``, ``chi_shift``,
-        ``controller``, ``config`` and ``versions``.
+    facts : RunFacts
+        What the run was: labels, faults, reference, scenario, build info.
     """
 
     time: np.ndarray
@@ -49,19 +129,19 @@ class Result:
     actuator_gains: np.ndarray
     stats: dict[str, np.ndarray] = field(default_factory=dict)
     events: list[dict] = field(default_factory=list)
-    meta: dict = field(default_factory=dict)
+    facts: RunFacts | None = None
 
     @property
     def outputs(self) -> np.ndarray:
-        """Measured angles (n + 1, n_y), rad."""
-        return self.states[:, list(self.meta["output_index"])]
+        """True controlled angles (n + 1, n_y), rad."""
+        return self.states[:, list(self.facts.output_index)]
 
     def metrics(self, recovery_band_deg: float | None = None) -> dict:
         """Paper's chi per interval (rad^2), total squared error, step times (ms), failures.
 
         ``deadline_missed`` and ``non_finite`` sum the per-step diagnostics
         (:func:`toolbox.metrics.diagnostic_counts`). ``recovery_band_deg``:
-        default the run's config ``metrics.recovery_band_deg`` (1 deg if unset).
+        default the run's ``facts.recovery_band_deg``.
 
         ``step_info`` holds per output and reference step the rise time (s),
         settling time (s) and overshoot (%) of :func:`toolbox.metrics.step_metrics`;
@@ -69,13 +149,13 @@ class Result:
         (detection delay, false alarms, identification error, recovery time
         into ``recovery_band_deg`` and the largest deviation after each fault).
         """
+        facts = self.facts
         if recovery_band_deg is None:
-            scoring = (self.meta.get("config") or {}).get("metrics") or {}
-            recovery_band_deg = scoring.get("recovery_band_deg", 1.0)
+            recovery_band_deg = facts.recovery_band_deg
         errors = self.references - self.outputs
-        bounds = interval_bounds(self.meta["step_samples"], len(errors), self.meta["chi_shift"])
+        bounds = interval_bounds(facts.step_samples, len(errors), facts.chi_shift)
         table = chi(errors, bounds)
-        labels = self.meta["labels"]["outputs"]
+        labels = facts.labels["outputs"]
         return {
             "chi": {name: table[:, i].tolist() for i, name in enumerate(labels)},
             "chi_intervals_s": [
@@ -98,9 +178,9 @@ class Result:
                 self.time,
                 self.outputs,
                 self.references,
-                self.meta["step_samples"],
+                facts.step_samples,
                 labels,
-                shift=self.meta["chi_shift"],
+                shift=facts.chi_shift,
             ),
             "ftc": ftc_metrics(self, recovery_band_deg),
         }
@@ -108,25 +188,18 @@ class Result:
     def identified_gains(self) -> dict[int, np.ndarray]:
         """Identified actuator gains per actuator index, each (n,); empty if none were.
 
-        ``stats["gain_hat"]`` holds either one column per input (NaN where an
-        actuator is not identified) or one per identified actuator, in the
-        order of the adaptive wrapper's ``actuators`` setting (0, 1, ... if the
-        config does not say).
+        ``stats["gain_hat"]`` holds one column per input, NaN where an actuator
+        is not identified.
         """
         if "gain_hat" not in self.stats:
             return {}
         gains = np.asarray(self.stats["gain_hat"], float).reshape(len(self.stats["gain_hat"]), -1)
-        if gains.shape[1] == self.inputs.shape[1]:
-            columns = [a for a in range(gains.shape[1]) if np.isfinite(gains[:, a]).any()]
-            return {a: gains[:, a] for a in columns}
-        wrappers = self.meta.get("config", {}).get("controller", {}).get("wrappers", [])
-        actuators = next(
-            (w["actuators"] for w in wrappers if w.get("type") == "adaptive"),
-            range(gains.shape[1]),
-        )
-        if len(actuators) != gains.shape[1]:
-            actuators = range(gains.shape[1])
-        return {int(a): gains[:, i] for i, a in enumerate(actuators)}
+        if gains.shape[1] != self.inputs.shape[1]:
+            raise ValueError(
+                f"stats['gain_hat'] needs one column per input ({self.inputs.shape[1]}), "
+                f"got {gains.shape[1]}"
+            )
+        return {a: gains[:, a] for a in range(gains.shape[1]) if np.isfinite(gains[:, a]).any()}
 
     # -- files -------------------------------------------------------------
     def save(self, path: str | Path) -> Path:
@@ -138,8 +211,9 @@ class Result:
             if value.dtype == object:
                 raise TypeError(f"Result field {name!r} is not a plain array (dtype object)")
         atomic_write(path, lambda f: np.savez_compressed(f, **arrays))
-        meta = {"events": self.events, "meta": self.meta}
-        write_json(path.with_suffix(".json"), meta)
+        write_json(
+            path.with_suffix(".json"), {"events": self.events, "facts": self.facts.to_json()}
+        )
         return path
 
     @classmethod
@@ -151,9 +225,16 @@ class Result:
                 raise FileNotFoundError(f"result file not found: {p}")
         with np.load(path, allow_pickle=False) as data:
             arrays = {k: data[k] for k in data.files}
-        meta = json.loads(path.with_suffix(".json").read_text())
+        info = json.loads(path.with_suffix(".json").read_text())
+        if not isinstance(info, dict) or "facts" not in info:
+            raise ValueError(f"{path.with_suffix('.json')}: not a result file of this version")
         stats = {k.split("/", 1)[1]: v for k, v in arrays.items() if k.startswith("stats/")}
-        return cls(**{n: arrays[n] for n in _ARRAYS}, stats=stats, **meta)
+        return cls(
+            **{n: arrays[n] for n in _ARRAYS},
+            stats=stats,
+            events=info["events"],
+            facts=RunFacts.from_json(info["facts"]),
+        )
 
     # -- figures -----------------------------------------------------------
     def plot(self, path: str | Path | None = None, title: str | None = None):

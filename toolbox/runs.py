@@ -146,7 +146,7 @@ def write_run(
         metrics = result.metrics()
         write_json(staging / "metrics.json", metrics)
         if figure:
-            title = f"{config.name}: {result.meta['controller']}"
+            title = f"{config.name}: {result.facts.controller}"
             result.plot(staging / "trajectories.png", title=title)
         for path in sorted(staging.iterdir()):
             os.replace(path, out / path.name)

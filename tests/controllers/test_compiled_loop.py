@@ -5,7 +5,7 @@ import pytest
 
 from toolbox.config import ExperimentConfig
 from toolbox.controllers import codegen
-from toolbox.experiment import build_controller, build_plant, run_closed_loop
+from toolbox.experiment import assemble, run_closed_loop
 
 needs_compiler = pytest.mark.skipif(codegen.find_compiler() is None, reason="no C compiler")
 
@@ -30,9 +30,8 @@ def run(optimizer: str, wrappers=()):
             },
         }
     )
-    plant = build_plant(config)
-    controller = build_controller(config, plant).build()
-    return controller, run_closed_loop(plant, controller, config.reference, config.duration)
+    rig = assemble(config)
+    return rig.controller, run_closed_loop(rig, config.duration)
 
 
 @needs_compiler

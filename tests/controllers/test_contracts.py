@@ -21,7 +21,7 @@ from toolbox.controllers import (
     Robust,
     Sqp,
 )
-from toolbox.experiment import run_closed_loop
+from toolbox.experiment import Rig, run_closed_loop
 from toolbox.models import ActuatorFault
 from toolbox.models.base import Plant
 from toolbox.predictors import AnalyticPredictor
@@ -236,7 +236,7 @@ def test_one_joint_plant_runs_nmpc_robust_and_adaptive_with_sized_defaults():
         Robust(nmpc)
     controller = Adaptive(Robust(nmpc, [[1.0], [0.5]]), AdaptiveSettings(n_samples=5))
     reference = StepReference(times=(0.0, 0.3), angles_deg=((20.0,), (-10.0,)), initial_deg=(0.0,))
-    result = run_closed_loop(plant, controller, reference, duration=0.6)
+    result = run_closed_loop(Rig(plant, controller, reference), 0.6)
     assert np.all(np.isfinite(result.states)) and np.all(np.abs(result.inputs) <= 10.0)
     assert set(np.unique(result.stats["n_solves"])) == {2}
     assert result.stats["gain_hat"].shape == (40, 1)

@@ -7,7 +7,9 @@ import pytest
 
 from toolbox.config import ExperimentConfig
 from toolbox.controllers import NMPC, Sqp, SqpSettings
-from toolbox.experiment import build_controller, build_plant, run_closed_loop
+from toolbox.controllers.adaptive import Adaptive
+from toolbox.controllers.delayed import InputDelay
+from toolbox.experiment import assemble, layers, run_closed_loop
 from toolbox.presets import PRESETS
 
 SMALL = dataclasses.replace(PRESETS["table2"], horizon=4, control_horizon=2)
@@ -37,12 +39,12 @@ def loop_config(delay="none", wrappers=(), faults=()):
 
 
 def run(config, loop_delay=None):
-    plant = build_plant(config)
-    controller = build_controller(config, plant)
-    delay = config.controller.delay if loop_delay is None else loop_delay
-    return controller, run_closed_loop(
-        plant, controller, config.reference, config.duration, delay=delay
-    )
+    rig = assemble(config)
+    if loop_delay == "one_sample" and config.controller.delay == "none":  # not told
+        rig = dataclasses.replace(rig, controller=InputDelay(rig.controller))
+    if loop_delay == "none" and config.controller.delay == "one_sample":  # told, not delayed
+        rig = dataclasses.replace(rig, controller=rig.controller.inner)
+    return rig.controller, run_closed_loop(rig, config.duration)
 
 
 def test_input_delay_is_checked_and_widens_the_preview(toy_predictor):
@@ -96,7 +98,7 @@ def test_delay_aware_nmpc_makes_up_for_the_delay_the_naive_one_does_not():
     _, undelayed = run(loop_config())
     _, aware = run(loop_config("one_sample"))
     _, naive = run(loop_config(), loop_delay="one_sample")  # the controller is not told
-    assert aware.meta["chi_shift"] == undelayed.meta["chi_shift"] == 5
+    assert aware.facts.chi_shift == undelayed.facts.chi_shift == 5
     assert np.abs(undelayed.inputs).max() > 1.0  # the controller did act
     # the same applied torques and trajectory as without the delay (up to round-off)
     np.testing.assert_allclose(aware.inputs, undelayed.inputs, atol=1e-6)
@@ -113,6 +115,7 @@ def test_a_delay_aware_controller_needs_the_delayed_loop():
 @pytest.mark.parametrize("delay", ["none", "one_sample"])
 def test_adaptive_history_holds_the_applied_inputs(delay):
     fault = {"actuator": 0, "gain": 0.5, "start_time": 0.2}
-    controller, result = run(loop_config(delay, [{"type": "adaptive"}], [fault]))
-    n = controller.settings.n_samples
-    np.testing.assert_array_equal(controller._u_hist, result.inputs[-n:])
+    stack, result = run(loop_config(delay, [{"type": "adaptive"}], [fault]))
+    adaptive = next(c for c in layers(stack) if isinstance(c, Adaptive))
+    n = adaptive.settings.n_samples
+    np.testing.assert_array_equal(adaptive._u_hist, result.inputs[-n:])

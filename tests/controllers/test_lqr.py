@@ -7,7 +7,7 @@ import pytest
 from toolbox.config import ExperimentConfig
 from toolbox.config_loader import ConfigError
 from toolbox.controllers import LQR, ControllerWrapper, LQRSettings
-from toolbox.experiment import build_controller, build_plant, run_closed_loop
+from toolbox.experiment import Rig, build_plant, build_stack, run_closed_loop
 from toolbox.models import ActuatorFault, RobotArm2DOF
 from toolbox.references import StepReference
 from toolbox.result import Result
@@ -92,7 +92,7 @@ def run(settings=None, fault_gain=0.7, duration=3.0, wrap=False):
     if wrap:
         controller = ControllerWrapper(controller)
     reference = StepReference(times=(0.0,), angles_deg=((40.0, -30.0),))
-    return run_closed_loop(plant, controller, reference, duration), controller
+    return run_closed_loop(Rig(plant, controller, reference), duration), controller
 
 
 def test_integral_action_removes_the_offset_of_an_unmodelled_fault():
@@ -126,7 +126,7 @@ def test_example_config_builds_an_lqr_and_round_trips():
     config = ExperimentConfig.from_yaml(EXAMPLE)
     assert ExperimentConfig.from_dict(config.to_dict()) == config
     assert config.chi_shift == 15 and config.faults[0].gain == 0.5
-    controller = build_controller(config, build_plant(config))
+    controller = build_stack(config, build_plant(config))
     assert isinstance(controller, LQR) and controller.preview == 0
     assert controller.settings == config.controller.lqr
 
@@ -164,7 +164,7 @@ def test_wrong_sizes_name_the_key_at_build_time():
         {"controller": {"type": "lqr", "lqr": {"state_weights": [1.0, 1.0]}}}
     )
     with pytest.raises(ConfigError, match=r"controller.lqr.state_weights: expected 4 values"):
-        build_controller(config, build_plant(config))
+        build_stack(config, build_plant(config))
 
 
 def test_unknown_controller_type_is_rejected():

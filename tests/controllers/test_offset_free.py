@@ -8,7 +8,7 @@ from toolbox.config_loader import ConfigError
 from toolbox.controllers import NMPC, NMPCSettings, Sqp, SqpSettings
 from toolbox.controllers.offset_free import InputDisturbanceModel
 from toolbox.estimators.ekf import EKFSettings
-from toolbox.experiment import build_controller, build_plant, loop_options, run_experiment
+from toolbox.experiment import assemble, run_experiment
 from toolbox.models import RobotArm2DOF
 from toolbox.predictors import AnalyticPredictor
 
@@ -41,7 +41,7 @@ def config(offset="disturbance_observer", measurement=None, duration=3.0, **cont
 
 def final_error_deg(result, seconds=0.3):
     """Largest |reference - angle| over the last ``seconds`` of the run, deg, per joint."""
-    n = int(round(seconds / result.meta["dt"]))
+    n = int(round(seconds / result.facts.dt))
     return np.rad2deg(np.abs(result.references[-n:] - result.outputs[-n:])).max(axis=0)
 
 
@@ -79,7 +79,7 @@ def test_disturbance_observer_removes_the_offset_of_a_constant_torque_bias():
 def test_offset_free_with_noisy_angle_sensors():
     measurement = {"outputs": "angles", "noise_std": [STD, STD], "seed": 0}
     result = run_experiment(config(measurement=measurement, duration=4.0))
-    n = int(round(1.0 / result.meta["dt"]))
+    n = int(round(1.0 / result.facts.dt))
     mean_error = np.rad2deg(np.mean(result.references[-n:] - result.outputs[-n:], axis=0))
     assert np.all(np.abs(mean_error) < 0.02), f"mean error over the last second {mean_error} deg"
     np.testing.assert_allclose(np.mean(result.stats["disturbance"][-n:], axis=0), BIAS, atol=0.3)
@@ -111,8 +111,7 @@ def test_bad_offset_settings_name_the_key():
     data["controller"]["estimator"]["process_noise_std"] = [1e-5] * 6  # one per plant state
     with pytest.raises(ConfigError, match=r"controller\.estimator\.process_noise_std.*4 values"):
         c = ExperimentConfig.from_dict(data)
-        plant = build_plant(c)
-        loop_options(c, plant, build_controller(c, plant))
+        assemble(c)
 
 
 def test_nmpc_refuses_a_plant_state_without_the_disturbances():

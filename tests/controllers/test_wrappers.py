@@ -14,7 +14,7 @@ from toolbox.controllers import (
     Robust,
     Solution,
 )
-from toolbox.experiment import build_controller, build_plant, run_closed_loop
+from toolbox.experiment import Rig, build_plant, build_stack, run_closed_loop
 from toolbox.models import ActuatorFault, RobotArm2DOF
 from toolbox.predictors import AnalyticPredictor
 from toolbox.presets import PRESETS
@@ -94,7 +94,7 @@ def excite():
 def test_adaptive_identifies_a_constant_fault():
     plant = RobotArm2DOF(faults=[ActuatorFault(0, 0.7, 0.0)])
     adaptive = Adaptive(small_nmpc(plant))
-    result = run_closed_loop(plant, adaptive, excite(), duration=4.0)
+    result = run_closed_loop(Rig(plant, adaptive, excite()), 4.0)
     gains = result.stats["gain_hat"][:, 0]
     assert gains[0] == 1.0
     assert abs(np.median(gains[-60:]) - 0.7) < 0.03, gains[-60:]
@@ -103,7 +103,7 @@ def test_adaptive_identifies_a_constant_fault():
 def test_alarm_fires_after_the_fault_and_not_before():
     plant = RobotArm2DOF(faults=[ActuatorFault(0, 0.5, 1.5)])
     adaptive = Adaptive(small_nmpc(plant), AdaptiveSettings(alarm_threshold=0.2, alarm_samples=10))
-    result = run_closed_loop(plant, adaptive, excite(), duration=4.0)
+    result = run_closed_loop(Rig(plant, adaptive, excite()), 4.0)
     alarms = [e for e in result.events if e["type"] == "fault_alarm"]
     assert len(alarms) == 1
     assert 1.5 < alarms[0]["time"] < 4.0 and alarms[0]["actuator"] == 0
@@ -160,12 +160,12 @@ def test_stacks_from_config_run_and_print(wrappers, expected):
         }
     )
     plant = build_plant(config)
-    controller = build_controller(config, plant)
+    controller = build_stack(config, plant)
     assert repr(controller) == expected
     assert isinstance(controller.unwrapped, NMPC)
     assert controller.predictor is controller.unwrapped.predictor  # documented members pass
     assert controller.output_index == (0, 1) and controller.dt == plant.dt
-    result = run_closed_loop(plant, controller, config.reference, config.duration)
+    result = run_closed_loop(Rig(plant, controller, config.reference), config.duration)
     assert np.all(np.isfinite(result.states))
     if "Adaptive" in expected:
         gain_hat = result.stats["gain_hat"]  # one column per actuator, NaN: not identified
@@ -207,7 +207,7 @@ def test_wrapper_config_errors_name_the_entry():
     with pytest.raises(
         ConfigError, match=r"controller.wrappers\[0\]: actuators \[3\] out of range"
     ):
-        build_controller(config, build_plant(config))
+        build_stack(config, build_plant(config))
 
 
 def test_robust_warm_starts_each_scenario_from_its_own_plan():

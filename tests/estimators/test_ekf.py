@@ -107,7 +107,7 @@ def test_augmented_gain_converges_to_the_fault(arm, predictor):
     ekf.reset(X0)
     for k in range(400):
         x_hat = ekf.update(m.measure(x, k * faulty.dt), u, np.ones(2))
-        gains.append(ekf.gain_estimates()[0])
+        gains.append(ekf.diagnostics()["gain_ekf"][0])
         u = excitation(k, x_hat, faulty.dt)
         x = faulty.step(u)
     gains = np.array(gains)

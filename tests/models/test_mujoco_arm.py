@@ -10,7 +10,7 @@ import pytest
 
 from toolbox import cli
 from toolbox.config import ExperimentConfig
-from toolbox.experiment import build_measurement, build_plant
+from toolbox.experiment import build_plant, build_sensors
 from toolbox.models import ActuatorFault, StuckFault
 from toolbox.models.mujoco_arm import MujocoArm, MujocoArmSettings, mujoco_arm
 from toolbox.models.urdf_arm import UrdfArm
@@ -212,7 +212,7 @@ def test_config_takes_the_model_relative_to_the_config_file(tmp_path, monkeypatc
     assert plant.model_file == (tmp_path / "robots" / "arm.urdf").resolve()
     assert plant.actuator_gains().tolist() == [0.5, 1.0] and len(plant.faults) == 1
     x = plant.reset([0.1, 0.2, 0.0, 0.0])
-    y = build_measurement(config, plant).measure(x, 0.0)
+    y = build_sensors(config, plant).measure(x, 0.0)
     np.testing.assert_allclose(y, x + [0.0, 0.1, 0.0, 0.0])
 
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from toolbox.controllers import NMPC, NMPCSettings, Sqp, SqpSettings
-from toolbox.experiment import run_closed_loop
+from toolbox.experiment import Rig, run_closed_loop
 from toolbox.models import ActuatorFault, RobotArm2DOF
 from toolbox.models.urdf_arm import UrdfArm, UrdfArmSettings, urdf_arm
 from toolbox.predictors import AnalyticPredictor
@@ -233,7 +233,7 @@ def test_nmpc_moves_the_hanging_3dof_arm_toward_a_step(arm3):
         times=(0.0,), angles_deg=((10.0, 160.0, -20.0),), initial_deg=(0.0, 180.0, 0.0)
     )
     x0 = np.array([0.0, np.pi, 0.0, 0.0, 0.0, 0.0])
-    result = run_closed_loop(arm3, nmpc, reference, duration=0.5, x0=x0)
+    result = run_closed_loop(Rig(arm3, nmpc, reference, x0=x0), 0.5)
     error = np.abs(np.rad2deg(result.states[:, :3]) - [10.0, 160.0, -20.0])
     assert np.all(error[-1] < 0.2 * error[0])
     assert np.all(np.abs(result.inputs) <= hi + 1e-9)

@@ -117,7 +117,7 @@ def dry_run(sweep: Sweep, out: str | Path, workers: int | None = None, probe_s: 
     divided over the workers.
     """
     from toolbox.config import ExperimentConfig
-    from toolbox.experiment import build_controller, build_plant, run_config
+    from toolbox.experiment import assemble, run_closed_loop
 
     store = RunStore(out)
     states = store.states(r.run_id for r in sweep.runs)
@@ -131,10 +131,9 @@ def dry_run(sweep: Sweep, out: str | Path, workers: int | None = None, probe_s: 
         config = ExperimentConfig.load(run.config, base_dir=sweep.base_dir)
         duration = min(probe_s, config.duration)
         start = time.perf_counter()
-        plant = build_plant(config)
-        controller = build_controller(config, plant)
+        rig = assemble(config)
         built = time.perf_counter()
-        run_config(config, plant, controller, duration)
+        run_closed_loop(rig, duration)
         per_variant[run.variant] = {
             "build_s": built - start,
             "s_per_sim_s": (time.perf_counter() - built) / duration,

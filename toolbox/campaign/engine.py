@@ -44,21 +44,21 @@ def controller_shape(config: dict, base_dir: str | None = None) -> str:
     return canonical_json({**sections, "base_dir": base_dir})
 
 
-def _cached_controller(config, shape: str, plant):
-    """The controller for ``shape`` from this thread's LRU cache, built on a miss."""
-    from toolbox.experiment import build_controller
+def _assembled(config, shape: str):
+    """The rig of ``config`` with the controller for ``shape`` from this thread's LRU
+    cache (assembled on a miss), and whether it came from the cache."""
+    from toolbox.experiment import assemble
 
     cache = getattr(_local, "controllers", None)
     if cache is None:
         cache = _local.controllers = OrderedDict()
-    if shape in cache:
-        cache.move_to_end(shape)
-        return cache[shape], True
-    controller = build_controller(config, plant)
-    cache[shape] = controller
+    cached = cache.get(shape)
+    rig = assemble(config, controller=cached)
+    cache[shape] = rig.controller
+    cache.move_to_end(shape)
     while len(cache) > CACHE_SIZE:
         cache.popitem(last=False)
-    return controller, False
+    return rig, cached is not None
 
 
 def _forget(shape: str) -> None:
@@ -86,7 +86,7 @@ def execute(task: dict) -> dict:
     """
 
     from toolbox.config import ExperimentConfig
-    from toolbox.experiment import build_plant, run_config
+    from toolbox.experiment import run_closed_loop
 
     start = time.perf_counter()
     store = RunStore(task["out"])
@@ -98,11 +98,10 @@ def execute(task: dict) -> dict:
     shape = controller_shape(data, base_dir)
     try:
         config = ExperimentConfig.load(data, base_dir=base_dir)
-        plant = build_plant(config)
-        controller, cached = _cached_controller(config, shape, plant)
-        meta = {"name": config.name, "config": data, "run_id": run_id}
+        rig, cached = _assembled(config, shape)
+        rig.scenario = task["scenario"]
         loop_start = time.perf_counter()
-        result = run_config(config, plant, controller, meta=meta)
+        result = run_closed_loop(rig, config.duration)
         loop_s = time.perf_counter() - loop_start
         metrics = result.metrics()
         store.finish(run_id, metrics, result if task["save"] == "full" else None)

@@ -66,11 +66,6 @@ class Run:
     config: dict
 
     @property
-    def scenario_key(self) -> str:
-        """Canonical text of the scenario: runs with the same key are paired across variants."""
-        return canonical_json(self.scenario)
-
-    @property
     def label(self) -> str:
         values = ", ".join(f"{k}={v}" for k, v in self.scenario.items())
         return f"variant {self.variant!r}, scenario {{{values}}}"

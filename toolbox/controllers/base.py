@@ -82,6 +82,18 @@ class Solution:
     tracked_params: tuple[np.ndarray, ...] = ()
     extra: dict = field(default_factory=dict)
 
+    def stats(self) -> dict:
+        """What a run records of each solve: ``solve_time``, ``cost``, ``success``,
+        ``status``, ``n_evals``, ``n_solves``."""
+        return {
+            "solve_time": self.solve_time,
+            "cost": self.cost,
+            "success": self.success,
+            "status": self.status,
+            "n_evals": self.n_evals,
+            "n_solves": self.n_solves,
+        }
+
 
 class Controller(ABC):
     """Discrete-time controller for a plant with ``n_u`` inputs and ``n_y`` outputs.
@@ -113,9 +125,13 @@ class Controller(ABC):
     time_budget : float or None
         Wall time per control step, s: :meth:`step` gives :meth:`solve` the
         deadline ``time_budget`` s after the step began; None: no limit.
+    input_delay : int
+        Samples by which the plant gets the input late, which the controller
+        plans for (0: none; the loop must then apply it late: :class:`InputDelay`).
     """
 
     preview: int = 0
+    input_delay: int = 0
     dt: float | None = None
     predictor: Predictor | None = None
     output_index: tuple[int, ...] | None = None

@@ -49,6 +49,8 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import casadi as ca
@@ -124,7 +126,9 @@ def compile_function(
         itself when compilation is disabled, no compiler is found, or
         compiling or loading fails (a warning is logged).
     """
+    start = time.perf_counter()
     if not compilation_enabled():
+        _record(function, start, "disabled")
         return function
     compiler = find_compiler()
     if compiler is None:
@@ -132,17 +136,23 @@ def compile_function(
             "no C compiler found ($CC, gcc, cc): %s runs on CasADi's virtual machine (slower)",
             function.name(),
         )
+        _record(function, start, "vm", "no C compiler found")
         return function
     try:
         folder = _trusted_folder(Path(directory or cache_dir()))
-        return _compile_and_load(function, compiler, tuple(flags), folder, dict(options or {}))
+        loaded, cached = _compile_and_load(
+            function, compiler, tuple(flags), folder, dict(options or {})
+        )
     except (OSError, RuntimeError, subprocess.SubprocessError) as err:
         log.warning(
             "compiling %s failed (%s): it runs on CasADi's virtual machine (slower)",
             function.name(),
             _reason(err),
         )
+        _record(function, start, "vm", _reason(err))
         return function
+    _record(function, start, "cached" if cached else "compiled")
+    return loaded
 
 
 def library_path(
@@ -193,8 +203,9 @@ def _key(source: str, compiler: str, flags: tuple[str, ...]) -> str:
 
 def _compile_and_load(
     function: ca.Function, compiler: str, flags: tuple[str, ...], folder: Path, options: dict
-) -> ca.Function:
-    """Load the cached library of ``function``, building it first if it is missing.
+) -> tuple[ca.Function, bool]:
+    """Load the cached library of ``function`` (and whether it was cached), building it
+    first if it is missing.
 
     A cached library that fails to load is removed and built once more; a
     library that fails to load right after its build raises (RuntimeError).
@@ -218,11 +229,11 @@ def _compile_and_load(
         )
         library.unlink(missing_ok=True)
         _build(function.name(), source, compiler, flags, library)
-        return ca.external(function.name(), str(library), options)
+        return ca.external(function.name(), str(library), options), False
     log.debug("compiled %s loaded from %s", function.name(), library)
     if cached:
         _touch(library)
-    return loaded
+    return loaded, cached
 
 
 def _build(name: str, source: str, compiler: str, flags: tuple[str, ...], library: Path) -> None:
@@ -362,3 +373,32 @@ def _evict(folder: Path, keep: Path, limit_bytes: float) -> None:
             continue
         total -= size
         log.info("evicted %s from the compile cache (bound %.0f MB)", path, limit_bytes / 1e6)
+
+
+_recordings: list[list[dict]] = []  # the open recording() blocks
+
+
+@contextmanager
+def recording() -> Iterator[list[dict]]:
+    """Collect what :func:`compile_function` does inside the block.
+
+    Yields a list that receives one dict per call: ``function`` (name),
+    ``seconds`` (wall time of the call), ``outcome`` (``compiled``, ``cached``,
+    ``disabled`` or ``vm``: it runs on CasADi's virtual machine) and, for
+    ``vm``, the ``reason``.
+    """
+    records: list[dict] = []
+    _recordings.append(records)
+    try:
+        yield records
+    finally:
+        _recordings.remove(records)
+
+
+def _record(function: ca.Function, start: float, outcome: str, reason: str | None = None):
+    entry = {"function": function.name(), "seconds": time.perf_counter() - start}
+    entry["outcome"] = outcome
+    if reason is not None:
+        entry["reason"] = reason
+    for records in _recordings:
+        records.append(entry)

@@ -227,10 +227,6 @@ class EKF(Estimator):
         self.P = self._out[1].reshape(self.n_z, self.n_z).copy()
         return self.z[: self.n_x].copy()
 
-    def gain_estimates(self) -> np.ndarray:
-        """Estimated effectiveness of the actuators in ``gains``, shape (n_g,)."""
-        return self.z[self.n_x :].copy()
-
     def plan_params(self, params) -> np.ndarray | None:
         if not (self.gains and self.settings.plan_with_gains):
             return None

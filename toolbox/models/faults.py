@@ -69,12 +69,6 @@ class ActuatorFaultBase:
         """Torque added at time t (0 when inactive), N m; ``held``: see the module docstring."""
         return self._offset(t, held) if self.active(t) else 0.0
 
-    def effectiveness(self, t: float, n_u: int) -> np.ndarray:
-        """Effectiveness of each of n_u actuators at time t, shape (n_u,)."""
-        gains = np.ones(n_u)
-        gains[self.actuator] = self.factor(t)
-        return gains
-
     def check(self, plant) -> None:
         """ConfigError (key ``actuator``) unless the plant has that input."""
         if self.actuator >= plant.n_u:
@@ -271,16 +265,48 @@ FLOAT = Entry(FloatFault, FloatFault)
 BIAS = Entry(BiasFault, BiasFault)
 
 
-def checked_faults(faults, owner) -> tuple:
-    """``faults`` as a tuple, each checked against ``owner`` (a plant, or the sensors of
-    one: :meth:`check`); a ConfigError is named after its list entry (``faults[i].actuator``)."""
-    faults = tuple(faults)
+class SensorFault:
+    """Base of the sensor faults: an additive error ``value(t)`` on measured output ``sensor``.
+
+    A fault that subclasses it acts on the readings (:mod:`toolbox.measurement`);
+    every other fault acts on the plant.
+    """
+
+    sensor: int
+    start_time: float
+
+    def value(self, t: float) -> float:
+        """Error added to the reading at time t, in the output's unit."""
+        raise NotImplementedError
+
+    def check(self, sensors) -> None:
+        """ConfigError (key ``sensor``) unless ``sensors`` (n_y, labels) has that output."""
+        n, labels = sensors.n_y, sensors.labels
+        if not isinstance(self.sensor, int) or not 0 <= self.sensor < n:
+            raise ConfigError(
+                "sensor",
+                f"the measurement has {n} outputs ({', '.join(labels)}), got {self.sensor!r}",
+            )
+
+
+def checked_faults(faults, owner, sensor: bool = False) -> tuple:
+    """The faults among ``faults`` that act on ``owner``, each checked against it.
+
+    ``sensor``: the owner is the sensors (keep the :class:`SensorFault` ones),
+    else a plant (keep the others). A ConfigError is named after the fault's
+    place in ``faults`` (``faults[i].actuator``), so that the whole list of a
+    config can be given to both owners.
+    """
+    kept = []
     for i, fault in enumerate(faults):
+        if isinstance(fault, SensorFault) != sensor:
+            continue
         try:
             fault.check(owner)
         except ConfigError as err:
             raise err.within(f"faults[{i}]") from None
-    return faults
+        kept.append(fault)
+    return tuple(kept)
 
 
 def actuator_faults(faults: Sequence) -> tuple[ActuatorFaultBase, ...]:

@@ -211,5 +211,5 @@ def closed_loop_trajectories(duration: float = 20.0, faults: tuple[bool, ...] = 
         result = run_experiment(config)
         states.append(result.states)
         inputs.append(delivered_torques(config.faults, result.time, result.inputs))
-        dt = float(result.meta["dt"])
+        dt = float(result.facts.dt)
     return Trajectories(np.stack(states), np.stack(inputs), dt)

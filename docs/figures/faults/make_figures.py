@@ -44,9 +44,9 @@ def configs(duration: float) -> dict[str, ExperimentConfig]:
 
 def add_delivered(fig, results) -> None:
     """Dashed: the torque the faulty actuator delivered, on its input panel."""
-    n_y = len(next(iter(results.values())).meta["labels"]["outputs"])
+    n_y = len(next(iter(results.values())).facts.labels["outputs"])
     for j, res in enumerate(results.values()):
-        faults = ExperimentConfig.from_dict(res.meta["config"]).faults
+        faults = res.facts.faults
         delivered = delivered_torques(faults, res.time[:-1], res.inputs)
         color = fig.axes[0].lines[j].get_color()
         for a in sorted({f.actuator for f in faults}):
