@@ -94,3 +94,30 @@ def test_unwritable_output_folder_exits_2_naming_it(tmp_path, capsys, command, w
     assert f"cannot write to output folder {out}" in err
     assert blocker.read_text() == "not a folder"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file", "ok.yaml"]
+
+
+@pytest.mark.parametrize(
+    "changes, key",
+    [
+        ({"faults": [{"actuator": 0, "gain": float("inf"), "start_time": 0.5}]}, "faults[0].gain"),
+        (
+            {"reference": {"times": [0.0], "angles_deg": [[float("nan"), 0.0]]}},
+            "reference.angles_deg[0][0]",
+        ),
+        ({"duration": 1.0e12}, "duration"),
+        ({"controller": {"nmpc": {"horizon": 100000, "control_horizon": 3}}}, "horizon"),
+    ],
+)
+def test_non_finite_and_absurd_values_exit_2_before_anything_is_built(
+    tmp_path, capsys, monkeypatch, changes, key
+):
+    import toolbox.experiment
+
+    def never(*args, **kwargs):
+        raise AssertionError("assembled a config that should have been refused")
+
+    monkeypatch.setattr(toolbox.experiment, "assemble", never)
+    path = write_config(tmp_path, "absurd", **changes)
+    assert main(["run", path, "--out", str(tmp_path / "o")]) == 2
+    assert key in one_error_line(capsys)
+    assert not (tmp_path / "o").exists()

@@ -59,6 +59,9 @@ from toolbox.references import StepReference
 
 _TYPE = type
 
+#: Most samples of one run (46 h at 15 ms): a run's arrays are held in memory.
+MAX_SAMPLES = 10_000_000
+
 
 @dataclass(frozen=True)
 class PlantConfig:
@@ -307,6 +310,13 @@ class ExperimentConfig:
 
     def __post_init__(self):
         require(self.duration > 0, "duration", f"must be > 0 s, got {self.duration}")
+        samples = self.duration / self.plant.dt
+        require(
+            samples <= MAX_SAMPLES,
+            "duration",
+            f"{self.duration:g} s is {samples:.3g} samples of {self.plant.dt} s; "
+            f"at most {MAX_SAMPLES:,} samples",
+        )
         require(self.chi_shift is None or self.chi_shift >= 0, "chi_shift", "must be >= 0")
         m = self.plant.measurement
         require(

@@ -16,6 +16,7 @@ config keys (neither read nor written).
 from __future__ import annotations
 
 import dataclasses
+import math
 import types
 import typing
 from collections.abc import Callable
@@ -259,6 +260,8 @@ def convert(hint: Any, value: Any, path: str) -> Any:
     if hint is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(path, f"expected a number, got {_kind(value)}")
+        if not math.isfinite(value):  # .inf, .nan: no config number may be one
+            raise ConfigError(path, f"expected a finite number, got {value}")
         return float(value)
     if hint is int:
         if isinstance(value, bool) or not isinstance(value, int):

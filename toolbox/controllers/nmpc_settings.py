@@ -15,6 +15,10 @@ from toolbox.controllers.sizing import input_bounds, per_signal
 RANGE_PER_MOVE = 12.0
 
 
+#: Longest prediction horizon, samples: building the NLP of a longer one takes minutes.
+MAX_HORIZON = 1000
+
+
 @dataclass(frozen=True)
 class NMPCSettings:
     """Horizons, weights and bounds of the NMPC.
@@ -88,6 +92,11 @@ class NMPCSettings:
             self.horizon >= self.control_horizon,
             "horizon",
             f"must be >= control_horizon ({self.control_horizon}), got {self.horizon}",
+        )
+        require(
+            self.horizon <= MAX_HORIZON,
+            "horizon",
+            f"must be <= {MAX_HORIZON} samples (the NLP grows with it), got {self.horizon}",
         )
         for key in ("move_weights", "tracking_weights", "change_weights"):
             values = getattr(self, key)
