@@ -43,7 +43,7 @@ class DescentSolver(Solver):
         z, p = ca.MX.sym("z", problem.n_z), ca.MX.sym("p", problem.n_p)
         self.gradient = ca.Function("g", [z, p], [ca.gradient(problem.cost(z, p), z)])
 
-    def solve(self, params, z0, deadline=None):
+    def solve(self, params, z0, deadline=None, carry=None):
         z = np.clip(np.asarray(z0, float), self.lo, self.hi)
         for _ in range(self.settings.iterations):
             grad = np.asarray(self.gradient(z, params), float).ravel()

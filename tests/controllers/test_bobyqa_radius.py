@@ -1,5 +1,7 @@
 """BOBYQA's adaptive initial radius (``step_floor``) and how the NMPC feeds it."""
 
+import dataclasses
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -31,31 +33,32 @@ def test_step_floor_is_validated_with_its_key():
 
 def test_initial_radius_clips_the_previous_move():
     solver = Bobyqa(BobyqaSettings(step_floor=0.01, compile=False)).setup(quadratic())
-    assert solver.adapts_step
     assert solver.initial_radius(None) == 0.3  # no previous solve: the configured radius
     assert solver.initial_radius(0.05) == 0.05
     assert solver.initial_radius(1e-6) == 0.01
     assert solver.initial_radius(4.0) == 0.3
     assert solver.initial_radius(float("nan")) == 0.3
     fixed = Bobyqa(BobyqaSettings(compile=False)).setup(quadratic())
-    assert not fixed.adapts_step and fixed.initial_radius(0.05) == 0.3
+    assert fixed.initial_radius(0.05) == 0.3
 
 
 def test_a_small_previous_move_saves_evaluations_near_the_optimum():
     solver = Bobyqa(BobyqaSettings(step_floor=0.01, compile=False)).setup(quadratic())
     target, z0 = np.full(4, 0.2), np.full(4, 0.21)  # the optimum moved 0.01 from the warm start
-    wide = solver.solve(target, z0, moved=None)
-    narrow = solver.solve(target, z0, moved=0.01)
+    wide = solver.solve(target, z0, carry=None)
+    narrow = solver.solve(target, z0, carry=0.01)
     assert wide.success and narrow.success
+    assert narrow.carry == pytest.approx(np.max(np.abs(narrow.z - z0)))  # its own move
     assert narrow.n_evals < wide.n_evals
     np.testing.assert_allclose(narrow.z, target / 1.001, atol=0.01)
     # the fixed radius ignores moved: the same solve as before
     fixed = Bobyqa(BobyqaSettings(compile=False)).setup(quadratic())
-    assert fixed.solve(target, z0, moved=0.01).n_evals == wide.n_evals
+    assert fixed.solve(target, z0, carry=0.01).n_evals == wide.n_evals
 
 
 class Recording(Optimizer):
-    """Records the ``moved`` each solve is given; answers with the guess plus 0.05."""
+    """Records the ``carry`` each solve is given; answers with the guess plus 0.05 and
+    carries its move."""
 
     name = "recording"
 
@@ -67,18 +70,16 @@ class Recording(Optimizer):
 
 
 class RecordingSolver(Solver):
-    adapts_step = True
-
     def __init__(self, problem, calls):
         self.problem, self.calls = problem, calls
 
-    def solve(self, params, z0, deadline=None, moved=None):
-        self.calls.append(moved)
-        return OptimizerResult(np.clip(z0 + 0.05, self.problem.lower, self.problem.upper),
-                               1.0, True, "ok", 1, 0.0)  # fmt: skip
+    def solve(self, params, z0, deadline=None, carry=None):
+        self.calls.append(carry)
+        z = np.clip(z0 + 0.05, self.problem.lower, self.problem.upper)
+        return OptimizerResult(z, 1.0, True, "ok", 1, 0.0, carry=float(np.max(np.abs(z - z0))))
 
 
-def test_nmpc_tells_each_params_solve_how_far_its_last_committed_solve_moved(toy_predictor):
+def test_nmpc_hands_each_params_solve_the_carry_of_its_last_committed_solve(toy_predictor):
     optimizer = Recording()
     nmpc = NMPC(toy_predictor, optimizer, SMALL)
     x, ref, half = np.zeros(4), np.zeros((4, 2)), np.array([0.5, 1.0])
@@ -86,9 +87,10 @@ def test_nmpc_tells_each_params_solve_how_far_its_last_committed_solve_moved(toy
     nmpc.observe(x)
     healthy = nmpc.solve(x, ref, np.ones(2))
     nmpc.solve(x, ref, half)
-    nmpc.solve(x, ref, half)  # solve is pure: the same (nothing committed yet)
+    halved = nmpc.solve(x, ref, half)  # solve is pure: the same (nothing committed yet)
     assert optimizer.calls == [None, None, None]
-    nmpc.commit(type(healthy)(**{**vars(healthy), "tracked_params": (half,)}))
+    carried = {**healthy.carried, **halved.carried}  # as a robust wrapper hands them on
+    nmpc.commit(dataclasses.replace(healthy, tracked_params=(half,), carried=carried))
     nmpc.observe(x)
     nmpc.solve(x, ref, np.ones(2))
     nmpc.solve(x, ref, half)

@@ -119,7 +119,7 @@ class FailingSolver(Solver):
     def __init__(self, problem):
         self.problem = problem
 
-    def solve(self, params, z0, deadline=None):
+    def solve(self, params, z0, deadline=None, carry=None):
         n = self.problem.n_z
         return OptimizerResult(np.full(n, np.nan), float("nan"), False, "error", 0, 0.0)
 

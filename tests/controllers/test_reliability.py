@@ -190,10 +190,10 @@ class SlowBobyqa(Bobyqa):
             time.sleep(self.seconds)
             return fast_objective(z, grad)
 
-        def solve(params, z0, deadline=None):
+        def solve(params, z0, deadline=None, carry=None):
             if self.on_solve is not None:
                 self.on_solve(deadline)
-            return real_solve(params, z0, deadline)
+            return real_solve(params, z0, deadline, carry)
 
         solver._opt.set_min_objective(objective)
         solver.solve = solve

@@ -63,6 +63,10 @@ class Solution:
         keeps after :meth:`Controller.commit`, besides ``params`` (a robust
         wrapper's other scenarios). A vector not kept restarts, when planned
         with again, from the committed plan's model.
+    carried : dict of bytes to object
+        What the optimizer hands on to the next sample, per parameter vector
+        planned with (``params.tobytes()``): :meth:`Controller.commit` keeps the
+        entries of the vectors it keeps (``params`` and ``tracked_params``).
     extra : dict
         Controller-specific values that :meth:`Controller.commit` adopts (for
         example the next integral of the LQR) or that describe the plan.
@@ -80,6 +84,7 @@ class Solution:
     timed_out: bool = False
     n_non_finite: int = 0
     tracked_params: tuple[np.ndarray, ...] = ()
+    carried: dict = field(default_factory=dict)
     extra: dict = field(default_factory=dict)
 
     def stats(self) -> dict:

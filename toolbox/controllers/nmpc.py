@@ -218,9 +218,8 @@ class NMPC(Controller):
         self._non_finite = 0  # non-finite events of the current step
         self._flagged: dict[str, int] = {}  # kind -> last step with such an event
         self._timed_out = False
-        # params -> how far its last committed-step solve moved; this step's solves (scratch)
-        self._moved: dict[bytes, float] = {}
-        self._moving: dict[bytes, float] = {}
+        # params -> what the optimizer handed on from its last committed solve with them
+        self._carried: dict[bytes, object] = {}
 
     def _check_reset(self) -> None:
         if self._models is None:
@@ -299,7 +298,8 @@ class NMPC(Controller):
         offset = self._offset_of(model_state)
         packed = self.pack(start_state, self._u_prev, offset, ref[1 + self.input_delay :], params)
         z0 = self._initial_guess(self._plan if warm_plan is None else warm_plan)
-        result = self._optimize(packed, z0, deadline, params.tobytes())
+        key = params.tobytes()
+        result = self.solver_.solve(packed, z0, deadline, carry=self._carried.get(key))
         z, cost = result.z, result.cost
         finite = np.isfinite(cost) and np.all(np.isfinite(z))
         if not (finite and (result.success or result.timed_out)):
@@ -319,6 +319,7 @@ class NMPC(Controller):
             timed_out=result.timed_out,
             n_non_finite=int(result.n_non_finite > 0 or not np.isfinite(result.cost)),
             plan=(self._u_prev + np.cumsum(z.reshape(-1, self.n_u), axis=0)).ravel(),
+            carried={} if result.carry is None else {key: result.carry},
             extra={"offset": offset},
         )
 
@@ -338,8 +339,7 @@ class NMPC(Controller):
             self._plan = np.asarray(solution.plan, float).copy()
         self._timed_out = bool(solution.timed_out)
         kept_keys = {p.tobytes() for p, _ in kept}
-        self._moved = {k: v for k, v in self._moving.items() if k in kept_keys}
-        self._moving = {}
+        self._carried = {k: v for k, v in solution.carried.items() if k in kept_keys}
         if solution.n_non_finite:
             self._flag("cost", solution.n_non_finite, cost=float(solution.cost))
         return self._u_prev.copy()
@@ -373,15 +373,6 @@ class NMPC(Controller):
             time_s = round(self._k * self.dt, 9)
             self._events.append({"type": "non_finite", "what": what, "time": time_s, **info})
         self._flagged[what] = self._k
-
-    def _optimize(self, packed, z0, deadline, key: bytes):
-        """Run the solver; one that adapts its initial step (BOBYQA's ``step_floor``) is told how
-        far the last step's solve with these params moved (scratch until :meth:`commit`)."""
-        if not getattr(self.solver_, "adapts_step", False):
-            return self.solver_.solve(packed, z0, deadline)
-        result = self.solver_.solve(packed, z0, deadline, moved=self._moved.get(key))
-        self._moving[key] = float(np.max(np.abs(result.z - z0))) if result.z.size else 0.0
-        return result
 
     def _initial_guess(self, plan: np.ndarray) -> np.ndarray:
         """Moves following an earlier plan's torques one step on (zeros without warm start); in

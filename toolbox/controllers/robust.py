@@ -135,6 +135,7 @@ class Robust(ControllerWrapper):
             timed_out=any(s.timed_out for s in solutions),
             n_non_finite=sum(s.n_non_finite for s in solutions),
             tracked_params=tuple(tracked),
+            carried={k: v for s in solutions for k, v in s.carried.items()},
             extra={
                 **solutions[chosen].extra,
                 self._key: {

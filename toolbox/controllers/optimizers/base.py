@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -41,6 +42,10 @@ class OptimizerResult:
     n_non_finite : int
         Cost evaluations (BOBYQA) or line-search trials (SQP) that were not
         finite; ``z`` and ``cost`` are never such a point.
+    carry : object or None
+        What the solver wants back at the next sample's solve of the same
+        problem with the same parameters, if this solve's plan is kept
+        (BOBYQA: how far it moved from its guess). None: nothing.
     """
 
     z: np.ndarray
@@ -51,6 +56,7 @@ class OptimizerResult:
     solve_time: float
     timed_out: bool = False
     n_non_finite: int = 0
+    carry: Any = None
 
 
 class Solver(ABC):
@@ -66,13 +72,17 @@ class Solver(ABC):
 
     @abstractmethod
     def solve(
-        self, params: np.ndarray, z0: np.ndarray, deadline: float | None = None
+        self, params: np.ndarray, z0: np.ndarray, deadline: float | None = None, carry=None
     ) -> OptimizerResult:
         """Minimize for the parameter vector ``params`` (n_P,) from the guess ``z0`` (n_z,).
 
         ``deadline``: an absolute :func:`time.perf_counter` time, s; the solve
         stops there (or at its first check after it) and returns the best point
         found so far with ``timed_out`` set. None: no time limit.
+        ``carry``: the :attr:`OptimizerResult.carry` of the last solve with these
+        parameters whose plan was committed (None at the first): how a solver
+        keeps state between samples. A solve changes no state of the solver's
+        that another solve could see; what it hands on travels in ``carry``.
         """
 
     def evaluate(self, params: np.ndarray, z: np.ndarray) -> float:

@@ -49,8 +49,9 @@ class BobyqaSettings:
     step_floor : float
         Adaptive initial radius, N m (0 disables, the default): when > 0, a
         solve told how far the previous solve of the same problem moved from
-        its warm start (``solve(..., moved=d)``, inf-norm) starts with the
-        radius ``d`` clipped to ``[step_floor, initial_step]``: a warm start
+        its warm start (``d``, inf-norm) starts with the
+        radius ``d`` clipped to ``[step_floor, initial_step]`` (the solver hands
+        ``d`` on as its :attr:`~OptimizerResult.carry`): a warm start
         whose optimum barely moves needs no 0.3 N m region, which BOBYQA
         would otherwise spend evaluations shrinking (docs/performance.md,
         "Robust BOBYQA"). Needs ``initial_step > 0``.
@@ -104,8 +105,6 @@ class BobyqaSolver(Solver):
     ----------
     function_ : casadi.Function
         The cost as evaluated (compiled, or the given Function on the VM).
-    adapts_step : bool
-        Whether :meth:`solve` uses ``moved`` (``settings.step_floor > 0``).
     """
 
     def __init__(self, problem: Problem, settings: BobyqaSettings):
@@ -122,6 +121,7 @@ class BobyqaSolver(Solver):
         self._buffer.set_arg(1, memoryview(self._p))
         self._buffer.set_res(0, memoryview(self._out))
         self._evals = self._non_finite = 0
+        self._error: Exception | None = None
         self._best, self._best_cost = np.zeros(problem.n_z), math.inf
         opt = nlopt.opt(nlopt.LN_BOBYQA, problem.n_z)
         opt.set_lower_bounds(self._lb)
@@ -134,23 +134,27 @@ class BobyqaSolver(Solver):
         if settings.initial_step > 0:
             opt.set_initial_step(settings.initial_step)
         self._opt = opt
-        self.adapts_step = settings.step_floor > 0
 
     def initial_radius(self, moved: float | None) -> float:
         """The initial trust-region radius, N m, for a solve whose predecessor moved ``moved``.
 
-        ``initial_step`` unless :attr:`adapts_step` and ``moved`` is given; then
+        ``initial_step`` unless ``step_floor > 0`` and ``moved`` is given; then
         ``moved`` clipped to ``[step_floor, initial_step]`` (a non-finite
         ``moved`` gives ``initial_step``).
         """
         s = self.settings
-        if not self.adapts_step or moved is None or not math.isfinite(moved):
+        if not s.step_floor > 0 or moved is None or not math.isfinite(moved):
             return s.initial_step
         return float(min(max(moved, s.step_floor), s.initial_step))
 
     def _objective(self, z, grad):
         self._z[:] = z
-        self._eval()
+        try:
+            self._eval()
+        except Exception as err:  # a bug in the cost, not a numerical failure: stop, then raise
+            self._error = err
+            self._opt.force_stop()
+            return math.inf
         self._evals += 1
         cost = float(self._out[0])
         if not math.isfinite(cost):
@@ -174,13 +178,14 @@ class BobyqaSolver(Solver):
         params: np.ndarray,
         z0: np.ndarray,
         deadline: float | None = None,
-        moved: float | None = None,
+        carry: float | None = None,
     ) -> OptimizerResult:
         """Run LN_BOBYQA; the answer is the best point it evaluated.
 
-        ``moved``: how far (inf-norm, N m) the previous solve of this problem
+        ``carry``: how far (inf-norm, N m) the previous solve of this problem
         moved from its warm start; with ``step_floor > 0`` it sets this solve's
-        initial radius (:meth:`initial_radius`), else it is ignored.
+        initial radius (:meth:`initial_radius`), else it is ignored. The
+        result's ``carry`` is this solve's move.
 
         Success is NLopt's convergence (ftol, xtol, stopval); the eval cap, the
         deadline (NLopt's ``maxtime``, checked after each evaluation) and NLopt's
@@ -194,12 +199,14 @@ class BobyqaSolver(Solver):
         start = time.perf_counter()
         self._p[:] = params
         self._evals = self._non_finite = 0
-        z0 = np.clip(z0, self._lb, self._ub)
+        guess = np.asarray(z0, float)
+        z0 = np.clip(guess, self._lb, self._ub)
         self._best[:] = z0
         self._best_cost = math.inf
+        self._error = None
         timed_out = False
-        if self.adapts_step:
-            self._opt.set_initial_step(self.initial_radius(moved))
+        if self.settings.step_floor > 0:
+            self._opt.set_initial_step(self.initial_radius(carry))
         remaining = math.inf if deadline is None else deadline - start
         if remaining <= 0:
             status, success, timed_out = "deadline_reached", False, True
@@ -212,10 +219,14 @@ class BobyqaSolver(Solver):
                 timed_out = code == nlopt.MAXTIME_REACHED
                 status = "deadline_reached" if timed_out else _NLOPT_STATUS.get(code, str(code))
                 success = code in _CONVERGED
-            except (nlopt.RoundoffLimited, RuntimeError, ValueError) as err:
-                # NLopt raises on round-off or internal errors; the best point evaluated stands
+            except (nlopt.RoundoffLimited, nlopt.ForcedStop, RuntimeError) as err:
+                # round-off or NLopt's own failure: the best point evaluated stands
+                if self._error is not None:
+                    raise RuntimeError(f"bobyqa: the cost raised {self._error!r}") from self._error
                 log.debug("BOBYQA failed: %s", err)
                 status, success = f"error: {type(err).__name__} {err}".strip(), False
+            if self._error is not None:
+                raise RuntimeError(f"bobyqa: the cost raised {self._error!r}") from self._error
         cost = self._best_cost
         if not math.isfinite(cost):  # nothing finite was evaluated
             cost, success, status = float("nan"), False, "non-finite cost"
@@ -228,4 +239,5 @@ class BobyqaSolver(Solver):
             time.perf_counter() - start,
             timed_out,
             self._non_finite,
+            carry=float(np.max(np.abs(self._best - guess))) if guess.size else 0.0,
         )

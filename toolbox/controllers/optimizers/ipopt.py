@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 import math
+import re
 import time
 from dataclasses import dataclass
 from typing import Literal
@@ -17,6 +18,10 @@ from toolbox.controllers.optimizers.base import Optimizer, OptimizerResult, Solv
 from toolbox.controllers.optimizers.problem import Problem
 
 log = logging.getLogger(__name__)
+
+#: CasADi's words for a function evaluation that gave NaN or Inf: a numerical failure of
+#: the solve (a status), unlike any other error, which is a bug and raises.
+_NUMERICAL = re.compile(r"(NaN|Inf) detected|evaluation failed|Evaluation_Error")
 
 
 @dataclass(frozen=True)
@@ -163,7 +168,7 @@ class IpoptSolver(Solver):
             self._timed = self._make({**self._options, "iteration_callback": self._callback})
 
     def solve(
-        self, params: np.ndarray, z0: np.ndarray, deadline: float | None = None
+        self, params: np.ndarray, z0: np.ndarray, deadline: float | None = None, carry=None
     ) -> OptimizerResult:
         """Run IPOPT from ``z0``; success is IPOPT's own (solved, or to its acceptable level).
 
@@ -181,6 +186,8 @@ class IpoptSolver(Solver):
         try:
             sol = solver(x0=z0, p=params, lbx=self._lb, ubx=self._ub)
         except RuntimeError as err:
+            if not _NUMERICAL.search(str(err)):  # a bug (shapes, a broken function): raise
+                raise RuntimeError(f"ipopt: {err}") from err
             log.debug("IPOPT failed: %s", err)
             return OptimizerResult(
                 z0, float("nan"), False, f"error: {err}", 0, time.perf_counter() - start

@@ -138,7 +138,7 @@ class SqpSolver(Solver):
         return float(self._c[0])
 
     def solve(
-        self, params: np.ndarray, z0: np.ndarray, deadline: float | None = None
+        self, params: np.ndarray, z0: np.ndarray, deadline: float | None = None, carry=None
     ) -> OptimizerResult:
         """Gauss-Newton iterations from ``z0``; the answer is the last accepted iterate.
 
