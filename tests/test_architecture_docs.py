@@ -94,7 +94,7 @@ def test_every_import_goes_to_the_same_floor_or_below():
     assert not upward, "imports that go up a floor:\n" + "\n".join(upward)
 
 
-def test_the_registry_table_names_every_role_group_and_factory_signature():
+def test_the_registry_table_names_every_role_group_and_what_build_reads():
     text = DOC.read_text()
     rows = {m[0]: m for m in re.findall(r"^\| (\w+) \| (.*?) \| `(.*?)` \| (.*?) \|$", text, re.M)}
     assert set(rows) == set(registry.ROLES)
@@ -104,10 +104,12 @@ def test_the_registry_table_names_every_role_group_and_factory_signature():
     assert {row[2] for row in rows.values()} == {f"ftnmpc.{role}" for role in registry.ROLES}
     assert declared <= {row[2] for row in rows.values()}
     docstring = " ".join(registry.__doc__.split())
-    for role, (_, _, _, factory) in rows.items():
-        signature = re.fullmatch(r"`(.*)`", factory)
-        if signature:  # the same signature as the registry's docstring says
-            assert f"``{signature.group(1)}``" in docstring, role
+    for role, (_, _, _, reads) in rows.items():
+        names = re.findall(r"`(ctx\.\w+)`", reads)
+        line = re.search(rf"\* ``{role}``: (.*?)(\* ``|$)", docstring)
+        assert line or not names, role
+        for name in names:  # what the registry's docstring says
+            assert f"``{name}``" in line.group(1), (role, name)
 
 
 def test_blocks_that_show_a_file_are_that_file():
@@ -144,22 +146,22 @@ def doc():
 
 
 def test_the_examples_are_registered_under_their_names(doc):
-    assert registry.get("predictors", "euler").settings is doc["EulerSettings"]
-    assert registry.get("optimizers", "projected_gradient").factory is doc["ProjectedGradient"]
-    assert registry.get("wrappers", "clip").factory is doc["Clip"]
+    assert registry.get("predictors", "euler") is doc["EulerSettings"]
+    assert registry.get("optimizers", "projected_gradient") is doc["ProjectedGradientSettings"]
+    assert registry.get("wrappers", "clip") is doc["ClipSettings"]
     assert "damped_pendulum" in registry.names("plants")
 
 
 def test_euler_predictor_converges_to_the_plants_own_step(doc):
-    plant = registry.get("plants", "damped_pendulum")
-    plant = plant.factory(plant.settings(), dt=0.02, faults=(), n_substeps=20)
+    settings = registry.get("plants", "damped_pendulum")()
+    plant = settings.build(registry.BuildContext(dt=0.02, n_substeps=20))
     x, u, p = np.array([0.4, -1.0]), np.array([2.0]), np.array([0.5])
     exact = np.asarray(plant.step_function(x, u, p)).ravel()  # RK4, 20 sub-steps
     errors = [
         np.abs(doc["EulerPredictor"](plant, n).step(x, u, p) - exact).max() for n in (1, 2, 4)
     ]
     assert errors[0] > 1.8 * errors[1] > 1.8**2 * errors[2] > 0  # first order in h
-    predictor = doc["build_euler"](doc["EulerSettings"](n_steps=3), plant, None)
+    predictor = doc["EulerSettings"](n_steps=3).build(registry.BuildContext(plant=plant))
     symbolic = predictor.function(x, u, p)  # the Function the NMPC rolls out
     assert np.asarray(symbolic).ravel() == pytest.approx(predictor.step(x, u, p), abs=1e-14)
 
@@ -190,8 +192,8 @@ def test_clip_wrapper_keeps_solve_pure_and_counts_on_commit(doc):
         def model_params(self):
             return np.ones(2)
 
-    clip = registry.get("wrappers", "clip")
-    controller = clip.factory(Constant(), clip.settings(limit=3.0))
+    clip = registry.get("wrappers", "clip")(limit=3.0)
+    controller = clip.build(registry.BuildContext(inner=Constant()))
     controller.reset(np.zeros(2))
     first = controller.solve(np.zeros(2), np.zeros((1, 1)), np.ones(2))
     again = controller.solve(np.zeros(2), np.zeros((1, 1)), np.ones(2))

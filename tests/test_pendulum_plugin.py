@@ -44,7 +44,7 @@ def pendulum():
 
 # -- the plugin's plant ------------------------------------------------------------------
 def test_plugin_registers_a_one_joint_plant_with_limits_and_labels(pendulum):
-    plant = pendulum.factory(pendulum.settings(torque_max=7.0), dt=0.02, faults=(), n_substeps=4)
+    plant = pendulum(torque_max=7.0).build(registry.BuildContext(dt=0.02, n_substeps=4))
     assert (plant.state_labels, plant.input_labels, plant.output_labels) == (
         ("th", "dth"),
         ("tau",),
@@ -55,8 +55,8 @@ def test_plugin_registers_a_one_joint_plant_with_limits_and_labels(pendulum):
 
 
 def test_plugin_dynamics_are_the_damped_pendulum(pendulum):
-    params = pendulum.settings(mass=2.0, length=0.4, damping=0.3, gravity=9.8)
-    plant = pendulum.factory(params, dt=0.02, faults=(), n_substeps=4)
+    params = pendulum(mass=2.0, length=0.4, damping=0.3, gravity=9.8)
+    plant = params.build(registry.BuildContext(dt=0.02, n_substeps=4))
     x, tau = np.array([0.7, -1.5]), np.array([1.2])
     inertia = 2.0 * 0.4**2
     expected = (1.2 - 0.3 * -1.5 - 2.0 * 9.8 * 0.4 * np.sin(0.7)) / inertia

@@ -2,6 +2,7 @@
 checker that builds every registered component with its default settings."""
 
 import textwrap
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -16,7 +17,7 @@ from toolbox.experiment import assemble, build_plant, build_stack, run_experimen
 from toolbox.measurement import Measurement
 from toolbox.models.base import Plant
 from toolbox.models.faults import SensorFault
-from toolbox.models.robot_arm import RobotArm2DOF
+from toolbox.models.robot_arm import ArmParams, RobotArm2DOF
 from toolbox.predictors.base import Predictor
 
 PENDULUM = textwrap.dedent(
@@ -96,8 +97,8 @@ def test_entry_points_discover_the_built_ins():
     assert set(registry.names("controllers")) >= {"nmpc", "lqr"}
     assert set(registry.names("plants")) >= {"robot_arm"}
     assert registry.names("faults") == sorted(registry.names("faults"))
-    assert registry.get("plants", "robot_arm").factory is RobotArm2DOF
-    assert registry.get("controllers", "nmpc").settings is NMPCSettings
+    assert registry.get("plants", "robot_arm") is ArmParams
+    assert registry.get("controllers", "nmpc") is NMPCSettings
 
 
 def test_unknown_name_lists_the_registered_ones_sorted():
@@ -109,16 +110,27 @@ def test_unknown_name_lists_the_registered_ones_sorted():
 
 
 def test_registering_a_taken_name_fails_and_the_same_entry_again_is_a_no_op():
-    entry = registry.get("optimizers", "sqp")
-    assert registry.register("optimizers", "sqp", entry.factory, entry.settings) == entry
+    settings = registry.get("optimizers", "sqp")
+    assert registry.register("optimizers", "sqp", settings) is settings
     with pytest.raises(ValueError, match="'sqp' is already registered"):
-        registry.register("optimizers", "sqp", lambda s: None, entry.settings)
+        registry.register("optimizers", "sqp", lambda s: None, settings)
+    with pytest.raises(ValueError, match="'sqp' is already registered"):
+        registry.register("optimizers", "sqp", registry.get("optimizers", "ipopt"))
+
+
+def test_a_settings_class_without_build_is_refused_for_a_role_that_builds():
+    @dataclass(frozen=True)
+    class NoBuild:
+        step: float = 1.0
+
+    with pytest.raises(TypeError, match="needs a build"):
+        registry.register("optimizers", "no_build", NoBuild)
 
 
 def test_name_of_inverts_the_settings_class():
     for role in ("wrappers", "faults", "references", "optimizers"):
         for name in registry.names(role):
-            assert registry.name_of(role, registry.get(role, name).settings) == name
+            assert registry.name_of(role, registry.get(role, name)) == name
 
 
 # -- plugins -----------------------------------------------------------------------------
@@ -229,12 +241,9 @@ def arm():
 
 def short_nmpc(plant, optimizer=None):
     settings = NMPCSettings(horizon=4, control_horizon=2)
-    optimizer = optimizer or registry.get("optimizers", "sqp").factory(
-        registry.get("optimizers", "sqp").settings(compile=False)
-    )
-    predictor = registry.get("predictors", "analytic").factory(
-        registry.get("predictors", "analytic").settings(), plant, None
-    )
+    ctx = registry.BuildContext(plant=plant)
+    optimizer = optimizer or registry.get("optimizers", "sqp")(compile=False).build(ctx)
+    predictor = registry.get("predictors", "analytic")().build(ctx)
     return NMPC(
         predictor,
         optimizer,
@@ -254,27 +263,28 @@ REQUIRED = {"urdf": {"urdf": ARM2DOF_URDF}, "mujoco": {"model": ARM2DOF_URDF}}
 def test_every_plant_builds_with_its_defaults(name):
     if name == "mujoco":
         pytest.importorskip("mujoco")  # an optional extra
-    entry = registry.get("plants", name)
-    settings = entry.settings(**REQUIRED.get(name, {}))
-    check_plant(entry.factory(settings, dt=0.015, faults=(), n_substeps=4))
+    settings = registry.get("plants", name)(**REQUIRED.get(name, {}))
+    check_plant(settings.build(registry.BuildContext(dt=0.015, n_substeps=4)))
 
 
 @pytest.mark.parametrize("name", BUILT_IN["predictors"])
 def test_every_predictor_builds_with_its_defaults(name):
-    entry, plant = registry.get("predictors", name), arm()
-    check_predictor(entry.factory(entry.settings(), plant, None), plant)
+    settings, plant = registry.get("predictors", name)(), arm()
+    check_predictor(settings.build(registry.BuildContext(plant=plant)), plant)
 
 
 @pytest.mark.parametrize("name", BUILT_IN["optimizers"])
 def test_every_optimizer_builds_with_its_defaults_and_solves(name):
-    entry, plant = registry.get("optimizers", name), arm()
-    check_controller(short_nmpc(plant, entry.factory(entry.settings())), plant)
+    settings, plant = registry.get("optimizers", name)(), arm()
+    optimizer = settings.build(registry.BuildContext())
+    check_controller(short_nmpc(plant, optimizer), plant)
 
 
 @pytest.mark.parametrize("name", BUILT_IN["wrappers"])
 def test_every_wrapper_builds_with_its_defaults_and_steps(name):
-    entry, plant = registry.get("wrappers", name), arm()
-    check_controller(entry.factory(short_nmpc(plant), entry.settings()), plant)
+    settings, plant = registry.get("wrappers", name)(), arm()
+    wrapper = settings.build(registry.BuildContext(inner=short_nmpc(plant)))
+    check_controller(wrapper, plant)
 
 
 @pytest.mark.parametrize("name", BUILT_IN["controllers"])
@@ -289,7 +299,7 @@ def test_every_controller_builds_from_a_default_config(name):
 def test_every_fault_and_reference_fits_the_arm_with_its_defaults(role):
     plant = arm()
     for name in BUILT_IN[role]:
-        component = registry.get(role, name).settings()
+        component = registry.get(role, name)()
         if role == "faults":
             component.check(Measurement(plant) if isinstance(component, SensorFault) else plant)
         else:
@@ -318,6 +328,6 @@ def test_the_same_code_registered_again_replaces_the_entry(tmp_path):
     for _ in range(2):
         namespace = {"__name__": "twice_plugin"}
         exec(compile(source, str(tmp_path / "twice.py"), "exec"), namespace)
-    assert registry.get("optimizers", "twice").settings is namespace["TwiceSettings"]
+    assert registry.get("optimizers", "twice") is namespace["TwiceSettings"]
     with pytest.raises(ValueError, match="already registered"):
         registry.register("optimizers", "twice", lambda s: None, namespace["TwiceSettings"])

@@ -177,7 +177,7 @@ class ControllerConfig:
             and type == "nmpc"
             and getattr(nmpc, "offset", None) == "disturbance_observer"
         ):  # the disturbance observer is an estimator: the EKF with its defaults
-            estimator = registry.get("estimators", "ekf").settings()
+            estimator = registry.get("estimators", "ekf")()
         require(
             delay in ("none", "one_sample"),
             "delay",
@@ -208,7 +208,7 @@ class ControllerConfig:
         role = block_role(name)
         if role is None:
             raise ConfigError(name, f"no options block; registered: {', '.join(block_names())}")
-        return registry.get(role, name).settings()
+        return registry.get(role, name)()
 
     def __getattr__(self, name: str) -> Any:
         if name.startswith("_") or name in self.__dataclass_fields__:
@@ -242,7 +242,7 @@ class ControllerConfig:
                     "estimator, delay, time_budget or an options block of a registered name: "
                     f"{', '.join(block_names())}",
                 )
-            blocks[key] = convert(registry.get(role, key).settings, value, join(key))
+            blocks[key] = convert(registry.get(role, key), value, join(key))
         try:
             return cls(**names, wrappers=wrappers, **loop, **blocks)
         except ConfigError as err:

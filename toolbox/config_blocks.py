@@ -30,8 +30,8 @@ WRAPPER = registry.tagged("wrappers")
 ESTIMATOR = registry.tagged("estimators")
 
 
-def lookup(role: str, name: Any, key: str) -> registry.Entry:
-    """The registry entry of ``name``; ConfigError at ``key`` if it is unknown or not a string."""
+def lookup(role: str, name: Any, key: str) -> type:
+    """The settings class registered as ``name``; ConfigError at ``key`` if unknown or not a str."""
     if not isinstance(name, str):
         raise ConfigError(key, f"expected a string, got {type(name).__name__} {name!r}")
     try:
@@ -60,7 +60,7 @@ def block_names() -> list[str]:
 
 def plant_params(plant_type: str, params: Any) -> Any:
     """``params`` checked against plant ``plant_type``'s settings (its defaults if None)."""
-    settings = lookup("plants", plant_type, "type").settings
+    settings = lookup("plants", plant_type, "type")
     if params is None:
         params = settings()
     require(
@@ -82,7 +82,7 @@ def load_plant_block(cls: type, data: Any, path: str) -> Any:
         return load_fields(cls, data, path)
     own = config_fields(cls)
     plant_type = data.get("type", "robot_arm")
-    settings = lookup("plants", plant_type, _join(path, "type")).settings
+    settings = lookup("plants", plant_type, _join(path, "type"))
     setting_keys = set(config_fields(settings)) if dataclasses.is_dataclass(settings) else set()
     flat = {k: v for k, v in data.items() if k not in own and k in setting_keys}
     if flat and "params" in data:

@@ -10,7 +10,7 @@ delay, the fault-tolerant wrappers, the controller) and the reference.
 
 from __future__ import annotations
 
-import inspect
+import dataclasses
 import platform
 import time
 from dataclasses import dataclass, field
@@ -20,20 +20,16 @@ from typing import Any
 import numpy as np
 
 from toolbox import registry
-from toolbox.config import ExperimentConfig, lookup
+from toolbox.config import ExperimentConfig
 from toolbox.config_loader import ConfigError
 from toolbox.controllers import codegen
 from toolbox.controllers.base import Controller, ControllerWrapper
 from toolbox.controllers.delayed import InputDelay
 from toolbox.controllers.estimated import Estimated
-from toolbox.controllers.lqr import LQR, LQRSettings
-from toolbox.controllers.nmpc import NMPC, NMPCSettings
-from toolbox.controllers.optimizers import Optimizer
 from toolbox.measurement import Measurement
 from toolbox.metrics import MetricsSettings
 from toolbox.models.base import Plant
 from toolbox.models.faults import SensorFault
-from toolbox.predictors.base import Predictor
 from toolbox.result import Result, RunFacts
 
 
@@ -173,12 +169,11 @@ def assemble(config: ExperimentConfig, controller: Controller | None = None) -> 
 def build_plant(config: ExperimentConfig) -> Plant:
     """The plant of ``config.plant`` with the config's actuator faults (ConfigError at a key)."""
     p = config.plant
-    entry = lookup("plants", p.type, "plant.type")
-    options = {"dt": p.dt, "faults": config.faults, "n_substeps": p.n_substeps}
-    if "base_dir" in inspect.signature(entry.factory).parameters:  # for relative file names
-        options["base_dir"] = config.base_dir
+    ctx = registry.BuildContext(
+        base_dir=_folder(config), dt=p.dt, faults=config.faults, n_substeps=p.n_substeps
+    )
     try:
-        return entry.factory(p.params, **options)
+        return registry.build("plants", p.params, ctx)
     except ConfigError:
         raise
     except ValueError as err:
@@ -211,27 +206,37 @@ def build_stack(
     The estimator reads ``sensors`` (default: the full state without noise).
     """
     c = config.controller
-    controller = lookup("controllers", c.type, "controller.type").factory(config, plant)
+    ctx = registry.BuildContext(base_dir=_folder(config), plant=plant, config=config)
+    predictor = _built("predictors", c.block(c.predictor), ctx, f"controller.{c.predictor}")
+    optimizer = _built("optimizers", c.block(c.optimizer), ctx, f"controller.{c.optimizer}")
+    ctx = dataclasses.replace(ctx, predictor=predictor, optimizer=optimizer)
+    controller = _built("controllers", c.block(c.type), ctx, f"controller.{c.type}")
     for i, settings in enumerate(c.wrappers):
-        key = f"controller.wrappers[{i}]"
-        entry = lookup("wrappers", registry.name_of("wrappers", type(settings)), f"{key}.type")
-        try:
-            controller = entry.factory(controller, settings)
-        except ConfigError as err:
-            raise err.within(key) from None
-        except ValueError as err:
-            raise ConfigError(key, str(err)) from None
+        inner = dataclasses.replace(ctx, inner=controller)
+        controller = _built("wrappers", settings, inner, f"controller.wrappers[{i}]")
     if c.delay == "one_sample":
         controller = InputDelay(controller)
     if c.estimator is not None:
-        predictor = controller.predictor or build_predictor(config, plant)
-        entry = registry.get("estimators", registry.name_of("estimators", type(c.estimator)))
-        try:
-            estimator = entry.factory(c.estimator, predictor, sensors or Measurement(plant))
-        except ConfigError as err:
-            raise err.within("controller.estimator") from None
-        controller = Estimated(controller, estimator)
+        sensing = dataclasses.replace(
+            ctx, predictor=controller.predictor or predictor, sensors=sensors or Measurement(plant)
+        )
+        controller = Estimated(controller, _built("estimators", c.estimator, sensing,
+                                                  "controller.estimator"))  # fmt: skip
     return controller
+
+
+def _built(role: str, settings, ctx: registry.BuildContext, key: str):
+    """``registry.build`` with errors named after the settings block ``key``."""
+    try:
+        return registry.build(role, settings, ctx)
+    except ConfigError as err:
+        raise err.within(key) from None
+    except ValueError as err:
+        raise ConfigError(key, str(err)) from None
+
+
+def _folder(config: ExperimentConfig) -> Path | None:
+    return Path(config.base_dir) if config.base_dir else None
 
 
 def initial_state(config: ExperimentConfig, plant: Plant) -> np.ndarray:
@@ -245,76 +250,6 @@ def initial_state(config: ExperimentConfig, plant: Plant) -> np.ndarray:
             "plant.initial_state", f"expected {plant.n_x} values ({labels}), got {len(x0)}"
         )
     return np.asarray(x0, float)
-
-
-def build_predictor(config: ExperimentConfig, plant: Plant) -> Predictor:
-    """The registered predictor ``controller.predictor`` with its options block."""
-    c = config.controller
-    entry = lookup("predictors", c.predictor, "controller.predictor")
-    base_dir = Path(config.base_dir) if config.base_dir else None
-    try:
-        return entry.factory(c.block(c.predictor), plant, base_dir)
-    except ConfigError as err:
-        raise err.within(f"controller.{c.predictor}") from None
-
-
-def build_optimizer(config: ExperimentConfig) -> Optimizer:
-    """The registered optimizer ``controller.optimizer`` with its options block."""
-    c = config.controller
-    entry = lookup("optimizers", c.optimizer, "controller.optimizer")
-    try:
-        return entry.factory(c.block(c.optimizer))
-    except ConfigError as err:
-        raise err.within(f"controller.{c.optimizer}") from None
-
-
-def build_controller(config: ExperimentConfig, plant: Plant) -> Controller:
-    """The controller stack the config describes, built once."""
-    registry.load_plugins(config.plugins, config.base_dir)
-    c = config.controller
-    controller = lookup("controllers", c.type, "controller.type").factory(config, plant)
-    for i, settings in enumerate(c.wrappers):
-        key = f"controller.wrappers[{i}]"
-        entry = lookup("wrappers", registry.name_of("wrappers", type(settings)), f"{key}.type")
-        try:
-            controller = entry.factory(controller, settings)
-        except ConfigError as err:
-            raise err.within(key) from None
-        except ValueError as err:
-            raise ConfigError(key, str(err)) from None
-    return controller
-
-
-def build_nmpc(config: ExperimentConfig, plant: Plant) -> NMPC:
-    """Controller factory of ``nmpc``: the registered predictor and optimizer."""
-    predictor = build_predictor(config, plant)
-    optimizer = build_optimizer(config)
-    try:
-        return NMPC(
-            predictor,
-            optimizer,
-            config.controller.nmpc,
-            output_index=plant.output_index,
-            input_limits=plant.input_limits,
-            time_budget=config.controller.time_budget,
-            input_delay=1 if config.controller.delay == "one_sample" else 0,
-        )
-    except ConfigError as err:
-        raise err.within("controller.nmpc") from None
-
-
-def build_lqr(config: ExperimentConfig, plant: Plant) -> LQR:
-    """Controller factory of ``lqr`` (no predictor, no optimizer, no wrappers)."""
-    if config.controller.wrappers:
-        raise ConfigError("controller.wrappers", "the fault-tolerant wrappers need type: nmpc")
-    try:
-        return LQR(plant, config.controller.lqr, input_limits=plant.input_limits)
-    except ConfigError as err:
-        raise err.within("controller.lqr") from None
-
-
-NMPC_ENTRY = registry.Entry(build_nmpc, NMPCSettings)
-LQR_ENTRY = registry.Entry(build_lqr, LQRSettings)
 
 
 def run_closed_loop(rig: Rig, duration: float, progress: bool = False) -> Result:

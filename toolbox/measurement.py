@@ -28,7 +28,6 @@ import numpy as np
 
 from toolbox.config_loader import ConfigError, require
 from toolbox.models.faults import SensorFault, checked_faults
-from toolbox.registry import Entry
 
 _EPS_T = 1e-9  # a fault at 8 s is active at the sample computed as 7.999999... s
 
@@ -106,12 +105,6 @@ class SensorDrift(SensorFault):
 
     def value(self, t: float) -> float:
         return self.rate * max(t - self.start_time, 0.0)
-
-
-SENSOR_BIAS = Entry(SensorBias, SensorBias)
-"""Registered as fault ``sensor_bias`` (entry point in setup.cfg)."""
-SENSOR_DRIFT = Entry(SensorDrift, SensorDrift)
-"""Registered as fault ``sensor_drift`` (entry point in setup.cfg)."""
 
 
 class Measurement:

@@ -13,7 +13,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from toolbox.config_loader import ConfigError, require
-from toolbox.registry import Entry
 
 
 @dataclass(frozen=True)
@@ -93,7 +92,3 @@ class StepReference:
     def step_samples(self, dt: float) -> np.ndarray:
         """Index of the first sample at or after each step time, shape (n_steps,)."""
         return np.ceil(np.asarray(self.times) / dt - 1e-9).astype(int)
-
-
-ENTRY = Entry(StepReference, StepReference)
-"""Registered as reference ``steps`` (entry point in setup.cfg)."""

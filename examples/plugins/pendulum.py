@@ -48,6 +48,10 @@ class PendulumParams:
             require(getattr(self, key) > 0, key, f"must be > 0, got {getattr(self, key)}")
         require(self.damping >= 0, "damping", f"must be >= 0, got {self.damping}")
 
+    def build(self, ctx):
+        """The pendulum with the run's sampling period, faults and sub-steps."""
+        return DampedPendulum(self, dt=ctx.dt, faults=ctx.faults, n_substeps=ctx.n_substeps)
+
 
 class DampedPendulum(Plant):
     """``m l^2 th'' = tau - b th' - m g l sin(th)``, th = 0 hanging down; state [th, dth].
@@ -83,4 +87,4 @@ class DampedPendulum(Plant):
         return ca.vertcat(x[1], (u[0] - p.damping * x[1] - gravity) / inertia)
 
 
-registry.register("plants", "damped_pendulum", DampedPendulum, PendulumParams)
+registry.register("plants", "damped_pendulum", PendulumParams)

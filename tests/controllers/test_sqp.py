@@ -22,7 +22,7 @@ from toolbox.controllers import (
     codegen,
 )
 from toolbox.controllers.optimizers import Problem, box_qp
-from toolbox.experiment import build_optimizer
+from toolbox.experiment import build_plant, build_stack
 from toolbox.models import RobotArm2DOF
 from toolbox.predictors import AnalyticPredictor
 from toolbox.predictors.base import Predictor
@@ -235,7 +235,7 @@ def test_config_selects_sqp():
     config = ExperimentConfig.from_dict(
         {"controller": {"optimizer": "sqp", "sqp": {"max_iter": 7, "compile": False}}}
     )
-    optimizer = build_optimizer(config)
+    optimizer = build_stack(config, build_plant(config)).optimizer
     assert isinstance(optimizer, Sqp) and optimizer.name == "sqp"
     assert optimizer.settings == SqpSettings(max_iter=7, compile=False)
     assert ExperimentConfig().controller.sqp == SqpSettings()

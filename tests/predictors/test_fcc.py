@@ -247,16 +247,15 @@ def test_a_three_joint_network_works_as_a_predictor(tmp_path):
 
 
 def test_fcc_option_picks_the_shipped_network_by_plant(tmp_path):
-    from toolbox.builtins import FCCSettings, build_fcc
     from toolbox.config_loader import ConfigError
     from toolbox.models import RobotArm2DOF
-    from toolbox.predictors.pretrained import select_pretrained
+    from toolbox.predictors.pretrained import FCCSettings, load_fcc, select_pretrained
 
     arm = RobotArm2DOF()
-    assert build_fcc(FCCSettings(), arm, None).to_dict() == FCCPredictor.pretrained().to_dict()
-    assert build_fcc(FCCSettings("pretrained:arm"), arm, None).state_labels == arm.state_labels
+    assert load_fcc(FCCSettings(), arm, None).to_dict() == FCCPredictor.pretrained().to_dict()
+    assert load_fcc(FCCSettings("pretrained:arm"), arm, None).state_labels == arm.state_labels
     with pytest.raises(ConfigError, match=r"^model: unknown shipped network 'pretrained:nope'"):
-        build_fcc(FCCSettings("pretrained:nope"), arm, None)
+        load_fcc(FCCSettings("pretrained:nope"), arm, None)
     joints = ("a", "b")
     with pytest.raises(ConfigError, match=r"^model: no shipped FCC network for a plant with"):
         select_pretrained("pretrained", joints + ("da", "db"), ("tau_a", "tau_b"))
@@ -282,24 +281,24 @@ def urdf_experiment(urdf, model):
 def test_fcc_mismatch_names_controller_fcc_model():
     pytest.importorskip("adam.casadi")
     from toolbox.config_loader import ConfigError
-    from toolbox.experiment import build_plant, build_predictor
+    from toolbox.experiment import build_plant, build_stack
 
     config = urdf_experiment("arm2dof.urdf", "pretrained:arm")
     plant = build_plant(config)
     with pytest.raises(ConfigError, match=r"^controller.fcc.model: the network's states"):
-        build_predictor(config, plant)
+        build_stack(config, plant)
     config = urdf_experiment("arm2dof.urdf", "pretrained")
     with pytest.raises(ConfigError, match=r"^controller.fcc.model: no shipped FCC network"):
-        build_predictor(config, plant)
+        build_stack(config, plant)
 
 
 def test_shipped_3dof_network_is_picked_for_the_3dof_arm():
     pytest.importorskip("adam.casadi")
-    from toolbox.experiment import build_plant, build_predictor
+    from toolbox.experiment import build_plant, build_stack
 
     config = urdf_experiment("arm3dof.urdf", "pretrained")
     plant = build_plant(config)
-    net = build_predictor(config, plant)
+    net = build_stack(config, plant).predictor
     assert net.to_dict() == FCCPredictor.pretrained("arm3dof").to_dict()
     assert (net.state_labels, net.input_labels) == (plant.state_labels, plant.input_labels)
     assert (net.n_inputs, net.n_outputs, net.dt) == (9, 6, plant.dt)

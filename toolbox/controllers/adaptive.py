@@ -52,6 +52,10 @@ class AdaptiveSettings:
     alarm_samples: int = 20
     compile: bool = True
 
+    def build(self, ctx) -> Adaptive:
+        """Wrapper ``adaptive`` around ``ctx.inner``."""
+        return Adaptive(ctx.inner, self)
+
     def __post_init__(self):
         require(len(self.actuators) >= 1, "actuators", "needs at least one actuator")
         require(
@@ -134,10 +138,6 @@ class Adaptive(ControllerWrapper):
             self._replay_buffer.set_res(0, memoryview(self._sse_out))
             self.replay_function_ = replay
         return self
-
-    @classmethod
-    def from_settings(cls, inner: Controller, settings: AdaptiveSettings) -> Adaptive:
-        return cls(inner, settings)
 
     # -- replay model --------------------------------------------------------
     def _build_replay(self) -> ca.Function:

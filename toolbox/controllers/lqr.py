@@ -33,7 +33,7 @@ import casadi as ca
 import control
 import numpy as np
 
-from toolbox.config_loader import require
+from toolbox.config_loader import ConfigError, require
 from toolbox.controllers.base import Controller, Solution
 from toolbox.controllers.sizing import input_bounds, per_signal
 from toolbox.models.base import Plant
@@ -67,6 +67,12 @@ class LQRSettings:
     torque_min: tuple[float, ...] | None = None
     torque_max: tuple[float, ...] | None = None
     cache_size: int = 16
+
+    def build(self, ctx) -> LQR:
+        """Controller ``lqr`` for ``ctx.plant`` (no predictor, optimizer or wrappers)."""
+        if ctx.config is not None and ctx.config.controller.wrappers:
+            raise ConfigError("wrappers", "the fault-tolerant wrappers need type: nmpc")
+        return LQR(ctx.plant, self, input_limits=ctx.plant.input_limits)
 
     def __post_init__(self):
         for key in ("state_weights", "integral_weights"):

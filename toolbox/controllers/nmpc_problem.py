@@ -8,16 +8,11 @@ All three take ``(z, P)``: the moves ``z`` (M * n_u,) and the parameter vector
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import casadi as ca
 import numpy as np
 
 from toolbox.controllers.optimizers.problem import with_newton_step
 from toolbox.predictors.base import Predictor
-
-if TYPE_CHECKING:
-    from toolbox.controllers.nmpc_settings import NMPCSettings
 
 _DEG2 = (180.0 / np.pi) ** 2
 
@@ -52,7 +47,7 @@ def saturate(u, lo, hi):
     return ca.vertcat(*entries)
 
 
-def _row_weights(s: NMPCSettings) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _row_weights(s) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Square roots of the move, tracking and change weights (units folded in)."""
     s_t = _DEG2 if s.tracking_unit == "deg" else 1.0
     s_c = _DEG2 if s.change_unit == "deg" else 1.0
@@ -62,9 +57,7 @@ def _row_weights(s: NMPCSettings) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return w_r, w_t, w_c
 
 
-def build_residuals(
-    predictor: Predictor, s: NMPCSettings, output_index: tuple[int, ...]
-) -> ca.Function:
+def build_residuals(predictor: Predictor, s, output_index: tuple[int, ...]) -> ca.Function:
     """Residuals ``r(z, P)`` with ``J(z, P) = sum(r**2)``, the cost as least squares.
 
     Rows: sqrt(rho) dtau per move, then per prediction step sqrt(lambda s_t)
@@ -99,9 +92,7 @@ def build_cost(residuals: ca.Function) -> ca.Function:
     return ca.Function("nmpc_cost", [z, big_p], [cost], ["z", "P"], ["J"])
 
 
-def build_gauss_newton(
-    predictor: Predictor, s: NMPCSettings, output_index: tuple[int, ...]
-) -> ca.Function:
+def build_gauss_newton(predictor: Predictor, s, output_index: tuple[int, ...]) -> ca.Function:
     """Cost, gradient, Gauss-Newton Hessian and step ``(z, P) -> (J, g, H, d)``.
 
     With ``r`` the residuals (:func:`build_residuals`) and ``D = dr/dz``:

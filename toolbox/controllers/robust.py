@@ -35,6 +35,10 @@ class RobustSettings:
     type: Literal["robust"] = "robust"
     scenarios: tuple[tuple[float, ...], ...] = PAPER_SCENARIOS
 
+    def build(self, ctx) -> Robust:
+        """Wrapper ``robust`` around ``ctx.inner``."""
+        return Robust(ctx.inner, self.scenarios)
+
     def __post_init__(self):
         require(len(self.scenarios) >= 1, "scenarios", "needs at least one scenario")
         require(
@@ -88,10 +92,6 @@ class Robust(ControllerWrapper):
         self._chosen = -1
         self._costs = np.full(len(self.scenarios), np.nan)
         self._plans = [None] * len(self.scenarios)
-
-    @classmethod
-    def from_settings(cls, inner: Controller, settings: RobustSettings) -> Robust:
-        return cls(inner, settings.scenarios)
 
     def reset(self, x0, u0=None) -> None:
         self._plans = [None] * len(self.scenarios)

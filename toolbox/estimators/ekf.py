@@ -31,7 +31,6 @@ import numpy as np
 from toolbox.config_loader import ConfigError, require
 from toolbox.controllers.codegen import FAST_FLAGS, compile_function
 from toolbox.estimators.base import Estimator
-from toolbox.registry import Entry
 
 
 @dataclass(frozen=True)
@@ -80,6 +79,11 @@ class EKFSettings:
     disturbance_noise_std: float = 0.05
     initial_disturbance_std: float = 1.0
     compile: bool = True
+
+    def build(self, ctx) -> EKF:
+        """Estimator ``ekf`` on ``ctx.predictor`` reading ``ctx.sensors``."""
+        s = ctx.sensors
+        return EKF(ctx.predictor, s.index, s.angle_index, s.variance, self)
 
     def __post_init__(self):
         for key in ("process_noise_std", "measurement_noise_std", "initial_std"):
@@ -262,18 +266,3 @@ def _sized(values, n: int, key: str, labels) -> np.ndarray | None:
     if len(values) != n:
         raise ConfigError(key, f"expected {n} values ({', '.join(labels)}), got {len(values)}")
     return np.asarray(values, float)
-
-
-def build(settings: EKFSettings, predictor, measurement) -> EKF:
-    """Estimator factory of the registry (``controller.estimator: {type: ekf}``)."""
-    return EKF(
-        predictor,
-        measurement.index,
-        measurement.angle_index,
-        measurement.variance,
-        settings,
-    )
-
-
-ENTRY = Entry(build, EKFSettings)
-"""Registered as estimator ``ekf`` (entry point in setup.cfg)."""

@@ -38,7 +38,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from toolbox.config_loader import ConfigError
-from toolbox.registry import Entry
 
 #: A fault at 8 s is active at the sample computed as 7.999999... s.
 _EPS = 1e-9
@@ -255,14 +254,6 @@ class BiasFault(ActuatorFaultBase):
 
     def _offset(self, t: float, held: float) -> float:
         return self.torque
-
-
-ENTRY = Entry(ActuatorFault, ActuatorFault)
-"""Registered as fault ``loss`` (entry point in setup.cfg); the others below."""
-DRIFT = Entry(DriftFault, DriftFault)
-STUCK = Entry(StuckFault, StuckFault)
-FLOAT = Entry(FloatFault, FloatFault)
-BIAS = Entry(BiasFault, BiasFault)
 
 
 class SensorFault:

@@ -19,7 +19,6 @@ from toolbox.config_loader import resolve_path
 from toolbox.models.base import Plant
 from toolbox.models.faults import ActuatorFault
 from toolbox.models.urdf_arm import UrdfArm
-from toolbox.registry import Entry
 
 #: Lower bound on body masses (kg) and inertias (kg m^2) in MuJoCo, which rejects a
 #: moving body without rotational inertia (the point masses of arm2dof.urdf).
@@ -285,6 +284,10 @@ class MujocoArmSettings:
     gravity: float = 9.81
     viscous_friction: tuple[float, ...] | None = None
 
+    def build(self, ctx) -> MujocoArm:
+        """Plant ``mujoco``: :func:`mujoco_arm` with the context's dt, faults, sub-steps, folder."""
+        return mujoco_arm(self, ctx.dt, ctx.faults, ctx.n_substeps, ctx.base_dir)
+
 
 def mujoco_arm(
     settings: MujocoArmSettings,
@@ -313,7 +316,3 @@ def mujoco_arm(
         faults=faults,
         n_substeps=n_substeps,
     )
-
-
-ENTRY = Entry(mujoco_arm, MujocoArmSettings)
-"""Registered as plant ``mujoco`` (entry point in setup.cfg)."""

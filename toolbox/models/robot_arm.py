@@ -10,7 +10,6 @@ import numpy as np
 
 from toolbox.models.base import Plant
 from toolbox.models.faults import ActuatorFault
-from toolbox.registry import Entry
 
 
 @dataclass(frozen=True)
@@ -42,6 +41,10 @@ class ArmParams:
                 raise ValueError(f"ArmParams.{name} must be > 0, got {getattr(self, name)!r}")
         if not self.beta >= 0:
             raise ValueError(f"ArmParams.beta must be >= 0, got {self.beta!r}")
+
+    def build(self, ctx) -> RobotArm2DOF:
+        """The arm with ``ctx.dt``, ``ctx.faults`` and ``ctx.n_substeps`` (plant ``robot_arm``)."""
+        return RobotArm2DOF(self, dt=ctx.dt, faults=ctx.faults, n_substeps=ctx.n_substeps)
 
 
 class RobotArm2DOF(Plant):
@@ -139,7 +142,3 @@ class RobotArm2DOF(Plant):
 
     def __repr__(self) -> str:
         return f"RobotArm2DOF(dt={self.dt}, faults={list(self.faults)})"
-
-
-ENTRY = Entry(RobotArm2DOF, ArmParams)
-"""Registered as plant ``robot_arm`` (entry point in setup.cfg)."""

@@ -13,7 +13,6 @@ import numpy as np
 from toolbox.config_loader import resolve_path
 from toolbox.models.base import Plant
 from toolbox.models.faults import ActuatorFault
-from toolbox.registry import Entry
 
 _REVOLUTE = ("revolute", "continuous")
 
@@ -312,6 +311,10 @@ class UrdfArmSettings:
     gravity: float = 9.81
     viscous_friction: tuple[float, ...] | None = None
 
+    def build(self, ctx) -> UrdfArm:
+        """Plant ``urdf``: :func:`urdf_arm` with the context's dt, faults, sub-steps, folder."""
+        return urdf_arm(self, ctx.dt, ctx.faults, ctx.n_substeps, ctx.base_dir)
+
 
 def urdf_arm(
     settings: UrdfArmSettings,
@@ -333,6 +336,3 @@ def urdf_arm(
         faults=faults,
         n_substeps=n_substeps,
     )
-
-
-ENTRY = Entry(urdf_arm, UrdfArmSettings)

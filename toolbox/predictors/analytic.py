@@ -3,12 +3,10 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 
 from toolbox.config_loader import require
 from toolbox.models.base import Plant, rk4
 from toolbox.predictors.base import Predictor
-from toolbox.registry import Entry
 
 
 @dataclass(frozen=True)
@@ -25,6 +23,10 @@ class AnalyticSettings:
 
     def __post_init__(self):
         require(self.n_substeps >= 1, "n_substeps", f"must be >= 1, got {self.n_substeps}")
+
+    def build(self, ctx) -> AnalyticPredictor:
+        """Predictor ``analytic``: ``ctx.plant``'s equations."""
+        return AnalyticPredictor(ctx.plant, n_substeps=self.n_substeps)
 
 
 class AnalyticPredictor(Predictor):
@@ -55,12 +57,3 @@ class AnalyticPredictor(Predictor):
     def __repr__(self) -> str:
         plant = type(self.plant).__name__
         return f"AnalyticPredictor({plant}, dt={self.dt}, n_substeps={self.n_substeps})"
-
-
-def build(settings: AnalyticSettings, plant: Plant, base_dir: Path | None) -> AnalyticPredictor:
-    """Predictor factory of the registry (``base_dir`` unused)."""
-    return AnalyticPredictor(plant, n_substeps=settings.n_substeps)
-
-
-ENTRY = Entry(build, AnalyticSettings)
-"""Registered as predictor ``analytic`` (entry point in setup.cfg)."""

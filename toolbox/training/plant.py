@@ -6,7 +6,6 @@ torque inputs ``u (n,)`` and dynamics affine in ``u`` (every arm: ``M ddq + h = 
 
 from __future__ import annotations
 
-import inspect
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -14,7 +13,8 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from toolbox.config_blocks import load_plant_block, lookup, plant_params
+from toolbox import registry
+from toolbox.config_blocks import load_plant_block, plant_params
 from toolbox.config_loader import ConfigError, require
 from toolbox.models.base import Plant
 
@@ -50,12 +50,10 @@ class PlantSpec:
 def build_plant(spec: PlantSpec, n_substeps: int = 20, base_dir: str | None = None) -> Plant:
     """The healthy plant of ``spec``; ConfigError ``plant...`` if it cannot be built or
     its states are not ``[q, dq]`` with one torque per joint."""
-    entry = lookup("plants", spec.type, "plant.type")
-    options = {"dt": spec.dt, "faults": (), "n_substeps": n_substeps}
-    if "base_dir" in inspect.signature(entry.factory).parameters:
-        options["base_dir"] = Path(base_dir) if base_dir else None
+    folder = Path(base_dir) if base_dir else None
+    ctx = registry.BuildContext(base_dir=folder, dt=spec.dt, n_substeps=n_substeps)
     try:
-        plant = entry.factory(spec.params, **options)
+        plant = registry.build("plants", spec.params, ctx)
     except ConfigError as err:
         raise err.within("plant") from None
     except ValueError as err:

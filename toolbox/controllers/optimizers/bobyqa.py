@@ -69,6 +69,10 @@ class BobyqaSettings:
     step_floor: float = field(default=0.0, metadata={OMIT_DEFAULT: True})
     compile: bool = True
 
+    def build(self, ctx) -> Bobyqa:
+        """Optimizer ``bobyqa``."""
+        return Bobyqa(self)
+
     def __post_init__(self):
         for key in ("xtol_rel", "ftol_rel", "xtol_abs", "initial_step", "step_floor"):
             require(getattr(self, key) >= 0, key, f"must be >= 0, got {getattr(self, key)}")

@@ -55,6 +55,10 @@ class IpoptSettings:
     compile: bool = True
     warm_start: bool = True
 
+    def build(self, ctx) -> Ipopt:
+        """Optimizer ``ipopt``."""
+        return Ipopt(self)
+
     def __post_init__(self):
         require(self.max_iter >= 1, "max_iter", f"must be >= 1, got {self.max_iter}")
         require(self.tol > 0, "tol", f"must be > 0, got {self.tol}")

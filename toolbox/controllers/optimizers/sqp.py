@@ -46,6 +46,10 @@ class SqpSettings:
     model_tol: float = 1e-2
     compile: bool = True
 
+    def build(self, ctx) -> Sqp:
+        """Optimizer ``sqp``."""
+        return Sqp(self)
+
     def __post_init__(self):
         require(self.max_iter >= 1, "max_iter", f"must be >= 1, got {self.max_iter}")
         require(self.xtol > 0, "xtol", f"must be > 0, got {self.xtol}")
