@@ -254,6 +254,14 @@ def convert(hint: Any, value: Any, path: str) -> Any:
             item = args[0] if args else Any
             items = [convert(item, v, f"{path}[{i}]") for i, v in enumerate(value)]
         return tuple(items) if origin is tuple else items
+    if origin is dict:
+        if not isinstance(value, dict):
+            raise ConfigError(path, f"expected a mapping, got {_kind(value)}")
+        key_hint, value_hint = get_args(hint) or (Any, Any)
+        return {
+            convert(key_hint, k, path): convert(value_hint, v, _join(path, str(k)))
+            for k, v in value.items()
+        }
     if dataclasses.is_dataclass(hint):
         return from_dict(hint, value, path)
     if hint is float:

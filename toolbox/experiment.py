@@ -110,16 +110,30 @@ def loop_options(config: ExperimentConfig, plant: Plant, controller: Controller)
 
 
 def initial_state(config: ExperimentConfig, plant: Plant) -> np.ndarray:
-    """``plant.initial_state`` (zeros if None), shape (n_x,); ConfigError if the size is wrong."""
+    """``plant.initial_state`` (zeros if None), shape (n_x,); ConfigError if the size is
+    wrong or a value is outside the plant's ``state_limits`` (a URDF arm's joint range)."""
     x0 = config.plant.initial_state
     if x0 is None:
-        return np.zeros(plant.n_x)
+        x0 = np.zeros(plant.n_x)
     if len(x0) != plant.n_x:
         labels = ", ".join(plant.state_labels)
         raise ConfigError(
             "plant.initial_state", f"expected {plant.n_x} values ({labels}), got {len(x0)}"
         )
-    return np.asarray(x0, float)
+    x0 = np.asarray(x0, float)
+    lower, upper = plant.state_limits
+    outside = np.flatnonzero((x0 < lower) | (x0 > upper))
+    if outside.size:
+        i = outside[0]
+        default = (
+            " (the default initial state is zeros)" if config.plant.initial_state is None else ""
+        )
+        raise ConfigError(
+            f"plant.initial_state[{i}]",
+            f"{plant.state_labels[i]} = {x0[i]} is outside its limits "
+            f"[{lower[i]}, {upper[i]}]{default}",
+        )
+    return x0
 
 
 def build_predictor(config: ExperimentConfig, plant: Plant) -> Predictor:

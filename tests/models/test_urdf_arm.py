@@ -121,8 +121,9 @@ def test_subset_of_joints_locks_the_others_at_zero(arm3):
     three = arm3
     assert two.joint_names == ("shoulder", "elbow") and two.n_x == 4
     q, dq = np.array([0.0, 0.4, -0.3]), np.array([0.0, 1.0, 0.5])
-    m3, h3 = (np.asarray(v) for v in three.dynamics_function(q, dq))
-    m2, h2 = (np.asarray(v) for v in two.dynamics_function(q[1:], dq[1:]))
+    m3, h3 = np.asarray(three.mass_matrix_function(q)), np.asarray(three.bias_function(q, dq))
+    m2 = np.asarray(two.mass_matrix_function(q[1:]))
+    h2 = np.asarray(two.bias_function(q[1:], dq[1:]))
     # the yaw locked at 0 and at rest: the pitch block of the 3-joint dynamics
     np.testing.assert_allclose(m2, m3[1:, 1:], atol=1e-12)
     np.testing.assert_allclose(h2, h3[1:], atol=1e-12)
@@ -163,6 +164,8 @@ def test_clear_errors_for_bad_files_and_joints(tmp_path):
         UrdfArm(ARM3, joints=["shoulder", "tool_mount"])
     slider = write_urdf(tmp_path, ["a", "b"], [("slide", "prismatic", "a", "b")])
     with pytest.raises(ValueError, match="bad.urdf: joint 'slide' is prismatic"):
+        UrdfArm(slider, joints=["slide"])
+    with pytest.raises(ValueError, match="bad.urdf: no revolute joint to actuate"):
         UrdfArm(slider)
     floating = write_urdf(tmp_path, ["a", "b"], [("free", "floating", "a", "b")])
     with pytest.raises(ValueError, match="joint 'free' is floating: UrdfArm needs a fixed-base"):

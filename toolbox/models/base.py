@@ -95,6 +95,15 @@ class Plant(ABC):
         """
         return np.full(self.n_u, -np.inf), np.full(self.n_u, np.inf)
 
+    @property
+    def state_limits(self) -> tuple[np.ndarray, np.ndarray]:
+        """Lower and upper limits of the state, each shape (n_x,) in state units.
+
+        Unbounded unless the plant declares limits (a URDF arm's joint range). A config's
+        initial state must lie inside them.
+        """
+        return np.full(self.n_x, -np.inf), np.full(self.n_x, np.inf)
+
     @abstractmethod
     def rhs_symbolic(self, x, u):
         """Continuous-time derivative dx/dt as a CasADi expression of x (n_x,) and u (n_u,).

@@ -1,164 +1,87 @@
-"""Fixed-base serial arm read from a URDF file, rigid-body dynamics from adam-robotics."""
+"""Fixed-base serial arm read from a URDF file, with recursive rigid-body dynamics."""
 
 from __future__ import annotations
 
-import xml.etree.ElementTree as ET
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from importlib import metadata
 from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
-from toolbox.config_loader import resolve_path
+from toolbox.config_loader import ConfigError, resolve_path
+from toolbox.models import rigid_body
 from toolbox.models.base import Plant
 from toolbox.models.faults import ActuatorFault
 from toolbox.registry import Entry
 
-_REVOLUTE = ("revolute", "continuous")
+#: robot name -> (URDF file inside example-robot-data's ``robots`` folder, a posture
+#: inside the joint limits in rad, or None for zeros)
+ROBOTS = {
+    "ur3": ("ur_description/urdf/ur3_robot.urdf", None),
+    "ur5": ("ur_description/urdf/ur5_robot.urdf", None),
+    "ur10": ("ur_description/urdf/ur10_robot.urdf", None),
+    "panda": (
+        "panda_description/urdf/panda.urdf",
+        (0.0, -np.pi / 4, 0.0, -3 * np.pi / 4, 0.0, np.pi / 2, np.pi / 4),
+    ),
+    "kinova": ("kinova_description/robots/kinova.urdf", None),
+    "xarm7": ("xarm_description/urdf/xarm7.urdf", None),
+    "z1": ("z1_description/urdf/z1.urdf", None),
+    "so100": ("so_arm_description/urdf/so100.urdf", None),
+    "so101": ("so_arm_description/urdf/so101.urdf", None),
+    "double_pendulum": ("double_pendulum_description/urdf/double_pendulum.urdf", None),
+    "twodofs": ("asr_twodof_description/urdf/TwoDofs.urdf", None),
+}
 
 
-@dataclass(frozen=True)
-class UrdfJoint:
-    """What the URDF says about one joint.
-
-    Attributes
-    ----------
-    name, type, parent, child : str
-        Joint name, URDF joint type and the parent and child link names.
-    lower, upper : float
-        Position limits in rad (-inf/+inf when the URDF gives none).
-    effort : float
-        Torque limit in N m (inf when the URDF gives none).
-    velocity : float
-        Velocity limit in rad/s (inf when the URDF gives none).
-    damping : float
-        Viscous friction in N m s/rad (0 when the URDF gives none).
-    """
-
-    name: str
-    type: str
-    parent: str
-    child: str
-    lower: float = -np.inf
-    upper: float = np.inf
-    effort: float = np.inf
-    velocity: float = np.inf
-    damping: float = 0.0
-
-
-def read_urdf_joints(path: Path) -> dict[str, UrdfJoint]:
-    """Parse the joints of a URDF file and check that its links form one fixed-base tree.
+def robot_urdf(name: str) -> Path:
+    """The URDF file of a robot of ``example-robot-data`` (the ``robots`` extra).
 
     Raises
     ------
     ValueError
-        Naming the file, for a missing or malformed file, a floating or planar joint,
-        or links that are not connected to one root.
+        For an unknown name (listing the known ones) or a missing package (with the
+        command that installs it).
     """
+    if name not in ROBOTS:
+        raise ValueError(f"unknown robot {name!r}; known robots: {', '.join(ROBOTS)}")
+    try:
+        dist = metadata.distribution("example-robot-data")
+    except metadata.PackageNotFoundError:
+        raise ValueError(
+            f"robot {name!r} comes from the package example-robot-data, which is not "
+            'installed: pip install -e ".[robots]" (or pip install example-robot-data)'
+        ) from None
+    base = Path(dist.locate_file("cmeel.prefix/share/example-robot-data/robots"))
+    path = base / ROBOTS[name][0]
     if not path.is_file():
-        raise ValueError(f"URDF file not found: {path}")
-    try:
-        robot = ET.parse(path).getroot()
-    except ET.ParseError as error:
-        raise ValueError(f"{path}: not valid XML ({error})") from None
-    if robot.tag != "robot":
-        raise ValueError(f"{path}: the root element is <{robot.tag}>, a URDF needs <robot>")
-    joints = {}
-    for element in robot.findall("joint"):
-        joint = _parse_joint(path, element)
-        if joint.type in ("floating", "planar"):
-            raise ValueError(
-                f"{path}: joint {joint.name!r} is {joint.type}: UrdfArm needs a fixed-base "
-                "serial chain (revolute joints from a fixed root link)"
-            )
-        joints[joint.name] = joint
-    links = [link.get("name") for link in robot.findall("link")]
-    children = [joint.child for joint in joints.values()]
-    roots = [link for link in links if link not in children]
-    if len(roots) != 1:
-        raise ValueError(
-            f"{path}: links {roots} have no parent joint; UrdfArm needs one fixed root link "
-            "(a link not attached to the base would float)"
-        )
-    return joints
-
-
-def _parse_joint(path: Path, element) -> UrdfJoint:
-    name = element.get("name")
-    parent, child = element.find("parent"), element.find("child")
-    if name is None or parent is None or child is None:
-        raise ValueError(f"{path}: a <joint> needs a name, a <parent> and a <child>")
-    fields = {}
-    limit = element.find("limit")
-    if limit is not None:
-        for key in ("lower", "upper", "effort", "velocity"):
-            if limit.get(key) is not None:
-                fields[key] = _number(path, name, f"limit {key}", limit.get(key))
-    dynamics = element.find("dynamics")
-    if dynamics is not None and dynamics.get("damping") is not None:
-        fields["damping"] = _number(path, name, "dynamics damping", dynamics.get("damping"))
-    return UrdfJoint(name, element.get("type"), parent.get("link"), child.get("link"), **fields)
-
-
-def _number(path: Path, joint: str, key: str, text: str) -> float:
-    try:
-        return float(text)
-    except ValueError:
-        raise ValueError(f"{path}: joint {joint!r}: {key} is not a number: {text!r}") from None
-
-
-def serial_chain(path: Path, joints: dict[str, UrdfJoint], names: Sequence[str] | None):
-    """The actuated joints, base to tip, checked to be revolute and on one serial chain.
-
-    ``names=None`` takes every non-fixed joint of the file, in file order.
-    """
-    movable = [j.name for j in joints.values() if j.type != "fixed"]
-    names = list(movable if names is None else names)
-    if not names:
-        raise ValueError(f"{path}: no movable joint to actuate")
-    for name in names:
-        if name not in joints:
-            raise ValueError(f"{path}: no joint named {name!r}; its movable joints: {movable}")
-        if joints[name].type not in _REVOLUTE:
-            raise ValueError(
-                f"{path}: joint {name!r} is {joints[name].type}; UrdfArm actuates revolute "
-                "(or continuous) joints only"
-            )
-    if len(set(names)) != len(names):
-        raise ValueError(f"{path}: joints {names} name a joint twice")
-    by_child = {j.child: j for j in joints.values()}
-    path_to_root = []  # joint names from the last joint's child up to the root
-    link = joints[names[-1]].child
-    while link in by_child:
-        path_to_root.append(by_child[link].name)
-        link = by_child[link].parent
-    along = [name for name in reversed(path_to_root) if name in names]
-    if along != names:
-        raise ValueError(
-            f"{path}: joints {names} are not one serial chain listed from base to tip "
-            f"(the chain to {names[-1]!r} holds {list(reversed(path_to_root))})"
-        )
-    return names
+        raise ValueError(f"robot {name!r}: {path} not found in example-robot-data {dist.version}")
+    return path
 
 
 class UrdfArm(Plant):
     """Fixed-base serial arm ``M(q) ddq + h(q, dq) + D dq = g_act * tau`` from a URDF.
 
     State ``[q (n), dq (n)]`` (rad, rad/s) in the order of ``joints``; input: the joint
-    torques (n,) in N m; outputs: the joint angles. ``M`` and ``h`` (Coriolis,
-    centrifugal and gravity torques) come from adam-robotics' CasADi backend with the
-    root link fixed at the world origin and gravity along its -z axis. Movable joints
-    that are not in ``joints`` are locked at 0.
+    torques (n,) in N m; outputs: the joint angles. The dynamics are Featherstone's
+    recursive algorithms over the URDF's tree (:mod:`toolbox.models.rigid_body`), the
+    root link fixed at the world origin and gravity along its -z axis. Every joint that
+    is not actuated (gripper fingers, prismatic joints, other branches) is locked at
+    ``locked[name]`` (0 by default), its links' masses kept.
 
     Parameters
     ----------
     urdf : str or Path
         The URDF file.
     joints : sequence of str, optional
-        Actuated joints from base to tip; every non-fixed joint of the file by default.
+        Actuated joints from base to tip; by default every revolute (or continuous)
+        joint, in the tree's order, which must form one serial chain.
+    locked : mapping of str to float, optional
+        Positions (rad, or m for a prismatic joint) of joints that are not actuated.
     gravity : float
-        Gravity in m/s^2 along -z (adam's default is 9.80665; the paper's arm uses 9.81).
+        Gravity in m/s^2 along -z.
     viscous_friction : sequence of float, optional
         D per joint in N m s/rad; the URDF's ``<dynamics damping>`` by default.
     dt : float
@@ -174,18 +97,40 @@ class UrdfArm(Plant):
         The resolved file.
     joint_names : tuple of str
         The actuated joints.
+    chain : rigid_body.SerialChain
+        The locked model the dynamics are built on (``chain.locked``: every joint that
+        is not actuated and its position).
     damping : ndarray (n,)
         Viscous friction per joint, N m s/rad.
     effort_limits, velocity_limits : ndarray (n,)
         From ``<limit effort>`` (N m) and ``<limit velocity>`` (rad/s); inf if absent.
     position_limits : tuple of ndarray (n,)
-        (lower, upper) joint limits in rad from ``<limit>``; recorded, not enforced.
+        (lower, upper) joint limits in rad from ``<limit>``; an initial state from a
+        config must lie inside them, the simulation does not enforce them.
+    home : ndarray (n,)
+        A posture inside the limits, rad: zeros, or the robot's own for
+        :meth:`from_robot` (the Panda's zero posture is outside joint 4's range).
+    mass_matrix_function : casadi.Function
+        ``(q) -> M (n, n)``, kg m^2.
+    bias_function : casadi.Function
+        ``(q, dq) -> h (n,)``, N m: Coriolis, centrifugal and gravity torques, ``C dq + g``
+        (friction not included).
+    gravity_function : casadi.Function
+        ``(q) -> g (n,)``, N m.
+    coriolis_transpose_function : casadi.Function
+        ``(q, dq) -> C(q, dq)^T dq (n,)``, N m, with the C for which ``dM/dt - 2 C`` is
+        skew (the generalized-momentum observer's term).
+    friction_function : casadi.Function
+        ``(dq) -> D dq (n,)``, N m.
+    forward_dynamics_function : casadi.Function
+        ``(q, dq, tau) -> ddq (n,)``, rad/s^2, friction included.
     """
 
     def __init__(
         self,
         urdf: str | Path,
         joints: Sequence[str] | None = None,
+        locked: Mapping[str, float] | None = None,
         gravity: float = 9.81,
         viscous_friction: Sequence[float] | None = None,
         dt: float = 0.015,
@@ -193,9 +138,10 @@ class UrdfArm(Plant):
         n_substeps: int = 20,
     ):
         self.urdf = Path(urdf).expanduser().resolve()
-        table = read_urdf_joints(self.urdf)
-        self.joint_names = tuple(serial_chain(self.urdf, table, joints))
-        chain = [table[name] for name in self.joint_names]
+        tree = rigid_body.read_urdf(self.urdf)
+        self.chain = rigid_body.serial_chain(tree, joints, locked)
+        self.joint_names = self.chain.joint_names
+        chain = [tree.joints[name] for name in self.joint_names]
         n = len(chain)
         if not np.isfinite(gravity):
             raise ValueError(f"gravity must be a finite number in m/s^2, got {gravity!r}")
@@ -215,14 +161,57 @@ class UrdfArm(Plant):
             np.array([j.lower for j in chain]),
             np.array([j.upper for j in chain]),
         )
+        self.home = np.zeros(n)
         self.state_labels = self.joint_names + tuple(f"d{name}" for name in self.joint_names)
         self.state_units = ("rad",) * n + ("rad/s",) * n
         self.input_labels = tuple(f"tau_{name}" for name in self.joint_names)
         self.input_units = ("N m",) * n
         self.output_labels = self.joint_names
         self.output_index = tuple(range(n))
-        self.dynamics_function = _rigid_body_dynamics(self.urdf, self.joint_names, self.gravity)
+        self._build_functions()
         super().__init__(dt=dt, faults=faults, n_substeps=n_substeps)
+
+    @classmethod
+    def from_robot(cls, name: str, **options) -> UrdfArm:
+        """The arm of a robot of example-robot-data (:data:`ROBOTS`, the ``robots`` extra).
+
+        ``options`` are the constructor's; ``home`` is the robot's posture inside its
+        limits.
+        """
+        arm = cls(robot_urdf(name), **options)
+        posture = ROBOTS[name][1]
+        if posture is not None and options.get("joints") is None:
+            arm.home = np.array(posture, dtype=float)
+        return arm
+
+    def _build_functions(self) -> None:
+        n, chain, gravity = self.n_joints, self.chain, self.gravity
+        q, dq, tau = ca.SX.sym("q", n), ca.SX.sym("dq", n), ca.SX.sym("tau", n)
+        zeros = ca.DM.zeros(n)
+        friction = ca.DM(self.damping) * dq
+        mass = rigid_body.crba(chain, q)
+        bias = rigid_body.rnea(chain, q, dq, zeros, gravity)
+        gravity_torque = rigid_body.rnea(chain, q, zeros, zeros, gravity)
+        # C^T dq = dM/dt dq - C dq, with dM/dt dq the directional derivative of M dq
+        momentum_rate = ca.jtimes(ca.mtimes(mass, dq), q, dq)
+        self.mass_matrix_function = ca.Function("M", [q], [mass], ["q"], ["M"])
+        self.bias_function = ca.Function("h", [q, dq], [bias], ["q", "dq"], ["h"])
+        self.gravity_function = ca.Function("g", [q], [gravity_torque], ["q"], ["g"])
+        self.coriolis_transpose_function = ca.Function(
+            "coriolis_transpose",
+            [q, dq],
+            [momentum_rate - (bias - gravity_torque)],
+            ["q", "dq"],
+            ["CT_dq"],
+        )
+        self.friction_function = ca.Function("friction", [dq], [friction], ["dq"], ["tau_f"])
+        self.forward_dynamics_function = ca.Function(
+            "forward_dynamics",
+            [q, dq, tau],
+            [rigid_body.forward_dynamics(chain, q, dq, tau - friction, gravity)],
+            ["q", "dq", "tau"],
+            ["ddq"],
+        )
 
     @property
     def n_joints(self) -> int:
@@ -233,30 +222,34 @@ class UrdfArm(Plant):
         """Torque bounds (lo (n_u,), hi (n_u,)) in N m, from the URDF's ``<limit effort>``."""
         return -self.effort_limits, self.effort_limits.copy()
 
+    @property
+    def state_limits(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lower, upper) of the state (n_x,): the joint limits, rates unbounded."""
+        unbounded = np.full(self.n_joints, np.inf)
+        lower, upper = self.position_limits
+        return np.concatenate([lower, -unbounded]), np.concatenate([upper, unbounded])
+
     def mass_matrix(self, q):
         """Joint-space inertia matrix M(q), (n, n) CasADi expression, kg m^2."""
-        return self.dynamics_function(q, ca.DM.zeros(self.n_joints))[0]
+        return self.mass_matrix_function(q)
 
     def bias_torques(self, x):
         """h(q, dq) + D dq: Coriolis, centrifugal, gravity and friction torques, (n,) N m."""
         n = self.n_joints
         q, dq = x[:n], x[n:]
-        return self.dynamics_function(q, dq)[1] + ca.DM(self.damping) * dq
+        return self.bias_function(q, dq) + self.friction_function(dq)
 
     def rhs_symbolic(self, x, u):
         n = self.n_joints
         q, dq = x[:n], x[n:]
-        m, h = self.dynamics_function(q, dq)
-        ddq = ca.solve(m, u - h - ca.DM(self.damping) * dq)
-        return ca.vertcat(dq, ddq)
+        return ca.vertcat(dq, self.forward_dynamics_function(q, dq, u))
 
     def holding_torque(self, q) -> np.ndarray:
         """Torques (N m), shape (n,), that hold the arm still at the joint angles q (rad)."""
         q = np.asarray(q, dtype=float)
         if q.shape != (self.n_joints,):
             raise ValueError(f"q must have shape ({self.n_joints},), got {q.shape}")
-        x = ca.DM(np.concatenate([q, np.zeros(self.n_joints)]))
-        return np.asarray(ca.evalf(self.bias_torques(x))).ravel()
+        return np.asarray(self.gravity_function(q)).ravel()
 
     def __repr__(self) -> str:
         return (
@@ -265,52 +258,38 @@ class UrdfArm(Plant):
         )
 
 
-def _rigid_body_dynamics(urdf: Path, joint_names: Sequence[str], gravity: float) -> ca.Function:
-    """(q, dq) -> (M (n, n), h (n,)) of the fixed-base arm, from adam's floating-base model.
-
-    adam models a floating base: its mass matrix is (6 + n) square and its bias force
-    (6 + n,), base first. With the base at the identity transform and at rest, the joint
-    block of each is the fixed-base M(q) and h(q, dq) (the base acceleration drops out).
-    """
-    try:
-        from adam.casadi import KinDynComputations
-    except ImportError as error:
-        raise ImportError(
-            f"UrdfArm needs adam-robotics with its CasADi extra "
-            f"(pip install 'adam-robotics[casadi]'): {error}"
-        ) from error
-
-    n = len(joint_names)
-    kin_dyn = KinDynComputations(
-        str(urdf), list(joint_names), gravity=np.array([0.0, 0.0, -gravity, 0.0, 0.0, 0.0])
-    )
-    q, dq = ca.SX.sym("q", n), ca.SX.sym("dq", n)
-    base, base_velocity = ca.SX.eye(4), ca.SX.zeros(6)
-    mass = kin_dyn.mass_matrix(base, q)[6:, 6:]
-    bias = kin_dyn.bias_force(base, q, base_velocity, dq)[6:]
-    return ca.Function("urdf_dynamics", [q, dq], [mass, bias], ["q", "dq"], ["M", "h"])
-
-
 @dataclass(frozen=True)
 class UrdfArmSettings:
-    """Config of a URDF plant (``plant: {type: urdf, urdf: PATH, ...}``).
+    """Config of a URDF plant (``plant: {type: urdf, urdf: PATH, ...}`` or ``robot: NAME``).
 
     Attributes
     ----------
-    urdf : str
+    urdf : str, optional
         URDF file, relative to the config file's folder unless absolute.
+    robot : str, optional
+        Instead of ``urdf``: a robot of example-robot-data (``ur5``, ``panda``, ...;
+        :data:`ROBOTS`), installed by the ``robots`` extra.
     joints : tuple of str, optional
-        Actuated joints from base to tip; every non-fixed joint by default.
+        Actuated joints from base to tip; every revolute joint by default.
+    locked : dict of str to float, optional
+        Positions (rad or m) of the joints that are not actuated; 0 by default.
     gravity : float
         m/s^2 along -z.
     viscous_friction : tuple of float, optional
         N m s/rad per joint; the URDF's damping by default.
     """
 
-    urdf: str
+    urdf: str | None = None
+    robot: str | None = None
     joints: tuple[str, ...] | None = None
+    locked: dict[str, float] | None = None
     gravity: float = 9.81
     viscous_friction: tuple[float, ...] | None = None
+
+    def __post_init__(self):
+        if (self.urdf is None) == (self.robot is None):
+            given = "both" if self.urdf is not None else "neither"
+            raise ConfigError("urdf", f"give one of urdf (a file) and robot (a name), got {given}")
 
 
 def urdf_arm(
@@ -324,15 +303,23 @@ def urdf_arm(
 
     A relative ``settings.urdf`` is taken from ``base_dir`` (the config file's folder).
     """
-    return UrdfArm(
-        resolve_path(settings.urdf, base_dir),
-        joints=settings.joints,
-        gravity=settings.gravity,
-        viscous_friction=settings.viscous_friction,
-        dt=dt,
-        faults=faults,
-        n_substeps=n_substeps,
-    )
+    options = {
+        "joints": settings.joints,
+        "locked": settings.locked,
+        "gravity": settings.gravity,
+        "viscous_friction": settings.viscous_friction,
+        "dt": dt,
+        "faults": faults,
+        "n_substeps": n_substeps,
+    }
+    if settings.robot is not None:
+        try:
+            return UrdfArm.from_robot(settings.robot, **options)
+        except ValueError as error:
+            if settings.robot not in ROBOTS or "not installed" in str(error):
+                raise ConfigError("robot", str(error)) from None
+            raise
+    return UrdfArm(resolve_path(settings.urdf, base_dir), **options)
 
 
 ENTRY = Entry(urdf_arm, UrdfArmSettings)
