@@ -282,9 +282,10 @@ def _parse_joint(path: Path, element, ignored) -> UrdfJoint:
     axis = element.find("axis")
     if axis is not None:
         xyz = _numbers(path, owner, "axis xyz", _attributes(axis, ignored).get("xyz"), 3)
-        if not np.linalg.norm(xyz) > 0:
+        if np.linalg.norm(xyz) > 0:
+            fields["axis"] = xyz / np.linalg.norm(xyz)
+        elif attrib.get("type") in MOVABLE:
             raise ValueError(f"{path}: {owner}: axis xyz must not be zero")
-        fields["axis"] = xyz / np.linalg.norm(xyz)
     limit = element.find("limit")
     if limit is not None:
         a = _attributes(limit, ignored)
