@@ -24,17 +24,13 @@ import casadi as ca
 import numpy as np
 
 from toolbox.models import rigid_body
-from toolbox.models.urdf_arm import UrdfArm, robot_urdf
+from toolbox.models.urdf_arm import ROBOTS, UrdfArm, robot_urdf
 
 ROOT = Path(__file__).resolve().parents[1]
 ARMS = {
     "arm2dof": ROOT / "examples/robots/arm2dof.urdf",
     "arm3dof": ROOT / "examples/robots/arm3dof.urdf",
-    "ur5": "ur5",
-    "panda": "panda",
-    "kinova": "kinova",
-    "xarm7": "xarm7",
-    "z1": "z1",
+    **{name: name for name in ROBOTS},
 }
 
 
@@ -111,8 +107,6 @@ def main(argv=None) -> int:
         start = time.perf_counter()
         arm = UrdfArm(urdf)
         load = time.perf_counter() - start
-        if name == "panda":
-            arm.home = UrdfArm.from_robot("panda", n_substeps=1).home
         n = arm.n_joints
         q, dq, tau = (ca.SX.sym(s, n) for s in ("q", "dq", "tau"))
         friction = ca.DM(arm.damping) * dq

@@ -57,7 +57,7 @@ def test_arm2dof_urdf_equals_the_hand_written_paper_arm(arm2):
     )
 
 
-def test_gravity_is_the_configured_one_not_adams_default(arm2):
+def test_gravity_is_the_configured_one(arm2):
     other = UrdfArm(ARM2, gravity=9.80665)
     q = np.deg2rad([60.0, 0.0])
     np.testing.assert_allclose(other.holding_torque(q), arm2.holding_torque(q) * 9.80665 / 9.81)

@@ -280,7 +280,6 @@ def urdf_experiment(urdf, model):
 
 
 def test_fcc_mismatch_names_controller_fcc_model():
-    pytest.importorskip("adam.casadi")
     from toolbox.config_loader import ConfigError
     from toolbox.experiment import build_plant, build_predictor
 
@@ -294,7 +293,6 @@ def test_fcc_mismatch_names_controller_fcc_model():
 
 
 def test_shipped_3dof_network_is_picked_for_the_3dof_arm():
-    pytest.importorskip("adam.casadi")
     from toolbox.experiment import build_plant, build_predictor
 
     config = urdf_experiment("arm3dof.urdf", "pretrained")

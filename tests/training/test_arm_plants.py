@@ -14,8 +14,6 @@ from toolbox.training.config import DataConfig, TrainConfig
 from toolbox.training.data import generate, generate_test
 from toolbox.training.plant import ArmStatics, PlantSpec, build_plant
 
-pytest.importorskip("adam.casadi")
-
 ROOT = Path(__file__).resolve().parents[2]
 ROBOTS = ROOT / "examples" / "robots"
 EXAMPLE = ROOT / "examples" / "configs" / "train_fcc_arm3dof.yaml"

@@ -49,7 +49,7 @@ class MujocoArm(Plant):
     contacts, friction loss, equalities), as the URDF arm has none; no automatic reset
     on divergence; masses and inertias below :data:`MIN_INERTIA` raised to it. A URDF
     loses its geometry (meshes need not exist) and takes its inertias from
-    ``<inertial>`` only, as adam does; its ``<dynamics damping>`` is MuJoCo's joint
+    ``<inertial>`` only, as UrdfArm does; its ``<dynamics damping>`` is MuJoCo's joint
     damping and its armature is 0.
 
     Parameters
