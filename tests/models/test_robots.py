@@ -221,7 +221,7 @@ def test_clear_errors_for_empty_and_cyclic_urdfs(tmp_path, arms):
 
 
 def test_ignored_attributes_make_one_warning(arms, caplog):
-    with caplog.at_level(logging.WARNING, logger="toolbox.models.rigid_body"):
+    with caplog.at_level(logging.WARNING, logger="toolbox.models.urdf_tree"):
         UrdfArm.from_robot("panda", n_substeps=1)
     assert len(caplog.records) == 1
     message = caplog.records[0].getMessage()

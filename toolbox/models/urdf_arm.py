@@ -14,6 +14,8 @@ from toolbox.config_loader import ConfigError, resolve_path
 from toolbox.models import rigid_body
 from toolbox.models.base import Plant
 from toolbox.models.faults import ActuatorFault
+from toolbox.models.serial_chain import serial_chain
+from toolbox.models.urdf_tree import read_urdf
 from toolbox.registry import Entry
 
 #: robot name -> (URDF file inside example-robot-data's ``robots`` folder, a posture
@@ -66,7 +68,8 @@ class UrdfArm(Plant):
 
     State ``[q (n), dq (n)]`` (rad, rad/s) in the order of ``joints``; input: the joint
     torques (n,) in N m; outputs: the joint angles. The dynamics are Featherstone's
-    recursive algorithms over the URDF's tree (:mod:`toolbox.models.rigid_body`), the
+    recursive algorithms over the URDF's tree (:mod:`toolbox.models.rigid_body`
+    on the chain of :mod:`toolbox.models.serial_chain`), the
     root link fixed at the world origin and gravity along its -z axis. Every joint that
     is not actuated (gripper fingers, prismatic joints, other branches) is locked at
     ``locked[name]`` (0 by default), its links' masses kept.
@@ -97,7 +100,7 @@ class UrdfArm(Plant):
         The resolved file.
     joint_names : tuple of str
         The actuated joints.
-    chain : rigid_body.SerialChain
+    chain : toolbox.models.serial_chain.SerialChain
         The locked model the dynamics are built on (``chain.locked``: every joint that
         is not actuated and its position).
     damping : ndarray (n,)
@@ -138,8 +141,8 @@ class UrdfArm(Plant):
         n_substeps: int = 20,
     ):
         self.urdf = Path(urdf).expanduser().resolve()
-        tree = rigid_body.read_urdf(self.urdf)
-        self.chain = rigid_body.serial_chain(tree, joints, locked)
+        tree = read_urdf(self.urdf)
+        self.chain = serial_chain(tree, joints, locked)
         self.joint_names = self.chain.joint_names
         chain = [tree.joints[name] for name in self.joint_names]
         n = len(chain)
