@@ -1,6 +1,8 @@
+import copy
+
 import pytest
 
-from toolbox.campaign.spec import load_sweep, run_id, set_path
+from toolbox.campaign.spec import load_sweep, normalized, run_id, set_path
 from toolbox.config_loader import ConfigError
 
 VARIANTS = {"nominal": {}, "adaptive": {"controller.wrappers": [{"type": "adaptive"}]}}
@@ -148,3 +150,18 @@ def test_a_bad_sweep_writes_nothing(tiny_sweep, tmp_path):
     with pytest.raises(ConfigError):
         args.func(args)
     assert not out.exists()
+
+
+def test_a_run_id_hashes_the_normalized_config_not_its_dump(tiny_sweep):
+    config = load_sweep(tiny_sweep({"variants": VARIANTS})).runs[0].config
+    with_default = copy.deepcopy(config)
+    with_default["controller"]["bobyqa"] = {"max_evals": 400}  # the default, spelled out
+    with_default["a_setting_added_later"] = None  # a new key at its (absent) default
+    assert normalized(with_default) == {**normalized(config), "a_setting_added_later": None}
+    assert run_id(with_default) != run_id(config)  # a key the defaults do not have counts
+    del with_default["a_setting_added_later"]
+    assert run_id(with_default) == run_id(config)
+    changed = copy.deepcopy(config)
+    changed["controller"]["nmpc"]["horizon"] = config["controller"]["nmpc"]["horizon"] + 1
+    assert run_id(changed) != run_id(config)
+    assert "controller" in normalized(changed) and "plant" not in normalized(config)

@@ -28,6 +28,7 @@ loaded; an error names the run (variant and scenario) and the key.
 from __future__ import annotations
 
 import copy
+import functools
 import hashlib
 import itertools
 import json
@@ -93,13 +94,48 @@ def canonical_json(data) -> str:
 
 
 def run_id(config: dict, version: str | None = None) -> str:
-    """Content hash (16 hex digits) of a resolved config dict and the toolbox version."""
+    """Content hash (16 hex digits) of a resolved config dict and the toolbox version.
+
+    The hash is of :func:`normalized`, not of the dict as dumped: a value equal
+    to the default config's is left out, so neither key order, nor a setting
+    given at its default, nor a new setting added with a default changes an id.
+    """
     if version is None:
         import toolbox
 
         version = toolbox.__version__
-    text = canonical_json({"config": config, "toolbox": version})
+    text = canonical_json({"config": normalized(config), "toolbox": version})
     return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def normalized(config: dict, default: dict | None = None) -> dict:
+    """``config`` (a resolved config dict) without the entries equal to ``default``'s
+    (the default ExperimentConfig's dump), compared key by key through nested mappings;
+    lists are compared whole."""
+    if default is None:
+        default = _default_config()
+    out = {}
+    for key, value in config.items():
+        base = default.get(key, _MISSING)
+        if isinstance(value, dict) and isinstance(base, dict):
+            value = normalized(value, base)
+            if value or key not in default:
+                out[key] = value
+        elif value != base:
+            out[key] = value
+    return out
+
+
+_MISSING = object()
+
+
+@functools.cache
+def _default_config_json() -> str:
+    return json.dumps(ExperimentConfig().to_dict(), sort_keys=True)
+
+
+def _default_config() -> dict:
+    return json.loads(_default_config_json())
 
 
 def set_path(data: dict, key: str, value) -> None:
