@@ -82,7 +82,7 @@ def test_switching_optimizer_is_one_key(tmp_path):
         ),
         ({"controller": {"wrappers": [{}]}}, "controller.wrappers[0].type: required key"),
         ({"faults": [{"type": "jammed"}]}, "faults[0].type: unknown fault 'jammed'; registered:"),
-        ({"reference": {"type": "sine"}}, "reference.type: unknown reference 'sine'"),
+        ({"reference": {"type": "sinus"}}, "reference.type: unknown reference 'sinus'"),
         ({"controller": {"mpc": {}}}, "controller.mpc: unknown key; expected one of optimizer"),
         ({"controller": {"options": []}}, "controller.options: unknown key"),
         ({"base_dir": "/tmp"}, "base_dir: unknown key"),

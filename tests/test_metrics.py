@@ -116,3 +116,41 @@ def test_the_metrics_block_is_validated_and_sets_the_recovery_band():
     scored = ExperimentConfig.from_dict({"metrics": {"recovery_band_deg": 2.5}})
     assert scored.to_dict()["metrics"] == {"recovery_band_deg": 2.5}
     assert ExperimentConfig.from_dict(scored.to_dict()) == scored
+
+
+def test_tracking_metrics_per_segment():
+    from toolbox.metrics import tracking_metrics
+
+    errors = np.deg2rad(np.array([[1.0, 0.0], [3.0, 0.0], [-4.0, 1.0], [0.0, 0.0]]))
+    table = tracking_metrics(errors, [(0, 2), (2, 4), (4, 4)], 0.5, 2.0, ["a", "b"])
+    np.testing.assert_allclose(table["a"]["rms_deg"][:2], [np.sqrt(5.0), np.sqrt(8.0)])
+    assert table["a"]["max_deg"][:2] == pytest.approx([3.0, 4.0])
+    assert table["a"]["outside_band_s"][:2] == [0.5, 0.5]
+    assert table["b"]["outside_band_s"][:2] == [0.0, 0.0]
+    assert all(np.isnan(v[2]) for v in table["a"].values())  # an empty segment
+
+
+def test_chi_and_tracking_follow_the_segments_of_every_reference():
+    from toolbox.config import ExperimentConfig
+    from toolbox.experiment import run_experiment
+
+    for reference, n_segments in (
+        ({"type": "waypoints", "times": [0.0, 0.15, 0.3], "angles_deg": [[0, 0], [5, -5], [0, 0]]}, 3),
+        ({"type": "sine", "amplitude_deg": [5, 5], "frequency_hz": [5.0, 2.5], "offset_deg": [0, 0],
+          "phase_deg": [0, 0]}, 2),
+    ):  # fmt: skip
+        config = ExperimentConfig.from_dict(
+            {
+                "duration": 0.45,
+                "reference": reference,
+                "controller": {"optimizer": "sqp", "sqp": {"compile": False},
+                               "nmpc": {"horizon": 4, "control_horizon": 2}},
+            }
+        )  # fmt: skip
+        result = run_experiment(config)
+        metrics = result.metrics()
+        assert len(metrics["chi"]["th1"]) == n_segments
+        assert len(metrics["tracking"]["th1"]["rms_deg"]) == n_segments
+        errors = result.references - result.outputs
+        total = np.sum(errors[:, 0] ** 2)
+        assert sum(metrics["chi"]["th1"]) == pytest.approx(total)  # the segments cover the run

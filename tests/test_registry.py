@@ -284,16 +284,19 @@ def test_every_controller_builds_from_a_default_config(name):
 
 
 @pytest.mark.parametrize("role", ["faults", "references"])
-def test_every_fault_and_reference_fits_the_arm_with_its_defaults(role):
+def test_every_fault_and_reference_fits_the_arm_with_its_defaults(role, tmp_path):
     plant = arm()
+    (tmp_path / "path.csv").write_text("t,q1,q2\n0,0,0\n1,10,-10\n")
+    needs = {"csv": {"file": str(tmp_path / "path.csv")}}  # a file has no default
     for name in BUILT_IN[role]:
-        component = registry.get(role, name).settings()
+        component = registry.get(role, name).settings(**needs.get(name, {}))
         component.check(plant)
         if role == "faults":
             assert component.effectiveness(100.0, plant.n_u).shape == (plant.n_u,)
         else:
             assert component.sample([0.0, 1.0]).shape == (2, component.n_y)
-            assert component.step_samples(plant.dt).ndim == 1
+            assert component.velocity([0.0, 1.0]).shape == (2, component.n_y)
+            assert component.segment_times(10.0).ndim == 1
 
 
 def test_the_same_code_registered_again_replaces_the_entry(tmp_path):

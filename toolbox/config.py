@@ -307,6 +307,10 @@ class ExperimentConfig:
 
     def __post_init__(self):
         require(self.duration > 0, "duration", f"must be > 0 s, got {self.duration}")
+        try:  # a reference that reads a file (csv) reads it relative to the config's folder
+            object.__setattr__(self, "reference", self.reference.located(self.base_dir))
+        except ConfigError as err:
+            raise err.within("reference") from None
         require(self.chi_shift is None or self.chi_shift >= 0, "chi_shift", "must be >= 0")
         m = self.plant.measurement
         require(

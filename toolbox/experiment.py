@@ -21,7 +21,7 @@ from toolbox.estimators import Estimator
 from toolbox.measurement import Measurement, SensorFault
 from toolbox.models.base import Plant
 from toolbox.predictors.base import Predictor
-from toolbox.references import StepReference
+from toolbox.references import Reference, segment_samples
 from toolbox.result import Result
 
 
@@ -173,6 +173,8 @@ def build_nmpc(config: ExperimentConfig, plant: Plant) -> NMPC:
             input_limits=plant.input_limits,
             time_budget=config.controller.time_budget,
             input_delay=1 if config.controller.delay == "one_sample" else 0,
+            joint_limits=plant.position_limits,
+            velocity_limits=plant.velocity_limits,
         )
     except ConfigError as err:
         raise err.within("controller.nmpc") from None
@@ -195,7 +197,7 @@ LQR_ENTRY = registry.Entry(build_lqr, LQRSettings)
 def run_closed_loop(
     plant: Plant,
     controller: Controller,
-    reference: StepReference,
+    reference: Reference,
     duration: float,
     x0=None,
     progress: bool = False,
@@ -231,7 +233,11 @@ def run_closed_loop(
     dt = plant.dt
     n = int(round(duration / dt))
     preview = controller.preview
-    refs = reference.sample(np.arange(n + preview + 1) * dt)
+    sample_times = np.arange(n + preview + 1) * dt
+    refs = reference.sample(sample_times)
+    seen_refs = refs  # what the controller previews: with velocities if it tracks them
+    if controller.reference_velocities:
+        seen_refs = np.hstack([refs, reference.velocity(sample_times)])
     x = plant.reset(x0)
     if measurement is not None:
         measurement.reset()
@@ -261,10 +267,10 @@ def run_closed_loop(
             loop.update(estimator.diagnostics())
         start = time.perf_counter()
         if plan_params is None:
-            u, solution = controller.step(seen, refs[k : k + preview + 1])
+            u, solution = controller.step(seen, seen_refs[k : k + preview + 1])
         else:  # Controller.step, planning with the estimator's parameters
             controller.observe(seen)
-            solution = controller.solve(seen, refs[k : k + preview + 1], plan_params)
+            solution = controller.solve(seen, seen_refs[k : k + preview + 1], plan_params)
             u = controller.commit(solution)
         step_time = time.perf_counter() - start
         if delay == "one_sample":
@@ -296,8 +302,9 @@ def run_closed_loop(
             "outputs": list(plant.output_labels),
         },
         "output_index": list(plant.output_index),
-        "step_samples": reference.step_samples(dt).tolist(),
+        "step_samples": segment_samples(reference, duration, dt).tolist(),
         "chi_shift": preview - planned,  # the horizon: the plant's input moves this early
+        "output_limits": _limits_meta(getattr(controller.unwrapped, "limits_", None)),
         "dt": dt,
         "controller": repr(controller),
         "versions": versions(),
@@ -313,6 +320,17 @@ def run_closed_loop(
         events=controller.events(),
         meta=info,
     )
+
+
+def _limits_meta(limits) -> dict | None:
+    """The soft limits an NMPC keeps, as lists in deg and deg/s (None where none), or None."""
+    if limits is None or not np.isfinite(np.concatenate(limits)).any():
+        return None
+    keys = ("lower_deg", "upper_deg", "speed_deg_s")
+    return {
+        key: [float(v) if np.isfinite(v) else None for v in np.rad2deg(bound)]
+        for key, bound in zip(keys, limits)
+    }
 
 
 def run_config(

@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from toolbox.config_loader import require
+from toolbox.config_loader import OMIT_DEFAULT, require
 
 #: Per-step diagnostics that count events; ``metrics.json`` holds their sums.
 COUNTED_DIAGNOSTICS = ("deadline_missed", "non_finite")
@@ -22,16 +22,18 @@ class MetricsSettings:
         Tracking-error band, deg, of the FTC recovery time
         (:func:`toolbox.ftc.ftc_metrics`): after a fault, the time until the
         error stays inside it.
+    tracking_band_deg : float
+        Band around the reference, deg: the tracking metrics count the time
+        each output spends outside it (:func:`tracking_metrics`).
     """
 
     recovery_band_deg: float = 1.0
+    tracking_band_deg: float = field(default=2.0, metadata={OMIT_DEFAULT: True})
 
     def __post_init__(self):
-        require(
-            self.recovery_band_deg > 0,
-            "recovery_band_deg",
-            f"must be > 0 deg, got {self.recovery_band_deg}",
-        )
+        for key in ("recovery_band_deg", "tracking_band_deg"):
+            value = getattr(self, key)
+            require(value > 0, key, f"must be > 0 deg, got {value}")
 
 
 def diagnostic_counts(stats: dict) -> dict[str, int]:
@@ -67,6 +69,46 @@ def chi(errors: np.ndarray, bounds: list[tuple[int, int]]) -> np.ndarray:
     """
     nan = np.full(errors.shape[1], np.nan)
     return np.array([np.sum(errors[a:b] ** 2, axis=0) if b > a else nan for a, b in bounds])
+
+
+def tracking_metrics(
+    errors: np.ndarray, bounds: list[tuple[int, int]], dt: float, band_deg: float, labels
+) -> dict[str, dict[str, list[float]]]:
+    """RMS and largest tracking error and time outside a band, per segment and output.
+
+    Parameters
+    ----------
+    errors : ndarray (n, n_y)
+        Reference minus output, rad.
+    bounds : list of (int, int)
+        Sample ranges of the segments (:func:`interval_bounds`).
+    dt : float
+        Sampling period, s (a sample outside the band counts ``dt``).
+    band_deg : float
+        Half-width of the band around the reference, deg.
+    labels : sequence of str
+        Output names.
+
+    Returns
+    -------
+    dict
+        Per output ``{"rms_deg": [...], "max_deg": [...], "outside_band_s": [...]}``,
+        one value per segment (nan for an empty one).
+    """
+    degrees = np.rad2deg(np.abs(np.asarray(errors, float)))
+    table = {}
+    for i, name in enumerate(labels):
+        rows = {"rms_deg": [], "max_deg": [], "outside_band_s": []}
+        for a, b in bounds:
+            segment = degrees[a:b, i]
+            empty = segment.size == 0
+            rows["rms_deg"].append(float("nan") if empty else float(np.sqrt(np.mean(segment**2))))
+            rows["max_deg"].append(float("nan") if empty else float(segment.max()))
+            rows["outside_band_s"].append(
+                float("nan") if empty else float(np.sum(segment > band_deg) * dt)
+            )
+        table[name] = rows
+    return table
 
 
 def time_stats_ms(seconds: np.ndarray) -> dict[str, float]:

@@ -29,8 +29,11 @@ def _rows(results: dict, panels: Sequence[str]) -> list[tuple[str, int]]:
     """(kind, index) per panel: one per output, per input, step time, per identified actuator."""
     first = next(iter(results.values()))
     rows = []
+    n_y = len(first.meta["labels"]["outputs"])
     if "angles" in panels:
-        rows += [("angle", i) for i in range(len(first.meta["labels"]["outputs"]))]
+        rows += [("angle", i) for i in range(n_y)]
+    if "velocities" in panels:
+        rows += [("velocity", i) for i in range(n_y)]
     if "inputs" in panels:
         rows += [("input", i) for i in range(first.inputs.shape[1])]
     if "step_time" in panels:
@@ -49,9 +52,12 @@ def plot_overlay(
 ) -> Figure:
     """Overlay several results (label -> Result) on shared panels; save if ``path``.
 
-    ``panels``: any of ``angles`` (one panel per output, deg), ``inputs`` (one
-    per input, N m), ``step_time`` (ms) and ``gain`` (one per identified
-    actuator: identified vs true gain).
+    ``panels``: any of ``angles`` (one panel per output, deg, with its
+    reference), ``velocities`` (one per output, deg/s: the second half of a
+    state ``[q, dq]``), ``inputs`` (one per input, N m), ``step_time`` (ms) and
+    ``gain`` (one per identified actuator: identified vs true gain). The soft
+    limits an NMPC kept (``meta["output_limits"]``) are drawn as shaded bands
+    beyond them on the angle and velocity panels.
 
     Returns
     -------
@@ -79,6 +85,8 @@ def plot_overlay(
                 ls="--",
                 label="reference",
             )
+        if kind in ("angle", "velocity"):
+            _limit_bands(ax, kind, i, first.meta.get("output_limits"))
         for tf in faults:
             ax.axvline(tf, color="tab:red", lw=0.8, ls=":")
         ax.grid(alpha=0.3)
@@ -110,12 +118,42 @@ def plot_overlay(
     return fig
 
 
+def _limit_bands(ax, kind: str, i: int, limits: dict | None) -> None:
+    """Shade what lies beyond output i's limits (deg or deg/s), keeping the curves' range
+    widened just enough to show the limit lines."""
+    if not limits:
+        return
+    if kind == "angle":
+        lower, upper = limits["lower_deg"][i], limits["upper_deg"][i]
+    else:
+        speed = limits["speed_deg_s"][i]
+        lower, upper = (None, None) if speed is None else (-speed, speed)
+    if lower is None and upper is None:
+        return
+    bottom, top = ax.get_ylim()
+    margin = 0.08 * (top - bottom)
+    if upper is not None:
+        top = max(top, upper + margin)
+    if lower is not None:
+        bottom = min(bottom, lower - margin)
+    style = {"color": "tab:red", "alpha": 0.12, "lw": 0}
+    for start, stop in ((upper, top), (bottom, lower)):
+        if start is not None and stop is not None:
+            ax.axhspan(start, stop, **style)
+            ax.axhline(start if stop == top else stop, color="tab:red", lw=0.7, alpha=0.6)
+    ax.set_ylim(bottom, top)
+
+
 def _draw(ax, kind: str, i: int, name: str, res, color: str, labels: dict, single: bool) -> None:
     """One result's curve on one panel."""
     t = res.time
     if kind == "angle":
         ax.plot(t, np.rad2deg(res.outputs[:, i]), color=color, lw=1.2, label=name)
         ax.set_ylabel(f"{labels['outputs'][i]} (deg)")
+    elif kind == "velocity":
+        index = res.states.shape[1] // 2 + res.meta["output_index"][i]
+        ax.plot(t, np.rad2deg(res.states[:, index]), color=color, lw=1.2, label=name)
+        ax.set_ylabel(f"d{labels['outputs'][i]} (deg/s)")
     elif kind == "input":
         ax.step(t[:-1], res.inputs[:, i], where="post", color=color, lw=0.9, label=name)
         ax.set_ylabel(f"{labels['inputs'][i]} (N m)")

@@ -1,27 +1,104 @@
-"""Reference profiles: piecewise-constant steps given in degrees.
+"""Reference profiles of the outputs: steps, waypoint trajectories, sines and recorded paths.
 
-A reference (any registered ``references`` entry) is a frozen dataclass with
-``n_y``, ``sample(t) -> (T, n_y)`` in rad, ``step_samples(dt)`` (the first
-sample of each metric interval) and ``check(plant)``, which raises ConfigError
-(key relative to the reference) if it does not fit the plant's outputs.
+A reference (a registered ``references`` entry) is a frozen dataclass deriving from
+:class:`Reference`: angles ``sample(t)`` (rad) and their ``velocity(t)`` (rad/s) at any
+times, the ``segment_times`` its metrics are given per, and the checks against the
+plant. The NMPC previews them over its horizon.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import csv
+import dataclasses
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+from typing import Literal
 
 import numpy as np
 
-from toolbox.config_loader import ConfigError, require
+from toolbox.config_loader import ConfigError, require, resolve_path
 from toolbox.registry import Entry
 
 
+class Reference(ABC):
+    """Interface of every reference profile (a frozen dataclass in practice).
+
+    Subclasses implement :attr:`n_y`, :meth:`sample`, :meth:`velocity` and
+    :meth:`segment_times`; the key :meth:`check` names is ``angles_deg``
+    unless :attr:`size_key` says otherwise.
+    """
+
+    size_key = "angles_deg"
+
+    @property
+    @abstractmethod
+    def n_y(self) -> int:
+        """Number of outputs."""
+
+    @abstractmethod
+    def sample(self, t) -> np.ndarray:
+        """References in rad at times t (T,), shape (T, n_y)."""
+
+    @abstractmethod
+    def velocity(self, t) -> np.ndarray:
+        """Time derivative of :meth:`sample` at times t (T,), rad/s, shape (T, n_y)."""
+
+    @abstractmethod
+    def segment_times(self, duration: float) -> np.ndarray:
+        """Start times (s), increasing, of the segments the metrics (chi, RMS and maximum error)
+        are given per, in a run of ``duration`` s; the first always starts at 0."""
+
+    def check(self, plant) -> None:
+        """ConfigError (key :attr:`size_key`) unless there is one angle per plant output."""
+        n_y = len(plant.output_index)
+        if self.n_y != n_y:
+            labels = ", ".join(plant.output_labels)
+            message = f"the plant has {n_y} outputs ({labels}), got {self.n_y} angles"
+            raise ConfigError(self.size_key, message)
+
+    def located(self, base_dir: str | Path | None) -> Reference:
+        """The reference with relative file names resolved against ``base_dir`` (itself here)."""
+        return self
+
+
+def segment_samples(reference: Reference, duration: float, dt: float) -> np.ndarray:
+    """Index of the first sample at or after each segment start, shape (n_segments,)."""
+    times = np.asarray(reference.segment_times(duration), float)
+    return np.ceil(times / dt - 1e-9).astype(int)
+
+
+def _times(t) -> np.ndarray:
+    return np.atleast_1d(np.asarray(t, float))
+
+
+def _check_rows(times, rows, key_times="times", key_rows="angles_deg") -> int:
+    """Number of angles per row; ConfigError unless the table is rectangular and times increase."""
+    require(len(times) >= 1, key_times, "needs at least one time")
+    require(
+        len(rows) == len(times),
+        key_rows,
+        f"needs one row per time ({len(times)}), got {len(rows)}",
+    )
+    n_y = len(rows[0]) if rows else 0
+    require(n_y >= 1, key_rows, "rows need at least one angle")
+    require(all(len(row) == n_y for row in rows), key_rows, f"every row needs {n_y} angles")
+    require(
+        all(b > a for a, b in zip(times, times[1:])) and times[0] >= 0,
+        key_times,
+        f"must be >= 0 and strictly increasing, got {list(times)}",
+    )
+    return n_y
+
+
 @dataclass(frozen=True)
-class StepReference:
+class StepReference(Reference):
     """Piecewise-constant reference: ``angles_deg[i]`` from ``times[i]`` on.
 
     Before the first time the reference is ``initial_deg`` (the rest position).
-    The number of outputs is the length of the rows.
+    The number of outputs is the length of the rows. Its segments are the
+    intervals between steps (the paper's chi intervals).
 
     Attributes
     ----------
@@ -43,57 +120,280 @@ class StepReference:
     initial_deg: tuple[float, ...] | None = None
 
     def __post_init__(self):
-        require(len(self.times) >= 1, "times", "needs at least one step time")
-        require(
-            len(self.angles_deg) == len(self.times),
-            "angles_deg",
-            f"needs one row per step time ({len(self.times)}), got {len(self.angles_deg)}",
-        )
-        n_y = len(self.angles_deg[0]) if self.angles_deg else 0
-        require(n_y >= 1, "angles_deg", "rows need at least one angle")
-        require(
-            all(len(row) == n_y for row in self.angles_deg),
-            "angles_deg",
-            f"every row needs {n_y} angles (as the first)",
-        )
+        n_y = _check_rows(self.times, self.angles_deg)
         require(
             self.initial_deg is None or len(self.initial_deg) == n_y,
             "initial_deg",
             f"needs {n_y} angles (as the rows of angles_deg), got {list(self.initial_deg or ())}",
         )
-        require(
-            all(b > a for a, b in zip(self.times, self.times[1:])) and self.times[0] >= 0,
-            "times",
-            f"must be >= 0 and strictly increasing, got {list(self.times)}",
-        )
 
     @property
     def n_y(self) -> int:
-        """Number of outputs."""
         return len(self.angles_deg[0])
 
-    def check(self, plant) -> None:
-        """ConfigError (key ``angles_deg``) unless there is one angle per plant output."""
-        n_y = len(plant.output_index)
-        if self.n_y != n_y:
-            labels = ", ".join(plant.output_labels)
-            raise ConfigError(
-                "angles_deg",
-                f"the plant has {n_y} outputs ({labels}), got {self.n_y} angles per step",
-            )
-
     def sample(self, t) -> np.ndarray:
-        """References in rad at times t (T,), shape (T, n_y)."""
-        t = np.atleast_1d(np.asarray(t, float))
+        t = _times(t)
         initial = np.zeros(self.n_y) if self.initial_deg is None else self.initial_deg
         table = np.deg2rad(np.vstack([initial, self.angles_deg]))
         index = np.searchsorted(np.asarray(self.times) - 1e-9, t, side="right")
         return table[index]
+
+    def velocity(self, t) -> np.ndarray:
+        """Zero (a step has no finite derivative; the NMPC tracks no velocity through it)."""
+        return np.zeros((_times(t).size, self.n_y))
+
+    def segment_times(self, duration: float) -> np.ndarray:
+        """The step times."""
+        return np.asarray(self.times, float)
 
     def step_samples(self, dt: float) -> np.ndarray:
         """Index of the first sample at or after each step time, shape (n_steps,)."""
         return np.ceil(np.asarray(self.times) / dt - 1e-9).astype(int)
 
 
+@dataclass(frozen=True)
+class WaypointReference(Reference):
+    """A trajectory through waypoints: ``angles_deg[i]`` at ``times[i]``, the last one held.
+
+    Before ``times[0]`` the first row is held. Between waypoints the angles
+    follow a minimum-jerk profile (the quintic ``10 s^3 - 15 s^4 + 6 s^5`` of the
+    normalized time ``s``: zero velocity and acceleration at every waypoint) or
+    a straight line at constant velocity (``linear``). Its segments are the
+    intervals between waypoints.
+
+    Attributes
+    ----------
+    times : tuple of float
+        Waypoint times, s, strictly increasing, >= 0.
+    angles_deg : tuple of tuple of float
+        One row of output angles (deg) per waypoint.
+    profile : {"min_jerk", "linear"}
+        Shape of the motion between waypoints.
+    """
+
+    times: tuple[float, ...] = (1.0, 4.0, 8.0, 12.0)
+    angles_deg: tuple[tuple[float, ...], ...] = (
+        (0.0, 0.0),
+        (40.0, -30.0),
+        (-20.0, 30.0),
+        (30.0, -20.0),
+    )
+    profile: Literal["min_jerk", "linear"] = "min_jerk"
+
+    def __post_init__(self):
+        _check_rows(self.times, self.angles_deg)
+        require(
+            self.profile in ("min_jerk", "linear"),
+            "profile",
+            f"expected min_jerk or linear, got {self.profile!r}",
+        )
+
+    @property
+    def n_y(self) -> int:
+        return len(self.angles_deg[0])
+
+    def _phase(self, t):
+        """Segment index (T,), normalized time s in [0, 1] (T, 1), segment duration (T, 1), s."""
+        times = np.asarray(self.times, float)
+        t = _times(t)
+        if times.size == 1:
+            return np.zeros(t.size, int), np.ones((t.size, 1)), np.ones((t.size, 1))
+        index = np.clip(np.searchsorted(times, t, side="right") - 1, 0, times.size - 2)
+        length = (times[index + 1] - times[index])[:, None]
+        s = np.clip((t - times[index])[:, None] / length, 0.0, 1.0)
+        return index, s, length
+
+    def _shape(self, s):
+        """Profile value and its derivative in s."""
+        if self.profile == "linear":
+            return s, np.ones_like(s)
+        return s**3 * (10 - 15 * s + 6 * s**2), 30 * s**2 * (1 - s) ** 2
+
+    def sample(self, t) -> np.ndarray:
+        table = np.deg2rad(np.asarray(self.angles_deg, float))
+        index, s, _ = self._phase(t)
+        if table.shape[0] == 1:
+            return np.repeat(table, s.shape[0], axis=0)
+        value, _ = self._shape(s)
+        return table[index] + value * (table[index + 1] - table[index])
+
+    def velocity(self, t) -> np.ndarray:
+        """Exactly zero at and outside the waypoints' span for ``min_jerk``; the segment's
+        slope inside it for ``linear`` (right-continuous, zero before the first time)."""
+        t = _times(t)
+        table = np.deg2rad(np.asarray(self.angles_deg, float))
+        if table.shape[0] == 1:
+            return np.zeros((t.size, self.n_y))
+        index, s, length = self._phase(t)
+        _, slope = self._shape(s)
+        inside = ((t >= self.times[0]) & (t < self.times[-1]))[:, None]
+        return np.where(inside, slope / length * (table[index + 1] - table[index]), 0.0)
+
+    def segment_times(self, duration: float) -> np.ndarray:
+        """The waypoint times."""
+        return np.asarray(self.times, float)
+
+
+@dataclass(frozen=True)
+class SineReference(Reference):
+    """``offset_deg + amplitude_deg sin(2 pi frequency_hz t + phase_deg)`` per output.
+
+    Its segments are the periods of the slowest non-zero frequency (one
+    segment if every frequency is zero).
+
+    Attributes
+    ----------
+    amplitude_deg, frequency_hz, offset_deg, phase_deg : tuple of float
+        One value per output: deg, Hz (>= 0), deg, deg.
+    """
+
+    amplitude_deg: tuple[float, ...] = (30.0, 20.0)
+    frequency_hz: tuple[float, ...] = (0.1, 0.2)
+    offset_deg: tuple[float, ...] = (0.0, 0.0)
+    phase_deg: tuple[float, ...] = (0.0, 0.0)
+
+    size_key = "amplitude_deg"
+
+    def __post_init__(self):
+        n_y = len(self.amplitude_deg)
+        require(n_y >= 1, "amplitude_deg", "needs at least one output")
+        for key in ("frequency_hz", "offset_deg", "phase_deg"):
+            values = getattr(self, key)
+            require(
+                len(values) == n_y,
+                key,
+                f"needs {n_y} values (as amplitude_deg), got {len(values)}",
+            )
+        require(
+            all(f >= 0 for f in self.frequency_hz),
+            "frequency_hz",
+            f"must be >= 0 Hz, got {list(self.frequency_hz)}",
+        )
+
+    @property
+    def n_y(self) -> int:
+        return len(self.amplitude_deg)
+
+    def _angle(self, t):
+        omega = 2 * np.pi * np.asarray(self.frequency_hz, float)
+        return omega, _times(t)[:, None] * omega + np.deg2rad(self.phase_deg)
+
+    def sample(self, t) -> np.ndarray:
+        _, angle = self._angle(t)
+        return np.deg2rad(self.offset_deg) + np.deg2rad(self.amplitude_deg) * np.sin(angle)
+
+    def velocity(self, t) -> np.ndarray:
+        omega, angle = self._angle(t)
+        return np.deg2rad(self.amplitude_deg) * omega * np.cos(angle)
+
+    def segment_times(self, duration: float) -> np.ndarray:
+        """Multiples of the slowest period below ``duration``."""
+        slowest = min((f for f in self.frequency_hz if f > 0), default=0.0)
+        if slowest == 0.0:
+            return np.zeros(1)
+        return np.arange(0.0, duration - 1e-9, 1.0 / slowest)
+
+
+@dataclass(frozen=True)
+class CsvReference(Reference):
+    """A recorded path: a CSV file with a header row, then ``t`` (s) and one angle (deg) per output.
+
+    Angles are interpolated linearly in time; before the first time the first
+    row is held, after the last the last. The velocity is the slope of the
+    row interval (right-continuous; zero outside the file's span). The whole
+    run is one scoring segment.
+
+    Attributes
+    ----------
+    file : str
+        Path of the file, relative to the config file's folder (else to the
+        working folder).
+    base_dir : str or None
+        Folder relative names resolve against (set by the config; not a key).
+    """
+
+    file: str = ""
+    base_dir: str | None = field(default=None, compare=False, metadata={"config": False})
+
+    size_key = "file"
+
+    def __post_init__(self):
+        require(bool(self.file), "file", "needs the path of a CSV file")
+
+    def located(self, base_dir: str | Path | None) -> CsvReference:
+        """A copy whose file resolves against ``base_dir``, read now (errors at ``file``)."""
+        located = dataclasses.replace(self, base_dir=None if base_dir is None else str(base_dir))
+        located.table  # noqa: B018 - read and checked here, where the error names the key
+        return located
+
+    @property
+    def path(self) -> Path:
+        """The resolved file."""
+        return resolve_path(self.file, self.base_dir)
+
+    @cached_property
+    def table(self) -> tuple[np.ndarray, np.ndarray]:
+        """Times (n,), s, and angles (n, n_y), rad, read on first use; ConfigError at ``file``
+        for a missing file, no data row or angle column, a row with another number of
+        columns than the header, a value that is not a number, times that do not increase."""
+        path = self.path
+        if not path.is_file():
+            raise ConfigError("file", f"CSV file not found: {path}")
+        with path.open(newline="") as handle:
+            rows = [row for row in csv.reader(handle) if row and any(c.strip() for c in row)]
+        if len(rows) < 2 or len(rows[0]) < 2:
+            raise ConfigError(
+                "file",
+                f"{path}: needs a header row (t and one column per angle) and at least one "
+                "data row",
+            )
+        n_columns = len(rows[0])
+        values = []
+        for line, row in enumerate(rows[1:], start=2):
+            if len(row) != n_columns:
+                raise ConfigError(
+                    "file",
+                    f"{path}, line {line}: expected {n_columns} columns (as the header "
+                    f"{rows[0]}), got {len(row)}",
+                )
+            try:
+                values.append([float(c) for c in row])
+            except ValueError:
+                raise ConfigError("file", f"{path}, line {line}: not a number in {row}") from None
+        data = np.asarray(values)
+        times = data[:, 0]
+        if not np.all(np.isfinite(data)) or np.any(np.diff(times) <= 0):
+            raise ConfigError(
+                "file", f"{path}: times (first column) must be finite and strictly increasing"
+            )
+        return times, np.deg2rad(data[:, 1:])
+
+    @property
+    def n_y(self) -> int:
+        return self.table[1].shape[1]
+
+    def sample(self, t) -> np.ndarray:
+        times, angles = self.table
+        t = _times(t)
+        return np.column_stack([np.interp(t, times, column) for column in angles.T])
+
+    def velocity(self, t) -> np.ndarray:
+        times, angles = self.table
+        t = _times(t)
+        if times.size == 1:
+            return np.zeros((t.size, self.n_y))
+        index = np.clip(np.searchsorted(times, t, side="right") - 1, 0, times.size - 2)
+        slope = np.diff(angles, axis=0) / np.diff(times)[:, None]
+        inside = ((t >= times[0]) & (t < times[-1]))[:, None]
+        return np.where(inside, slope[index], 0.0)
+
+    def segment_times(self, duration: float) -> np.ndarray:
+        """One segment: the whole run."""
+        return np.zeros(1)
+
+
+# registered as references steps, waypoints, sine and csv (entry points in setup.cfg)
 ENTRY = Entry(StepReference, StepReference)
-"""Registered as reference ``steps`` (entry point in setup.cfg)."""
+WAYPOINTS = Entry(WaypointReference, WaypointReference)
+SINE = Entry(SineReference, SineReference)
+CSV = Entry(CsvReference, CsvReference)

@@ -10,7 +10,14 @@ import numpy as np
 
 from toolbox.ftc import ftc_metrics
 from toolbox.io import atomic_write, write_json
-from toolbox.metrics import chi, diagnostic_counts, interval_bounds, step_metrics, time_stats_ms
+from toolbox.metrics import (
+    chi,
+    diagnostic_counts,
+    interval_bounds,
+    step_metrics,
+    time_stats_ms,
+    tracking_metrics,
+)
 
 _ARRAYS = ("time", "states", "inputs", "references", "actuator_gains")
 
@@ -57,21 +64,25 @@ class Result:
         return self.states[:, list(self.meta["output_index"])]
 
     def metrics(self, recovery_band_deg: float | None = None) -> dict:
-        """Paper's chi per interval (rad^2), total squared error, step times (ms), failures.
+        """chi per segment (rad^2; the paper's per step interval), tracking errors, step times.
 
         ``deadline_missed`` and ``non_finite`` sum the per-step diagnostics
         (:func:`toolbox.metrics.diagnostic_counts`). ``recovery_band_deg``:
         default the run's config ``metrics.recovery_band_deg`` (1 deg if unset).
 
+        ``tracking`` holds per output and segment (the chi intervals: between steps or
+        waypoints, per period of a sine) the RMS and largest error (deg) and the time
+        outside ``metrics.tracking_band_deg`` (s; :func:`toolbox.metrics.tracking_metrics`).
         ``step_info`` holds per output and reference step the rise time (s),
         settling time (s) and overshoot (%) of :func:`toolbox.metrics.step_metrics`;
         ``ftc`` the fault-tolerance metrics of :func:`toolbox.ftc.ftc_metrics`
         (detection delay, false alarms, identification error, recovery time
         into ``recovery_band_deg`` and the largest deviation after each fault).
         """
+        scoring = (self.meta.get("config") or {}).get("metrics") or {}
         if recovery_band_deg is None:
-            scoring = (self.meta.get("config") or {}).get("metrics") or {}
             recovery_band_deg = scoring.get("recovery_band_deg", 1.0)
+        band_deg = scoring.get("tracking_band_deg", 2.0)
         errors = self.references - self.outputs
         bounds = interval_bounds(self.meta["step_samples"], len(errors), self.meta["chi_shift"])
         table = chi(errors, bounds)
@@ -81,6 +92,8 @@ class Result:
             "chi_intervals_s": [
                 [float(self.time[a]), float(self.time[b - 1])] if b > a else None for a, b in bounds
             ],
+            "tracking": tracking_metrics(errors, bounds, self._dt(), band_deg, labels),
+            "tracking_band_deg": band_deg,
             "total_squared_error": {
                 n: float(np.sum(errors[:, i] ** 2)) for i, n in enumerate(labels)
             },
@@ -104,6 +117,10 @@ class Result:
             ),
             "ftc": ftc_metrics(self, recovery_band_deg),
         }
+
+    def _dt(self) -> float:
+        """Sampling period, s (from the meta, else from the time grid)."""
+        return float(self.meta.get("dt", np.diff(self.time[:2]).sum()))
 
     def identified_gains(self) -> dict[int, np.ndarray]:
         """Identified actuator gains per actuator index, each (n,); empty if none were.

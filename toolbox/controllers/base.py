@@ -103,6 +103,10 @@ class Controller(ABC):
     preview : int
         Future reference samples the controller uses: ``ref`` passed to
         :meth:`step` has shape ``(preview + 1, n_y)``, row i being r(k + i).
+    reference_velocities : bool
+        Whether the controller tracks reference velocities too: ``ref`` then
+        has shape ``(preview + 1, 2 n_y)``, the angles (rad) and then their
+        time derivatives (rad/s).
     dt : float or None
         Sampling period in s (None if the controller does not know it).
     predictor : Predictor or None
@@ -116,6 +120,7 @@ class Controller(ABC):
     """
 
     preview: int = 0
+    reference_velocities: bool = False
     dt: float | None = None
     predictor: Predictor | None = None
     output_index: tuple[int, ...] | None = None
@@ -183,7 +188,7 @@ class ControllerWrapper(Controller):
 
     Subclasses override one or two hooks and call ``self.inner`` for the rest;
     they use only the documented :class:`Controller` interface of the inner
-    controller (its attributes ``preview``, ``dt``, ``predictor``,
+    controller (its attributes ``preview``, ``reference_velocities``, ``dt``, ``predictor``,
     ``output_index`` and ``time_budget`` are forwarded here). The wrapper prints as ``Name<Inner>``.
     """
 
@@ -195,6 +200,10 @@ class ControllerWrapper(Controller):
     @property
     def preview(self) -> int:
         return self.inner.preview
+
+    @property
+    def reference_velocities(self) -> bool:
+        return self.inner.reference_velocities
 
     @property
     def dt(self) -> float | None:

@@ -1,25 +1,22 @@
 """Nonlinear MPC on torque moves with a parallel reference model for offset correction.
 
-SPEC section 4, in its internal-model form. Decision variables
-``z = [dtau(k|k), ..., dtau(k+M-1|k)]`` (M moves of n_u torques, N m); after
-step M the torque is held. The cost of
-a candidate z, predicted from the reference model's state (or the measured
-state x(k), ``prediction_start``):
+SPEC section 4, in its internal-model form. Decision variables ``z = [dtau(k|k), ...,
+dtau(k+M-1|k)]`` (M moves of n_u torques, N m), the torque held after step M. The cost
+of z, predicted from the reference model's state (or the measured x(k), ``prediction_start``):
 
-    J = sum_j rho . dtau(k+j)^2
-      + sum_{i=1..N} lambda . s_t (th(k+i|k) + e(k) - r(k+i))^2
-                   + lambda_d . s_c (th(k+i|k) - th(k+i-1|k))^2
+    J = sum_j rho . dtau(k+j)^2 + sum_{i=1..N} lambda . s_t (th(k+i|k) + e(k) - r(k+i))^2
+                                             + lambda_d . s_c (th(k+i|k) - th(k+i-1|k))^2
 
-where ``s_t`` and ``s_c`` are 1 for angles in rad and (180/pi)^2 for degrees
-(``tracking_unit``, ``change_unit``), and e(k) = measured angles minus the
-reference model's. The predicted torques are clipped to the torque bounds,
-as the actuators saturate; the moves are box-bounded. The CasADi functions
-are built in :mod:`toolbox.controllers.nmpc_problem`.
+``s_t``, ``s_c``: 1 for angles in rad, (180/pi)^2 in deg (``tracking_unit``,
+``change_unit``); e(k) = measured angles minus the reference model's. Predicted torques
+are clipped to their bounds (the actuators saturate); the moves are box-bounded.
+Optional: a velocity tracking term (``velocity_weights``) and soft joint position and
+speed limits with an exact penalty (``joint_limits``, ``velocity_limits``). The CasADi
+functions are built in :mod:`toolbox.controllers.nmpc_problem`.
 
-With ``offset: disturbance_observer`` the model is augmented with constant
-input disturbances (:mod:`toolbox.controllers.offset_free`), the prediction
-starts from the estimate [x, d] the controller is given (an EKF's), and there
-is no parallel model and no e(k).
+With ``offset: disturbance_observer`` the model is augmented with constant input
+disturbances (:mod:`toolbox.controllers.offset_free`), predicted from the estimate [x, d]
+the controller is given (an EKF's), with no parallel model and no e(k).
 """
 
 from __future__ import annotations
@@ -35,7 +32,10 @@ from toolbox.controllers.nmpc_problem import (
     build_cost,
     build_gauss_newton,
     build_residuals,
+    n_reference,
     shifted_moves,
+    soft_limits,
+    velocity_states,
 )
 from toolbox.controllers.nmpc_settings import NMPCSettings
 from toolbox.controllers.offset_free import InputDisturbanceModel
@@ -54,38 +54,38 @@ class NMPC(Controller):
     Parameters
     ----------
     predictor : Predictor
-        Prediction (and reference) model ``x_next = f(x, u, p)``; with
-        ``offset: disturbance_observer`` :attr:`predictor` is it augmented with
-        the input disturbances, and the states given to the hooks are [x, d].
+        Prediction (and reference) model ``x_next = f(x, u, p)``; with ``offset:
+        disturbance_observer`` :attr:`predictor` is it augmented with the input
+        disturbances, and the states given to the hooks are [x, d].
     optimizer : Optimizer
-        Minimizes the cost; not changed (``optimizer.setup`` returns this
-        NMPC's own solver), so one optimizer can serve several NMPCs.
+        Minimizes the cost; not changed (``optimizer.setup`` returns this NMPC's own
+        solver), so one optimizer can serve several NMPCs.
     settings : NMPCSettings, optional
-        Horizons, weights, bounds; per-signal None fields are sized from the
-        predictor and ``input_limits`` (the sized copy is :attr:`settings_`).
+        Horizons, weights, bounds; per-signal None fields are sized from the predictor
+        and ``input_limits`` (the sized copy is :attr:`settings_`).
     output_index : tuple of int, optional
-        Indices of the controlled outputs in the state. Default: the
-        predictor's ``output_index`` if it has one, else the first n_x // 2
-        states (the angles of a mechanical state ``[q, dq]``).
+        Indices of the controlled outputs in the state. Default: the predictor's
+        ``output_index`` if it has one, else the first n_x // 2 states (``[q, dq]``).
     input_limits : pair of array_like (n_u,), optional
-        The plant's actuator limits ``(lo, hi)`` in N m, the default torque
-        bounds (and, through them, move bounds).
+        The plant's actuator limits ``(lo, hi)`` in N m, the default torque bounds (and,
+        through them, move bounds).
     time_budget : float, optional
-        Wall time per control step, s (see :class:`Controller`): the solve
-        stops at the deadline and applies the best plan found so far.
+        Wall time per control step, s (see :class:`Controller`): the solve stops at the
+        deadline and applies the best plan found so far.
+    joint_limits, velocity_limits : optional
+        The plant's ``(lower, upper)`` (n_y,) in rad and speeds (n_y,) in rad/s (``urdf``).
     input_delay : {0, 1}
-        Samples between computing an input and its application (1: the loop's
-        ``delay: one_sample``). With 1 the NMPC plans for it: the input of the
-        coming sample is the one committed last step, so the prediction starts
-        from the state one sample ahead under it, the moves act from the sample
-        after (``preview`` is N + 1), and the reference models step with the
-        input the plant actually had.
+        Samples between computing an input and its application (1: the loop's ``delay:
+        one_sample``). With 1 the NMPC plans for it: the input of the coming sample is the
+        one committed last step, so the prediction starts from the state one sample ahead
+        under it, the moves act from the sample after (``preview`` is N + 1), and the
+        reference models step with the input the plant actually had.
 
-    A non-finite prediction never propagates: a reference model whose state
-    goes non-finite restarts from the measured state, a solve whose cost is not
-    finite falls back to the best finite candidate (else holds the torque); each
-    is counted (``diagnostics()["non_finite"]``, per step) and recorded as a
-    ``{"type": "non_finite", ...}`` event when a run of such steps begins.
+    A non-finite prediction never propagates: a reference model whose state goes
+    non-finite restarts from the measured state, a solve whose cost is not finite falls
+    back to the best finite candidate (else holds the torque); each is counted
+    (``diagnostics()["non_finite"]``) and recorded as a ``{"type": "non_finite", ...}``
+    event when a run of such steps begins.
 
     Attributes
     ----------
@@ -93,6 +93,9 @@ class NMPC(Controller):
         The settings with every per-signal value filled in.
     solver_ : Solver or None
         The optimizer bound to this NMPC's problem, None until :meth:`build`.
+    limits_, velocity_index : tuple of ndarray (n_y,), tuple of int or None
+        Soft bounds on the outputs (lower, upper in rad, speed in rad/s; inf where none);
+        the states of the outputs' velocities in a state ``[q, dq]`` (else None).
     """
 
     def __init__(
@@ -104,6 +107,8 @@ class NMPC(Controller):
         input_limits=None,
         time_budget: float | None = None,
         input_delay: int = 0,
+        joint_limits=None,
+        velocity_limits=None,
     ):
         if not isinstance(optimizer, Optimizer):
             raise TypeError(f"optimizer must be an Optimizer, got {type(optimizer).__name__}")
@@ -118,6 +123,7 @@ class NMPC(Controller):
         if output_index is None:
             output_index = tuple(range(predictor.n_x // 2))
         self.output_index = tuple(int(i) for i in output_index)
+        self.velocity_index = velocity_states(predictor.n_x, self.output_index)
         self.disturbance_observer = self.settings.offset == "disturbance_observer"
         if self.disturbance_observer:  # predicts [x, d] with d held (docs/offset_free.md)
             predictor = InputDisturbanceModel(predictor)
@@ -130,12 +136,15 @@ class NMPC(Controller):
         self.n_u, self.n_y = predictor.n_u, len(self.output_index)
         self.dt = predictor.dt
         self.settings_ = self.settings.sized(self.n_u, self.n_y, input_limits)
+        self.limits_ = self.settings_.limit_bounds(self.n_y, joint_limits, velocity_limits)
+        self.reference_velocities = self.settings_.velocity_weights is not None
+        self._layout = (self.predictor, self.settings_, self.output_index, self.velocity_index)
         if input_delay not in (0, 1):
             raise ValueError(f"input_delay must be 0 or 1 samples, got {input_delay!r}")
         self.input_delay = int(input_delay)
         self.preview = self.settings_.horizon + self.input_delay
         self.solver_: Solver | None = None
-        self._residuals: ca.Function | None = None
+        self._residuals: ca.Function | None = None  # built on first use, as the cost
         self._cost: ca.Function | None = None
         self._models: list[tuple[np.ndarray, np.ndarray]] | None = None  # None until reset
 
@@ -146,18 +155,15 @@ class NMPC(Controller):
         return self.settings_.control_horizon * self.n_u
 
     def pack(self, x, u_prev, offset, ref_future, params) -> np.ndarray:
-        """Parameter vector P of the cost: [x (n_x), u_prev (n_u), e (n_y), r (N*n_y), p (n_p)]."""
+        """P: [x (n_x), u_prev (n_u), e (n_y), r (N*n_y, or N*2n_y with velocities), p (n_p)]."""
         parts = (x, u_prev, offset, ref_future, params)
         return np.concatenate([np.asarray(part, float).ravel() for part in parts])
 
     def residual_function(self) -> ca.Function:
-        """Residuals ``r(z, P)`` with ``J(z, P) = sum(r**2)`` (built on first use).
-
-        Rows: sqrt(rho) dtau per move, then per prediction step sqrt(lambda s_t)
-        times the tracking errors and sqrt(lambda_d s_c) times the changes.
-        """
+        """Residuals ``r(z, P)`` with ``J(z, P) = sum(r**2)`` (built on first use; rows:
+        :func:`toolbox.controllers.nmpc_problem.build_residuals`)."""
         if self._residuals is None:
-            self._residuals = build_residuals(self.predictor, self.settings_, self.output_index)
+            self._residuals = build_residuals(*self._layout)
         return self._residuals
 
     @property
@@ -168,23 +174,21 @@ class NMPC(Controller):
         return self._cost
 
     def gauss_newton_function(self) -> ca.Function:
-        """Cost, gradient, Gauss-Newton Hessian and step ``(z, P) -> (J, g, H, d)``.
-
-        Built anew on each call (see :func:`toolbox.controllers.nmpc_problem.build_gauss_newton`).
-        """
-        return build_gauss_newton(self.predictor, self.settings_, self.output_index)
+        """``(z, P) -> (J, g, H, d)``, built anew on each call (:func:`~toolbox.controllers.
+        nmpc_problem.build_gauss_newton`: cost, gradient, Gauss-Newton Hessian and step)."""
+        return build_gauss_newton(*self._layout)
 
     def problem(self, parts=frozenset({"residuals", "gauss_newton"})) -> Problem:
         """The optimization problem, with the optional ``parts`` of it (see ``Optimizer.uses``)."""
-        move_max = np.tile(
-            np.asarray(self.settings_.move_max, float), self.settings_.control_horizon
-        )
+        s = self.settings_
+        move_max = np.tile(np.asarray(s.move_max, float), s.control_horizon)
         return Problem(
             cost=self.cost_function,
             lower=-move_max,
             upper=move_max,
             residuals=self.residual_function() if "residuals" in parts else None,
             gauss_newton=self.gauss_newton_function() if "gauss_newton" in parts else None,
+            inequalities=soft_limits(*self._layout, self.limits_),
         )
 
     def build(self) -> NMPC:
@@ -246,13 +250,10 @@ class NMPC(Controller):
         self._offset = self._offset_of(self._models[0][1])
 
     def reference_state(self, params) -> np.ndarray:
-        """State (n_x,) of the reference model for ``params``.
-
-        Each parameter vector kept at the last commit (the committed plan's and
-        its :attr:`Solution.tracked_params`, a robust wrapper's scenarios) has
-        its own parallel model; any other starts from the model of the committed
-        plan (an adaptive wrapper's updated gain).
-        """
+        """State (n_x,) of the reference model for ``params``: each params kept at the last
+        commit (the committed plan's and its :attr:`Solution.tracked_params`, a robust
+        wrapper's scenarios) has its own parallel model; any other starts from the model of
+        the committed plan (an adaptive wrapper's updated gain)."""
         self._check_reset()
         params = np.asarray(params, float)
         for p, state in self._models:
@@ -273,22 +274,19 @@ class NMPC(Controller):
         return self._x[index] - model_state[index]
 
     def solve(self, x, ref, params, warm_plan=None, deadline=None) -> Solution:
-        """Optimize the moves; ``ref`` has shape (preview + 1, n_y), row i = r(k + i), in rad.
-
-        ``deadline`` (absolute :func:`time.perf_counter` time; None: ``time_budget``
-        from now, or no limit) stops the optimizer with the best plan found so
-        far. Changes no state (see :class:`~toolbox.controllers.base.Controller`).
-        """
+        """Optimize the moves; ``ref`` has shape (preview + 1, n_y), row i = r(k + i), in rad
+        (with ``reference_velocities``: (preview + 1, 2 n_y), then the velocities in rad/s).
+        ``deadline`` (absolute :func:`time.perf_counter` time; None: ``time_budget`` from
+        now, or no limit) stops the optimizer with the best plan found so far. Changes no
+        state (see :class:`~toolbox.controllers.base.Controller`)."""
         self._check_reset()
         start = time.perf_counter()
         if deadline is None:
             deadline = self.deadline(start)
         ref = np.asarray(ref, float)
-        if ref.shape != (self.preview + 1, self.n_y):
-            raise ValueError(
-                f"ref must have shape ({self.preview + 1}, {self.n_y}), got {ref.shape}"
-            )
-        s = self.settings_
+        s, shape = self.settings_, (self.preview + 1, n_reference(self.settings_, self.n_y))
+        if ref.shape != shape:
+            raise ValueError(f"ref must have shape {shape}, got {ref.shape}")
         params = np.asarray(params, float)
         model_state = self.reference_state(params)
         start_state = model_state if s.prediction_start == "model" else x
@@ -390,10 +388,12 @@ class NMPC(Controller):
         return shifted_moves(plan, self._u_prev) if warm else np.zeros(self.n_z)
 
     def _best_fallback(self, packed, candidates, fast=False) -> tuple[np.ndarray, float]:
-        """Lowest-cost finite candidate within the move bounds (zeros hold the torque); costs
-        on the VM (as the paper's runs were made), or with ``fast`` through
-        :meth:`Solver.evaluate` (compiled: an FCC cost on the VM takes about 1 ms)."""
-        cost = self.solver_.evaluate if fast else (lambda p, z: float(self.cost_function(z, p)))
+        """Lowest-objective finite candidate within the move bounds (zeros hold the torque), on
+        the VM (as the paper's runs were made) or with ``fast`` through :meth:`Solver.evaluate`
+        (compiled: an FCC cost on the VM takes about 1 ms); the objective is the cost plus any
+        limits' penalty."""
+        vm = self.solver_.problem.objective
+        cost = self.solver_.evaluate if fast else (lambda p, z: float(vm(z, p)))
         return best_candidate(candidates, self.solver_.problem, lambda z: cost(packed, z))
 
     def __repr__(self) -> str:

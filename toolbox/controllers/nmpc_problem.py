@@ -13,7 +13,8 @@ from typing import TYPE_CHECKING
 import casadi as ca
 import numpy as np
 
-from toolbox.controllers.optimizers.problem import with_newton_step
+from toolbox.controllers.nmpc_settings import QUADRATIC_FRACTION
+from toolbox.controllers.optimizers.problem import SoftInequalities, with_newton_step
 from toolbox.predictors.base import Predictor
 
 if TYPE_CHECKING:
@@ -22,19 +23,32 @@ if TYPE_CHECKING:
 _DEG2 = (180.0 / np.pi) ** 2
 
 
-def _split(big_p, predictor: Predictor, n_y: int, horizon: int) -> list:
-    """``P`` split into x0, u_prev, offset, ref (n_y, N), params."""
-    f = predictor
+def n_reference(s: NMPCSettings, n_y: int) -> int:
+    """Reference values per prediction step: the angles, and their velocities with
+    ``velocity_weights``."""
+    return 2 * n_y if s.velocity_weights is not None else n_y
+
+
+def _checked_reference(s: NMPCSettings, n_y: int, velocity_index) -> int:
+    """:func:`n_reference`; ValueError for velocity weights without velocity states."""
+    if s.velocity_weights is not None and velocity_index is None:
+        raise ValueError("velocity_weights need a state [q, dq] (velocity_index)")
+    return n_reference(s, n_y)
+
+
+def _split(big_p, predictor: Predictor, n_y: int, horizon: int, n_ref: int | None = None) -> list:
+    """``P`` split into x0, u_prev, offset, ref (n_ref, N), params."""
+    f, n_ref = predictor, n_y if n_ref is None else n_ref
     x0, u_prev, offset, ref, params = ca.vertsplit(
-        big_p, np.cumsum([0, f.n_x, f.n_u, n_y, horizon * n_y, f.n_p]).tolist()
+        big_p, np.cumsum([0, f.n_x, f.n_u, n_y, horizon * n_ref, f.n_p]).tolist()
     )
-    return [x0, u_prev, offset, ca.reshape(ref, n_y, horizon), params]
+    return [x0, u_prev, offset, ca.reshape(ref, n_ref, horizon), params]
 
 
-def n_parameters(predictor: Predictor, n_y: int, horizon: int) -> int:
-    """Length of ``P``."""
-    f = predictor
-    return f.n_x + f.n_u + n_y + horizon * n_y + f.n_p
+def n_parameters(predictor: Predictor, n_y: int, horizon: int, n_ref: int | None = None) -> int:
+    """Length of ``P`` (``n_ref``: reference values per step, n_y by default)."""
+    f, n_ref = predictor, n_y if n_ref is None else n_ref
+    return f.n_x + f.n_u + n_y + horizon * n_ref + f.n_p
 
 
 def saturate(u, lo, hi):
@@ -62,19 +76,31 @@ def _row_weights(s: NMPCSettings) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return w_r, w_t, w_c
 
 
+def _velocity_weights(s: NMPCSettings) -> np.ndarray:
+    """Square roots of the velocity weights (tracking unit folded in)."""
+    s_t = _DEG2 if s.tracking_unit == "deg" else 1.0
+    return np.sqrt(s_t * np.asarray(s.velocity_weights, float))
+
+
 def build_residuals(
-    predictor: Predictor, s: NMPCSettings, output_index: tuple[int, ...]
+    predictor: Predictor,
+    s: NMPCSettings,
+    output_index: tuple[int, ...],
+    velocity_index: tuple[int, ...] | None = None,
 ) -> ca.Function:
     """Residuals ``r(z, P)`` with ``J(z, P) = sum(r**2)``, the cost as least squares.
 
     Rows: sqrt(rho) dtau per move, then per prediction step sqrt(lambda s_t)
-    times the tracking errors and sqrt(lambda_d s_c) times the changes.
+    times the tracking errors and sqrt(lambda_d s_c) times the changes (and,
+    with ``velocity_weights``, the weighted velocity errors of the states
+    ``velocity_index``).
     """
     f, idx = predictor, list(output_index)
     n_u, n_y, n, m = f.n_u, len(idx), s.horizon, s.control_horizon
+    n_ref = _checked_reference(s, n_y, velocity_index)
     z = ca.SX.sym("z", m * n_u)
-    big_p = ca.SX.sym("P", n_parameters(f, n_y, n))
-    x0, u_prev, offset, ref, params = _split(big_p, f, n_y, n)
+    big_p = ca.SX.sym("P", n_parameters(f, n_y, n, n_ref))
+    x0, u_prev, offset, ref, params = _split(big_p, f, n_y, n, n_ref)
     moves = ca.reshape(z, n_u, m)
     lo, hi = np.asarray(s.torque_min, float), np.asarray(s.torque_max, float)
     w_r, w_t, w_c = (ca.DM(w) for w in _row_weights(s))
@@ -86,7 +112,9 @@ def build_residuals(
             u = u + moves[:, i]
         x = f.function(x, saturate(u, lo, hi), params)
         new_angles = x[idx]
-        rows += [w_t * (new_angles + offset - ref[:, i]), w_c * (new_angles - angles)]
+        rows += [w_t * (new_angles + offset - ref[:n_y, i]), w_c * (new_angles - angles)]
+        if n_ref > n_y:
+            rows.append(ca.DM(_velocity_weights(s)) * (x[list(velocity_index)] - ref[n_y:, i]))
         angles = new_angles
     return ca.Function("nmpc_residuals", [z, big_p], [ca.vertcat(*rows)], ["z", "P"], ["r"])
 
@@ -100,7 +128,10 @@ def build_cost(residuals: ca.Function) -> ca.Function:
 
 
 def build_gauss_newton(
-    predictor: Predictor, s: NMPCSettings, output_index: tuple[int, ...]
+    predictor: Predictor,
+    s: NMPCSettings,
+    output_index: tuple[int, ...],
+    velocity_index: tuple[int, ...] | None = None,
 ) -> ca.Function:
     """Cost, gradient, Gauss-Newton Hessian and step ``(z, P) -> (J, g, H, d)``.
 
@@ -117,7 +148,7 @@ def build_gauss_newton(
     """
     f, idx = predictor, list(output_index)
     n_x, n_u, n_y, n, m = f.n_x, f.n_u, len(idx), s.horizon, s.control_horizon
-    n_z = m * n_u
+    n_z, n_ref = m * n_u, _checked_reference(s, n_y, velocity_index)
     lo, hi = np.asarray(s.torque_min, float), np.asarray(s.torque_max, float)
     w_r, w_t, w_c = _row_weights(s)
 
@@ -125,7 +156,7 @@ def build_gauss_newton(
     x, sens = ca.SX.sym("x", n_x), ca.SX.sym("S", n_x, n_z)
     u, sens_u = ca.SX.sym("u", n_u), ca.SX.sym("Su", n_u, n_z)
     move, dmove = ca.SX.sym("move", n_u), ca.SX.sym("dmove", n_u, n_z)
-    p, e, r = ca.SX.sym("p", f.n_p), ca.SX.sym("e", n_y), ca.SX.sym("r", n_y)
+    p, e, r = ca.SX.sym("p", f.n_p), ca.SX.sym("e", n_y), ca.SX.sym("r", n_ref)
     u_new = ca.SX.sym("u_new", n_u)
     x_next = f.function(x, saturate(u_new, lo, hi), p)
     jac_x, jac_u = ca.jacobian(x_next, x), ca.jacobian(x_next, u_new)
@@ -133,10 +164,14 @@ def build_gauss_newton(
     sens_u_next = sens_u + dmove
     sens_next = ca.mtimes(jac_x, sens) + ca.mtimes(jac_u, sens_u_next)
     angles, d_angles = x_next[idx], sens_next[idx, :]
-    rows = ca.vertcat(w_t * (angles + e - r), w_c * (angles - x[idx]))
+    rows = ca.vertcat(w_t * (angles + e - r[:n_y]), w_c * (angles - x[idx]))
     d_rows = ca.vertcat(
         ca.mtimes(ca.diag(w_t), d_angles), ca.mtimes(ca.diag(w_c), d_angles - sens[idx, :])
     )
+    if n_ref > n_y:
+        w_v, vdx = _velocity_weights(s), list(velocity_index)
+        rows = ca.vertcat(rows, w_v * (x_next[vdx] - r[n_y:]))
+        d_rows = ca.vertcat(d_rows, ca.mtimes(ca.diag(w_v), sens_next[vdx, :]))
     step = ca.Function(
         "nmpc_sens_step",
         [x, sens, u, sens_u, move, dmove, p, e, r],
@@ -144,8 +179,8 @@ def build_gauss_newton(
     )
 
     z = ca.MX.sym("z", n_z)
-    big_p = ca.MX.sym("P", n_parameters(f, n_y, n))
-    x0, u_prev, offset, ref, params = _split(big_p, f, n_y, n)
+    big_p = ca.MX.sym("P", n_parameters(f, n_y, n, n_ref))
+    x0, u_prev, offset, ref, params = _split(big_p, f, n_y, n, n_ref)
     moves = ca.reshape(z, n_u, m)
     xs, ss, us, sus = x0, ca.MX.zeros(n_x, n_z), u_prev, ca.MX.zeros(n_u, n_z)
     res, d_res = [ca.vec(ca.DM(w_r) * moves)], [ca.DM(np.kron(np.eye(m), np.diag(w_r)))]
@@ -167,6 +202,79 @@ def build_gauss_newton(
         "nmpc_gauss_newton", z, big_p, ca.sumsqr(res), ca.mtimes(d_res.T, res),
         ca.mtimes(d_res.T, d_res),
     )  # fmt: skip
+
+
+def velocity_states(n_x: int, output_index: tuple[int, ...]) -> tuple[int, ...] | None:
+    """Indices of the outputs' velocities in a mechanical state ``[q, dq]`` of n_x entries
+    (``n_x / 2 + i`` for output i), None if the state is not one (n_x odd)."""
+    n_q = n_x // 2
+    if n_x % 2 or not all(i < n_q for i in output_index):
+        return None
+    return tuple(n_q + i for i in output_index)
+
+
+def soft_limits(
+    predictor: Predictor,
+    s: NMPCSettings,
+    output_index: tuple[int, ...],
+    velocity_index: tuple[int, ...] | None,
+    bounds: tuple[np.ndarray, np.ndarray, np.ndarray],
+) -> SoftInequalities | None:
+    """The limits of :func:`build_limits` with their penalty (``limit_weight`` per deg and
+    ``QUADRATIC_FRACTION`` of it per deg^2); None without finite bounds."""
+    function = build_limits(predictor, s, output_index, velocity_index, bounds)
+    if function is None:
+        return None
+    return SoftInequalities(function, s.limit_weight, QUADRATIC_FRACTION * s.limit_weight)
+
+
+def build_limits(
+    predictor: Predictor,
+    s: NMPCSettings,
+    output_index: tuple[int, ...],
+    velocity_index: tuple[int, ...] | None,
+    bounds: tuple[np.ndarray, np.ndarray, np.ndarray],
+) -> ca.Function | None:
+    """Limit violations ``g(z, P)`` (deg, deg/s), the soft constraints ``g <= 0``; None if none.
+
+    Rows per prediction step i = 1..N: ``lower - (th + e)`` and ``(th + e) -
+    upper`` for each finite position bound (the angle as the tracking term
+    sees it, with the offset e(k)), then ``dth - max`` and ``-dth - max`` for
+    each finite speed bound (states ``velocity_index``).
+
+    Parameters
+    ----------
+    bounds : tuple of ndarray (n_y,)
+        Lower and upper angles (rad) and speeds (rad/s), from
+        :meth:`NMPCSettings.limit_bounds`; -inf/inf where there is none.
+    """
+    lower, upper, speed = (np.asarray(b, float) for b in bounds)
+    has_lo, has_hi, has_v = (np.flatnonzero(np.isfinite(b)) for b in (lower, upper, speed))
+    if not (has_lo.size or has_hi.size or has_v.size):
+        return None
+    if has_v.size and velocity_index is None:
+        raise ValueError("velocity limits need a state [q, dq] (velocity_index)")
+    f, idx = predictor, list(output_index)
+    n_u, n_y, n, m = f.n_u, len(idx), s.horizon, s.control_horizon
+    n_ref = n_reference(s, n_y)
+    z = ca.SX.sym("z", m * n_u)
+    big_p = ca.SX.sym("P", n_parameters(f, n_y, n, n_ref))
+    x0, u_prev, offset, _, params = _split(big_p, f, n_y, n, n_ref)
+    moves = ca.reshape(z, n_u, m)
+    lo, hi = np.asarray(s.torque_min, float), np.asarray(s.torque_max, float)
+    deg = 180.0 / np.pi
+    rows, x, u = [], x0, u_prev
+    for i in range(n):
+        if i < m:
+            u = u + moves[:, i]
+        x = f.function(x, saturate(u, lo, hi), params)
+        angles = x[idx] + offset
+        rows += [deg * (lower[k] - angles[k]) for k in has_lo]
+        rows += [deg * (angles[k] - upper[k]) for k in has_hi]
+        for k in has_v:
+            v = x[velocity_index[k]]
+            rows += [deg * (v - speed[k]), deg * (-v - speed[k])]
+    return ca.Function("nmpc_limits", [z, big_p], [ca.vertcat(*rows)], ["z", "P"], ["g"])
 
 
 def shifted_moves(plan, u_prev) -> np.ndarray:

@@ -3,16 +3,62 @@
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
 
-from toolbox.config_loader import ConfigError, require
+from toolbox.config_loader import OMIT_DEFAULT, ConfigError, require
 from toolbox.controllers.sizing import input_bounds, per_signal
 
 #: ``move_max`` when not given: an input's range divided by this.
 RANGE_PER_MOVE = 12.0
+#: Weight of the quadratic slack penalty (per deg^2) as a fraction of ``limit_weight``.
+QUADRATIC_FRACTION = 0.1
+_OMIT = {OMIT_DEFAULT: True}  # new keys at their defaults leave the dumped config unchanged
+
+
+@dataclass(frozen=True)
+class PositionLimits:
+    """``controller.nmpc.joint_limits: {lower_deg: [...], upper_deg: [...]}``, one per output.
+
+    Attributes
+    ----------
+    lower_deg, upper_deg : tuple of float
+        Joint limits, deg (-inf/inf, YAML ``.inf``, for none).
+    """
+
+    lower_deg: tuple[float, ...]
+    upper_deg: tuple[float, ...]
+
+    def __post_init__(self):
+        require(
+            len(self.lower_deg) == len(self.upper_deg)
+            and all(lo < hi for lo, hi in zip(self.lower_deg, self.upper_deg)),
+            "lower_deg",
+            f"needs as many values as upper_deg, each below it, got {list(self.lower_deg)} "
+            f"and {list(self.upper_deg)}",
+        )
+
+
+@dataclass(frozen=True)
+class VelocityLimits:
+    """``controller.nmpc.velocity_limits: {max_deg_s: [...]}``: |dq| <= max, one per output.
+
+    Attributes
+    ----------
+    max_deg_s : tuple of float
+        Speed limits, deg/s, > 0 (inf for none).
+    """
+
+    max_deg_s: tuple[float, ...]
+
+    def __post_init__(self):
+        require(
+            all(v > 0 for v in self.max_deg_s),
+            "max_deg_s",
+            f"must be > 0 deg/s, got {list(self.max_deg_s)}",
+        )
 
 
 @dataclass(frozen=True)
@@ -61,6 +107,20 @@ class NMPCSettings:
         read literally; unstable under the paper's 50 % fault, see docs/decisions.md).
     warm_start : bool
         Start each solve from the previous plan shifted by one move (else zeros).
+    velocity_weights : tuple of float or None
+        Weight per output on the squared velocity tracking error, in the
+        ``tracking_unit`` per s; the reference's velocities are previewed
+        with its angles. None: no velocity term (the paper's cost).
+    joint_limits : {"none", "urdf"} or PositionLimits
+        Soft position limits on the predicted angles (with the offset e(k)):
+        none, the plant's (a URDF's ``<limit lower upper>``), or given in deg.
+    velocity_limits : {"none", "urdf"} or VelocityLimits
+        Soft limits on the predicted joint speeds: none, the plant's (a
+        URDF's ``<limit velocity>``), or given in deg/s.
+    limit_weight : float
+        Exact (L1) penalty per deg (deg/s) of violation of a limit at one
+        prediction step, plus ``QUADRATIC_FRACTION`` of it per deg^2; large
+        enough that the optimum keeps the limits when it can.
     """
 
     horizon: int = 15
@@ -77,6 +137,12 @@ class NMPCSettings:
     prediction_start: Literal["model", "measured"] = "model"
     warm_start: bool = True
     offset: Literal["parallel_model", "disturbance_observer"] = "parallel_model"
+    velocity_weights: tuple[float, ...] | None = field(default=None, metadata=_OMIT)
+    joint_limits: Literal["none", "urdf"] | PositionLimits = field(default="none", metadata=_OMIT)
+    velocity_limits: Literal["none", "urdf"] | VelocityLimits = field(
+        default="none", metadata=_OMIT
+    )
+    limit_weight: float = field(default=1000.0, metadata=_OMIT)
 
     def __post_init__(self):
         require(
@@ -89,7 +155,8 @@ class NMPCSettings:
             "horizon",
             f"must be >= control_horizon ({self.control_horizon}), got {self.horizon}",
         )
-        for key in ("move_weights", "tracking_weights", "change_weights"):
+        require(self.limit_weight > 0, "limit_weight", f"must be > 0, got {self.limit_weight}")
+        for key in ("move_weights", "tracking_weights", "change_weights", "velocity_weights"):
             values = getattr(self, key)
             if values is not None:
                 require(
@@ -159,6 +226,48 @@ class NMPCSettings:
                     "not all given), so move_max must be given",
                 )
             move_max = tuple(float(v) for v in span / RANGE_PER_MOVE)
+        if self.velocity_weights is not None:
+            weights["velocity_weights"] = per_signal(
+                "velocity_weights", self.velocity_weights, n_y, 0.0
+            )
         return dataclasses.replace(
             self, torque_min=torque_min, torque_max=torque_max, move_max=move_max, **weights
         )
+
+    def limit_bounds(
+        self, n_y: int, joint_limits=None, velocity_limits=None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Position bounds (lower, upper, rad) and speed bounds (rad/s), each (n_y,).
+
+        ``joint_limits`` (a pair of arrays (n_y,), rad) and ``velocity_limits``
+        ((n_y,), rad/s) are the plant's, for ``urdf``; -inf/inf where none.
+
+        Raises
+        ------
+        ConfigError
+            At ``joint_limits`` / ``velocity_limits``: ``urdf`` for a plant
+            that declares none, or a wrong number of values.
+        """
+        lower, upper, speed = np.full(n_y, -np.inf), np.full(n_y, np.inf), np.full(n_y, np.inf)
+        if self.joint_limits == "urdf":
+            if joint_limits is None:
+                raise ConfigError("joint_limits", "the plant declares no joint limits")
+            lower, upper = (np.asarray(b, float).copy() for b in joint_limits)
+        elif isinstance(self.joint_limits, PositionLimits):
+            lower = np.deg2rad(
+                per_signal("joint_limits.lower_deg", self.joint_limits.lower_deg, n_y, 0)
+            )
+            upper = np.deg2rad(
+                per_signal("joint_limits.upper_deg", self.joint_limits.upper_deg, n_y, 0)
+            )
+        if self.velocity_limits == "urdf":
+            if velocity_limits is None:
+                raise ConfigError("velocity_limits", "the plant declares no velocity limits")
+            speed = np.asarray(velocity_limits, float).copy()
+        elif isinstance(self.velocity_limits, VelocityLimits):
+            values = per_signal("velocity_limits.max_deg_s", self.velocity_limits.max_deg_s, n_y, 0)
+            speed = np.deg2rad(values)
+        for key, value in (("joint_limits", lower), ("velocity_limits", speed)):
+            if value.shape != (n_y,):
+                raise ConfigError(key, f"expected {n_y} values (one per output), got {value.size}")
+        return lower, upper, speed

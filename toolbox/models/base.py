@@ -95,6 +95,12 @@ class Plant(ABC):
         """
         return np.full(self.n_u, -np.inf), np.full(self.n_u, np.inf)
 
+    #: Joint position limits ``(lower (n_y,), upper (n_y,))`` of the outputs in rad, or None
+    #: when the plant declares none (the NMPC's ``joint_limits: urdf`` reads them).
+    position_limits: tuple[np.ndarray, np.ndarray] | None = None
+    #: Joint speed limits (n_y,) in rad/s, or None (``velocity_limits: urdf``).
+    velocity_limits: np.ndarray | None = None
+
     @abstractmethod
     def rhs_symbolic(self, x, u):
         """Continuous-time derivative dx/dt as a CasADi expression of x (n_x,) and u (n_u,).

@@ -10,6 +10,7 @@ from toolbox.controllers.optimizers.bobyqa import Bobyqa, BobyqaSettings
 from toolbox.controllers.optimizers.ipopt import Ipopt, IpoptSettings
 from toolbox.controllers.optimizers.problem import (
     Problem,
+    SoftInequalities,
     gauss_newton_from_residuals,
     with_newton_step,
 )
@@ -23,6 +24,7 @@ __all__ = [
     "Optimizer",
     "OptimizerResult",
     "Problem",
+    "SoftInequalities",
     "Solver",
     "Sqp",
     "SqpSettings",

@@ -76,8 +76,9 @@ class Solver(ABC):
         """
 
     def evaluate(self, params: np.ndarray, z: np.ndarray) -> float:
-        """The cost at ``z`` for ``params``, on the solver's fastest path (default: the VM)."""
-        return float(self.problem.cost(z, params))
+        """The objective (the cost, plus the penalty of any soft inequalities) at ``z`` for
+        ``params``, on the solver's fastest path (default: the VM)."""
+        return float(self.problem.objective(z, params))
 
     def prepare_deadlines(self) -> None:  # noqa: B027 - optional hook
         """Build now whatever solves with a deadline need (not in the first timed solve)."""

@@ -84,8 +84,10 @@ class BobyqaSettings:
 class Bobyqa(Optimizer):
     """Derivative-free bound-constrained optimization (NLopt LN_BOBYQA), the paper's choice.
 
-    Uses only the cost; its solver evaluates it through a CasADi function
-    buffer: one call with preallocated arrays, no per-call argument conversion.
+    Uses only the cost (with soft inequalities: plus their penalty on
+    ``max(g, 0)``, :attr:`Problem.objective`); its solver evaluates it through a
+    CasADi function buffer: one call with preallocated arrays, no per-call
+    argument conversion.
     """
 
     name = "bobyqa"
@@ -116,7 +118,9 @@ class BobyqaSolver(Solver):
         self._z = np.zeros(problem.n_z)
         self._p = np.zeros(problem.n_p)
         self._out = np.zeros(1)
-        self.function_ = compile_function(problem.cost) if settings.compile else problem.cost
+        # with soft inequalities the objective is the cost plus their exact penalty
+        objective = problem.objective
+        self.function_ = compile_function(objective) if settings.compile else objective
         self._buffer, self._eval = self.function_.buffer()
         self._buffer.set_arg(0, memoryview(self._z))
         self._buffer.set_arg(1, memoryview(self._p))

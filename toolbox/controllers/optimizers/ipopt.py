@@ -38,6 +38,8 @@ class IpoptSettings:
         structure-aware one): cost, gradient and Hessian from it, compiled to C
         (fast to compile, cached on disk; CasADi's virtual machine when no
         compiler works). Else IPOPT differentiates the expanded cost on the VM.
+        A problem with soft inequalities is always solved on the VM: its slacks
+        are variables of IPOPT and ``g - s <= 0`` its constraints.
     warm_start : bool
         Start the interior point close to the initial guess (the NMPC's shifted
         plan): ``warm_start_init_point``, ``mu_init`` 1e-4 and bound pushes 1e-6;
@@ -115,6 +117,11 @@ class IpoptSolver(Solver):
                 }
             )
         self._lb, self._ub = problem.lower, problem.upper
+        soft = problem.inequalities
+        self._n_g = 0 if soft is None else soft.n_g
+        if soft is not None:  # the slacks are variables, s >= 0
+            self._lb = np.concatenate([self._lb, np.zeros(self._n_g)])
+            self._ub = np.concatenate([self._ub, np.full(self._n_g, np.inf)])
         self._options = options
         self._timed: ca.Function | None = None  # with the deadline callback, on first use
         self._callback: _DeadlineCallback | None = None
@@ -124,6 +131,8 @@ class IpoptSolver(Solver):
         """The ``nlpsol`` with ``options`` (a copy is changed)."""
         s, problem = self.settings, self.problem
         options = {**options}
+        if problem.inequalities is not None:
+            return self._with_slacks(options)
         if s.hessian == "gauss-newton" and s.compile and problem.gauss_newton is not None:
             return self._compiled(options)
         z, p = ca.SX.sym("z", problem.n_z), ca.SX.sym("P", problem.n_p)
@@ -156,10 +165,40 @@ class IpoptSolver(Solver):
         options["calc_lam_p"] = False  # would differentiate the compiled cost
         return ca.nlpsol("nmpc_ipopt", "ipopt", {"x": z, "p": p, "f": cost_c(z, p)}, options)
 
+    def _with_slacks(self, options: dict) -> ca.Function:
+        """IPOPT on ``x = [z, s]``: ``J(z) + l1 sum(s) + l2 sum(s^2)`` subject to ``g(z) - s <= 0``.
+
+        With ``gauss-newton`` the Hessian of the Lagrangian is ``2 D'D`` on z and
+        ``2 l2`` on the slacks, without the constraints' curvature (a generalized
+        Gauss-Newton Hessian, positive semi-definite).
+        """
+        problem, soft = self.problem, self.problem.inequalities
+        n_z = problem.n_z
+        x, p = ca.SX.sym("x", n_z + soft.n_g), ca.SX.sym("P", problem.n_p)
+        z, slack = x[:n_z], x[n_z:]
+        cost = problem.cost(z, p) + soft.slack_cost(slack)
+        g = soft.function(z, p) - slack
+        if self.settings.hessian == "gauss-newton":
+            if problem.residuals is None:
+                raise ValueError("IPOPT with gauss-newton and soft inequalities needs residuals")
+            jac = ca.jacobian(problem.residuals(z, p), z)
+            lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", soft.n_g)
+            hessian = ca.diagcat(2 * ca.mtimes(jac.T, jac), 2 * soft.l2 * ca.SX.eye(soft.n_g))
+            options["hess_lag"] = ca.Function(
+                "nlp_hess_l",
+                [x, p, lam_f, lam_g],
+                [ca.triu(lam_f * hessian)],
+                ["x", "p", "lam_f", "lam_g"],
+                ["triu_hess_gamma_x_x"],
+            )
+        self._limits = soft.function
+        return ca.nlpsol("nmpc_ipopt", "ipopt", {"x": x, "p": p, "f": cost, "g": g}, options)
+
     def prepare_deadlines(self) -> None:
         """Build the solver with the deadline's iteration callback (once)."""
         if self._timed is None:
-            self._callback = _DeadlineCallback(self.problem.n_z, self.problem.n_p)
+            n_x = self.problem.n_z + self._n_g
+            self._callback = _DeadlineCallback(n_x, self.problem.n_p, self._n_g)
             self._timed = self._make({**self._options, "iteration_callback": self._callback})
 
     def solve(
@@ -172,14 +211,19 @@ class IpoptSolver(Solver):
         last iterate, which an interior point keeps within the bounds.
         """
         start = time.perf_counter()
-        z0 = np.clip(z0, self._lb, self._ub)
+        n_z = self.problem.n_z
+        z0 = np.clip(z0, self._lb[:n_z], self._ub[:n_z])
+        x0, bounds = z0, {}
+        if self._n_g:  # slacks start at the violations of the guess
+            x0 = np.concatenate([z0, np.maximum(np.asarray(self._limits(z0, params)).ravel(), 0)])
+            bounds = {"lbg": -np.inf, "ubg": 0.0}
         solver = self._solver
         if deadline is not None:
             self.prepare_deadlines()
             self._callback.deadline = deadline
             solver = self._timed
         try:
-            sol = solver(x0=z0, p=params, lbx=self._lb, ubx=self._ub)
+            sol = solver(x0=x0, p=params, lbx=self._lb, ubx=self._ub, **bounds)
         except RuntimeError as err:
             log.debug("IPOPT failed: %s", err)
             return OptimizerResult(
@@ -188,9 +232,10 @@ class IpoptSolver(Solver):
         stats = solver.stats()
         status = str(stats["return_status"])
         timed_out = deadline is not None and status == "User_Requested_Stop"
+        z = np.asarray(sol["x"]).ravel()[:n_z]
         return OptimizerResult(
-            np.asarray(sol["x"]).ravel(),
-            float(sol["f"]),
+            z,
+            float(sol["f"]) if not self._n_g else self.evaluate(params, z),
             bool(stats["success"]),
             "deadline_reached" if timed_out else status,
             int(stats.get("iter_count", 0)),
@@ -203,9 +248,9 @@ class IpoptSolver(Solver):
 class _DeadlineCallback(ca.Callback):
     """IPOPT iteration callback: returns 1 (stop) once ``perf_counter() >= deadline``."""
 
-    def __init__(self, n_z: int, n_p: int):
+    def __init__(self, n_x: int, n_p: int, n_g: int = 0):
         ca.Callback.__init__(self)
-        self._sizes = {"x": n_z, "f": 1, "g": 0, "lam_x": n_z, "lam_g": 0, "lam_p": n_p}
+        self._sizes = {"x": n_x, "f": 1, "g": n_g, "lam_x": n_x, "lam_g": n_g, "lam_p": n_p}
         self.deadline = math.inf
         self.construct("ipopt_deadline", {})
 

@@ -3,18 +3,78 @@
 The NMPC builds a :class:`Problem` once; :meth:`Optimizer.setup` turns it into
 a bound :class:`~toolbox.controllers.optimizers.base.Solver`. The helpers here
 build the Gauss-Newton function ``(z, P) -> (J, g, H, d)`` that gradient-based
-optimizers use.
+optimizers use. A problem may carry soft inequalities (:class:`SoftInequalities`,
+``g(z, P) <= 0`` with a slack per row and an exact penalty); each optimizer
+treats them its own way, all minimizing the same :attr:`Problem.objective`.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import casadi as ca
 import numpy as np
 
 #: Optional parts of a :class:`Problem` an optimizer may use (see ``Optimizer.uses``).
 OPTIONAL_PARTS = frozenset({"residuals", "gauss_newton"})
+
+
+@dataclass(frozen=True)
+class SoftInequalities:
+    """Soft constraints ``g(z, P) <= 0``: a slack ``s >= 0`` per row with ``g - s <= 0``.
+
+    The slacks cost ``l1 * sum(s) + l2 * sum(s**2)``: an exact L1 penalty (the
+    constraint holds at the optimum when it can and ``l1`` exceeds its
+    multiplier) plus a small quadratic one (a unique, smooth slack). Eliminating
+    the slacks, ``s = max(g, 0)``, gives the same penalty on the cost
+    (:meth:`penalty`), which derivative-free optimizers minimize directly.
+
+    Optimizers that take constraints (IPOPT) add the slacks as variables;
+    QP-based ones (the SQP with limits, an RTI scheme) linearize ``g`` with
+    :meth:`linearization` and solve each QP in ``(d, s)``.
+
+    Attributes
+    ----------
+    function : casadi.Function
+        ``(z[n_z], P[n_P]) -> g[n_g]``.
+    l1, l2 : float
+        Weights of the linear and of the quadratic slack penalty, > 0 and >= 0.
+    """
+
+    function: ca.Function
+    l1: float
+    l2: float = 0.0
+
+    def __post_init__(self):
+        if self.function.n_in() != 2 or self.function.n_out() < 1:
+            raise ValueError("function must be a Function (z, P) -> g")
+        if not (self.l1 > 0 and self.l2 >= 0):
+            raise ValueError(f"needs l1 > 0 and l2 >= 0, got {self.l1} and {self.l2}")
+
+    @property
+    def n_g(self) -> int:
+        """Number of inequality rows (and slacks)."""
+        return self.function.nnz_out(0)
+
+    def penalty(self, g):
+        """``l1 sum(max(g, 0)) + l2 sum(max(g, 0)**2)`` of a value or expression ``g``."""
+        violation = ca.fmax(g, 0)
+        return self.l1 * ca.sum1(violation) + self.l2 * ca.sumsqr(violation)
+
+    def slack_cost(self, slacks):
+        """``l1 sum(s) + l2 sum(s**2)`` of slacks ``s >= 0``."""
+        return self.l1 * ca.sum1(slacks) + self.l2 * ca.sumsqr(slacks)
+
+    def linearization(self) -> ca.Function:
+        """``(z, P) -> (g, G)`` with ``G = dg/dz`` (n_g, n_z), dense."""
+        z = ca.SX.sym("z", self.function.nnz_in(0))
+        p = ca.SX.sym("P", self.function.nnz_in(1))
+        g = self.function(z, p)
+        return ca.Function(
+            "soft_linearization", [z, p], [g, ca.densify(ca.jacobian(g, z))],
+            ["z", "P"], ["g", "G"],
+        )  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -32,6 +92,10 @@ class Problem:
     gauss_newton : casadi.Function or None
         ``(z, P) -> (J, g, H, d)`` with ``g = D'r``, ``H = D'D`` (``D = dr/dz``) and the
         unconstrained Gauss-Newton step ``d = -H^-1 g`` (see :func:`with_newton_step`).
+    inequalities : SoftInequalities or None
+        Soft constraints ``g(z, P) <= 0``; ``cost``, ``residuals`` and
+        ``gauss_newton`` stay those of ``J`` alone, the optimizers minimize
+        :attr:`objective`.
     """
 
     cost: ca.Function
@@ -39,6 +103,7 @@ class Problem:
     upper: np.ndarray
     residuals: ca.Function | None = None
     gauss_newton: ca.Function | None = None
+    inequalities: SoftInequalities | None = None
 
     def __post_init__(self):
         if self.cost.n_in() != 2 or self.cost.nnz_out(0) != 1:
@@ -62,6 +127,28 @@ class Problem:
                     f"{key} must take (z[{self.n_z}], P[{self.n_p}]), got "
                     f"({function.nnz_in(0)}, {function.nnz_in(1)})"
                 )
+
+        soft = self.inequalities
+        if soft is not None and (
+            soft.function.nnz_in(0) != self.n_z or soft.function.nnz_in(1) != self.n_p
+        ):
+            raise ValueError(
+                f"inequalities must take (z[{self.n_z}], P[{self.n_p}]), got "
+                f"({soft.function.nnz_in(0)}, {soft.function.nnz_in(1)})"
+            )
+
+    @cached_property
+    def objective(self) -> ca.Function:
+        """``(z, P) -> J + penalty(max(g, 0))``, what every optimizer minimizes and reports.
+
+        The cost itself without inequalities (the same Function object).
+        """
+        soft = self.inequalities
+        if soft is None:
+            return self.cost
+        z, p = ca.SX.sym("z", self.n_z), ca.SX.sym("P", self.n_p)
+        value = self.cost(z, p) + soft.penalty(soft.function(z, p))
+        return ca.Function("objective", [z, p], [value], ["z", "P"], ["J"])
 
     @property
     def n_z(self) -> int:

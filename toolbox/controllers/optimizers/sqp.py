@@ -1,17 +1,19 @@
-"""Gauss-Newton SQP with box constraints for least-squares costs, and its box QP."""
+"""Gauss-Newton SQP for least-squares costs: with box constraints and its box QP, or, for a
+problem with soft inequalities, with a QP on CasADi's conic plugins."""
 
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from toolbox.config_loader import require
+from toolbox.config_loader import OMIT_DEFAULT, require
 from toolbox.controllers.codegen import FAST_FLAGS, compile_function
 from toolbox.controllers.optimizers.base import Optimizer, OptimizerResult, Solver
 from toolbox.controllers.optimizers.problem import Problem, gauss_newton_from_residuals
+from toolbox.controllers.optimizers.slack_qp import QP_SOLVERS, SlackQP
 
 
 @dataclass(frozen=True)
@@ -38,6 +40,10 @@ class SqpSettings:
         with the system's compiler (cached on disk, see
         :mod:`toolbox.controllers.codegen`); falls back to CasADi's virtual
         machine, with a warning, when no compiler works.
+    qp_solver : {"auto", "daqp", "qpoases", "proxqp"}
+        CasADi QP plugin of the iterations of a problem with soft inequalities
+        (joint limits); ``auto``: the first of these the CasADi build has. A
+        problem without them uses the dense box QP.
     """
 
     max_iter: int = 30
@@ -45,12 +51,18 @@ class SqpSettings:
     ftol_rel: float = 1e-10
     model_tol: float = 1e-2
     compile: bool = True
+    qp_solver: str = field(default="auto", metadata={OMIT_DEFAULT: True})
 
     def __post_init__(self):
         require(self.max_iter >= 1, "max_iter", f"must be >= 1, got {self.max_iter}")
         require(self.xtol > 0, "xtol", f"must be > 0, got {self.xtol}")
         require(self.ftol_rel >= 0, "ftol_rel", f"must be >= 0, got {self.ftol_rel}")
         require(self.model_tol >= 0, "model_tol", f"must be >= 0, got {self.model_tol}")
+        require(
+            self.qp_solver in ("auto", *QP_SOLVERS),
+            "qp_solver",
+            f"expected auto or one of {', '.join(QP_SOLVERS)}, got {self.qp_solver!r}",
+        )
 
 
 class Sqp(Optimizer):
@@ -64,7 +76,8 @@ class Sqp(Optimizer):
     structure-aware, :meth:`toolbox.controllers.nmpc.NMPC.gauss_newton_function`),
     or else its residuals, which it then differentiates itself
     (:func:`~toolbox.controllers.optimizers.problem.gauss_newton_from_residuals`).
-    ``n_evals`` counts iterations.
+    ``n_evals`` counts iterations. A problem with soft inequalities gets
+    :class:`SoftSqpSolver` instead (a QP with general inequalities per iteration).
     """
 
     name = "sqp"
@@ -82,6 +95,8 @@ class Sqp(Optimizer):
                 "the sqp optimizer needs the cost's residuals (Problem.residuals or "
                 "Problem.gauss_newton, given by the NMPC); got none"
             )
+        if problem.inequalities is not None:
+            return SoftSqpSolver(problem, self.settings)
         return SqpSolver(problem, self.settings)
 
 
@@ -218,6 +233,82 @@ class SqpSolver(Solver):
             cost = self._linearize(z)
         elapsed = time.perf_counter() - start
         return OptimizerResult(z, cost, success, status, iters, elapsed, timed_out, non_finite)
+
+
+class SoftSqpSolver(Solver):
+    """Gauss-Newton SQP on a problem with soft inequalities (:class:`SlackQP` per iteration).
+
+    Each iteration linearizes the residuals and the inequalities, solves the QP
+    in the moves and the slacks, and backtracks on the exact-penalty merit
+    :attr:`Problem.objective` (Armijo on the QP model's predicted decrease).
+    Success: a predicted decrease below ``ftol_rel`` of the merit (or round-off),
+    a step below ``xtol``, or a merit decrease below ``ftol_rel``; failure: the
+    iteration cap, a failed QP or line search, a non-finite merit, the deadline.
+
+    Attributes
+    ----------
+    qp_ : SlackQP
+        The QP (``qp_.solver`` names the plugin).
+    """
+
+    def __init__(self, problem: Problem, settings: SqpSettings):
+        self.problem, self.settings = problem, settings
+        soft = problem.inequalities
+        gn = problem.gauss_newton or gauss_newton_from_residuals(problem.residuals)
+        functions = (problem.objective, gn, soft.linearization())
+        if settings.compile:
+            functions = tuple(compile_function(f, flags=FAST_FLAGS) for f in functions)
+        self._merit, self._gn, self._lin = functions
+        self.qp_ = SlackQP(problem.n_z, soft, settings.qp_solver)
+
+    def evaluate(self, params: np.ndarray, z: np.ndarray) -> float:
+        return float(self._merit(z, params))
+
+    def solve(
+        self, params: np.ndarray, z0: np.ndarray, deadline: float | None = None
+    ) -> OptimizerResult:
+        start, s = time.perf_counter(), self.settings
+        lb, ub = self.problem.lower, self.problem.upper
+        z = np.clip(np.asarray(z0, float), lb, ub)
+        merit = self.evaluate(params, z)
+        success, status, iters, timed_out = False, "max_iter_reached", 0, False
+        round_off = max(s.ftol_rel, 64 * np.finfo(float).eps)
+        for iters in range(1, s.max_iter + 1):  # noqa: B007 - iters is reported
+            if not math.isfinite(merit):
+                status = "non-finite cost"
+                break
+            if deadline is not None and time.perf_counter() >= deadline:
+                status, timed_out, iters = "deadline_reached", True, iters - 1
+                break
+            cost, g, h, _ = (np.asarray(v, float) for v in self._gn(z, params))
+            c, jac = (np.asarray(v, float) for v in self._lin(z, params))
+            d, _, model, solved = self.qp_.solve(g.ravel(), h, c.ravel(), jac, lb - z, ub - z)
+            if not solved:
+                status = f"QP failed ({self.qp_.solver})"
+                break
+            predicted = merit - (cost.item() + model)
+            if predicted <= round_off * abs(merit):
+                success, status = True, "stationary"
+                break
+            alpha = 1.0
+            trial = self.evaluate(params, np.clip(z + d, lb, ub))
+            while not (math.isfinite(trial) and trial <= merit - 1e-4 * alpha * predicted):
+                alpha *= 0.5
+                if alpha < 1e-6:
+                    break
+                trial = self.evaluate(params, np.clip(z + alpha * d, lb, ub))
+            if alpha < 1e-6:
+                status = "line search failed"
+                break
+            z, decrease, merit = np.clip(z + alpha * d, lb, ub), merit - trial, trial
+            if alpha * float(np.max(np.abs(d))) <= s.xtol:
+                success, status = True, "xtol_reached"
+                break
+            if decrease <= s.ftol_rel * abs(merit + decrease):
+                success, status = True, "ftol_reached"
+                break
+        elapsed = time.perf_counter() - start
+        return OptimizerResult(z, merit, success, status, iters, elapsed, timed_out)
 
 
 def box_qp(h: np.ndarray, g: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:

@@ -1,0 +1,192 @@
+"""Soft joint limits and velocity tracking in the NMPC, with every optimizer and the wrappers."""
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from toolbox.config import ExperimentConfig
+from toolbox.config_loader import ConfigError
+from toolbox.controllers import NMPC, Adaptive, Bobyqa, Ipopt, Robust, Sqp
+from toolbox.controllers.adaptive import AdaptiveSettings
+from toolbox.controllers.nmpc_settings import NMPCSettings, PositionLimits, VelocityLimits
+from toolbox.controllers.optimizers import BobyqaSettings, IpoptSettings, SqpSettings
+from toolbox.experiment import build_controller, build_plant, run_closed_loop
+from toolbox.models import RobotArm2DOF
+from toolbox.predictors import AnalyticPredictor
+from toolbox.references import StepReference, WaypointReference
+
+#: joint 1 may not pass 20 deg; the reference asks for 40 (20 past it), joint 2 is free
+LIMITS = PositionLimits(lower_deg=(-90.0, -90.0), upper_deg=(20.0, 90.0))
+PAST_THE_LIMIT = StepReference(times=(0.0,), angles_deg=((40.0, -20.0),))
+OPTIMIZERS = {
+    "ipopt": Ipopt(IpoptSettings(compile=False)),
+    "sqp": Sqp(SqpSettings(compile=False)),
+    "bobyqa": Bobyqa(BobyqaSettings(compile=False)),
+}
+
+
+def settings(**changes):
+    base = {
+        "horizon": 10,
+        "control_horizon": 3,
+        "tracking_weights": (0.07, 1.4),
+        "change_weights": (900.0, 900.0),
+    }
+    return NMPCSettings(**{**base, **changes})
+
+
+def nmpc(plant, optimizer, s, **options):
+    predictor = AnalyticPredictor(plant)
+    limits = {"output_index": plant.output_index, "input_limits": plant.input_limits}
+    return NMPC(predictor, optimizer, s, **limits, **options)
+
+
+@pytest.mark.parametrize("name", sorted(OPTIMIZERS))
+def test_the_arm_stays_within_a_limit_the_reference_passes(name):
+    plant = RobotArm2DOF()
+    result = run_closed_loop(
+        plant, nmpc(plant, OPTIMIZERS[name], settings(joint_limits=LIMITS)), PAST_THE_LIMIT, 2.5
+    )
+    angles = np.rad2deg(result.outputs)
+    assert angles[:, 0].max() <= 20.0 + 0.5
+    assert angles[-1, 0] == pytest.approx(20.0, abs=0.5)  # as close as it may get
+    assert angles[-1, 1] == pytest.approx(-20.0, abs=0.5)  # the free joint tracks
+    unlimited = run_closed_loop(
+        plant, nmpc(plant, OPTIMIZERS[name], settings()), PAST_THE_LIMIT, 1.0
+    )
+    assert np.rad2deg(unlimited.outputs[:, 0]).max() > 30.0  # without the limit it goes past
+
+
+def test_velocity_limits_hold_with_the_sqp():
+    plant = RobotArm2DOF()
+    s = settings(velocity_limits=VelocityLimits(max_deg_s=(30.0, 30.0)))
+    result = run_closed_loop(
+        plant, nmpc(plant, Sqp(SqpSettings(compile=False)), s), PAST_THE_LIMIT, 2.0
+    )
+    speeds = np.rad2deg(result.states[:, 2:])
+    assert np.abs(speeds).max() <= 30.0 + 1.0
+    assert np.rad2deg(result.outputs[-1, 1]) < -10.0  # it still moves toward the reference
+
+
+def test_robust_and_adaptive_wrappers_keep_the_limits():
+    plant = RobotArm2DOF()
+    inner = nmpc(plant, Sqp(SqpSettings(compile=False)), settings(joint_limits=LIMITS))
+    stack = Adaptive(Robust(inner, [(1.0, 1.0), (0.8, 1.0)]), AdaptiveSettings(actuators=(0,)))
+    result = run_closed_loop(plant, stack, PAST_THE_LIMIT, 1.5)
+    assert np.rad2deg(result.outputs[:, 0]).max() <= 20.5
+
+
+def test_the_soft_problem_reports_the_exact_penalty_objective(rng):
+    plant = RobotArm2DOF()
+    controller = nmpc(plant, Ipopt(IpoptSettings(compile=False)), settings(joint_limits=LIMITS))
+    problem = controller.problem()
+    soft = problem.inequalities
+    assert soft.n_g == 2 * 2 * 10  # two finite bounds per joint and stage
+    z = rng.uniform(-5, 5, controller.n_z)
+    packed = controller.pack(
+        [0.5, 0.0, 1.0, 0.0], [0.0, 0.0], [0.0, 0.0], np.full((10, 2), 0.7), [1.0, 1.0]
+    )
+    g = np.asarray(soft.function(z, packed)).ravel()
+    penalty = soft.l1 * np.maximum(g, 0).sum() + soft.l2 * (np.maximum(g, 0) ** 2).sum()
+    assert penalty > 0  # the first state is past the 20 deg limit (0.5 rad = 29 deg)
+    cost = float(problem.cost(z, packed))
+    assert float(problem.objective(z, packed)) == pytest.approx(cost + penalty, rel=1e-12)
+    # the linearization's Jacobian is the one of g
+    value, jac = (np.asarray(v) for v in soft.linearization()(z, packed))
+    h = 1e-6
+    step = np.zeros(controller.n_z)
+    step[0] = h
+    fd = (soft.function(z + step, packed) - soft.function(z - step, packed)) / (2 * h)
+    np.testing.assert_allclose(jac[:, 0], np.asarray(fd).ravel(), atol=1e-6)
+    np.testing.assert_allclose(value.ravel(), g)
+
+
+def test_no_limits_leave_the_problem_as_it_was():
+    plant = RobotArm2DOF()
+    controller = nmpc(plant, Bobyqa(), settings())
+    problem = controller.problem()
+    assert problem.inequalities is None and problem.objective is problem.cost
+
+
+def test_gauss_newton_with_velocity_weights_matches_the_residual_jacobian(rng):
+    plant = RobotArm2DOF()
+    controller = nmpc(plant, Bobyqa(), settings(velocity_weights=(0.01, 0.02)))
+    assert controller.reference_velocities and controller.velocity_index == (2, 3)
+    gn, residuals = controller.gauss_newton_function(), controller.residual_function()
+    z_sym, p_sym = ca.SX.sym("z", controller.n_z), ca.SX.sym("p", residuals.nnz_in(1))
+    jac = ca.Function("residual_jac", [z_sym, p_sym], [ca.jacobian(residuals(z_sym, p_sym), z_sym)])
+    z = rng.uniform(-15, 15, controller.n_z)
+    packed = controller.pack(
+        rng.normal(size=4), rng.normal(size=2) * 20, [0.01, -0.02], rng.normal(size=(10, 4)),
+        [1.0, 0.7],
+    )  # fmt: skip
+    r, d = np.asarray(residuals(z, packed)).ravel(), np.asarray(jac(z, packed))
+    cost, g, h, _ = (np.asarray(v) for v in gn(z, packed))
+    assert r.size == controller.n_z + 10 * 6  # moves, then tracking, change, velocity rows
+    assert cost.item() == pytest.approx(r @ r, rel=1e-12)
+    np.testing.assert_allclose(g.ravel(), d.T @ r, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(h, d.T @ d, rtol=1e-9, atol=1e-9)
+
+
+def test_velocity_tracking_follows_a_ramp_more_closely():
+    plant = RobotArm2DOF()
+    ramp = WaypointReference(
+        times=(0.0, 1.5), angles_deg=((0.0, 0.0), (30.0, -30.0)), profile="linear"
+    )
+    errors = {}
+    for weights in (None, (0.05, 0.05)):
+        controller = nmpc(
+            plant, Sqp(SqpSettings(compile=False)), settings(velocity_weights=weights)
+        )
+        result = run_closed_loop(plant, controller, ramp, 1.5)
+        middle = slice(30, 90)  # 0.45 s to 1.35 s, on the ramp
+        speed_error = result.states[middle, 2:] - ramp.velocity(result.time[middle])
+        errors[weights] = float(np.sqrt(np.mean(speed_error**2)))
+    assert errors[(0.05, 0.05)] < 0.8 * errors[None]
+
+
+def config_with(nmpc_block):
+    return ExperimentConfig.from_dict(
+        {"controller": {"optimizer": "sqp", "sqp": {"compile": False}, "nmpc": nmpc_block}}
+    )
+
+
+@pytest.mark.parametrize(
+    ("block", "message"),
+    [
+        ({"joint_limits": "urdf"}, "controller.nmpc.joint_limits: the plant declares no joint"),
+        ({"velocity_limits": "urdf"}, "controller.nmpc.velocity_limits: the plant declares no"),
+        ({"joint_limits": {"lower_deg": [0], "upper_deg": [1]}}, "lower_deg: expected 2"),
+        ({"velocity_limits": {"max_deg_s": [10, 10, 10]}}, "velocity_limits.max_deg_s: expected 2"),
+        ({"velocity_weights": [1.0]}, "controller.nmpc.velocity_weights: expected 2"),
+    ],
+)  # fmt: skip
+def test_bad_limits_name_the_key(block, message):
+    config = config_with(block)
+    with pytest.raises(ConfigError, match=message):
+        build_controller(config, build_plant(config))
+
+
+@pytest.mark.parametrize(
+    ("block", "message"),
+    [
+        ({"joint_limits": "pandas"}, "controller.nmpc.joint_limits"),
+        ({"joint_limits": {"lower_deg": [5, 0], "upper_deg": [1, 2]}}, "lower_deg"),
+        ({"velocity_limits": {"max_deg_s": [0, 1]}}, "velocity_limits: .*must be > 0 deg/s"),
+        ({"limit_weight": 0}, "controller.nmpc.limit_weight: must be > 0"),
+        ({"velocity_weights": [-1, 0]}, "velocity_weights"),
+    ],
+)
+def test_bad_limit_values_are_rejected_when_read(block, message):
+    with pytest.raises(ConfigError, match=message):
+        config_with(block)
+
+
+def test_limits_round_trip_and_defaults_stay_out_of_the_dump():
+    assert not {"joint_limits", "velocity_limits", "limit_weight", "velocity_weights"} & set(
+        config_with({}).to_dict()["controller"]["nmpc"]
+    )
+    block = {"joint_limits": {"lower_deg": [-10, -10], "upper_deg": [10, 10]}, "limit_weight": 50.0}
+    config = config_with(block)
+    assert config.to_dict()["controller"]["nmpc"]["joint_limits"] == block["joint_limits"]
+    assert ExperimentConfig.from_dict(config.to_dict()) == config
