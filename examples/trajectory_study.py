@@ -64,9 +64,8 @@ def main(argv=None) -> dict:
             "solver_failures": metrics["solver_failures"],
         }
         overall = summary[name]["after_onset"]["all"]
-        print(
-            f"{name:9s} after {onset:g} s: RMS {overall['rms_deg']:.3f} deg, max {overall['max_deg']:.3f} deg"
-        )
+        rms, largest = overall["rms_deg"], overall["max_deg"]
+        print(f"{name:9s} after {onset:g} s: RMS {rms:.3f} deg, max {largest:.3f} deg")
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     plot_overlay(
         results,

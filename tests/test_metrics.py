@@ -135,7 +135,8 @@ def test_chi_and_tracking_follow_the_segments_of_every_reference():
     from toolbox.experiment import run_experiment
 
     for reference, n_segments in (
-        ({"type": "waypoints", "times": [0.0, 0.15, 0.3], "angles_deg": [[0, 0], [5, -5], [0, 0]]}, 3),
+        ({"type": "waypoints", "times": [0.0, 0.15, 0.3],
+          "angles_deg": [[0, 0], [5, -5], [0, 0]]}, 3),
         ({"type": "sine", "amplitude_deg": [5, 5], "frequency_hz": [5.0, 2.5], "offset_deg": [0, 0],
           "phase_deg": [0, 0]}, 2),
     ):  # fmt: skip
