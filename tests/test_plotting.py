@@ -107,3 +107,21 @@ def test_gain_panels_from_identified_actuators_only():
 def test_no_panel_to_draw_is_an_error():
     with pytest.raises(ValueError, match="nothing to draw"):
         plot_overlay({"a": synthetic()}, panels=("gain",))
+
+
+def test_limits_are_drawn_as_bands_on_the_angle_and_velocity_panels():
+    from matplotlib.patches import Rectangle
+
+    result = synthetic()
+    result.meta["output_limits"] = {
+        "lower_deg": [None, -20.0],
+        "upper_deg": [30.0, 20.0],
+        "speed_deg_s": [None, 45.0],
+    }
+    fig = plot_overlay({"run": result}, panels=("angles", "velocities"))
+    bands = [sum(isinstance(p, Rectangle) for p in ax.patches) for ax in fig.axes]
+    assert bands == [1, 2, 0, 2]  # th1: above 30 deg; th2: both sides; dth1: none; dth2: both
+    top = fig.axes[0].get_ylim()[1]
+    assert top > 30.0  # the limit line is in view
+    assert [ax.get_ylabel() for ax in fig.axes][2:] == ["dth1 (deg/s)", "dth2 (deg/s)"]
+    assert not plot_overlay({"run": synthetic()}).axes[0].patches  # no limits, no bands

@@ -1,5 +1,7 @@
 """Soft joint limits and velocity tracking in the NMPC, with every optimizer and the wrappers."""
 
+from pathlib import Path
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -15,6 +17,7 @@ from toolbox.models import RobotArm2DOF
 from toolbox.predictors import AnalyticPredictor
 from toolbox.references import StepReference, WaypointReference
 
+ROOT = Path(__file__).resolve().parents[2]
 #: joint 1 may not pass 20 deg; the reference asks for 40 (20 past it), joint 2 is free
 LIMITS = PositionLimits(lower_deg=(-90.0, -90.0), upper_deg=(20.0, 90.0))
 PAST_THE_LIMIT = StepReference(times=(0.0,), angles_deg=((40.0, -20.0),))
@@ -190,3 +193,23 @@ def test_limits_round_trip_and_defaults_stay_out_of_the_dump():
     config = config_with(block)
     assert config.to_dict()["controller"]["nmpc"]["joint_limits"] == block["joint_limits"]
     assert ExperimentConfig.from_dict(config.to_dict()) == config
+
+
+def test_urdf_limits_come_from_the_plant():
+    config = ExperimentConfig.from_dict(
+        {
+            "plant": {"type": "urdf", "urdf": str(ROOT / "examples/robots/arm3dof.urdf")},
+            "reference": {"times": [0.0], "angles_deg": [[0.0, 0.0, 0.0]]},
+            "controller": {
+                "optimizer": "bobyqa",
+                "bobyqa": {"compile": False},
+                "nmpc": {"horizon": 3, "control_horizon": 1, "joint_limits": "urdf",
+                         "velocity_limits": "urdf", "move_max": [5.0, 5.0, 5.0]},
+            },
+        }
+    )  # fmt: skip
+    plant = build_plant(config)
+    lower, upper, speed = build_controller(config, plant).unwrapped.limits_
+    np.testing.assert_allclose(lower, plant.position_limits[0])
+    np.testing.assert_allclose(upper, plant.position_limits[1])
+    np.testing.assert_allclose(speed, plant.velocity_limits)
