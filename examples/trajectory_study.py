@@ -28,9 +28,11 @@ CONFIGS = {
 
 
 def after_onset(result, onset: float) -> dict[str, dict[str, float]]:
-    """RMS and largest error (deg) per output from ``onset`` (s) to the end."""
+    """RMS and largest error (deg) per output from ``onset`` (s) to the end (nan if none)."""
     keep = result.time >= onset - 1e-9
     errors = np.rad2deg(np.abs(result.references[keep] - result.outputs[keep]))
+    if not keep.any():  # a run shorter than the onset
+        errors = np.full((1, result.references.shape[1]), np.nan)
     labels = result.meta["labels"]["outputs"]
     table = {
         name: {

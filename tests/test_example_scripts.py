@@ -32,3 +32,11 @@ def test_delay_study_prints_the_three_cases(monkeypatch, capsys):
     for key in ("adaptive", "nominal"):
         for case in ("no delay", "delay, planned for", "delay, not told"):
             assert f"| {key}, {case} |" in out
+
+
+def test_trajectory_study_prints_both_controllers_and_draws(tmp_path, monkeypatch, capsys):
+    out = run_script(
+        "trajectory_study.py", ["--out", str(tmp_path), "--duration", "0.3"], monkeypatch, capsys
+    )
+    assert "nominal   after 8 s" in out and "adaptive  after 8 s" in out
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["summary.json", "trajectories.png"]

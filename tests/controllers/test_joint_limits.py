@@ -11,7 +11,12 @@ from toolbox.config_loader import ConfigError
 from toolbox.controllers import NMPC, Adaptive, Bobyqa, Ipopt, Robust, Sqp
 from toolbox.controllers.adaptive import AdaptiveSettings
 from toolbox.controllers.nmpc_settings import NMPCSettings, PositionLimits, VelocityLimits
-from toolbox.controllers.optimizers import BobyqaSettings, IpoptSettings, SqpSettings
+from toolbox.controllers.optimizers import (
+    BobyqaSettings,
+    IpoptSettings,
+    SoftInequalities,
+    SqpSettings,
+)
 from toolbox.experiment import build_controller, build_plant, run_closed_loop
 from toolbox.models import RobotArm2DOF
 from toolbox.predictors import AnalyticPredictor
@@ -102,6 +107,13 @@ def test_the_soft_problem_reports_the_exact_penalty_objective(rng):
     fd = (soft.function(z + step, packed) - soft.function(z - step, packed)) / (2 * h)
     np.testing.assert_allclose(jac[:, 0], np.asarray(fd).ravel(), atol=1e-6)
     np.testing.assert_allclose(value.ravel(), g)
+    # the sensitivity-based linearization is the Jacobian of the expanded rollout
+    generic = SoftInequalities(soft.function, 1.0).linearization()
+    for zz in (z, 0.1 * z):
+        want = [np.asarray(v) for v in generic(zz, packed)]
+        got = [np.asarray(v) for v in soft.linearization()(zz, packed)]
+        np.testing.assert_allclose(got[0], want[0], atol=1e-10)
+        np.testing.assert_allclose(got[1], want[1], rtol=1e-8, atol=1e-8)
 
 
 def test_no_limits_leave_the_problem_as_it_was():

@@ -225,7 +225,75 @@ def soft_limits(
     function = build_limits(predictor, s, output_index, velocity_index, bounds)
     if function is None:
         return None
-    return SoftInequalities(function, s.limit_weight, QUADRATIC_FRACTION * s.limit_weight)
+    jacobian = build_limits_linearization(predictor, s, output_index, velocity_index, bounds)
+    weights = (s.limit_weight, QUADRATIC_FRACTION * s.limit_weight)
+    return SoftInequalities(function, *weights, linearization_function=jacobian)
+
+
+def _limit_rows(x, offset, idx, velocity_index, bounds):
+    """Rows of :func:`build_limits` for one predicted state ``x`` (any CasADi type)."""
+    lower, upper, speed = (np.asarray(b, float) for b in bounds)
+    deg, angles, rows = 180.0 / np.pi, x[idx] + offset, []
+    rows += [deg * (lower[k] - angles[k]) for k in np.flatnonzero(np.isfinite(lower))]
+    rows += [deg * (angles[k] - upper[k]) for k in np.flatnonzero(np.isfinite(upper))]
+    for k in np.flatnonzero(np.isfinite(speed)):
+        v = x[velocity_index[k]]
+        rows += [deg * (v - speed[k]), deg * (-v - speed[k])]
+    return ca.vertcat(*rows)
+
+
+def build_limits_linearization(
+    predictor: Predictor,
+    s: NMPCSettings,
+    output_index: tuple[int, ...],
+    velocity_index: tuple[int, ...] | None,
+    bounds: tuple[np.ndarray, np.ndarray, np.ndarray],
+) -> ca.Function:
+    """``(z, P) -> (g, G)``: the rows of :func:`build_limits` and their Jacobian ``dg/dz``.
+
+    As :func:`build_gauss_newton`, from forward sensitivities chained over the
+    horizon by one SX function per prediction step (fast on the VM and to compile),
+    not from the Jacobian of the expanded rollout.
+    """
+    f, idx = predictor, list(output_index)
+    n_x, n_u, n_y, n, m = f.n_x, f.n_u, len(idx), s.horizon, s.control_horizon
+    n_z, n_ref = m * n_u, n_reference(s, n_y)
+    lo, hi = np.asarray(s.torque_min, float), np.asarray(s.torque_max, float)
+    x, sens = ca.SX.sym("x", n_x), ca.SX.sym("S", n_x, n_z)
+    u, sens_u = ca.SX.sym("u", n_u), ca.SX.sym("Su", n_u, n_z)
+    move, dmove = ca.SX.sym("move", n_u), ca.SX.sym("dmove", n_u, n_z)
+    p, e, u_new = ca.SX.sym("p", f.n_p), ca.SX.sym("e", n_y), ca.SX.sym("u_new", n_u)
+    x_next = f.function(x, saturate(u_new, lo, hi), p)
+    jac_x, jac_u = ca.jacobian(x_next, x), ca.jacobian(x_next, u_new)
+    x_next, jac_x, jac_u = ca.substitute([x_next, jac_x, jac_u], [u_new], [u + move])
+    sens_next = ca.mtimes(jac_x, sens) + ca.mtimes(jac_u, sens_u + dmove)
+    state = ca.SX.sym("state", n_x)
+    rows = _limit_rows(state, e, idx, velocity_index, bounds)
+    d_rows = ca.jacobian(rows, state) @ sens_next  # the rows are linear in the state
+    rows = ca.substitute(rows, state, x_next)
+    step = ca.Function(
+        "nmpc_limit_step",
+        [x, sens, u, sens_u, move, dmove, p, e],
+        [x_next, sens_next, u + move, sens_u + dmove, rows, d_rows],
+    )
+    z = ca.MX.sym("z", n_z)
+    big_p = ca.MX.sym("P", n_parameters(f, n_y, n, n_ref))
+    x0, u_prev, offset, _, params = _split(big_p, f, n_y, n, n_ref)
+    moves = ca.reshape(z, n_u, m)
+    xs, ss, us, sus = x0, ca.MX.zeros(n_x, n_z), u_prev, ca.MX.zeros(n_u, n_z)
+    g, d_g = [], []
+    for i in range(n):
+        select = np.zeros((n_u, n_z))
+        if i < m:
+            select[:, i * n_u : (i + 1) * n_u] = np.eye(n_u)
+        mv = moves[:, i] if i < m else ca.DM.zeros(n_u)
+        xs, ss, us, sus, rows_i, d_rows_i = step(xs, ss, us, sus, mv, ca.DM(select), params, offset)
+        g.append(rows_i)
+        d_g.append(d_rows_i)
+    return ca.Function(
+        "nmpc_limits_linearization", [z, big_p], [ca.vertcat(*g), ca.densify(ca.vertcat(*d_g))],
+        ["z", "P"], ["g", "G"],
+    )  # fmt: skip
 
 
 def build_limits(
@@ -249,10 +317,9 @@ def build_limits(
         :meth:`NMPCSettings.limit_bounds`; -inf/inf where there is none.
     """
     lower, upper, speed = (np.asarray(b, float) for b in bounds)
-    has_lo, has_hi, has_v = (np.flatnonzero(np.isfinite(b)) for b in (lower, upper, speed))
-    if not (has_lo.size or has_hi.size or has_v.size):
+    if not (np.isfinite(lower).any() or np.isfinite(upper).any() or np.isfinite(speed).any()):
         return None
-    if has_v.size and velocity_index is None:
+    if np.isfinite(speed).any() and velocity_index is None:
         raise ValueError("velocity limits need a state [q, dq] (velocity_index)")
     f, idx = predictor, list(output_index)
     n_u, n_y, n, m = f.n_u, len(idx), s.horizon, s.control_horizon
@@ -262,18 +329,12 @@ def build_limits(
     x0, u_prev, offset, _, params = _split(big_p, f, n_y, n, n_ref)
     moves = ca.reshape(z, n_u, m)
     lo, hi = np.asarray(s.torque_min, float), np.asarray(s.torque_max, float)
-    deg = 180.0 / np.pi
     rows, x, u = [], x0, u_prev
     for i in range(n):
         if i < m:
             u = u + moves[:, i]
         x = f.function(x, saturate(u, lo, hi), params)
-        angles = x[idx] + offset
-        rows += [deg * (lower[k] - angles[k]) for k in has_lo]
-        rows += [deg * (angles[k] - upper[k]) for k in has_hi]
-        for k in has_v:
-            v = x[velocity_index[k]]
-            rows += [deg * (v - speed[k]), deg * (-v - speed[k])]
+        rows.append(_limit_rows(x, offset, idx, velocity_index, bounds))
     return ca.Function("nmpc_limits", [z, big_p], [ca.vertcat(*rows)], ["z", "P"], ["g"])
 
 

@@ -179,7 +179,8 @@ class UrdfArm(Plant):
     effort_limits, velocity_limits : ndarray (n,)
         From ``<limit effort>`` (N m) and ``<limit velocity>`` (rad/s); inf if absent.
     position_limits : tuple of ndarray (n,)
-        (lower, upper) joint limits in rad from ``<limit>``; recorded, not enforced.
+        (lower, upper) joint limits in rad from ``<limit>``; not enforced by the plant (the
+        NMPC's ``joint_limits: urdf`` keeps them).
     """
 
     def __init__(

@@ -40,11 +40,16 @@ class SoftInequalities:
         ``(z[n_z], P[n_P]) -> g[n_g]``.
     l1, l2 : float
         Weights of the linear and of the quadratic slack penalty, > 0 and >= 0.
+    linearization_function : casadi.Function or None
+        ``(z, P) -> (g, G)`` as :meth:`linearization` returns, when the problem
+        has a faster one than the Jacobian of ``function`` (the NMPC's, from
+        forward sensitivities).
     """
 
     function: ca.Function
     l1: float
     l2: float = 0.0
+    linearization_function: ca.Function | None = None
 
     def __post_init__(self):
         if self.function.n_in() != 2 or self.function.n_out() < 1:
@@ -68,6 +73,8 @@ class SoftInequalities:
 
     def linearization(self) -> ca.Function:
         """``(z, P) -> (g, G)`` with ``G = dg/dz`` (n_g, n_z), dense."""
+        if self.linearization_function is not None:
+            return self.linearization_function
         z = ca.SX.sym("z", self.function.nnz_in(0))
         p = ca.SX.sym("P", self.function.nnz_in(1))
         g = self.function(z, p)
