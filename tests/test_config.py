@@ -5,7 +5,14 @@ from pathlib import Path
 import pytest
 import yaml
 
-from toolbox.config import ESTIMATOR, FAULT, ControllerConfig, ExperimentConfig, PlantConfig
+from toolbox.config import (
+    ESTIMATOR,
+    FAULT,
+    REFERENCE,
+    ControllerConfig,
+    ExperimentConfig,
+    PlantConfig,
+)
 from toolbox.config_loader import ConfigError, to_dict
 from toolbox.controllers import AdaptiveSettings, IpoptSettings, NMPCSettings, RobustSettings
 from toolbox.models import ActuatorFault, ArmParams
@@ -131,8 +138,10 @@ def test_every_example_experiment_keeps_its_meaning(path):
         assert {k: dumped[k] for k in data["controller"]["estimator"]} == data["controller"][
             "estimator"
         ]
-    assert [FAULT.dump(f) for f in config.faults] == [{"type": "loss", **f} for f in data["faults"]]
-    assert config.reference.times == tuple(data["reference"]["times"])
+    faults = data.get("faults", [])
+    assert [FAULT.dump(f) for f in config.faults] == [{"type": "loss", **f} for f in faults]
+    reference, dumped = {"type": "steps", **data["reference"]}, REFERENCE.dump(config.reference)
+    assert {k: dumped[k] for k in reference} == reference
     assert ExperimentConfig.from_yaml(path) == ExperimentConfig.from_dict(config.to_dict())
 
 
