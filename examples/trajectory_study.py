@@ -1,11 +1,16 @@
-"""Trajectories: the 2-DOF waypoint path under the paper's fault, nominal vs adaptive NMPC.
+"""Trajectories: the 2-DOF waypoint path under the paper's fault, nominal vs adaptive NMPC,
+and (``--sine``) the 3-DOF arm's sines against tightened soft joint limits.
 
     python examples/trajectory_study.py --out runs/trajectories
+    python examples/trajectory_study.py --sine --out runs/trajectories   # about 7 min
 
 Runs ``examples/configs/waypoints_fault_nominal.yaml`` and ``..._adaptive.yaml``,
 prints the RMS and largest tracking error per joint after the fault's onset and
 per segment, writes ``trajectories.png`` (reference and response per joint, the
-torques and the identified gain) and ``summary.json``. docs/trajectories.md
+torques and the identified gain) and ``summary.json``. With ``--sine`` it runs
+``examples/configs/arm3dof_sine_limits.yaml`` instead and writes ``sine_limits.png``
+(angles and speeds with the limits as bands) and ``sine_summary.json``: how far
+each joint went past its limits, and its tracking error. docs/trajectories.md
 reports these numbers.
 """
 
@@ -45,13 +50,62 @@ def after_onset(result, onset: float) -> dict[str, dict[str, float]]:
     return table
 
 
+def limits_kept(result) -> dict[str, dict[str, float]]:
+    """Per output: the largest excursion past its position and speed limits (deg, deg/s;
+    0 when kept, nan without a limit) and the RMS tracking error (deg)."""
+    limits = result.meta["output_limits"]
+    angles = np.rad2deg(result.outputs)
+    speeds = np.rad2deg(result.states[:, result.states.shape[1] // 2 :])
+    errors = np.rad2deg(result.references - result.outputs)
+    table = {}
+    for i, name in enumerate(result.meta["labels"]["outputs"]):
+        lower, upper, speed = (limits[k][i] for k in ("lower_deg", "upper_deg", "speed_deg_s"))
+        past = [angles[:, i].max() - upper if upper is not None else np.nan]
+        past.append(lower - angles[:, i].min() if lower is not None else np.nan)
+        table[name] = {
+            "past_position_limit_deg": float(max(np.nanmax(past), 0.0))
+            if not np.all(np.isnan(past))
+            else float("nan"),
+            "past_speed_limit_deg_s": float(max(np.abs(speeds[:, i]).max() - speed, 0.0))
+            if speed is not None
+            else float("nan"),
+            "range_deg": [float(angles[:, i].min()), float(angles[:, i].max())],
+            "max_speed_deg_s": float(np.abs(speeds[:, i]).max()),
+            "rms_error_deg": float(np.sqrt(np.mean(errors[:, i] ** 2))),
+        }
+    return table
+
+
+def sine(out: Path, duration: float | None) -> dict:
+    """The 3-DOF sine against its tightened limits: figure and summary."""
+    _, result = load_and_run(HERE / "configs" / "arm3dof_sine_limits.yaml", duration=duration)
+    summary = {"limits": limits_kept(result), "step_time_ms": result.metrics()["step_time_ms"]}
+    for name, row in summary["limits"].items():
+        print(
+            f"{name:9s} past position limit {row['past_position_limit_deg']:.3f} deg, "
+            f"past speed limit {row['past_speed_limit_deg_s']:.3f} deg/s, "
+            f"RMS error {row['rms_error_deg']:.2f} deg"
+        )
+    (out / "sine_summary.json").write_text(json.dumps(summary, indent=1))
+    plot_overlay(
+        {"NMPC with soft limits": result},
+        path=out / "sine_limits.png",
+        title="3-DOF arm, sines; shoulder within +-20 deg, base yaw below 45 deg/s",
+        panels=("angles", "velocities"),
+    )
+    return summary
+
+
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default="runs/trajectories", help="output folder")
     parser.add_argument("--duration", type=float, default=None, help="simulated time, s")
+    parser.add_argument("--sine", action="store_true", help="the 3-DOF sine with limits")
     args = parser.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    if args.sine:
+        return sine(out, args.duration)
     results, summary = {}, {}
     for name, path in CONFIGS.items():
         config, result = load_and_run(path, duration=args.duration)
