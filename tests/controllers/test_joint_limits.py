@@ -225,3 +225,17 @@ def test_urdf_limits_come_from_the_plant():
     np.testing.assert_allclose(lower, plant.position_limits[0])
     np.testing.assert_allclose(upper, plant.position_limits[1])
     np.testing.assert_allclose(speed, plant.velocity_limits)
+
+
+@pytest.mark.parametrize("name", ["ipopt", "sqp"])
+def test_limits_under_a_time_budget(name):
+    """The deadline paths (IPOPT's callback sized for the slacks and constraints, the SQP's
+    check per iteration) run with the limits, and a generous budget changes nothing."""
+    plant = RobotArm2DOF()
+    s = settings(joint_limits=LIMITS)
+    timed = run_closed_loop(
+        plant, nmpc(plant, OPTIMIZERS[name], s, time_budget=10.0), PAST_THE_LIMIT, 0.3
+    )
+    free = run_closed_loop(plant, nmpc(plant, OPTIMIZERS[name], s), PAST_THE_LIMIT, 0.3)
+    np.testing.assert_allclose(timed.states, free.states, atol=1e-9)
+    assert not timed.stats["deadline_missed"].any()
