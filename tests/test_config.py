@@ -5,7 +5,14 @@ from pathlib import Path
 import pytest
 import yaml
 
-from toolbox.config import ESTIMATOR, FAULT, ControllerConfig, ExperimentConfig, PlantConfig
+from toolbox.config import (
+    ESTIMATOR,
+    FAULT,
+    REFERENCE,
+    ControllerConfig,
+    ExperimentConfig,
+    PlantConfig,
+)
 from toolbox.config_loader import ConfigError, to_dict
 from toolbox.controllers import AdaptiveSettings, IpoptSettings, NMPCSettings, RobustSettings
 from toolbox.models import ActuatorFault, ArmParams
@@ -82,7 +89,7 @@ def test_switching_optimizer_is_one_key(tmp_path):
         ),
         ({"controller": {"wrappers": [{}]}}, "controller.wrappers[0].type: required key"),
         ({"faults": [{"type": "jammed"}]}, "faults[0].type: unknown fault 'jammed'; registered:"),
-        ({"reference": {"type": "sine"}}, "reference.type: unknown reference 'sine'"),
+        ({"reference": {"type": "sinus"}}, "reference.type: unknown reference 'sinus'"),
         ({"controller": {"mpc": {}}}, "controller.mpc: unknown key; expected one of optimizer"),
         ({"controller": {"options": []}}, "controller.options: unknown key"),
         ({"base_dir": "/tmp"}, "base_dir: unknown key"),
@@ -131,8 +138,10 @@ def test_every_example_experiment_keeps_its_meaning(path):
         assert {k: dumped[k] for k in data["controller"]["estimator"]} == data["controller"][
             "estimator"
         ]
-    assert [FAULT.dump(f) for f in config.faults] == [{"type": "loss", **f} for f in data["faults"]]
-    assert config.reference.times == tuple(data["reference"]["times"])
+    faults = data.get("faults", [])
+    assert [FAULT.dump(f) for f in config.faults] == [{"type": "loss", **f} for f in faults]
+    reference, dumped = {"type": "steps", **data["reference"]}, REFERENCE.dump(config.reference)
+    assert {k: dumped[k] for k in reference} == reference
     assert ExperimentConfig.from_yaml(path) == ExperimentConfig.from_dict(config.to_dict())
 
 

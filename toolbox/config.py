@@ -317,6 +317,10 @@ class ExperimentConfig:
             f"{self.duration:g} s is {samples:.3g} samples of {self.plant.dt} s; "
             f"at most {MAX_SAMPLES:,} samples",
         )
+        try:  # a reference that reads a file (csv) reads it relative to the config's folder
+            object.__setattr__(self, "reference", self.reference.located(self.base_dir))
+        except ConfigError as err:
+            raise err.within("reference") from None
         require(self.chi_shift is None or self.chi_shift >= 0, "chi_shift", "must be >= 0")
         m = self.plant.measurement
         require(

@@ -31,6 +31,9 @@ RELATIVE_TO = "relative_to"
 #: Field metadata key: ``to_dict`` leaves the field out while it has its default (a setting
 #: added later, so that the configs without it dump, and hash to run ids, as before).
 OMIT_DEFAULT = "omit_default"
+#: ``Annotated[float, UNBOUNDED]``: a config number that may be -inf or inf (``.inf`` in
+#: YAML: no limit); every other config number must be finite.
+UNBOUNDED = "unbounded"
 
 T = TypeVar("T")
 
@@ -217,6 +220,8 @@ def convert(hint: Any, value: Any, path: str) -> Any:
         return value
     if origin is Annotated:
         tag = next((a for a in get_args(hint)[1:] if isinstance(a, Tagged)), None)
+        if UNBOUNDED in get_args(hint)[1:] and isinstance(value, float) and math.isinf(value):
+            return value
         if tag is None:
             return convert(get_args(hint)[0], value, path)
         return tag.load(value, path)

@@ -30,6 +30,7 @@ from toolbox.measurement import Measurement
 from toolbox.metrics import MetricsSettings
 from toolbox.models.base import Plant
 from toolbox.models.faults import SensorFault
+from toolbox.references import segment_samples
 from toolbox.result import Result, RunFacts
 
 
@@ -58,8 +59,8 @@ class Rig:
         The campaign scenario, for the facts.
     chi_shift : int or None
         Chi interval shift, samples; default the controller's preview less its planned delay.
-    recovery_band_deg : float
-        FTC recovery band, deg.
+    recovery_band_deg, tracking_band_deg : float
+        FTC recovery band and tracking-metric band, deg.
     config : dict or None
         The resolved config the rig was assembled from.
     build : dict
@@ -82,6 +83,7 @@ class Rig:
     scenario: dict | None = None
     chi_shift: int | None = None
     recovery_band_deg: float = 1.0
+    tracking_band_deg: float = 2.0
     config: dict | None = None
     build: dict = field(default_factory=dict)
 
@@ -96,8 +98,8 @@ class Rig:
                 "input delay, the loop has none"
             )
 
-    def facts(self) -> RunFacts:
-        """The facts of a run of this rig."""
+    def facts(self, duration: float) -> RunFacts:
+        """The facts of a run of this rig that lasted ``duration`` s."""
         plant, controller = self.plant, self.controller
         faults = self.faults
         if faults is None:
@@ -114,7 +116,7 @@ class Rig:
                 "outputs": list(plant.output_labels),
             },
             output_index=tuple(int(i) for i in plant.output_index),
-            step_samples=tuple(int(k) for k in self.reference.step_samples(plant.dt)),
+            step_samples=tuple(int(k) for k in segment_samples(self.reference, duration, plant.dt)),
             chi_shift=int(shift),
             controller=repr(controller),
             faults=tuple(faults),
@@ -123,6 +125,8 @@ class Rig:
             build=dict(self.build),
             versions=versions(),
             recovery_band_deg=self.recovery_band_deg,
+            tracking_band_deg=self.tracking_band_deg,
+            output_limits=_limits_facts(controller.unwrapped.limits_),
             config=self.config,
         )
 
@@ -155,11 +159,13 @@ def assemble(config: ExperimentConfig, controller: Controller | None = None) -> 
             controller = build_stack(config, plant, sensors)
         controller.build()
     build = {"build_s": time.perf_counter() - build_start, "compiled": compiled}
+    scoring = config.metrics or MetricsSettings()
     try:
         return Rig(
             plant, controller, config.reference, sensors=sensors, x0=x0, name=config.name,
             faults=config.faults, chi_shift=config.chi_shift,
-            recovery_band_deg=(config.metrics or MetricsSettings()).recovery_band_deg,
+            recovery_band_deg=scoring.recovery_band_deg,
+            tracking_band_deg=scoring.tracking_band_deg,
             config=config.to_dict(), build=build,
         )  # fmt: skip
     except ValueError as err:
@@ -277,7 +283,11 @@ def run_closed_loop(rig: Rig, duration: float, progress: bool = False) -> Result
     """
     plant, controller, sensors = rig.plant, rig.controller, rig.sensors
     n, preview = int(round(duration / plant.dt)), controller.preview
-    refs = rig.reference.sample(np.arange(n + preview + 1) * plant.dt)
+    times = np.arange(n + preview + 1) * plant.dt
+    refs = rig.reference.sample(times)
+    seen = refs  # what the controller previews: with velocities if it tracks them
+    if controller.reference_velocities:
+        seen = np.hstack([refs, rig.reference.velocity(times)])
     x = plant.reset(rig.x0)
     if sensors is not None:
         sensors.reset()
@@ -287,7 +297,7 @@ def run_closed_loop(rig: Rig, duration: float, progress: bool = False) -> Result
         gains.append(plant.actuator_gains())
         y = x if sensors is None else sensors.measure(x, k * plant.dt)
         start = time.perf_counter()
-        u, solution = controller.step(y, refs[k : k + preview + 1])
+        u, solution = controller.step(y, seen[k : k + preview + 1])
         row = {"step_time": time.perf_counter() - start, **solution.stats()}
         row.update(controller.diagnostics())
         if sensors is not None:
@@ -305,7 +315,7 @@ def run_closed_loop(rig: Rig, duration: float, progress: bool = False) -> Result
         actuator_gains=np.array(gains).reshape(n, plant.n_u),
         stats={k: np.array(v) for k, v in records.items()},
         events=controller.events(),
-        facts=rig.facts(),
+        facts=rig.facts(duration),
     )
 
 
@@ -315,6 +325,17 @@ def _progress(steps: range, shown: bool, name: str):
     from tqdm import tqdm
 
     return tqdm(steps, desc=name, unit="step", leave=False)
+
+
+def _limits_facts(limits) -> dict | None:
+    """The soft limits an NMPC keeps, as lists in deg and deg/s (None where none), or None."""
+    if limits is None or not np.isfinite(np.concatenate(limits)).any():
+        return None
+    keys = ("lower_deg", "upper_deg", "speed_deg_s")
+    return {
+        key: [float(v) if np.isfinite(v) else None for v in np.rad2deg(bound)]
+        for key, bound in zip(keys, limits)
+    }
 
 
 def run_experiment(config: ExperimentConfig, progress: bool = False) -> Result:

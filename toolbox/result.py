@@ -13,7 +13,14 @@ from toolbox import registry
 from toolbox.config_loader import convert
 from toolbox.ftc import ftc_metrics
 from toolbox.io import atomic_write, write_json
-from toolbox.metrics import chi, diagnostic_counts, interval_bounds, step_metrics, time_stats_ms
+from toolbox.metrics import (
+    chi,
+    diagnostic_counts,
+    interval_bounds,
+    step_metrics,
+    time_stats_ms,
+    tracking_metrics,
+)
 
 _ARRAYS = ("time", "states", "inputs", "references", "actuator_gains")
 _FAULT = registry.tagged("faults", default="loss")
@@ -54,6 +61,11 @@ class RunFacts:
         Python and package versions.
     recovery_band_deg : float
         Tracking-error band, deg, of the FTC recovery time.
+    tracking_band_deg : float
+        Band, deg, of the time-outside-the-band tracking metric.
+    output_limits : dict or None
+        The soft limits the controller kept: ``lower_deg``, ``upper_deg``,
+        ``speed_deg_s`` (None where none), or None.
     config : dict or None
         The resolved config of a run built from one.
     """
@@ -71,6 +83,8 @@ class RunFacts:
     build: dict = field(default_factory=dict)
     versions: dict = field(default_factory=dict)
     recovery_band_deg: float = 1.0
+    tracking_band_deg: float = 2.0
+    output_limits: dict | None = None
     config: dict | None = None
 
     def to_json(self) -> dict:
@@ -137,12 +151,15 @@ class Result:
         return self.states[:, list(self.facts.output_index)]
 
     def metrics(self, recovery_band_deg: float | None = None) -> dict:
-        """Paper's chi per interval (rad^2), total squared error, step times (ms), failures.
+        """chi per segment (rad^2; the paper's per step interval), tracking errors, step times.
 
         ``deadline_missed`` and ``non_finite`` sum the per-step diagnostics
         (:func:`toolbox.metrics.diagnostic_counts`). ``recovery_band_deg``:
         default the run's ``facts.recovery_band_deg``.
 
+        ``tracking`` holds per output and segment (the chi intervals: between steps or
+        waypoints, per period of a sine) the RMS and largest error (deg) and the time
+        outside ``metrics.tracking_band_deg`` (s; :func:`toolbox.metrics.tracking_metrics`).
         ``step_info`` holds per output and reference step the rise time (s),
         settling time (s) and overshoot (%) of :func:`toolbox.metrics.step_metrics`;
         ``ftc`` the fault-tolerance metrics of :func:`toolbox.ftc.ftc_metrics`
@@ -152,6 +169,7 @@ class Result:
         facts = self.facts
         if recovery_band_deg is None:
             recovery_band_deg = facts.recovery_band_deg
+        band_deg = facts.tracking_band_deg
         errors = self.references - self.outputs
         bounds = interval_bounds(facts.step_samples, len(errors), facts.chi_shift)
         table = chi(errors, bounds)
@@ -161,6 +179,8 @@ class Result:
             "chi_intervals_s": [
                 [float(self.time[a]), float(self.time[b - 1])] if b > a else None for a, b in bounds
             ],
+            "tracking": tracking_metrics(errors, bounds, self._dt(), band_deg, labels),
+            "tracking_band_deg": band_deg,
             "total_squared_error": {
                 n: float(np.sum(errors[:, i] ** 2)) for i, n in enumerate(labels)
             },
@@ -184,6 +204,10 @@ class Result:
             ),
             "ftc": ftc_metrics(self, recovery_band_deg),
         }
+
+    def _dt(self) -> float:
+        """Sampling period, s."""
+        return float(self.facts.dt)
 
     def identified_gains(self) -> dict[int, np.ndarray]:
         """Identified actuator gains per actuator index, each (n,); empty if none were.

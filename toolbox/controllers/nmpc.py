@@ -1,25 +1,22 @@
 """Nonlinear MPC on torque moves with a parallel reference model for offset correction.
 
-SPEC section 4, in its internal-model form. Decision variables
-``z = [dtau(k|k), ..., dtau(k+M-1|k)]`` (M moves of n_u torques, N m); after
-step M the torque is held. The cost of
-a candidate z, predicted from the reference model's state (or the measured
-state x(k), ``prediction_start``):
+SPEC section 4, in its internal-model form. Decision variables ``z = [dtau(k|k), ...,
+dtau(k+M-1|k)]`` (M moves of n_u torques, N m), the torque held after step M. The cost
+of z, predicted from the reference model's state (or the measured x(k), ``prediction_start``):
 
-    J = sum_j rho . dtau(k+j)^2
-      + sum_{i=1..N} lambda . s_t (th(k+i|k) + e(k) - r(k+i))^2
-                   + lambda_d . s_c (th(k+i|k) - th(k+i-1|k))^2
+    J = sum_j rho . dtau(k+j)^2 + sum_{i=1..N} lambda . s_t (th(k+i|k) + e(k) - r(k+i))^2
+                                             + lambda_d . s_c (th(k+i|k) - th(k+i-1|k))^2
 
-where ``s_t`` and ``s_c`` are 1 for angles in rad and (180/pi)^2 for degrees
-(``tracking_unit``, ``change_unit``), and e(k) = measured angles minus the
-reference model's. The predicted torques are clipped to the torque bounds,
-as the actuators saturate; the moves are box-bounded. The CasADi functions
-are built in :mod:`toolbox.controllers.nmpc_problem`.
+``s_t``, ``s_c``: 1 for angles in rad, (180/pi)^2 in deg (``tracking_unit``,
+``change_unit``); e(k) = measured angles minus the reference model's. Predicted torques
+are clipped to their bounds (the actuators saturate); the moves are box-bounded.
+Optional: a velocity tracking term (``velocity_weights``) and soft joint position and
+speed limits with an exact penalty (``joint_limits``, ``velocity_limits``). The CasADi
+functions are built in :mod:`toolbox.controllers.nmpc_problem`.
 
-With ``offset: disturbance_observer`` the model is augmented with constant
-input disturbances (:mod:`toolbox.controllers.offset_free`), the prediction
-starts from the estimate [x, d] the controller is given (an EKF's), and there
-is no parallel model and no e(k).
+With ``offset: disturbance_observer`` the model is augmented with constant input
+disturbances (:mod:`toolbox.controllers.offset_free`), predicted from the estimate [x, d]
+the controller is given (an EKF's), with no parallel model and no e(k).
 """
 
 from __future__ import annotations
@@ -27,19 +24,22 @@ from __future__ import annotations
 import dataclasses
 import time
 from dataclasses import dataclass
-from typing import Literal
+from typing import Annotated, Literal
 
 import casadi as ca
 import numpy as np
 
-from toolbox.config_loader import ConfigError, require
+from toolbox.config_loader import UNBOUNDED, ConfigError, require
 from toolbox.controllers.base import Controller, Solution
 from toolbox.controllers.nmpc_problem import (
     best_candidate,
     build_cost,
     build_gauss_newton,
     build_residuals,
+    n_reference,
     shifted_moves,
+    soft_limits,
+    velocity_states,
 )
 from toolbox.controllers.offset_free import InputDisturbanceModel
 from toolbox.controllers.optimizers import Optimizer, Problem, Solver
@@ -54,6 +54,49 @@ RANGE_PER_MOVE = 12.0
 
 #: Longest prediction horizon, samples: building the NLP of a longer one takes minutes.
 MAX_HORIZON = 1000
+
+
+@dataclass(frozen=True)
+class PositionLimits:
+    """``controller.nmpc.joint_limits: {lower_deg: [...], upper_deg: [...]}``, one per output.
+
+    Attributes
+    ----------
+    lower_deg, upper_deg : tuple of float
+        Joint limits, deg (-inf/inf, YAML ``.inf``, for none).
+    """
+
+    lower_deg: tuple[Annotated[float, UNBOUNDED], ...]
+    upper_deg: tuple[Annotated[float, UNBOUNDED], ...]
+
+    def __post_init__(self):
+        require(
+            len(self.lower_deg) == len(self.upper_deg)
+            and all(lo < hi for lo, hi in zip(self.lower_deg, self.upper_deg)),
+            "lower_deg",
+            f"needs as many values as upper_deg, each below it, got {list(self.lower_deg)} "
+            f"and {list(self.upper_deg)}",
+        )
+
+
+@dataclass(frozen=True)
+class VelocityLimits:
+    """``controller.nmpc.velocity_limits: {max_deg_s: [...]}``: |dq| <= max, one per output.
+
+    Attributes
+    ----------
+    max_deg_s : tuple of float
+        Speed limits, deg/s, > 0 (inf for none).
+    """
+
+    max_deg_s: tuple[Annotated[float, UNBOUNDED], ...]
+
+    def __post_init__(self):
+        require(
+            all(v > 0 for v in self.max_deg_s),
+            "max_deg_s",
+            f"must be > 0 deg/s, got {list(self.max_deg_s)}",
+        )
 
 
 @dataclass(frozen=True)
@@ -102,6 +145,20 @@ class NMPCSettings:
         read literally; unstable under the paper's 50 % fault, see docs/decisions.md).
     warm_start : bool
         Start each solve from the previous plan shifted by one move (else zeros).
+    velocity_weights : tuple of float or None
+        Weight per output on the squared velocity tracking error, in the
+        ``tracking_unit`` per s; the reference's velocities are previewed
+        with its angles. None: no velocity term (the paper's cost).
+    joint_limits : {"none", "urdf"} or PositionLimits
+        Soft position limits on the predicted angles (with the offset e(k)):
+        none, the plant's (a URDF's ``<limit lower upper>``), or given in deg.
+    velocity_limits : {"none", "urdf"} or VelocityLimits
+        Soft limits on the predicted joint speeds: none, the plant's (a
+        URDF's ``<limit velocity>``), or given in deg/s.
+    limit_weight : float
+        Exact (L1) penalty per deg (deg/s) of violation of a limit at one
+        prediction step, plus a tenth of it per deg^2; large
+        enough that the optimum keeps the limits when it can.
     """
 
     horizon: int = 15
@@ -118,6 +175,10 @@ class NMPCSettings:
     prediction_start: Literal["model", "measured"] = "model"
     warm_start: bool = True
     offset: Literal["parallel_model", "disturbance_observer"] = "parallel_model"
+    velocity_weights: tuple[float, ...] | None = None
+    joint_limits: Literal["none", "urdf"] | PositionLimits = "none"
+    velocity_limits: Literal["none", "urdf"] | VelocityLimits = "none"
+    limit_weight: float = 1000.0
 
     def build(self, ctx) -> NMPC:
         """Controller ``nmpc`` on ``ctx.plant`` with ``ctx.predictor`` and ``ctx.optimizer``;
@@ -131,6 +192,8 @@ class NMPCSettings:
             input_limits=ctx.plant.input_limits,
             time_budget=c.time_budget,
             input_delay=1 if c.delay == "one_sample" else 0,
+            joint_limits=ctx.plant.position_limits,
+            velocity_limits=ctx.plant.velocity_limits,
         )
 
     def __post_init__(self):
@@ -149,7 +212,8 @@ class NMPCSettings:
             "horizon",
             f"must be <= {MAX_HORIZON} samples (the NLP grows with it), got {self.horizon}",
         )
-        for key in ("move_weights", "tracking_weights", "change_weights"):
+        require(self.limit_weight > 0, "limit_weight", f"must be > 0, got {self.limit_weight}")
+        for key in ("move_weights", "tracking_weights", "change_weights", "velocity_weights"):
             values = getattr(self, key)
             if values is not None:
                 require(
@@ -219,9 +283,51 @@ class NMPCSettings:
                     "not all given), so move_max must be given",
                 )
             move_max = tuple(float(v) for v in span / RANGE_PER_MOVE)
+        if self.velocity_weights is not None:
+            weights["velocity_weights"] = per_signal(
+                "velocity_weights", self.velocity_weights, n_y, 0.0
+            )
         return dataclasses.replace(
             self, torque_min=torque_min, torque_max=torque_max, move_max=move_max, **weights
         )
+
+    def limit_bounds(
+        self, n_y: int, joint_limits=None, velocity_limits=None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Position bounds (lower, upper, rad) and speed bounds (rad/s), each (n_y,).
+
+        ``joint_limits`` (a pair of arrays (n_y,), rad) and ``velocity_limits``
+        ((n_y,), rad/s) are the plant's, for ``urdf``; -inf/inf where none.
+
+        Raises
+        ------
+        ConfigError
+            At ``joint_limits`` / ``velocity_limits``: ``urdf`` for a plant
+            that declares none, or a wrong number of values.
+        """
+        lower, upper, speed = np.full(n_y, -np.inf), np.full(n_y, np.inf), np.full(n_y, np.inf)
+        if self.joint_limits == "urdf":
+            if joint_limits is None:
+                raise ConfigError("joint_limits", "the plant declares no joint limits")
+            lower, upper = (np.asarray(b, float).copy() for b in joint_limits)
+        elif isinstance(self.joint_limits, PositionLimits):
+            lower = np.deg2rad(
+                per_signal("joint_limits.lower_deg", self.joint_limits.lower_deg, n_y, 0)
+            )
+            upper = np.deg2rad(
+                per_signal("joint_limits.upper_deg", self.joint_limits.upper_deg, n_y, 0)
+            )
+        if self.velocity_limits == "urdf":
+            if velocity_limits is None:
+                raise ConfigError("velocity_limits", "the plant declares no velocity limits")
+            speed = np.asarray(velocity_limits, float).copy()
+        elif isinstance(self.velocity_limits, VelocityLimits):
+            values = per_signal("velocity_limits.max_deg_s", self.velocity_limits.max_deg_s, n_y, 0)
+            speed = np.deg2rad(values)
+        for key, value in (("joint_limits", lower), ("velocity_limits", speed)):
+            if value.shape != (n_y,):
+                raise ConfigError(key, f"expected {n_y} values (one per output), got {value.size}")
+        return lower, upper, speed
 
 
 class NMPC(Controller):
@@ -233,38 +339,38 @@ class NMPC(Controller):
     Parameters
     ----------
     predictor : Predictor
-        Prediction (and reference) model ``x_next = f(x, u, p)``; with
-        ``offset: disturbance_observer`` :attr:`predictor` is it augmented with
-        the input disturbances, and the states given to the hooks are [x, d].
+        Prediction (and reference) model ``x_next = f(x, u, p)``; with ``offset:
+        disturbance_observer`` :attr:`predictor` is it augmented with the input
+        disturbances, and the states given to the hooks are [x, d].
     optimizer : Optimizer
-        Minimizes the cost; not changed (``optimizer.setup`` returns this
-        NMPC's own solver), so one optimizer can serve several NMPCs.
+        Minimizes the cost; not changed (``optimizer.setup`` returns this NMPC's own
+        solver), so one optimizer can serve several NMPCs.
     settings : NMPCSettings, optional
-        Horizons, weights, bounds; per-signal None fields are sized from the
-        predictor and ``input_limits`` (the sized copy is :attr:`settings_`).
+        Horizons, weights, bounds; per-signal None fields are sized from the predictor
+        and ``input_limits`` (the sized copy is :attr:`settings_`).
     output_index : tuple of int, optional
-        Indices of the controlled outputs in the state. Default: the
-        predictor's ``output_index`` if it has one, else the first n_x // 2
-        states (the angles of a mechanical state ``[q, dq]``).
+        Indices of the controlled outputs in the state. Default: the predictor's
+        ``output_index`` if it has one, else the first n_x // 2 states (``[q, dq]``).
     input_limits : pair of array_like (n_u,), optional
-        The plant's actuator limits ``(lo, hi)`` in N m, the default torque
-        bounds (and, through them, move bounds).
+        The plant's actuator limits ``(lo, hi)`` in N m, the default torque bounds (and,
+        through them, move bounds).
     time_budget : float, optional
-        Wall time per control step, s (see :class:`Controller`): the solve
-        stops at the deadline and applies the best plan found so far.
+        Wall time per control step, s (see :class:`Controller`): the solve stops at the
+        deadline and applies the best plan found so far.
+    joint_limits, velocity_limits : optional
+        The plant's ``(lower, upper)`` (n_y,) in rad and speeds (n_y,) in rad/s (``urdf``).
     input_delay : {0, 1}
-        Samples between computing an input and its application (1: the loop's
-        ``delay: one_sample``). With 1 the NMPC plans for it: the input of the
-        coming sample is the one committed last step, so the prediction starts
-        from the state one sample ahead under it, the moves act from the sample
-        after (``preview`` is N + 1), and the reference models step with the
-        input the plant actually had.
+        Samples between computing an input and its application (1: the loop's ``delay:
+        one_sample``). With 1 the NMPC plans for it: the input of the coming sample is the
+        one committed last step, so the prediction starts from the state one sample ahead
+        under it, the moves act from the sample after (``preview`` is N + 1), and the
+        reference models step with the input the plant actually had.
 
-    A non-finite prediction never propagates: a reference model whose state
-    goes non-finite restarts from the measured state, a solve whose cost is not
-    finite falls back to the best finite candidate (else holds the torque); each
-    is counted (``diagnostics()["non_finite"]``, per step) and recorded as a
-    ``{"type": "non_finite", ...}`` event when a run of such steps begins.
+    A non-finite prediction never propagates: a reference model whose state goes
+    non-finite restarts from the measured state, a solve whose cost is not finite falls
+    back to the best finite candidate (else holds the torque); each is counted
+    (``diagnostics()["non_finite"]``) and recorded as a ``{"type": "non_finite", ...}``
+    event when a run of such steps begins.
 
     Attributes
     ----------
@@ -272,6 +378,9 @@ class NMPC(Controller):
         The settings with every per-signal value filled in.
     solver_ : Solver or None
         The optimizer bound to this NMPC's problem, None until :meth:`build`.
+    limits_, velocity_index : tuple of ndarray (n_y,), tuple of int or None
+        Soft bounds on the outputs (lower, upper in rad, speed in rad/s; inf where none);
+        the states of the outputs' velocities in a state ``[q, dq]`` (else None).
     """
 
     def __init__(
@@ -283,6 +392,8 @@ class NMPC(Controller):
         input_limits=None,
         time_budget: float | None = None,
         input_delay: int = 0,
+        joint_limits=None,
+        velocity_limits=None,
     ):
         if not isinstance(optimizer, Optimizer):
             raise TypeError(f"optimizer must be an Optimizer, got {type(optimizer).__name__}")
@@ -297,6 +408,7 @@ class NMPC(Controller):
         if output_index is None:
             output_index = tuple(range(predictor.n_x // 2))
         self.output_index = tuple(int(i) for i in output_index)
+        self.velocity_index = velocity_states(predictor.n_x, self.output_index)
         self.disturbance_observer = self.settings.offset == "disturbance_observer"
         if self.disturbance_observer:  # predicts [x, d] with d held (docs/offset_free.md)
             predictor = InputDisturbanceModel(predictor)
@@ -309,12 +421,15 @@ class NMPC(Controller):
         self.n_u, self.n_y = predictor.n_u, len(self.output_index)
         self.dt = predictor.dt
         self.settings_ = self.settings.sized(self.n_u, self.n_y, input_limits)
+        self.limits_ = self.settings_.limit_bounds(self.n_y, joint_limits, velocity_limits)
+        self.reference_velocities = self.settings_.velocity_weights is not None
+        self._layout = (self.predictor, self.settings_, self.output_index, self.velocity_index)
         if input_delay not in (0, 1):
             raise ValueError(f"input_delay must be 0 or 1 samples, got {input_delay!r}")
         self.input_delay = int(input_delay)
         self.preview = self.settings_.horizon + self.input_delay
         self.solver_: Solver | None = None
-        self._residuals: ca.Function | None = None
+        self._residuals: ca.Function | None = None  # built on first use, as the cost
         self._cost: ca.Function | None = None
         self._models: list[tuple[np.ndarray, np.ndarray]] | None = None  # None until reset
 
@@ -325,18 +440,15 @@ class NMPC(Controller):
         return self.settings_.control_horizon * self.n_u
 
     def pack(self, x, u_prev, offset, ref_future, params) -> np.ndarray:
-        """Parameter vector P of the cost: [x (n_x), u_prev (n_u), e (n_y), r (N*n_y), p (n_p)]."""
+        """P: [x (n_x), u_prev (n_u), e (n_y), r (N*n_y, or N*2n_y with velocities), p (n_p)]."""
         parts = (x, u_prev, offset, ref_future, params)
         return np.concatenate([np.asarray(part, float).ravel() for part in parts])
 
     def residual_function(self) -> ca.Function:
-        """Residuals ``r(z, P)`` with ``J(z, P) = sum(r**2)`` (built on first use).
-
-        Rows: sqrt(rho) dtau per move, then per prediction step sqrt(lambda s_t)
-        times the tracking errors and sqrt(lambda_d s_c) times the changes.
-        """
+        """Residuals ``r(z, P)`` with ``J(z, P) = sum(r**2)`` (built on first use; rows:
+        :func:`toolbox.controllers.nmpc_problem.build_residuals`)."""
         if self._residuals is None:
-            self._residuals = build_residuals(self.predictor, self.settings_, self.output_index)
+            self._residuals = build_residuals(*self._layout)
         return self._residuals
 
     @property
@@ -347,23 +459,21 @@ class NMPC(Controller):
         return self._cost
 
     def gauss_newton_function(self) -> ca.Function:
-        """Cost, gradient, Gauss-Newton Hessian and step ``(z, P) -> (J, g, H, d)``.
-
-        Built anew on each call (see :func:`toolbox.controllers.nmpc_problem.build_gauss_newton`).
-        """
-        return build_gauss_newton(self.predictor, self.settings_, self.output_index)
+        """``(z, P) -> (J, g, H, d)``, built anew on each call (:func:`~toolbox.controllers.
+        nmpc_problem.build_gauss_newton`: cost, gradient, Gauss-Newton Hessian and step)."""
+        return build_gauss_newton(*self._layout)
 
     def problem(self, parts=frozenset({"residuals", "gauss_newton"})) -> Problem:
         """The optimization problem, with the optional ``parts`` of it (see ``Optimizer.uses``)."""
-        move_max = np.tile(
-            np.asarray(self.settings_.move_max, float), self.settings_.control_horizon
-        )
+        s = self.settings_
+        move_max = np.tile(np.asarray(s.move_max, float), s.control_horizon)
         return Problem(
             cost=self.cost_function,
             lower=-move_max,
             upper=move_max,
             residuals=self.residual_function() if "residuals" in parts else None,
             gauss_newton=self.gauss_newton_function() if "gauss_newton" in parts else None,
+            inequalities=soft_limits(*self._layout, self.limits_),
         )
 
     def build(self) -> NMPC:
@@ -424,13 +534,10 @@ class NMPC(Controller):
         self._offset = self._offset_of(self._models[0][1])
 
     def reference_state(self, params) -> np.ndarray:
-        """State (n_x,) of the reference model for ``params``.
-
-        Each parameter vector kept at the last commit (the committed plan's and
-        its :attr:`Solution.tracked_params`, a robust wrapper's scenarios) has
-        its own parallel model; any other starts from the model of the committed
-        plan (an adaptive wrapper's updated gain).
-        """
+        """State (n_x,) of the reference model for ``params``: each params kept at the last
+        commit (the committed plan's and its :attr:`Solution.tracked_params`, a robust
+        wrapper's scenarios) has its own parallel model; any other starts from the model of
+        the committed plan (an adaptive wrapper's updated gain)."""
         self._check_reset()
         params = np.asarray(params, float)
         for p, state in self._models:
@@ -451,22 +558,19 @@ class NMPC(Controller):
         return self._x[index] - model_state[index]
 
     def solve(self, x, ref, params, warm_plan=None, deadline=None) -> Solution:
-        """Optimize the moves; ``ref`` has shape (preview + 1, n_y), row i = r(k + i), in rad.
-
-        ``deadline`` (absolute :func:`time.perf_counter` time; None: ``time_budget``
-        from now, or no limit) stops the optimizer with the best plan found so
-        far. Changes no state (see :class:`~toolbox.controllers.base.Controller`).
-        """
+        """Optimize the moves; ``ref`` has shape (preview + 1, n_y), row i = r(k + i), in rad
+        (with ``reference_velocities``: (preview + 1, 2 n_y), then the velocities in rad/s).
+        ``deadline`` (absolute :func:`time.perf_counter` time; None: ``time_budget`` from
+        now, or no limit) stops the optimizer with the best plan found so far. Changes no
+        state (see :class:`~toolbox.controllers.base.Controller`)."""
         self._check_reset()
         start = time.perf_counter()
         if deadline is None:
             deadline = self.deadline(start)
         ref = np.asarray(ref, float)
-        if ref.shape != (self.preview + 1, self.n_y):
-            raise ValueError(
-                f"ref must have shape ({self.preview + 1}, {self.n_y}), got {ref.shape}"
-            )
-        s = self.settings_
+        s, shape = self.settings_, (self.preview + 1, n_reference(self.settings_, self.n_y))
+        if ref.shape != shape:
+            raise ValueError(f"ref must have shape {shape}, got {ref.shape}")
         params = np.asarray(params, float)
         model_state = self.reference_state(params)
         start_state = model_state if s.prediction_start == "model" else x
@@ -560,10 +664,12 @@ class NMPC(Controller):
         return shifted_moves(plan, self._u_prev) if warm else np.zeros(self.n_z)
 
     def _best_fallback(self, packed, candidates, fast=False) -> tuple[np.ndarray, float]:
-        """Lowest-cost finite candidate within the move bounds (zeros hold the torque); costs
-        on the VM (as the paper's runs were made), or with ``fast`` through
-        :meth:`Solver.evaluate` (compiled: an FCC cost on the VM takes about 1 ms)."""
-        cost = self.solver_.evaluate if fast else (lambda p, z: float(self.cost_function(z, p)))
+        """Lowest-objective finite candidate within the move bounds (zeros hold the torque), on
+        the VM (as the paper's runs were made) or with ``fast`` through :meth:`Solver.evaluate`
+        (compiled: an FCC cost on the VM takes about 1 ms); the objective is the cost plus any
+        limits' penalty."""
+        vm = self.solver_.problem.objective
+        cost = self.solver_.evaluate if fast else (lambda p, z: float(vm(z, p)))
         return best_candidate(candidates, self.solver_.problem, lambda z: cost(packed, z))
 
     def __repr__(self) -> str:

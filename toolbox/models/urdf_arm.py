@@ -108,7 +108,8 @@ class UrdfArm(Plant):
         From ``<limit effort>`` (N m) and ``<limit velocity>`` (rad/s); inf if absent.
     position_limits : tuple of ndarray (n,)
         (lower, upper) joint limits in rad from ``<limit>``; an initial state from a
-        config must lie inside them, the simulation does not enforce them.
+        config must lie inside them; not enforced by the plant (the NMPC's
+        ``joint_limits: urdf`` keeps them).
     home : ndarray (n,)
         A posture inside the limits, rad: zeros, or the robot's own for
         :meth:`from_robot` (the Panda's zero posture is outside joint 4's range).
