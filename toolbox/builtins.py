@@ -17,8 +17,12 @@ from toolbox.controllers.adaptive import Adaptive, AdaptiveSettings
 from toolbox.controllers.optimizers import (
     Bobyqa,
     BobyqaSettings,
+    Fatrop,
+    FatropSettings,
     Ipopt,
     IpoptSettings,
+    Rti,
+    RtiSettings,
     Sqp,
     SqpSettings,
 )
@@ -75,5 +79,7 @@ FCC = Entry(build_fcc, FCCSettings)
 BOBYQA = Entry(Bobyqa, BobyqaSettings)
 IPOPT = Entry(Ipopt, IpoptSettings)
 SQP = Entry(Sqp, SqpSettings)
+RTI = Entry(Rti, RtiSettings)
+FATROP = Entry(Fatrop, FatropSettings)
 ROBUST = Entry(Robust.from_settings, RobustSettings)
 ADAPTIVE = Entry(Adaptive.from_settings, AdaptiveSettings)

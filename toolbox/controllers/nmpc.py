@@ -35,6 +35,7 @@ from toolbox.controllers.nmpc_problem import (
     build_cost,
     build_gauss_newton,
     build_residuals,
+    build_shooting,
     shifted_moves,
 )
 from toolbox.controllers.nmpc_settings import NMPCSettings
@@ -168,23 +169,21 @@ class NMPC(Controller):
         return self._cost
 
     def gauss_newton_function(self) -> ca.Function:
-        """Cost, gradient, Gauss-Newton Hessian and step ``(z, P) -> (J, g, H, d)``.
-
-        Built anew on each call (see :func:`toolbox.controllers.nmpc_problem.build_gauss_newton`).
-        """
+        """Cost, gradient, Gauss-Newton Hessian and step ``(z, P) -> (J, g, H, d)``, built anew
+        on each call (see :func:`toolbox.controllers.nmpc_problem.build_gauss_newton`)."""
         return build_gauss_newton(self.predictor, self.settings_, self.output_index)
 
     def problem(self, parts=frozenset({"residuals", "gauss_newton"})) -> Problem:
         """The optimization problem, with the optional ``parts`` of it (see ``Optimizer.uses``)."""
-        move_max = np.tile(
-            np.asarray(self.settings_.move_max, float), self.settings_.control_horizon
-        )
+        s, ms = self.settings_, "shooting" in parts
+        move_max = np.tile(np.asarray(s.move_max, float), s.control_horizon)
         return Problem(
             cost=self.cost_function,
             lower=-move_max,
             upper=move_max,
             residuals=self.residual_function() if "residuals" in parts else None,
             gauss_newton=self.gauss_newton_function() if "gauss_newton" in parts else None,
+            shooting=build_shooting(self.predictor, s, self.output_index) if ms else None,
         )
 
     def build(self) -> NMPC:

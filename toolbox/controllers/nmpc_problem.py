@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 import casadi as ca
 import numpy as np
 
-from toolbox.controllers.optimizers.problem import with_newton_step
+from toolbox.controllers.optimizers.problem import Shooting, with_newton_step
 from toolbox.predictors.base import Predictor
 
 if TYPE_CHECKING:
@@ -167,6 +167,41 @@ def build_gauss_newton(
         "nmpc_gauss_newton", z, big_p, ca.sumsqr(res), ca.mtimes(d_res.T, res),
         ca.mtimes(d_res.T, d_res),
     )  # fmt: skip
+
+
+def build_shooting(
+    predictor: Predictor, s: NMPCSettings, output_index: tuple[int, ...]
+) -> Shooting:
+    """The cost of :func:`build_residuals` in multiple-shooting form, one stage per sample.
+
+    A stage's state is ``[x, u]`` (n_x + n_u): the model's state and the torque
+    held, N m (the torque is a state so that a move is a stage's control and the
+    change weights need no state from two stages). Stage k's control is the move
+    ``dtau(k)``, zero from stage M on; its rows are those of prediction step k+1
+    (with the move's row), so the stages' sum of squares is ``J(z, P)``. Stage
+    parameters ``q_k = [e (n_y), r(k+1) (n_y), p (n_p)]``.
+    """
+    f, idx = predictor, list(output_index)
+    n_x, n_u, n_y, n = f.n_x, f.n_u, len(idx), s.horizon
+    lo, hi = np.asarray(s.torque_min, float), np.asarray(s.torque_max, float)
+    w_r, w_t, w_c = (ca.DM(w) for w in _row_weights(s))
+    state, move = ca.SX.sym("s", n_x + n_u), ca.SX.sym("v", n_u)
+    q = ca.SX.sym("q", 2 * n_y + f.n_p)
+    x, u = state[:n_x], state[n_x:]
+    e, r, p = q[:n_y], q[n_y : 2 * n_y], q[2 * n_y :]
+    u_new = u + move
+    x_next = f.function(x, saturate(u_new, lo, hi), p)
+    rows = ca.vertcat(w_r * move, w_t * (x_next[idx] + e - r), w_c * (x_next[idx] - x[idx]))
+    stage = ca.Function(
+        "nmpc_stage", [state, move, q], [ca.vertcat(x_next, u_new), rows], ["s", "v", "q"],
+        ["s_next", "r"],
+    )  # fmt: skip
+    big_p = ca.SX.sym("P", n_parameters(f, n_y, n))
+    x0, u_prev, offset, ref, params = _split(big_p, f, n_y, n)
+    initial = ca.Function("nmpc_initial", [big_p], [ca.vertcat(x0, u_prev)], ["P"], ["s0"])
+    stage_q = ca.vertcat(ca.repmat(offset, 1, n), ref, ca.repmat(params, 1, n))
+    stage_params = ca.Function("nmpc_stage_params", [big_p], [stage_q], ["P"], ["Q"])
+    return Shooting(initial, stage, stage_params, s.control_horizon)
 
 
 def shifted_moves(plan, u_prev) -> np.ndarray:

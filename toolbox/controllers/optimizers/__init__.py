@@ -7,22 +7,30 @@ configuration binds to it with :meth:`Optimizer.setup`, which returns a new
 
 from toolbox.controllers.optimizers.base import Optimizer, OptimizerResult, Solver
 from toolbox.controllers.optimizers.bobyqa import Bobyqa, BobyqaSettings
+from toolbox.controllers.optimizers.fatrop import Fatrop, FatropSettings
 from toolbox.controllers.optimizers.ipopt import Ipopt, IpoptSettings
 from toolbox.controllers.optimizers.problem import (
     Problem,
+    Shooting,
     gauss_newton_from_residuals,
     with_newton_step,
 )
+from toolbox.controllers.optimizers.rti import Rti, RtiSettings
 from toolbox.controllers.optimizers.sqp import Sqp, SqpSettings, box_qp
 
 __all__ = [
     "Bobyqa",
     "BobyqaSettings",
+    "Fatrop",
+    "FatropSettings",
     "Ipopt",
     "IpoptSettings",
     "Optimizer",
     "OptimizerResult",
     "Problem",
+    "Rti",
+    "RtiSettings",
+    "Shooting",
     "Solver",
     "Sqp",
     "SqpSettings",

@@ -14,7 +14,51 @@ import casadi as ca
 import numpy as np
 
 #: Optional parts of a :class:`Problem` an optimizer may use (see ``Optimizer.uses``).
-OPTIONAL_PARTS = frozenset({"residuals", "gauss_newton"})
+OPTIONAL_PARTS = frozenset({"residuals", "gauss_newton", "shooting"})
+
+
+@dataclass(frozen=True)
+class Shooting:
+    """The multiple-shooting form of a least-squares :class:`Problem` over N stages.
+
+    Stage k maps a state ``s_k`` (n_s,) and a control ``v_k`` (n_v,) to the next
+    state and to residual rows; the cost is the sum of squares of all stages' rows.
+    The first ``n_controlled`` stages take the decision variables,
+    ``z = [v_0, ..., v_{M-1}]`` (M = ``n_controlled``); the later stages' controls
+    are zero. ``J(z, P)`` of the problem is this cost along the forward simulation
+    from ``s_0 = initial(P)``.
+
+    Attributes
+    ----------
+    initial : casadi.Function
+        ``P -> s_0`` (n_s,).
+    stage : casadi.Function
+        ``(s[n_s], v[n_v], q[n_q]) -> (s_next[n_s], r[n_r])``.
+    stage_params : casadi.Function
+        ``P -> Q`` (n_q, N): column k is stage k's ``q``.
+    n_controlled : int
+        Stages whose control is a decision variable, 1 <= M <= N.
+    """
+
+    initial: ca.Function
+    stage: ca.Function
+    stage_params: ca.Function
+    n_controlled: int
+
+    @property
+    def n_stages(self) -> int:
+        """Number of stages N."""
+        return self.stage_params.size2_out(0)
+
+    @property
+    def n_s(self) -> int:
+        """Size of a stage's state."""
+        return self.stage.nnz_in(0)
+
+    @property
+    def n_v(self) -> int:
+        """Size of a controlled stage's control."""
+        return self.stage.nnz_in(1)
 
 
 @dataclass(frozen=True)
@@ -32,6 +76,9 @@ class Problem:
     gauss_newton : casadi.Function or None
         ``(z, P) -> (J, g, H, d)`` with ``g = D'r``, ``H = D'D`` (``D = dr/dz``) and the
         unconstrained Gauss-Newton step ``d = -H^-1 g`` (see :func:`with_newton_step`).
+    shooting : Shooting or None
+        The same cost in multiple-shooting form (stage by stage), for the
+        structure-exploiting optimizers.
     """
 
     cost: ca.Function
@@ -39,6 +86,7 @@ class Problem:
     upper: np.ndarray
     residuals: ca.Function | None = None
     gauss_newton: ca.Function | None = None
+    shooting: Shooting | None = None
 
     def __post_init__(self):
         if self.cost.n_in() != 2 or self.cost.nnz_out(0) != 1:
@@ -62,6 +110,17 @@ class Problem:
                     f"{key} must take (z[{self.n_z}], P[{self.n_p}]), got "
                     f"({function.nnz_in(0)}, {function.nnz_in(1)})"
                 )
+        shooting = self.shooting
+        if shooting is not None and (
+            shooting.n_controlled * shooting.n_v != self.n_z
+            or not 1 <= shooting.n_controlled <= shooting.n_stages
+            or shooting.initial.nnz_in(0) != self.n_p
+        ):
+            raise ValueError(
+                f"shooting must have n_controlled (M, 1 <= M <= {shooting.n_stages} stages) "
+                f"times {shooting.n_v} controls = n_z ({self.n_z}) and take P[{self.n_p}]; "
+                f"got M = {shooting.n_controlled} and P[{shooting.initial.nnz_in(0)}]"
+            )
 
     @property
     def n_z(self) -> int:

@@ -1,0 +1,259 @@
+"""Real-time iteration (``rti``) and FATROP (``fatrop``): same QP, same optimum, closed loops."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+import yaml
+
+from toolbox.config import ExperimentConfig
+from toolbox.config_loader import ConfigError
+from toolbox.controllers import (
+    NMPC,
+    Fatrop,
+    FatropSettings,
+    Ipopt,
+    IpoptSettings,
+    Rti,
+    RtiSettings,
+    Sqp,
+    SqpSettings,
+)
+from toolbox.controllers.optimizers import box_qp
+from toolbox.experiment import build_optimizer, run_experiment
+from toolbox.models import RobotArm2DOF
+from toolbox.predictors import AnalyticPredictor
+from toolbox.presets import PRESETS
+
+SHORT = dataclasses.replace(PRESETS["table2"], horizon=8, control_horizon=3)
+X = np.array([0.3, -0.2, 0.5, -0.4])
+REF = np.deg2rad([40.0, -30.0])
+FORMULATIONS = ("condensed", "multiple_shooting")
+
+
+@pytest.fixture(scope="module")
+def arm_predictor():
+    return AnalyticPredictor(RobotArm2DOF())
+
+
+def bound(predictor, optimizer, params=(1.0, 1.0)):
+    """An NMPC on ``optimizer`` after reset, and the packed P of one step from X to REF."""
+    nmpc = NMPC(predictor, optimizer, SHORT)
+    u0 = RobotArm2DOF().holding_torque(X[0], X[1])
+    nmpc.reset(X, u0=u0)
+    refs = np.tile(REF, (SHORT.horizon, 1))
+    return nmpc, nmpc.pack(X, u0, np.zeros(2), refs, np.asarray(params))
+
+
+@pytest.mark.parametrize("formulation", FORMULATIONS)
+def test_one_iteration_takes_the_gauss_newton_qp_step(arm_predictor, rng, formulation):
+    nmpc, packed = bound(arm_predictor, Rti(RtiSettings(formulation, compile=False)))
+    problem = nmpc.solver_.problem
+    gauss_newton = nmpc.gauss_newton_function()
+    sqp, _ = bound(arm_predictor, Sqp(SqpSettings(max_iter=1, compile=False)))
+    for z0 in (np.zeros(nmpc.n_z), rng.uniform(-5, 5, nmpc.n_z)):
+        cost, g, h, _ = (np.asarray(v) for v in gauss_newton(z0, packed))
+        step = box_qp(h, g.ravel(), problem.lower - z0, problem.upper - z0)
+        result = nmpc.solver_.solve(packed, z0)
+        assert result.success and result.status == "improved" and result.n_evals == 1
+        np.testing.assert_allclose(result.z, z0 + step, atol=1e-6)
+        assert result.cost < cost.item()
+        assert result.cost == pytest.approx(nmpc.solver_.evaluate(packed, result.z), rel=1e-12)
+        reference = sqp.solver_.solve(packed, z0)  # one SQP iteration, its full step accepted
+        np.testing.assert_allclose(result.z, reference.z, atol=1e-6)
+        again = nmpc.solver_.solve(packed, z0)  # solve changes no state
+        np.testing.assert_array_equal(again.z, result.z)
+
+
+def test_the_stages_sum_to_the_condensed_cost(arm_predictor, rng):
+    nmpc, packed = bound(arm_predictor, Rti(RtiSettings("multiple_shooting", compile=False)))
+    shooting = nmpc.solver_.problem.shooting
+    assert (shooting.n_stages, shooting.n_controlled, shooting.n_v) == (8, 3, 2)
+    for _ in range(3):
+        z = rng.uniform(-20, 20, nmpc.n_z)
+        state, q, total = shooting.initial(packed), shooting.stage_params(packed), 0.0
+        for k in range(shooting.n_stages):
+            move = z[2 * k : 2 * k + 2] if k < shooting.n_controlled else np.zeros(2)
+            state, rows = shooting.stage(state, move, q[:, k])
+            total += float(np.sum(np.asarray(rows) ** 2))
+        assert total == pytest.approx(float(nmpc.cost_function(z, packed)), rel=1e-12)
+
+
+@pytest.fixture(scope="module")
+def ipopt_optimum(arm_predictor):
+    nmpc, packed = bound(arm_predictor, Ipopt(IpoptSettings(tol=1e-12, compile=False)))
+    result = nmpc.solver_.solve(packed, np.zeros(nmpc.n_z))
+    assert result.success
+    return result
+
+
+@pytest.mark.parametrize("formulation", FORMULATIONS)
+def test_iterated_rti_reaches_the_ipopt_optimum(arm_predictor, ipopt_optimum, formulation):
+    settings = RtiSettings(formulation, max_iter=30, xtol=1e-8, compile=False)
+    nmpc, packed = bound(arm_predictor, Rti(settings))
+    result = nmpc.solver_.solve(packed, np.zeros(nmpc.n_z))
+    assert result.success and result.status in ("converged", "stationary")
+    assert 1 < result.n_evals < 30
+    assert result.cost == pytest.approx(ipopt_optimum.cost, rel=1e-8)
+    np.testing.assert_allclose(result.z, ipopt_optimum.z, atol=1e-4)
+    # one iteration per solve, each from the last one's answer: the same optimum
+    rti, _ = bound(arm_predictor, Rti(RtiSettings(formulation, compile=False)))
+    z = np.zeros(nmpc.n_z)
+    for _ in range(10):
+        z = rti.solver_.solve(packed, z).z
+    assert rti.solver_.evaluate(packed, z) == pytest.approx(ipopt_optimum.cost, rel=1e-8)
+
+
+@pytest.mark.parametrize("detection", ["manual", "auto"])
+def test_fatrop_reaches_the_ipopt_optimum(arm_predictor, ipopt_optimum, detection):
+    nmpc, packed = bound(arm_predictor, Fatrop(FatropSettings(structure_detection=detection)))
+    for z0 in (np.zeros(nmpc.n_z), ipopt_optimum.z + 0.5):  # cold, and warm started
+        result = nmpc.solver_.solve(packed, z0)
+        assert result.success, result.status
+        assert result.cost == pytest.approx(ipopt_optimum.cost, rel=1e-8)
+        np.testing.assert_allclose(result.z, ipopt_optimum.z, atol=1e-4)
+
+
+def test_a_passed_deadline_returns_the_guess(arm_predictor):
+    nmpc, packed = bound(arm_predictor, Rti(RtiSettings(compile=False)))
+    z0 = np.ones(nmpc.n_z)
+    result = nmpc.solver_.solve(packed, z0, deadline=0.0)
+    assert result.timed_out and not result.success and result.n_evals == 0
+    np.testing.assert_array_equal(result.z, z0)
+    assert result.cost == pytest.approx(nmpc.solver_.evaluate(packed, z0))
+
+
+def step_config(optimizer, settings=None, duration=0.6, **controller):
+    """The 2-DOF arm from rest to a step at 0.1 s, short horizons, compile off."""
+    block = {"compile": False} if optimizer == "rti" else {}
+    return ExperimentConfig.from_dict(
+        {
+            "duration": duration,
+            "reference": {"times": [0.0, 0.1], "angles_deg": [[0.0, 0.0], [20.0, -10.0]]},
+            "faults": [{"actuator": 0, "gain": 0.5, "start_time": 0.3}],
+            "controller": {
+                "predictor": "analytic",
+                "optimizer": optimizer,
+                optimizer: {**block, **(settings or {})},
+                "nmpc": {"horizon": 8, "control_horizon": 3},
+                **controller,
+            },
+        }
+    )
+
+
+def squared_error(result) -> float:
+    """Sum over the run of the squared tracking errors, rad^2."""
+    return float(np.sum((result.references - result.outputs) ** 2))
+
+
+def tracking_error_deg(result, seconds=0.15):
+    n = int(round(seconds / result.meta["dt"]))
+    return np.rad2deg(np.abs(result.references[-n:] - result.outputs[-n:])).max()
+
+
+@pytest.mark.parametrize("formulation", FORMULATIONS)
+def test_rti_tracks_a_step_like_the_sqp(formulation):
+    rti = run_experiment(step_config("rti", {"formulation": formulation}))
+    sqp = run_experiment(step_config("sqp", {"compile": False}))
+    assert np.all(rti.stats["success"]), set(rti.stats["status"])
+    assert set(rti.stats["status"]) <= {"improved", "stationary"}
+    assert np.all(rti.stats["n_evals"] <= 1)
+    np.testing.assert_allclose(rti.outputs, sqp.outputs, atol=np.deg2rad(0.5))
+    assert tracking_error_deg(rti) < 5.0  # of the 20 deg step
+
+
+@pytest.mark.parametrize(
+    "wrappers",
+    [
+        [{"type": "robust", "scenarios": [[1.0, 1.0], [0.5, 1.0]]}],
+        [{"type": "adaptive", "actuators": [0]}],
+    ],
+)
+def test_rti_under_the_fault_tolerant_wrappers(wrappers):
+    result = run_experiment(step_config("rti", wrappers=wrappers))
+    sqp = run_experiment(step_config("sqp", {"compile": False}, wrappers=wrappers))
+    assert np.all(result.stats["success"]) and np.all(np.isfinite(result.states))
+    # one iteration per scenario is not the converged worst case: in this transient the
+    # robust stack's squared error is 1.21x the SQP's (the adaptive one's the same)
+    assert squared_error(result) <= 1.3 * squared_error(sqp)
+    if wrappers[0]["type"] == "robust":
+        assert set(np.unique(result.stats["n_solves"])) == {2}
+    else:
+        assert np.isfinite(result.stats["gain_hat"][-1, 0])
+
+
+def test_rti_with_the_one_sample_delay():
+    plain = run_experiment(step_config("rti"))
+    delayed = run_experiment(step_config("rti", delay="one_sample"))
+    assert np.all(delayed.stats["success"])
+    assert tracking_error_deg(delayed) < 5.0
+    # the input is applied one sample later than it is computed
+    assert not np.allclose(plain.inputs, delayed.inputs)
+
+
+@pytest.mark.parametrize("formulation", FORMULATIONS)
+def test_rti_with_the_disturbance_observer_removes_a_torque_bias(formulation):
+    config = ExperimentConfig.from_dict(
+        {
+            "duration": 2.0,
+            "reference": {"times": [0.0], "angles_deg": [[30.0, -20.0]]},
+            "plant": {"initial_state": [float(np.deg2rad(30)), float(np.deg2rad(-20)), 0, 0]},
+            "faults": [
+                {"type": "bias", "actuator": a, "torque": b, "start_time": 0.3}
+                for a, b in enumerate((15.0, -5.0))
+            ],
+            "controller": {
+                "predictor": "analytic",
+                "optimizer": "rti",
+                "rti": {"formulation": formulation, "compile": False},
+                "nmpc": {"horizon": 8, "control_horizon": 3, "offset": "disturbance_observer"},
+            },
+        }
+    )
+    result = run_experiment(config)
+    assert np.all(result.stats["success"])
+    assert tracking_error_deg(result, 0.3) < 1e-2
+    np.testing.assert_allclose(result.stats["disturbance"][-1], (15.0, -5.0), atol=0.05)
+
+
+def test_yaml_selects_rti_and_fatrop():
+    text = """
+    controller:
+      optimizer: rti
+      rti: {formulation: multiple_shooting, max_iter: 2, compile: false}
+      fatrop: {structure_detection: auto, max_iter: 20}
+    """
+    config = ExperimentConfig.from_dict(yaml.safe_load(text))
+    optimizer = build_optimizer(config)
+    assert isinstance(optimizer, Rti) and optimizer.name == "rti"
+    assert optimizer.settings == RtiSettings("multiple_shooting", max_iter=2, compile=False)
+    assert optimizer.uses == {"shooting"}
+    other = dataclasses.replace(config.controller, optimizer="fatrop")
+    fatrop = build_optimizer(dataclasses.replace(config, controller=other))
+    assert isinstance(fatrop, Fatrop)
+    assert fatrop.settings == FatropSettings(structure_detection="auto", max_iter=20)
+    assert ExperimentConfig().controller.rti == RtiSettings()
+
+
+@pytest.mark.parametrize(
+    "block, message",
+    [
+        ({"rti": {"formulation": "sparse"}}, "controller.rti.formulation: expected one of"),
+        ({"rti": {"qp_solver": "gurobi"}}, "controller.rti.qp_solver: expected one of daqp"),
+        ({"rti": {"max_iter": 0}}, "controller.rti.max_iter: must be >= 1"),
+        ({"fatrop": {"structure_detection": "x"}}, "controller.fatrop.structure_detection"),
+    ],
+)
+def test_config_errors_name_the_key(block, message):
+    with pytest.raises(ConfigError, match=message):
+        ExperimentConfig.from_dict({"controller": block})
+
+
+def test_the_structured_optimizers_need_the_shooting_form(arm_predictor):
+    nmpc = NMPC(arm_predictor, Sqp(), SHORT)
+    problem = nmpc.problem()  # without the multiple-shooting form
+    with pytest.raises(ValueError, match="multiple-shooting form"):
+        Fatrop().setup(problem)
+    with pytest.raises(ValueError, match="multiple-shooting form"):
+        Rti(RtiSettings("multiple_shooting")).setup(problem)
