@@ -50,7 +50,8 @@ def test_switching_optimizer_is_one_key(tmp_path):
         ),
         (
             {"controller": {"optimizer": "lbfgs"}},
-            "controller.optimizer: unknown optimizer 'lbfgs'; registered: bobyqa, ipopt, sqp",
+            "controller.optimizer: unknown optimizer 'lbfgs'; "
+            "registered: bobyqa, fatrop, ipopt, rti, sqp",
         ),
         (
             {"controller": {"predictor": "mlp"}},

@@ -101,7 +101,10 @@ def test_entry_points_discover_the_built_ins():
 def test_unknown_name_lists_the_registered_ones_sorted():
     with pytest.raises(ConfigError) as info:
         registry.get("optimizers", "bobyqaa")
-    assert str(info.value) == "unknown optimizer 'bobyqaa'; registered: bobyqa, ipopt, sqp"
+    assert (
+        str(info.value)
+        == "unknown optimizer 'bobyqaa'; registered: bobyqa, fatrop, ipopt, rti, sqp"
+    )
     with pytest.raises(ValueError, match="unknown role 'solvers'"):
         registry.names("solvers")
 

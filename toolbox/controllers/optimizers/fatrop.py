@@ -186,7 +186,7 @@ class FatropSolver(Solver):
             z,
             self.evaluate(params, z),  # the cost along the simulation, as the NMPC's
             bool(stats["success"]),
-            str(stats.get("return_status", "")),
+            str(stats.get("unified_return_status", stats.get("return_status", ""))),
             int(stats.get("iter_count", 0)),
             time.perf_counter() - start,
         )

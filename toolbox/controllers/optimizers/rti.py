@@ -46,7 +46,7 @@ _QP_OPTIONS = {
     "qrqp": {"print_iter": False, "print_header": False, "print_info": False},
     "osqp": {"osqp": {"verbose": False, "eps_abs": 1e-9, "eps_rel": 1e-9}},
     "proxqp": {},
-    "hpipm": {"hpipm": {"mode": "robust", "res_g_max": 1e-10, "res_b_max": 1e-10, "iter_max": 50}},
+    "hpipm": {"hpipm": {"mode": "speed_abs"}},
 }
 
 #: Halvings of a step that does not lower the cost before the iteration gives up.
