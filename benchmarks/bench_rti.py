@@ -71,6 +71,57 @@ def paper_table(duration: float, kinds: list[str]) -> dict:
     return rows
 
 
+def solve_times(repeats: int = 15, calls: int = 100) -> dict:
+    """Per-solve time of each optimizer's ``Solver.solve``, us, at rest and in a transient.
+
+    CPU time of this thread (:func:`time.thread_time`, which does not count the
+    time other processes hold the core); the solvers are timed in turn,
+    ``repeats`` times ``calls`` solves each, and the fastest repeat is kept.
+    """
+    from toolbox.controllers import NMPC
+    from toolbox.experiment import build_optimizer
+    from toolbox.models import RobotArm2DOF
+    from toolbox.predictors import AnalyticPredictor
+    from toolbox.presets import PRESETS
+
+    arm, settings = RobotArm2DOF(), PRESETS["table2"]
+    predictor = AnalyticPredictor(arm)
+    x = np.array([0.3, -0.2, 0.0, 0.0])
+    u0 = arm.holding_torque(x[0], x[1])
+    cases = {"rest": np.rad2deg(x[:2]), "transient": np.array([20.0, -10.0])}
+    solvers = {}
+    for label, (optimizer, extra) in VARIANTS.items():
+        if label == "fatrop":
+            continue
+        data = {"controller": {"optimizer": optimizer, **(extra or {})}}
+        nmpc = NMPC(predictor, build_optimizer(ExperimentConfig.from_dict(data)), settings)
+        nmpc.reset(x, u0=u0)
+        solvers[label] = nmpc
+    out = {}
+    for case, ref_deg in cases.items():
+        refs = np.tile(np.deg2rad(ref_deg), (settings.horizon, 1))
+        best = dict.fromkeys(solvers, np.inf)
+        for _ in range(repeats):
+            for label, nmpc in solvers.items():
+                packed = nmpc.pack(x, u0, np.zeros(2), refs, np.ones(2))
+                z0 = np.zeros(nmpc.n_z)
+                start = time.thread_time()
+                for _ in range(calls):
+                    nmpc.solver_.solve(packed, z0)
+                best[label] = min(best[label], (time.thread_time() - start) / calls * 1e6)
+        out[case] = {
+            label: {"us": us, "ratio_to_sqp": us / best["sqp"]} for label, us in best.items()
+        }
+        print(
+            f"Solver.solve, {case:9s}: "
+            + "  ".join(
+                f"{k} {v['us']:7.1f} us ({v['ratio_to_sqp']:.2f}x)" for k, v in out[case].items()
+            ),
+            flush=True,
+        )
+    return out
+
+
 def sx_counts(controller) -> dict:
     """SX instructions of the predictor's step and of the stage function (one prediction step)."""
     nmpc = controller.unwrapped
@@ -133,7 +184,8 @@ def main(argv=None) -> int:
     parser.add_argument("--urdf-duration", type=float, default=1.5)
     parser.add_argument("--out", default=None)
     args = parser.parse_args(argv)
-    out = {"versions": versions(), "paper_arm": paper_table(args.duration, args.kinds)}
+    out = {"versions": versions(), "solve_us": solve_times()}
+    out["paper_arm"] = paper_table(args.duration, args.kinds)
     if args.urdf:
         out["urdf"] = urdf_table(args.urdf, args.urdf_duration)
     if args.out:

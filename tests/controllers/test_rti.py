@@ -157,7 +157,7 @@ def test_rti_tracks_a_step_like_the_sqp(formulation):
     rti = run_experiment(step_config("rti", {"formulation": formulation}))
     sqp = run_experiment(step_config("sqp", {"compile": False}))
     assert np.all(rti.stats["success"]), set(rti.stats["status"])
-    assert set(rti.stats["status"]) <= {"improved", "stationary"}
+    assert set(rti.stats["status"]) <= {"improved", "converged", "stationary"}
     assert np.all(rti.stats["n_evals"] <= 1)
     np.testing.assert_allclose(rti.outputs, sqp.outputs, atol=np.deg2rad(0.5))
     assert tracking_error_deg(rti) < 5.0  # of the 20 deg step

@@ -71,7 +71,9 @@ class RtiSettings:
         Gauss-Newton iterations per solve: 1 is the real-time iteration; more
         iterate towards the optimum within the same solve (up to the deadline).
     xtol : float
-        With ``max_iter`` > 1: converged when no move of a step exceeds this, N m.
+        Converged when no move of a step exceeds this, N m: such a step is
+        taken if it lowers the cost, else the guess stands (no backtracking on
+        round-off); with ``max_iter`` > 1 the iterations stop there.
     compile : bool
         Compile the parts of the iteration that CasADi can generate as C (the
         Gauss-Newton function or the stage linearization, and the cost; the QP
@@ -113,7 +115,7 @@ class Rti(Optimizer):
     guess, each one CasADi call (linearization, QP, cost at the step). A step
     that does not lower the cost is halved (on the cost alone) up to 8 times.
     Success: an iteration that lowered the cost (status ``improved``: the
-    real-time iteration did its job; ``converged`` when iterated to ``xtol``), or
+    real-time iteration did its job), a step below ``xtol`` (``converged``), or
     a guess already stationary. Failure: no decrease, a non-finite cost. The
     solver keeps no state between solves: the warm start is the guess itself.
     """
@@ -150,9 +152,10 @@ class RtiSolver(Solver):
     Attributes
     ----------
     iteration_ : casadi.Function
-        ``(z, P) -> (z_new, J, J_new, predicted, d)``: one Gauss-Newton
-        iteration from ``z``, with the cost before and after the step, the
-        decrease the Gauss-Newton model predicts and the QP's step ``d``.
+        ``(z, P) -> (z_new, d, [J, J_new, predicted, max |d|])``: one
+        Gauss-Newton iteration from ``z``: the new point, the QP's step, the
+        cost before and after the step, the decrease the Gauss-Newton model
+        predicts and the step's largest move.
     cost_function_ : casadi.Function
         The cost as evaluated (compiled, or on the VM).
     """
@@ -170,21 +173,20 @@ class RtiSolver(Solver):
         else:
             cost, step, model = self._shooting_qp(z, p)
         z_new = ca.fmin(ca.fmax(z + step, lb), ub)
+        new_cost = self.cost_function_.call([z_new, p], False, True)[0]
         self.iteration_ = ca.Function(
             "rti_iteration",
             [z, p],
-            [z_new, cost, self.cost_function_(z_new, p), -2 * model, step],
+            [z_new, step, ca.vertcat(cost, new_cost, -2 * model, ca.mmax(ca.fabs(step)))],
             ["z", "P"],
-            ["z_new", "J", "J_new", "predicted", "d"],
+            ["z_new", "d", "info"],
         )
         self._z, self._p = np.zeros(n_z), np.zeros(n_p)
-        self._z_new, self._d = np.zeros(n_z), np.zeros(n_z)
-        self._j, self._j_new, self._predicted = np.zeros(1), np.zeros(1), np.zeros(1)
+        self._z_new, self._d, self._info = np.zeros(n_z), np.zeros(n_z), np.zeros(4)
         self._buffer, self._eval = self.iteration_.buffer()
         self._buffer.set_arg(0, memoryview(self._z))
         self._buffer.set_arg(1, memoryview(self._p))
-        outputs = (self._z_new, self._j, self._j_new, self._predicted, self._d)
-        for i, out in enumerate(outputs):
+        for i, out in enumerate((self._z_new, self._d, self._info)):
             self._buffer.set_res(i, memoryview(out))
         self._trial, self._trial_cost = np.zeros(n_z), np.zeros(1)
         self._cost_buffer, self._cost_eval = self.cost_function_.buffer()
@@ -242,9 +244,9 @@ class RtiSolver(Solver):
         zero = ca.DM.zeros(n_v)
         cost, hessians, gradients, jacobians = 0, [], [], []
         for k in range(n):
-            x, rows_k, jac_k, hess_k, grad_k = linear(
-                x, moves[:, k] if k < m else zero, stage_q[:, k]
-            )
+            move_k = moves[:, k] if k < m else zero
+            # a call node, not N inlined copies of the stage (fast to build for many joints)
+            x, rows_k, jac_k, hess_k, grad_k = linear.call([x, move_k, stage_q[:, k]], False, True)
             cost += ca.sumsqr(rows_k)
             w = n_s + n_v if k < m else n_s  # the stage's variables
             hessians.append(hess_k[:w, :w])
@@ -313,7 +315,7 @@ class RtiSolver(Solver):
         s = self.settings
         self._p[:] = params
         lb, ub = self.problem.lower, self.problem.upper
-        z = np.clip(np.asarray(z0, float), lb, ub)
+        z = np.minimum(np.maximum(z0, lb), ub)  # np.clip costs 5 us more
         cost, success, status, iters, timed_out = math.nan, False, "max_iter_reached", 0, False
         round_off = 64 * np.finfo(float).eps
         for iters in range(1, s.max_iter + 1):  # noqa: B007 - iters is reported
@@ -324,20 +326,20 @@ class RtiSolver(Solver):
                 break
             self._z[:] = z
             self._eval()
-            cost, trial, predicted = (
-                float(self._j[0]),
-                float(self._j_new[0]),
-                float(self._predicted[0]),
-            )
+            cost, trial, predicted, largest = self._info.tolist()
             if not math.isfinite(cost):
                 success, status = False, "non-finite cost"
                 break
             if not predicted > round_off * abs(cost):
                 success, status = True, "stationary"
                 break
+            small_step = largest <= s.xtol
             if math.isfinite(trial) and trial < cost:
                 z, cost = self._z_new.copy(), trial
                 success, status = True, "improved"
+            elif small_step:  # at the optimum to round-off: the guess stands
+                success, status = True, "converged"
+                break
             else:
                 found = self._backtrack(z, cost)
                 if found is None:
@@ -345,7 +347,7 @@ class RtiSolver(Solver):
                     break
                 z, cost = found
                 success, status = True, "improved (step halved)"
-            if s.max_iter > 1 and float(np.max(np.abs(self._d), initial=0.0)) <= s.xtol:
+            if s.max_iter > 1 and small_step:
                 status = "converged"
                 break
         elapsed = time.perf_counter() - start
