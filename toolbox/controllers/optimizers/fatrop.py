@@ -89,8 +89,8 @@ class FatropSolver(Solver):
     """FATROP bound to one problem.
 
     Variables ``w = [s_0, v_0, s_1, v_1, ..., s_{M-1}, v_{M-1}, s_M, ..., s_N]``;
-    constraints, stage by stage, ``s_0 = initial(P)`` and then
-    ``s_{k+1} - F(s_k, v_k) = 0``. The moves are the ``v_k``.
+    constraints ``s_{k+1} - F(s_k, v_k) = 0`` and ``s_0 = initial(P)``. The moves
+    are the ``v_k``.
     """
 
     def __init__(self, problem: Problem, settings: FatropSettings):
@@ -103,9 +103,8 @@ class FatropSolver(Solver):
         moves = [ca.SX.sym(f"v{k}", n_v) for k in range(m)]
         zero = ca.DM.zeros(n_v)
         variables, gaps, cost = [], [], 0
-        z, big_p = ca.SX.sym("z", problem.n_z), ca.SX.sym("P", problem.n_p)
-        simulated, s_sim = [], shooting.initial(big_p)
-        q_sim = shooting.stage_params(big_p)
+        z = ca.SX.sym("z", problem.n_z)
+        simulated, s_sim = [], shooting.initial(p)  # the guess: the moves z simulated
         for k in range(n + 1):
             variables.append(states[k])
             simulated.append(s_sim)
@@ -119,16 +118,17 @@ class FatropSolver(Solver):
             cost += ca.sumsqr(rows)
             gaps.append(states[k + 1] - s_next)
             s_sim, _ = shooting.stage(
-                s_sim, z[k * n_v : (k + 1) * n_v] if k < m else zero, q_sim[:, k]
+                s_sim, z[k * n_v : (k + 1) * n_v] if k < m else zero, stage_q[:, k]
             )
         w = ca.vertcat(*variables)
+        # FATROP's order: per stage its dynamics (x_{k+1} - F), then its other constraints
         g = ca.vertcat(gaps[0], states[0] - shooting.initial(p), *gaps[1:])
         sizes = [n_s + n_v] * m + [n_s] * (n - m + 1)
         offsets = np.cumsum([0, *sizes])
         self._move_index = np.concatenate(
             [np.arange(offsets[k] + n_s, offsets[k] + n_s + n_v) for k in range(m)]
         )
-        self._guess = ca.Function("fatrop_guess", [z, big_p], [ca.vertcat(*simulated)])
+        self._guess = ca.Function("fatrop_guess", [z, p], [ca.vertcat(*simulated)])
         s = settings
         fatrop = {"print_level": 0, "max_iter": s.max_iter, "tol": s.tol}
         if s.warm_start:

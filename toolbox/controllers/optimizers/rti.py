@@ -132,17 +132,17 @@ class Rti(Optimizer):
         return frozenset({"residuals", "gauss_newton"})
 
     def setup(self, problem: Problem) -> RtiSolver:
-        if self.settings.formulation == "multiple_shooting" and problem.shooting is None:
-            raise ValueError(
-                "rti with formulation: multiple_shooting needs the problem's multiple-shooting "
-                "form (Problem.shooting, given by the NMPC); got none"
-            )
-        if problem.gauss_newton is None and problem.residuals is None:
-            if self.settings.formulation == "condensed":
+        if self.settings.formulation == "multiple_shooting":
+            if problem.shooting is None:
                 raise ValueError(
-                    "rti needs the cost's residuals (Problem.residuals or "
-                    "Problem.gauss_newton, given by the NMPC); got none"
+                    "rti with formulation: multiple_shooting needs the problem's "
+                    "multiple-shooting form (Problem.shooting, given by the NMPC); got none"
                 )
+        elif problem.gauss_newton is None and problem.residuals is None:
+            raise ValueError(
+                "rti needs the cost's residuals (Problem.residuals or Problem.gauss_newton, "
+                "given by the NMPC); got none"
+            )
         return RtiSolver(problem, self.settings)
 
 
