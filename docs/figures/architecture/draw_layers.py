@@ -19,10 +19,10 @@ sys.path.insert(0, str(ROOT / "tests"))
 from test_architecture import import_graph  # noqa: E402
 from test_architecture_docs import floor_of, floors  # noqa: E402
 
-#: Built-in registry entries (setup.cfg's entry points) by the floor of the module holding them.
+#: Built-in settings classes (setup.cfg's entry points) by the floor of the module holding them.
 ROLES = {
-    "assembly": "controllers (experiment);\noptimizers, wrappers,\nfcc (builtins)",
-    "predictors": "analytic",
+    "controllers": "controllers, optimizers,\nwrappers, estimators",
+    "predictors": "analytic, fcc",
     "ground": "plants, faults,\nreferences",
 }
 
@@ -66,7 +66,7 @@ def draw(path: Path) -> None:
         fontsize=11,
     )
     registry_note = (
-        "registry (ground): role -> name -> Entry(factory, settings), "
+        "registry (ground): role -> name -> settings class (settings.build(ctx)), "
         "filled from entry points ftnmpc.<role> and a config's plugins: [...]"
     )
     ax.text(0.2, -0.5, registry_note, fontsize=8.5, color="#333")
