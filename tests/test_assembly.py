@@ -153,3 +153,10 @@ def test_the_api_path_and_the_config_path_give_the_same_metrics():
     identified = api["ftc"]["identified_gain"]
     for a, error in api["ftc"]["identification_error"].items():
         assert error == pytest.approx(abs(identified[a] - api["ftc"]["true_gain"][a]), abs=0.02)
+
+
+def test_the_closed_loop_is_short_enough_to_read_at_once():
+    import inspect
+
+    lines = inspect.getsource(toolbox.experiment.run_closed_loop).splitlines()
+    assert len(lines) <= 40, len(lines)

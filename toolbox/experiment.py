@@ -98,6 +98,25 @@ class Rig:
                 "input delay, the loop has none"
             )
 
+    def reset(self) -> np.ndarray:
+        """Start a run: the plant from ``x0``, the sensors' noise from its seed, the
+        controller from the initial state; returns that state (n_x,)."""
+        x = self.plant.reset(self.x0)
+        if self.sensors is not None:
+            self.sensors.reset()
+        self.controller.reset(x)
+        return x
+
+    def references(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """The references r(0), ..., r(n + preview), (n + preview + 1, n_y) rad, and what
+        the controller previews of them: the same, with the reference velocities
+        (rad/s) as more columns when it tracks them."""
+        times = np.arange(n + self.controller.preview + 1) * self.plant.dt
+        refs = self.reference.sample(times)
+        if not self.controller.reference_velocities:
+            return refs, refs
+        return refs, np.hstack([refs, self.reference.velocity(times)])
+
     def facts(self, duration: float) -> RunFacts:
         """The facts of a run of this rig that lasted ``duration`` s."""
         plant, controller = self.plant, self.controller
@@ -283,15 +302,8 @@ def run_closed_loop(rig: Rig, duration: float, progress: bool = False) -> Result
     """
     plant, controller, sensors = rig.plant, rig.controller, rig.sensors
     n, preview = int(round(duration / plant.dt)), controller.preview
-    times = np.arange(n + preview + 1) * plant.dt
-    refs = rig.reference.sample(times)
-    seen = refs  # what the controller previews: with velocities if it tracks them
-    if controller.reference_velocities:
-        seen = np.hstack([refs, rig.reference.velocity(times)])
-    x = plant.reset(rig.x0)
-    if sensors is not None:
-        sensors.reset()
-    controller.reset(x)
+    refs, seen = rig.references(n)
+    x = rig.reset()
     states, inputs, gains, records = [x], [], [], {}
     for k in _progress(range(n), progress, rig.name):
         gains.append(plant.actuator_gains())
