@@ -224,3 +224,18 @@ def test_the_docs_error_message_for_a_misspelled_name_is_the_real_one(doc):
     message = str(info.value)
     assert message.startswith("controller.optimizer: unknown optimizer 'projected_gradiant'")
     assert " ".join(message.split()) in " ".join(DOC.read_text().replace("`", "").split())
+
+
+def test_the_fault_example_adds_its_torque_on_the_plant(doc):
+    assert registry.get("faults", "oscillation") is doc["Oscillation"]
+    shaken = doc["shaken"]
+    assert isinstance(shaken.faults[0], doc["Oscillation"])
+    plant = shaken.plant.params.build(
+        registry.BuildContext(dt=0.02, faults=shaken.faults, n_substeps=4)
+    )
+    calm = shaken.plant.params.build(registry.BuildContext(dt=0.02, n_substeps=4))
+    x0 = np.array([0.0, 0.0])
+    plant.reset(x0), calm.reset(x0)
+    for _ in range(12):  # a quarter period: the added torque pushes one way
+        shaken_x, calm_x = plant.step(np.zeros(1)), calm.step(np.zeros(1))
+    assert calm_x.tolist() == [0.0, 0.0] and shaken_x[0] > 1e-4
