@@ -12,6 +12,7 @@ COMMANDS = {
     "toolbox.compare",
     "toolbox.sweep",
     "toolbox.training.cli",
+    "toolbox.precompile",
 }
 
 

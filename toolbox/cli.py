@@ -17,7 +17,13 @@ from toolbox.config_loader import ConfigError
 log = logging.getLogger("toolbox")
 
 #: Modules whose ``add_subcommands(subparsers)`` registers more subcommands.
-SUBCOMMANDS = ("toolbox.training.cli", "toolbox.paper", "toolbox.compare", "toolbox.sweep")
+SUBCOMMANDS = (
+    "toolbox.training.cli",
+    "toolbox.paper",
+    "toolbox.compare",
+    "toolbox.sweep",
+    "toolbox.precompile",
+)
 
 
 def _run(args) -> int:

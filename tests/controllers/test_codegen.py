@@ -342,3 +342,37 @@ def test_a_new_cache_folder_is_private(compiling):
     assert not compiling.exists()
     assert codegen.compile_function(tiny()).is_a("External")
     assert compiling.stat().st_mode & 0o777 == 0o700
+
+
+@needs_compiler
+def test_compiles_are_recorded_and_a_large_function_gets_the_cheap_flags(
+    compiling, monkeypatch, tmp_path
+):
+    x = ca.SX.sym("x", 3)
+    small = ca.Function("small_f", [x], [ca.sin(x) * x])
+    seen = []
+    with codegen.recording(on_record=seen.append) as log:
+        codegen.compile_function(small)
+        codegen.compile_function(small)  # the second time from the cache
+        monkeypatch.setattr(codegen, "LARGE_INSTRUCTIONS", small.n_instructions() - 1)
+        codegen.compile_function(ca.Function("large_f", [x], [ca.cos(x) * x]))
+    assert [r["outcome"] for r in log] == ["compiled", "cached", "compiled"]
+    assert [r["flags"] for r in log] == ["-O1", "-O1", "-O0"]
+    assert seen == log and all(r["seconds"] >= 0 for r in log)
+
+
+@needs_compiler
+def test_toolbox_build_compiles_a_configs_functions_into_the_cache(compiling, tmp_path, capsys):
+    import yaml
+
+    from toolbox.cli import main
+
+    path = tmp_path / "c.yaml"
+    data = {"controller": {"optimizer": "bobyqa", "nmpc": {"horizon": 3, "control_horizon": 1}}}
+    path.write_text(yaml.safe_dump(data))
+    assert main(["build", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "nmpc_cost: compiled -O1" in out and "1 compiled" in out
+    assert main(["build", str(path)]) == 0
+    assert "nmpc_cost: cached" in capsys.readouterr().out
+    assert any(compiling.glob("*.so"))

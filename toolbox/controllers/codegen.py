@@ -45,11 +45,12 @@ import os
 import platform
 import re
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -64,6 +65,13 @@ fast as ``-O3`` (measured, docs/performance.md)."""
 FAST_FLAGS: tuple[str, ...] = ("-O2",)
 """Flags for the small looped functions (Gauss-Newton sensitivities, adaptive replay):
 ``-O2`` runs them 1.7 to 1.9x faster than ``-O1`` and still compiles in about 1 s."""
+
+LARGE_FLAGS: tuple[str, ...] = ("-O0",)
+"""Flags for a function of more than :data:`LARGE_INSTRUCTIONS` instructions (a 6- or
+7-joint arm's dynamics over the horizon): gcc's optimizer is superlinear in the size of
+one generated function, ``-O0`` compiles it in a fraction of the time."""
+
+LARGE_INSTRUCTIONS = 50_000
 
 _COMPILE_TIMEOUT_S = 300.0
 _STALE_BUILD_S = 600.0  # > _COMPILE_TIMEOUT_S: a live build's folder is never this old
@@ -127,6 +135,8 @@ def compile_function(
         compiling or loading fails (a warning is logged).
     """
     start = time.perf_counter()
+    if function.is_a("SXFunction") and function.n_instructions() > LARGE_INSTRUCTIONS:
+        flags = LARGE_FLAGS
     if not compilation_enabled():
         _record(function, start, "disabled")
         return function
@@ -151,7 +161,7 @@ def compile_function(
         )
         _record(function, start, "vm", _reason(err))
         return function
-    _record(function, start, "cached" if cached else "compiled")
+    _record(function, start, "cached" if cached else "compiled", flags=flags)
     return loaded
 
 
@@ -244,11 +254,19 @@ def _build(name: str, source: str, compiler: str, flags: tuple[str, ...], librar
         out = Path(tmp) / library.name
         command = [compiler, *flags, "-shared", "-fPIC", str(c_file), "-o", str(out), "-lm"]
         log.info("compiling %s: %s", name, " ".join(command))
-        done = subprocess.run(
-            command, capture_output=True, text=True, timeout=_COMPILE_TIMEOUT_S, check=False
-        )
-        if done.returncode != 0:
-            raise RuntimeError(f"{Path(compiler).name} exited {done.returncode}: {done.stderr}")
+        # its own process group: on a timeout the compiler proper (cc1) goes too
+        process = subprocess.Popen(
+            command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+            start_new_session=True,
+        )  # fmt: skip
+        try:
+            _, stderr = process.communicate(timeout=_COMPILE_TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            os.killpg(process.pid, signal.SIGKILL)
+            process.communicate()
+            raise
+        if process.returncode != 0:
+            raise RuntimeError(f"{Path(compiler).name} exited {process.returncode}: {stderr}")
         os.replace(out, library)  # atomic: concurrent builds of the same key are harmless
 
 
@@ -375,30 +393,37 @@ def _evict(folder: Path, keep: Path, limit_bytes: float) -> None:
         log.info("evicted %s from the compile cache (bound %.0f MB)", path, limit_bytes / 1e6)
 
 
-_recordings: list[list[dict]] = []  # the open recording() blocks
+_recordings: list[tuple[list[dict], Callable | None]] = []  # the open recording() blocks
 
 
 @contextmanager
-def recording() -> Iterator[list[dict]]:
+def recording(on_record: Callable[[dict], None] | None = None) -> Iterator[list[dict]]:
     """Collect what :func:`compile_function` does inside the block.
+
+    ``on_record``: called with each record as it comes (a progress display).
 
     Yields a list that receives one dict per call: ``function`` (name),
     ``seconds`` (wall time of the call), ``outcome`` (``compiled``, ``cached``,
-    ``disabled`` or ``vm``: it runs on CasADi's virtual machine) and, for
-    ``vm``, the ``reason``.
+    ``disabled`` or ``vm``: it runs on CasADi's virtual machine), the compiler
+    ``flags`` and, for ``vm``, the ``reason``.
     """
     records: list[dict] = []
-    _recordings.append(records)
+    entry = (records, on_record)
+    _recordings.append(entry)
     try:
         yield records
     finally:
-        _recordings.remove(records)
+        _recordings.remove(entry)
 
 
-def _record(function: ca.Function, start: float, outcome: str, reason: str | None = None):
+def _record(function: ca.Function, start: float, outcome: str, reason=None, flags=None):
     entry = {"function": function.name(), "seconds": time.perf_counter() - start}
     entry["outcome"] = outcome
+    if flags is not None:
+        entry["flags"] = " ".join(flags)
     if reason is not None:
         entry["reason"] = reason
-    for records in _recordings:
+    for records, on_record in _recordings:
         records.append(entry)
+        if on_record is not None:
+            on_record(entry)
