@@ -56,7 +56,7 @@ def test_cache_hit_reuses_the_library(compiling, toy_predictor, monkeypatch):
     def no_compiler(*args, **kwargs):
         raise AssertionError("compiled again despite the cache")
 
-    monkeypatch.setattr(codegen.subprocess, "run", no_compiler)
+    monkeypatch.setattr(codegen, "_run_compiler", no_compiler)
     again = codegen.compile_function(vm)
     assert again.is_a("External")
     assert libraries[0].stat().st_ino == inode
@@ -83,7 +83,7 @@ def test_failing_compiler_falls_back_to_the_vm(compiling, toy_predictor, monkeyp
     class Done:
         returncode, stdout, stderr = 1, "", "error: broken compiler"
 
-    monkeypatch.setattr(codegen.subprocess, "run", lambda *a, **k: Done())
+    monkeypatch.setattr(codegen, "_run_compiler", lambda *a, **k: Done())
     monkeypatch.setattr(codegen.shutil, "which", lambda name: "/usr/bin/" + name)
     vm = small_cost(toy_predictor)
     with caplog.at_level(logging.WARNING, logger="toolbox.controllers.codegen"):
@@ -129,16 +129,15 @@ def agrees(compiled, function):
 
 
 def count_builds(monkeypatch):
-    """Replace subprocess.run by a wrapper that counts the compiler runs (not ``--version``)."""
+    """Wrap the compiler runs (not ``--version``) to count them."""
     builds = []
-    real_run = subprocess.run
+    real_run = codegen._run_compiler
 
-    def run(command, *args, **kwargs):
-        if "-shared" in command:
-            builds.append(command)
-        return real_run(command, *args, **kwargs)
+    def run(command):
+        builds.append(command)
+        return real_run(command)
 
-    monkeypatch.setattr(codegen.subprocess, "run", run)
+    monkeypatch.setattr(codegen, "_run_compiler", run)
     return builds
 
 
@@ -376,3 +375,23 @@ def test_toolbox_build_compiles_a_configs_functions_into_the_cache(compiling, tm
     assert main(["build", str(path)]) == 0
     assert "nmpc_cost: cached" in capsys.readouterr().out
     assert any(compiling.glob("*.so"))
+
+
+def running(pid: int) -> bool:
+    """Whether process ``pid`` exists and is not a zombie (ended, not yet reaped)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split(")")[-1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc (Linux)")
+def test_a_compiler_past_its_timeout_is_ended_with_its_children(monkeypatch, tmp_path):
+    marker = tmp_path / "child.pid"
+    script = f"sleep 30 & echo $! > {marker}; wait"  # a driver with a child, as gcc and cc1
+    monkeypatch.setattr(codegen, "_COMPILE_TIMEOUT_S", 1.0)
+    with pytest.raises(subprocess.TimeoutExpired):
+        codegen._run_compiler(["sh", "-c", script])
+    child = int(marker.read_text())
+    time.sleep(0.2)
+    assert not running(child)

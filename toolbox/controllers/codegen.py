@@ -254,20 +254,26 @@ def _build(name: str, source: str, compiler: str, flags: tuple[str, ...], librar
         out = Path(tmp) / library.name
         command = [compiler, *flags, "-shared", "-fPIC", str(c_file), "-o", str(out), "-lm"]
         log.info("compiling %s: %s", name, " ".join(command))
-        # its own process group: on a timeout the compiler proper (cc1) goes too
-        process = subprocess.Popen(
-            command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-            start_new_session=True,
-        )  # fmt: skip
-        try:
-            _, stderr = process.communicate(timeout=_COMPILE_TIMEOUT_S)
-        except subprocess.TimeoutExpired:
-            os.killpg(process.pid, signal.SIGKILL)
-            process.communicate()
-            raise
-        if process.returncode != 0:
-            raise RuntimeError(f"{Path(compiler).name} exited {process.returncode}: {stderr}")
+        done = _run_compiler(command)
+        if done.returncode != 0:
+            raise RuntimeError(f"{Path(compiler).name} exited {done.returncode}: {done.stderr}")
         os.replace(out, library)  # atomic: concurrent builds of the same key are harmless
+
+
+def _run_compiler(command: list[str]) -> subprocess.CompletedProcess:
+    """Run the compiler in its own process group, so that on a timeout the compiler
+    proper (``cc1``) is ended with the driver; TimeoutExpired after :data:`_COMPILE_TIMEOUT_S`."""
+    process = subprocess.Popen(
+        command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        start_new_session=True,
+    )  # fmt: skip
+    try:
+        stdout, stderr = process.communicate(timeout=_COMPILE_TIMEOUT_S)
+    except subprocess.TimeoutExpired:
+        os.killpg(process.pid, signal.SIGKILL)
+        process.communicate()
+        raise
+    return subprocess.CompletedProcess(command, process.returncode, stdout, stderr)
 
 
 def _reason(err: BaseException) -> str:
