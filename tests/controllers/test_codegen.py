@@ -390,8 +390,10 @@ def test_a_compiler_past_its_timeout_is_ended_with_its_children(monkeypatch, tmp
     marker = tmp_path / "child.pid"
     script = f"sleep 30 & echo $! > {marker}; wait"  # a driver with a child, as gcc and cc1
     monkeypatch.setattr(codegen, "_COMPILE_TIMEOUT_S", 1.0)
+    start = time.perf_counter()
     with pytest.raises(subprocess.TimeoutExpired):
         codegen._run_compiler(["sh", "-c", script])
+    assert time.perf_counter() - start < 10.0  # not held until the child's 30 s are up
     child = int(marker.read_text())
     time.sleep(0.2)
     assert not running(child)
