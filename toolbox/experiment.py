@@ -151,8 +151,11 @@ def build_controller(config: ExperimentConfig, plant: Plant) -> Controller:
     for i, settings in enumerate(c.wrappers):
         key = f"controller.wrappers[{i}]"
         entry = lookup("wrappers", registry.name_of("wrappers", type(settings)), f"{key}.type")
+        options = {}
+        if "plant" in inspect.signature(entry.factory).parameters:  # a model-based diagnoser
+            options["plant"] = plant
         try:
-            controller = entry.factory(controller, settings)
+            controller = entry.factory(controller, settings, **options)
         except ConfigError as err:
             raise err.within(key) from None
         except ValueError as err:

@@ -24,6 +24,8 @@ Factory signatures, per role (and the config key that names the component):
   ``sensor_drift``) acts on the measured output ``sensor``, the others on the plant
 * ``estimators``: ``factory(settings, predictor, measurement) -> Estimator``
   (``controller.estimator.type``)
+* ``diagnosers``: ``factory(settings, plant, controller) -> Diagnoser``
+  (``controller.diagnoser``, ``controller.wrappers[i].diagnoser``)
 
 ``base_dir`` is the folder of the config file (None for configs built in
 Python): relative file names in settings resolve against it. A factory raises
@@ -61,6 +63,7 @@ ROLES = (
     "faults",
     "references",
     "estimators",
+    "diagnosers",
 )
 _SINGULAR = {role: role[:-1] for role in ROLES}
 

@@ -102,6 +102,19 @@ class Plant(ABC):
         ``u`` is the torque that reaches the joints (after any actuator gain).
         """
 
+    def rigid_body_terms(self) -> tuple[ca.Function, ca.Function] | None:
+        """The rigid-body model ``M(q) ddq + n(q, dq) = u`` of an arm with state [q, dq].
+
+        Returns
+        -------
+        (mass, bias) or None
+            CasADi functions ``mass(q) -> M`` (n_q, n_q), kg m^2, and
+            ``bias(x) -> n`` (n_q,), N m: Coriolis, centrifugal, gravity and
+            friction torques, with n_q = n_u joints; None for a plant that is
+            not such an arm (the default).
+        """
+        return None
+
     def rhs(self, x, u) -> np.ndarray:
         """Numeric dx/dt, shape (n_x,), for healthy actuators."""
         x, u = self._check(x, u)

@@ -155,6 +155,10 @@ class MujocoArm(Plant):
         """The nominal :class:`UrdfArm`'s dx/dt (CasADi), not MuJoCo's: the controller's model."""
         return self.nominal.rhs_symbolic(x, u)
 
+    def rigid_body_terms(self):
+        """The nominal :class:`UrdfArm`'s ``mass(q)`` and ``bias(x)``, not MuJoCo's."""
+        return self.nominal.rigid_body_terms()
+
     def holding_torque(self, q) -> np.ndarray:
         """The nominal model's torques (N m, (n,)) that hold the arm still at angles q (rad)."""
         return self.nominal.holding_torque(q)

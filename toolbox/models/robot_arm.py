@@ -110,6 +110,14 @@ class RobotArm2DOF(Plant):
         )
         return coriolis + gravity + p.beta * ca.vertcat(dth1, dth2)
 
+    def rigid_body_terms(self) -> tuple[ca.Function, ca.Function]:
+        """``mass(q)`` (2, 2) and ``bias(x)`` (2,): :meth:`mass_matrix` and :meth:`bias_torques`."""
+        q, x = ca.SX.sym("q", 2), ca.SX.sym("x", 4)
+        return (
+            ca.Function("mass", [q], [self.mass_matrix(q[1])], ["q"], ["M"]),
+            ca.Function("bias", [x], [self.bias_torques(x)], ["x"], ["n"]),
+        )
+
     def rhs_symbolic(self, x, u):
         m = self.mass_matrix(x[1])
         rhs = u - self.bias_torques(x)

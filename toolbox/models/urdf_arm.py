@@ -243,6 +243,15 @@ class UrdfArm(Plant):
         q, dq = x[:n], x[n:]
         return self.dynamics_function(q, dq)[1] + ca.DM(self.damping) * dq
 
+    def rigid_body_terms(self) -> tuple[ca.Function, ca.Function]:
+        """``mass(q)`` (n, n) and ``bias(x)`` (n,): adam's M and bias forces plus D dq."""
+        n = self.n_joints
+        q, x = ca.SX.sym("q", n), ca.SX.sym("x", 2 * n)
+        return (
+            ca.Function("mass", [q], [self.mass_matrix(q)], ["q"], ["M"]),
+            ca.Function("bias", [x], [self.bias_torques(x)], ["x"], ["n"]),
+        )
+
     def rhs_symbolic(self, x, u):
         n = self.n_joints
         q, dq = x[:n], x[n:]

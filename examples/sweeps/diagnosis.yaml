@@ -1,0 +1,16 @@
+# Diagnosis campaign (docs/diagnosis.md): 40 random losses (gain 0.3 to 0.9, either joint,
+# onset 3 to 16 s) on the 2-DOF arm with noisy encoders and the EKF, 20 s runs,
+# nominal NMPC / adaptive with the gain search / adaptive with the momentum observer.
+#   toolbox sweep examples/sweeps/diagnosis.yaml --out runs/sweeps/diagnosis --workers 1
+base: ../configs/noise_ekf_sqp.yaml
+set: {duration: 20.0}
+random:
+  n: 40
+  seed: 19
+  uniform: {faults.0.gain: [0.3, 0.9], faults.0.start_time: [3.0, 16.0]}
+  choice: {faults.0.actuator: [0, 1]}
+variants:
+  nominal: {}
+  search: {controller.wrappers: [{type: adaptive, actuators: [0, 1]}]}
+  momentum: {controller.wrappers: [{type: adaptive, actuators: [0, 1], diagnoser: momentum}]}
+save: full

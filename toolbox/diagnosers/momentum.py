@@ -1,0 +1,429 @@
+"""Generalized-momentum observer on the sampled arm model, with RLS identification and CUSUM.
+
+For an arm ``M(q) ddq + n(q, dq) = g * u + b`` (``g``: effectiveness per
+joint, ``b``: additive torque, N m) the generalized momentum ``p = M(q) dq``
+obeys ``dp/dt = g * u + b + beta(q, dq)`` with ``beta = Mdot(q, dq) dq - n(q, dq)``
+(= C^T dq - gravity - friction). The observer works on the sampled plant: over
+one sample, from the estimate x(k) with the torque u(k) held, the model's
+momentum change
+
+    pi_k(g, b) = integral over [t_k, t_k + dt] of (g * u + b + beta(x(t))) dt
+
+is integrated along the model's trajectory by the plant's own rule (RK4 with the
+plant's sub-steps, the momentum integral as an extra state), ``Mdot dq`` by
+CasADi's automatic differentiation. What the model does not explain,
+
+    e_k = p(x(k + 1)) - p(x(k)) - pi_k(g_hat, b_hat),
+
+is zero on a fault-free sample (to the integrator's accuracy and the state
+estimate's noise) and ``S_g (g - g_hat) + S_b (b - b_hat)`` after a fault,
+with the sensitivities ``S_g = d pi / d g``, ``S_b = d pi / d b`` (about
+``dt diag(u)`` and ``dt I``) from CasADi as well. Per joint:
+
+* the torque lost to the fault, ``w_k = -(e_k + S_g (g_hat - 1) + S_b b_hat) / dt``
+  (= (1 - g) u - b), and the observer residual ``r`` that follows it with gain
+  K (1/s), ``r <- r + K dt (w - r)`` (the discrete form of De Luca's
+  ``r = K (p - p0 - integral(u + beta + r))``; K dt = 1 is one sample);
+* detection: a two-sided CUSUM on ``w / sigma`` (sigma: the noise of ``w``,
+  from its first differences) whose threshold h gives the stated false-alarm
+  rate by Siegmund's approximation of the in-control run length;
+  a residual per joint isolates by joint on a fully actuated arm;
+* identification: recursive least squares with forgetting on
+  ``e_k + S_g,ii g_hat_i + S_b,ii b_hat_i = S_g,ii g_i (+ S_b,ii b_i)``;
+  refit at the alarm from the CUSUM's change point, so that the estimate
+  starts from the fault's samples only. b is estimated only with ``bias``;
+  it is separable from g only where the torque varies (``identifiable``).
+
+The controller plans with g of the alarmed joints only; a joint without an
+alarm is reported with its estimate but planned healthy.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from toolbox.config_loader import ConfigError, require
+from toolbox.controllers.codegen import FAST_FLAGS, compile_function
+from toolbox.diagnosers.base import Diagnoser, Diagnosis
+from toolbox.registry import Entry
+
+HOUR = 3600.0
+
+
+@dataclass(frozen=True)
+class MomentumSettings:
+    """``diagnoser: {type: momentum, ...}``.
+
+    Attributes
+    ----------
+    observer_gain : float
+        K, 1/s: bandwidth of the reported residual r (K dt <= 1; 1/dt: no filtering).
+    forgetting : float
+        Forgetting factor of the least squares per sample, in (0, 1]: memory
+        about 1 / (1 - forgetting) samples.
+    false_alarm_rate : float
+        Target false alarms per hour of fault-free running, over all actuators;
+        sets the CUSUM threshold.
+    shift : float
+        Shift of the normalized residual (in noise standard deviations) the CUSUM
+        is designed for; its drift is shift / 2.
+    warmup : float
+        s after the start before any alarm (the noise level is learnt meanwhile).
+    noise_window : float
+        s: time constant of the noise estimate of each residual.
+    settle : float
+        s after an alarm during which the other joints' tests are held at zero:
+        the fault's first samples leak into their residuals through the state
+        estimate (which lags the fault) until the model and the estimator use the
+        identified gain. A second fault is detected after it.
+    bias : bool
+        Identify the additive torque b beside g (a second regressor).
+    min_excitation : float
+        N m: below this standard deviation of a joint's torque over the
+        identification window, g and b are reported not identifiable.
+    actuators : tuple of int or None
+        Joints diagnosed; None: all.
+    compile : bool
+        Compile the model's sample to C (see :mod:`toolbox.controllers.codegen`).
+    """
+
+    observer_gain: float = 25.0
+    forgetting: float = 0.99
+    false_alarm_rate: float = 0.01
+    shift: float = 1.0
+    warmup: float = 1.0
+    noise_window: float = 2.0
+    settle: float = 0.5
+    bias: bool = False
+    min_excitation: float = 2.0
+    actuators: tuple[int, ...] | None = None
+    compile: bool = True
+
+    def __post_init__(self):
+        require(
+            self.observer_gain > 0, "observer_gain", f"must be > 0 1/s, got {self.observer_gain}"
+        )
+        require(0 < self.forgetting <= 1, "forgetting", f"must be in (0, 1], got {self.forgetting}")
+        require(self.false_alarm_rate > 0, "false_alarm_rate", "must be > 0 per hour")
+        require(self.shift > 0, "shift", f"must be > 0, got {self.shift}")
+        require(self.warmup >= 0, "warmup", f"must be >= 0 s, got {self.warmup}")
+        require(self.settle >= 0, "settle", f"must be >= 0 s, got {self.settle}")
+        require(self.noise_window > 0, "noise_window", f"must be > 0 s, got {self.noise_window}")
+        require(self.min_excitation >= 0, "min_excitation", "must be >= 0 N m")
+        if self.actuators is not None:
+            require(
+                len(self.actuators) >= 1
+                and len(set(self.actuators)) == len(self.actuators)
+                and all(a >= 0 for a in self.actuators),
+                "actuators",
+                f"must be distinct indices >= 0, got {list(self.actuators)}",
+            )
+
+
+def cusum_threshold(shift: float, run_length: float) -> float:
+    """Threshold h of a one-sided CUSUM with drift shift / 2 on N(0, 1) samples.
+
+    Solves Siegmund's approximation of the mean run length without a change,
+    ``(exp(2 k b) - 2 k b - 1) / (2 k^2) = run_length`` with k = shift / 2 and
+    b = h + 1.166, for h >= 0 (bisection).
+
+    Parameters
+    ----------
+    shift : float
+        Designed shift of the mean, in standard deviations.
+    run_length : float
+        Wanted mean number of samples between false alarms.
+    """
+    k = shift / 2
+
+    def arl(h):
+        b = h + 1.166
+        return (math.exp(2 * k * b) - 2 * k * b - 1) / (2 * k * k)
+
+    lo, hi = 0.0, 1.0
+    while arl(hi) < run_length:
+        hi *= 2
+    for _ in range(100):
+        mid = (lo + hi) / 2
+        lo, hi = (mid, hi) if arl(mid) < run_length else (lo, mid)
+    return hi
+
+
+class Momentum(Diagnoser):
+    """Generalized-momentum observer of an arm plant (see the module docstring).
+
+    Parameters
+    ----------
+    plant : Plant
+        An arm with state [q, dq] whose :meth:`~toolbox.models.base.Plant.rigid_body_terms`
+        gives M(q) and n(q, dq); its ``dt`` and ``n_substeps`` set the sampled model.
+    settings : MomentumSettings, optional
+
+    Raises
+    ------
+    ConfigError
+        No key (the plant declares no rigid-body model) or ``actuators`` out of range.
+    """
+
+    def __init__(self, plant, settings: MomentumSettings | None = None):
+        self.settings = s = MomentumSettings() if settings is None else settings
+        terms = plant.rigid_body_terms()
+        if terms is None or plant.n_x != 2 * plant.n_u:
+            raise ConfigError(
+                "", f"the momentum observer needs an arm with M(q) and n(q, dq); {plant!r} has none"
+            )
+        self.n_u = n = plant.n_u
+        self.n_y = len(plant.output_index)
+        self.output_index = tuple(plant.output_index)
+        self.dt = plant.dt
+        actuators = tuple(range(n)) if s.actuators is None else s.actuators
+        if max(actuators) >= n:
+            raise ConfigError("actuators", f"the plant has {n} actuators, got {list(actuators)}")
+        self.actuators = actuators
+        require(
+            s.observer_gain * self.dt <= 1 + 1e-12,
+            "observer_gain",
+            f"must be <= 1/dt = {1 / self.dt:g} 1/s",
+        )
+        self._mass, self._bias = terms
+        sample = self._build_sample(plant.n_substeps)
+        momentum = self._build_momentum()
+        if s.compile:
+            sample = compile_function(sample, flags=FAST_FLAGS)
+            momentum = compile_function(momentum, flags=FAST_FLAGS)
+        self.sample_function = sample
+        self.momentum_function = momentum
+        n_tests = 2 * len(actuators)  # two-sided, per joint
+        run_length = HOUR / self.dt * n_tests / s.false_alarm_rate
+        self.threshold = cusum_threshold(s.shift, run_length)
+        self.reset(np.zeros(2 * n))
+
+    # -- model -------------------------------------------------------------------
+    def _build_sample(self, n_substeps: int) -> ca.Function:
+        """(x, u, g, b) -> (x_next, pi, S_b): one sample of the model with the momentum integral."""
+        n = self.n_u
+        x = ca.SX.sym("x", 2 * n)
+        u, g, b = (ca.SX.sym(name, n) for name in ("u", "g", "b"))
+        q_s, dq_s, w = ca.SX.sym("q", n), ca.SX.sym("dq", n), ca.SX.sym("w", n)
+        # Mdot(q, dq) dq = d/dq (M(q) w) dq at w = dq, by forward AD
+        mdot = ca.substitute(ca.jtimes(self._mass(q_s) @ w, q_s, dq_s), w, dq_s)
+        mdot_dq = ca.Function("mdot_dq", [q_s, dq_s], [mdot])
+
+        def rates(state, torque):
+            q, dq = state[:n], state[n : 2 * n]
+            m = self._mass(q)
+            h = self._bias(state[: 2 * n])
+            return ca.vertcat(dq, ca.solve(m, torque - h), torque + mdot_dq(q, dq) - h)
+
+        torque = g * u + b
+        z = ca.vertcat(x, ca.SX.zeros(n))
+        step = self.dt / n_substeps
+        for _ in range(n_substeps):  # the plant's RK4 (toolbox.models.base.rk4), pi riding along
+            k1 = rates(z, torque)
+            k2 = rates(z + step / 2 * k1, torque)
+            k3 = rates(z + step / 2 * k2, torque)
+            k4 = rates(z + step * k3, torque)
+            z = z + step / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        pi = z[2 * n :]
+        return ca.Function(
+            "momentum_sample", [x, u, g, b],
+            [z[: 2 * n], pi, ca.jacobian(pi, b)],
+            ["x", "u", "g", "b"], ["x_next", "pi", "S_b"],
+        )  # fmt: skip
+
+    def _build_momentum(self) -> ca.Function:
+        n = self.n_u
+        x = ca.SX.sym("x", 2 * n)
+        return ca.Function("momentum", [x], [self._mass(x[:n]) @ x[n:]], ["x"], ["p"])
+
+    def momentum(self, x) -> np.ndarray:
+        """p = M(q) dq (n_u,), kg m^2/s, of a state x (n_x,)."""
+        return np.asarray(self.momentum_function(np.asarray(x, float))).ravel()
+
+    def unexplained(self, x, u, x_next, g=None, b=None) -> np.ndarray:
+        """tau_d (n_u,), N m: the joint torque the model (with g, b) misses from x to x_next.
+
+        The solution of ``S_b tau_d = e`` (see the module docstring): the constant
+        additive torque per joint that explains the momentum change over the sample,
+        coupling of the joints within the sample included. g and b default to 1 and 0.
+        """
+        n = self.n_u
+        g = np.ones(n) if g is None else g
+        b = np.zeros(n) if b is None else b
+        _, pi, s_b = self.sample_function(x, u, g, b)
+        e = self.momentum(x_next) - self.momentum(x) - np.asarray(pi).ravel()
+        return np.linalg.solve(np.asarray(s_b), e)
+
+    # -- run state ---------------------------------------------------------------
+    def reset(self, x0) -> None:
+        n = self.n_u
+        self._x = np.asarray(x0, float).copy()
+        self._k = 0
+        self.residual = np.zeros(n)  # r, N m
+        self.loss = np.zeros(n)  # w of the last sample, N m
+        self._var = np.full(n, np.nan)  # noise variance of w, N^2 m^2
+        self._warm: list[np.ndarray] = []
+        self._cusum = np.zeros((n, 2))  # (upper, lower) per joint
+        self._since = np.zeros((n, 2), int)  # samples since each statistic was last 0
+        self.alarmed = np.zeros(n, bool)
+        n_theta = 2 if self.settings.bias else 1
+        self._theta = np.tile(np.array([1.0, 0.0][:n_theta]), (n, 1))  # per joint: g (, b)
+        self._cov = np.tile(np.eye(n_theta) * 1e2, (n, 1, 1))
+        self._history: list[tuple[np.ndarray, np.ndarray]] = []  # (phi (n, n_theta), y (n,))
+        self._events: list[dict] = []
+        self._torque_std = np.zeros(n)
+        self._hold_until = -np.inf  # s: the other joints' tests wait after an alarm
+
+    def planned(self) -> tuple[np.ndarray, np.ndarray]:
+        """(g, b) the model and the controller use: the estimates of alarmed joints, else 1, 0."""
+        g = np.where(self.alarmed, self._theta[:, 0], 1.0)
+        b = np.zeros(self.n_u)
+        if self.settings.bias:
+            b = np.where(self.alarmed, self._theta[:, 1], 0.0)
+        return g, b
+
+    def update(self, t, y, x_hat, u_applied) -> Diagnosis:
+        x_hat = np.asarray(x_hat, float)
+        diagnosis = self._diagnosis()
+        if u_applied is None:
+            self._x = x_hat.copy()
+            return diagnosis
+        s, n = self.settings, self.n_u
+        u = np.asarray(u_applied, float)
+        g_plan, b_plan = self.planned()
+        tau_d = self.unexplained(self._x, u, x_hat, g_plan, b_plan)
+        self._x = x_hat.copy()
+        self._k += 1
+        loss = -(tau_d + (g_plan - 1) * u + b_plan)  # (1 - g) u - b, N m
+        previous, self.loss = self.loss, loss
+        self.residual = self.residual + s.observer_gain * self.dt * (loss - self.residual)
+        # identification data per joint: g_i u_i (+ b_i) = tau_d,i + g_hat_i u_i + b_hat_i
+        phi = u[:, None] if not s.bias else np.stack([u, np.ones(n)], axis=1)
+        target = tau_d + g_plan * u + b_plan
+        self._history.append((phi, target))
+        keep = int(round(s.noise_window / self.dt))
+        del self._history[: max(0, len(self._history) - keep)]
+        for i in range(n):
+            self._rls(i, phi[i], target[i])
+        self._noise(loss - previous)
+        if t >= s.warmup - 1e-9 and np.all(np.isfinite(self._var)):
+            self._test(t, loss)
+        return self._diagnosis()
+
+    # -- identification ----------------------------------------------------------
+    def _rls(self, i: int, phi: np.ndarray, y: float) -> None:
+        lam = self.settings.forgetting
+        p, theta = self._cov[i], self._theta[i]
+        gain = p @ phi / (lam + phi @ p @ phi)
+        self._theta[i] = theta + gain * (y - phi @ theta)
+        self._cov[i] = (p - np.outer(gain, phi @ p)) / lam
+
+    def _refit(self, i: int, samples: int) -> None:
+        """Least squares of joint i over its last ``samples`` samples (at least 2)."""
+        data = self._history[-max(2, samples) :]
+        phi = np.array([d[0][i] for d in data])
+        y = np.array([d[1][i] for d in data])
+        lam = self.settings.forgetting
+        weights = lam ** np.arange(len(y))[::-1]
+        info = (phi * weights[:, None]).T @ phi + 1e-6 * np.eye(phi.shape[1])
+        self._theta[i] = np.linalg.solve(info, (phi * weights[:, None]).T @ y)
+        self._cov[i] = np.linalg.inv(info)
+        self._torque_std[i] = float(np.std(phi[:, 0]))
+
+    # -- detection ---------------------------------------------------------------
+    def _noise(self, difference: np.ndarray) -> None:
+        """Track the variance of w from its first differences (robust to a step in w)."""
+        s = self.settings
+        warm = int(round(min(s.warmup, s.noise_window) / self.dt))
+        if np.any(np.isnan(self._var)):
+            self._warm.append(difference**2 / 2)
+            if len(self._warm) >= max(warm, 2):
+                self._var = np.median(self._warm, axis=0) / 0.455  # chi2(1) median
+                self._warm = []
+            return
+        limit = 16 * self._var  # clip at 4 sigma: a fault's step does not inflate the noise
+        a = self.dt / s.noise_window
+        self._var = (1 - a) * self._var + a * np.minimum(difference**2 / 2, limit)
+
+    def _test(self, t: float, loss: np.ndarray) -> None:
+        k = self.settings.shift / 2
+        z = loss / np.sqrt(np.maximum(self._var, 1e-12))
+        holding = t < self._hold_until - 1e-9
+        for i in self.actuators:
+            if holding and not self.alarmed[i]:
+                self._cusum[i] = 0.0
+                self._since[i] = 0
+                continue
+            upper = max(0.0, self._cusum[i, 0] + z[i] - k)
+            lower = max(0.0, self._cusum[i, 1] - z[i] - k)
+            self._since[i] = np.where([upper > 0, lower > 0], self._since[i] + 1, 0)
+            self._cusum[i] = upper, lower
+            if self.alarmed[i] or max(upper, lower) <= self.threshold:
+                continue
+            self.alarmed[i] = True
+            self._hold_until = t + self.settings.settle
+            holding = True
+            side = 0 if upper > lower else 1
+            self._refit(i, int(self._since[i, side]))
+            self._events.append(
+                {
+                    "type": "fault_alarm",
+                    "actuator": int(i),
+                    "time": round(t, 9),
+                    "gain": float(self._theta[i, 0]),
+                }
+            )
+
+    # -- report ------------------------------------------------------------------
+    def _diagnosis(self) -> Diagnosis:
+        n, s = self.n_u, self.settings
+        residual = np.full(n, np.nan)
+        residual[list(self.actuators)] = self.residual[list(self.actuators)]
+        bias = self._theta[:, 1].copy() if s.bias else np.zeros(n)
+        bias_var = self._cov[:, 1, 1].copy() if s.bias else np.full(n, np.nan)
+        return Diagnosis(
+            residual=residual,
+            alarm=self.alarmed.copy(),
+            effectiveness=self.planned()[0],
+            effectiveness_var=self._cov[:, 0, 0].copy(),
+            bias=bias,
+            bias_var=bias_var,
+            sensor_alarm=np.zeros(self.n_y, bool),
+        )
+
+    def identifiable(self) -> np.ndarray:
+        """Per joint: whether g (and b) were separable at the alarm's refit (torque varied)."""
+        if not self.settings.bias:
+            return np.ones(self.n_u, bool)
+        return self._torque_std >= self.settings.min_excitation
+
+    def events(self) -> list[dict]:
+        return list(self._events)
+
+    def diagnostics(self) -> dict[str, np.ndarray]:
+        """``residual`` (n_u,) N m, ``residual_std`` (n_u,) N m, ``cusum`` (n_u,) and
+        ``gain_rls`` (n_u,): the least-squares effectiveness, alarmed or not."""
+        return {
+            "gain_rls": self._theta[:, 0].copy(),
+            "residual": self.residual.copy(),
+            "residual_std": np.sqrt(self._var),
+            "cusum": self._cusum.max(axis=1),
+        }
+
+    def __repr__(self) -> str:
+        return f"Momentum(actuators={list(self.actuators)}, threshold={self.threshold:.2f})"
+
+
+def build(settings: MomentumSettings, plant, controller) -> Momentum:
+    """Diagnoser factory of the registry (``diagnoser: {type: momentum}``)."""
+    if plant is None:
+        raise ConfigError("type", "the momentum observer needs the plant's model")
+    return Momentum(plant, settings)
+
+
+ENTRY = Entry(build, MomentumSettings)
+"""Registered as diagnoser ``momentum`` (entry point in setup.cfg)."""
