@@ -5,7 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from toolbox.ftc import ftc_metrics
+from toolbox.config_blocks import FAULT
+from toolbox.ftc import ftc_metrics as ftc_of_faults
 from toolbox.result import Result
 
 DT = 0.1
@@ -30,7 +31,10 @@ def make_result(deviation_deg, faults, alarms=(), gain_hat=None, gains=None, pre
         references=references,
         actuator_gains=np.ones((N, 2)) if gains is None else gains,
         stats=stats,
-        events=[{"type": "fault_alarm", "time": t} for t in alarms],
+        events=[
+            {"type": "fault_alarm", "actuator": a, "time": t}
+            for t, a in ((t, 0) if np.isscalar(t) else t for t in alarms)
+        ],
         meta={
             "labels": {"outputs": ["th1", "th2"], "states": [], "inputs": ["tau1", "tau2"]},
             "output_index": [0, 1],
@@ -39,6 +43,16 @@ def make_result(deviation_deg, faults, alarms=(), gain_hat=None, gains=None, pre
             "config": {"faults": faults, "controller": {"wrappers": []}},
         },
     )
+
+
+def typed(faults):
+    """The fault objects of config mappings."""
+    return tuple(FAULT.load(f, f"faults[{i}]") for i, f in enumerate(faults))
+
+
+def ftc_metrics(result, **options):
+    """The metrics of a hand-made run, with the typed faults of its config mappings."""
+    return ftc_of_faults(result, typed(result.meta["config"]["faults"]), **options)
 
 
 def deviation():
@@ -115,3 +129,58 @@ def test_result_metrics_carry_ftc_and_p99_and_serialize():
     assert metrics["ftc"]["detection_delay_s"] == pytest.approx(0.4)
     assert metrics["step_time_ms"]["p99"] == pytest.approx(1.0)
     json.dumps(metrics)
+
+
+def test_isolation_false_alarms_on_healthy_actuators_and_missed_detections():
+    faults = [{"type": "loss", "actuator": 0, "start_time": 2.0}]
+    right = ftc_metrics(make_result(deviation(), faults, alarms=((2.3, 0),)))
+    assert right["isolated"] and right["false_alarms"] == 0 and right["missed_detections"] == 0
+    # the healthy actuator alarms too (even later): not isolated, one false alarm
+    both = ftc_metrics(make_result(deviation(), faults, alarms=((2.3, 0), (7.0, 1))))
+    assert not both["isolated"] and both["false_alarms_healthy"] == 1
+    assert both["detection_delay_s"] == pytest.approx(0.3)
+    # the healthy one first: the faulty one's alarm is still its detection
+    wrong = ftc_metrics(make_result(deviation(), faults, alarms=((2.1, 1), (2.5, 0))))
+    assert not wrong["isolated"] and wrong["per_fault"][0]["detection_delay_s"] == pytest.approx(
+        0.5
+    )
+    missed = ftc_metrics(make_result(deviation(), faults, alarms=((1.0, 0),)))
+    assert missed["isolated"] is False and missed["missed_detections"] == 1
+    assert missed["false_alarms_before_onset"] == 1 and missed["detection_delay_s"] is None
+
+
+def test_two_faults_are_scored_per_fault():
+    faults = [
+        {"type": "loss", "actuator": 0, "start_time": 2.0},
+        {"type": "loss", "actuator": 1, "start_time": 6.0},
+    ]
+    m = ftc_metrics(make_result(deviation(), faults, alarms=((2.2, 0), (6.4, 1))))
+    assert m["isolated"] and [p["detection_delay_s"] for p in m["per_fault"]] == pytest.approx(
+        [0.2, 0.4]
+    )
+    only_first = ftc_metrics(make_result(deviation(), faults, alarms=((2.2, 0),)))
+    assert not only_first["isolated"] and only_first["missed_detections"] == 1
+
+
+def test_gain_settling_time():
+    faults = [{"type": "loss", "actuator": 0, "gain": 0.5, "start_time": 2.0}]
+    gains = np.ones((N, 2))
+    gains[20:, 0] = 0.5
+    gain_hat = np.full((N, 2), np.nan)
+    gain_hat[:, 0] = 1.0
+    gain_hat[25:, 0] = 0.56  # outside the 0.05 band
+    gain_hat[27:, 0] = 0.53
+    m = ftc_metrics(make_result(deviation(), faults, gain_hat=gain_hat, gains=gains))
+    assert m["per_fault"][0]["gain_settling_s"] == pytest.approx(0.7)
+    gain_hat[-1, 0] = 0.7  # leaves the band at the end: never settled
+    m = ftc_metrics(make_result(deviation(), faults, gain_hat=gain_hat, gains=gains))
+    assert m["per_fault"][0]["gain_settling_s"] is None
+
+
+def test_the_faults_passed_in_not_the_config():
+    result = make_result(deviation(), FAULTS, alarms=(2.4,))
+    result.meta.pop("config")
+    assert ftc_of_faults(result)["fault_time_s"] is None
+    m = ftc_of_faults(result, typed(FAULTS))
+    assert m["fault_time_s"] == 2.0 and m["detection_delay_s"] == pytest.approx(0.4)
+    assert result.metrics(faults=typed(FAULTS))["ftc"]["false_alarms"] == 0

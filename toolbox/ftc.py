@@ -1,10 +1,17 @@
 """Fault-tolerance metrics of a closed-loop run: detection, identification, recovery.
 
 One implementation for ``metrics.json`` (``Result.metrics()["ftc"]``) and the
-campaigns. The faults are read from the run's config (``meta["config"]["faults"]``,
-each with a ``start_time`` in s); the fault alarms from its events
-(``{"type": "fault_alarm", "time": s}``); identified gains from
-``Result.identified_gains()``. The *window* of a fault is the part of the
+campaigns. The faults are the typed fault objects passed in (each with a
+``start_time`` in s; an actuator fault also has ``actuator``); the fault
+alarms are the run's events (``{"type": "fault_alarm", "actuator": i, "time": s}``);
+identified gains from ``Result.identified_gains()``.
+
+Diagnosis, per actuator fault: it is *detected* by the first alarm on its actuator at
+or after its onset (the *detection delay* is that alarm's time minus the onset);
+a run is *isolated* when its first alarm at or after the first onset names a
+faulty actuator, every fault is detected, and no alarm names a healthy actuator
+(one no fault acts on) before the run ends. *False alarms* are the alarms before the
+first onset and those on healthy actuators. The *window* of a fault is the part of the
 scoring interval (:func:`toolbox.metrics.interval_bounds`, the chi intervals)
 that contains its onset, from the first sample at or after the onset to the
 end of that interval: the time in which the controller has to recover before
@@ -21,19 +28,20 @@ from toolbox.metrics import interval_bounds
 _EPS = 1e-9
 
 
-def fault_onsets(result) -> list[float]:
-    """Start time (s) of each fault of the run's config, in config order."""
-    faults = result.meta.get("config", {}).get("faults", [])
-    return [float(f["start_time"]) for f in faults]
+#: identified within this of the true effectiveness counts as identified
+GAIN_BAND = 0.05
 
 
-def ftc_metrics(result, recovery_band_deg: float = 1.0) -> dict:
-    """Detection, identification and recovery numbers of a run.
+def ftc_metrics(result, faults=(), recovery_band_deg: float = 1.0) -> dict:
+    """Detection, isolation, identification and recovery numbers of a run.
 
     Parameters
     ----------
     result : toolbox.result.Result
         The finished run.
+    faults : sequence of fault objects
+        The run's faults, in config order (:mod:`toolbox.models.faults`,
+        :mod:`toolbox.measurement`); each has ``start_time`` (s).
     recovery_band_deg : float
         Tracking error band (deg, on every output) that counts as recovered.
 
@@ -43,7 +51,15 @@ def ftc_metrics(result, recovery_band_deg: float = 1.0) -> dict:
         ``fault_time_s``: first onset (None without faults).
         ``detection_delay_s``: first fault alarm at or after that onset minus
         the onset (None without a fault or an alarm).
-        ``false_alarms``: alarms before the first onset (all of them without a fault).
+        ``false_alarms``: alarms before the first onset or on a healthy actuator
+        (all of them without a fault); ``false_alarms_before_onset`` and
+        ``false_alarms_healthy`` the two kinds (an alarm may be both).
+        ``isolated``: bool, or None without an actuator fault. ``missed_detections``:
+        actuator faults without a detection. ``per_fault``: one mapping per fault,
+        in order, with ``actuator`` (None for a sensor fault), ``onset_s``,
+        ``detected``, ``detection_delay_s`` and ``gain_settling_s``: time from the
+        onset until the identified gain of its actuator stays within 0.05 of the
+        true one to the end (None if it does not, or nothing is identified).
         ``chi_before_fault``: output -> sum of squared errors before the first
         onset, rad^2 (None without faults).
         ``identified_gain``, ``true_gain``, ``identification_error``: actuator
@@ -57,16 +73,14 @@ def ftc_metrics(result, recovery_band_deg: float = 1.0) -> dict:
         ``max_deviation_deg``: one per fault, the largest tracking error over
         its window, deg (None if empty). ``recovery_band_deg`` as given.
     """
-    onsets = fault_onsets(result)
+    onsets = [float(f.start_time) for f in faults]
     first = min(onsets) if onsets else None
-    alarms = sorted(float(e["time"]) for e in result.events if e.get("type") == "fault_alarm")
-    late = [t for t in alarms if first is not None and t >= first - _EPS]
     errors = result.references - result.outputs
     bounds = interval_bounds(result.meta["step_samples"], len(errors), result.meta["chi_shift"])
+    diagnosis = diagnosis_metrics(result, faults)
     out = {
         "fault_time_s": first,
-        "detection_delay_s": late[0] - first if late else None,
-        "false_alarms": len(alarms) - len(late),
+        **diagnosis,
         "chi_before_fault": _chi_before(result, errors, first),
         **identification(result, next(ab for ab in reversed(bounds) if ab[1] > ab[0])),
         "recovery_time_s": [],
@@ -80,6 +94,77 @@ def ftc_metrics(result, recovery_band_deg: float = 1.0) -> dict:
         out["recovery_time_s"].append(recovery)
         out["max_deviation_deg"].append(peak)
     return out
+
+
+def diagnosis_metrics(result, faults) -> dict:
+    """The detection, isolation and false-alarm entries of :func:`ftc_metrics`."""
+    alarms = sorted(
+        (
+            (float(e["time"]), e.get("actuator"))
+            for e in result.events
+            if e.get("type") == "fault_alarm"
+        ),
+        key=lambda a: a[0],
+    )
+    onsets = [float(f.start_time) for f in faults]
+    first = min(onsets) if onsets else None
+    faulty = {int(f.actuator) for f in faults if hasattr(f, "actuator")}
+    before = [a for a in alarms if first is None or a[0] < first - _EPS]
+    healthy = [a for a in alarms if a[1] is not None and int(a[1]) not in faulty]
+    false = {id(a): a for a in before + healthy}
+    identified = result.identified_gains()
+    per_fault = []
+    for f in faults:
+        actuator = int(f.actuator) if hasattr(f, "actuator") else None
+        onset = float(f.start_time)
+        hits = [t for t, a in alarms if a == actuator and t >= onset - _EPS]
+        settling = None
+        if actuator is not None and actuator in identified:
+            settling = _gain_settling(result, identified[actuator], actuator, onset)
+        per_fault.append(
+            {
+                "actuator": actuator,
+                "onset_s": onset,
+                "detected": bool(hits),
+                "detection_delay_s": hits[0] - onset if hits else None,
+                "gain_settling_s": settling,
+            }
+        )
+    actuator_faults = [p for p in per_fault if p["actuator"] is not None]
+    after = [a for a in alarms if first is not None and a[0] >= first - _EPS]
+    isolated = None
+    if actuator_faults:
+        isolated = (
+            bool(after)
+            and after[0][1] in faulty
+            and all(p["detected"] for p in actuator_faults)
+            and not healthy
+        )
+    delays = [p["detection_delay_s"] for p in actuator_faults if p["detected"]]
+    return {
+        "detection_delay_s": min(delays) if delays else None,
+        "isolated": isolated,
+        "missed_detections": sum(not p["detected"] for p in actuator_faults),
+        "false_alarms": len(false),
+        "false_alarms_before_onset": len(before),
+        "false_alarms_healthy": len(healthy),
+        "per_fault": per_fault,
+    }
+
+
+def _gain_settling(result, gains, actuator: int, onset: float) -> float | None:
+    """s from ``onset`` until ``gains`` stays within GAIN_BAND of the truth; None if never."""
+    time = np.asarray(result.time[: len(gains)], float)
+    start = int(np.searchsorted(time, onset - _EPS))
+    error = np.abs(np.asarray(gains, float)[start:] - result.actuator_gains[start:, actuator])
+    if error.size == 0:
+        return None
+    outside = np.flatnonzero(~(error <= GAIN_BAND))
+    if outside.size == 0:
+        return 0.0
+    if outside[-1] + 1 >= error.size:
+        return None
+    return float(time[start + outside[-1] + 1] - onset)
 
 
 def fault_window(time, bounds, onset: float) -> tuple[int, int]:

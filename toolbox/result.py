@@ -56,7 +56,7 @@ class Result:
         """Measured angles (n + 1, n_y), rad."""
         return self.states[:, list(self.meta["output_index"])]
 
-    def metrics(self, recovery_band_deg: float | None = None) -> dict:
+    def metrics(self, recovery_band_deg: float | None = None, faults=None) -> dict:
         """Paper's chi per interval (rad^2), total squared error, step times (ms), failures.
 
         ``deadline_missed`` and ``non_finite`` sum the per-step diagnostics
@@ -67,8 +67,11 @@ class Result:
         settling time (s) and overshoot (%) of :func:`toolbox.metrics.step_metrics`;
         ``ftc`` the fault-tolerance metrics of :func:`toolbox.ftc.ftc_metrics`
         (detection delay, false alarms, identification error, recovery time
-        into ``recovery_band_deg`` and the largest deviation after each fault).
+        into ``recovery_band_deg`` and the largest deviation after each fault)
+        of ``faults`` (typed fault objects; default: those of the run's config).
         """
+        if faults is None:
+            faults = _config_faults(self.meta)
         if recovery_band_deg is None:
             scoring = (self.meta.get("config") or {}).get("metrics") or {}
             recovery_band_deg = scoring.get("recovery_band_deg", 1.0)
@@ -102,7 +105,7 @@ class Result:
                 labels,
                 shift=self.meta["chi_shift"],
             ),
-            "ftc": ftc_metrics(self, recovery_band_deg),
+            "ftc": ftc_metrics(self, faults, recovery_band_deg),
         }
 
     def identified_gains(self) -> dict[int, np.ndarray]:
@@ -161,3 +164,11 @@ class Result:
         from toolbox.plotting import plot_result
 
         return plot_result(self, path=path, title=title)
+
+
+def _config_faults(meta: dict) -> tuple:
+    """The typed faults of ``meta["config"]`` (none without a config)."""
+    from toolbox.config_blocks import FAULT
+
+    faults = (meta.get("config") or {}).get("faults") or []
+    return tuple(FAULT.load(f, f"faults[{i}]") for i, f in enumerate(faults))
