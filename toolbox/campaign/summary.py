@@ -89,6 +89,39 @@ def bootstrap_median_ci(diff, n_boot: int = 2000, seed: int = 0, level: float = 
     return [float(np.percentile(medians, tail)), float(np.percentile(medians, 100 - tail))]
 
 
+def bootstrap_rate_ci(flags, n_boot: int = 2000, seed: int = 0, level: float = 0.95) -> dict:
+    """Rate of True among ``flags`` (None dropped) with its percentile bootstrap interval."""
+    f = np.asarray([bool(x) for x in flags if x is not None], float)
+    if f.size == 0:
+        return {"n": 0, "rate": None, "ci95": [None, None]}
+    rng = np.random.default_rng(seed)
+    rates = np.mean(f[rng.integers(0, f.size, (n_boot, f.size))], axis=1)
+    tail = 100 * (1 - level) / 2
+    ci = [float(np.percentile(rates, tail)), float(np.percentile(rates, 100 - tail))]
+    return {"n": int(f.size), "rate": float(np.mean(f)), "ci95": ci}
+
+
+def diagnosis_rates(done: list[dict], n_boot: int = 2000, seed: int = 0) -> dict:
+    """Per variant: isolation, detection, false-alarm and identification rates (bootstrap CI).
+
+    ``identified_1s``: per actuator fault, the gain stays within 0.05 of the truth
+    from at most 1 s after the onset on.
+    """
+    ftc = [m["ftc"] for m in done if "isolated" in m.get("ftc", {})]
+    faults = [p for f in ftc for p in f["per_fault"] if p["actuator"] is not None]
+    settled = [p["gain_settling_s"] is not None and p["gain_settling_s"] <= 1.0 for p in faults]
+    return {
+        "isolated": bootstrap_rate_ci([f["isolated"] for f in ftc], n_boot, seed),
+        "detected": bootstrap_rate_ci([p["detected"] for p in faults], n_boot, seed),
+        "false_alarm_runs": bootstrap_rate_ci([f["false_alarms"] > 0 for f in ftc], n_boot, seed),
+        "alarm_before_onset_runs": bootstrap_rate_ci(
+            [f["false_alarms_before_onset"] > 0 for f in ftc], n_boot, seed
+        ),
+        "identified_1s": bootstrap_rate_ci(settled, n_boot, seed),
+        "detection_delay_s": stats(p["detection_delay_s"] for p in faults),
+    }
+
+
 def paired(records: list[dict], a: str, b: str) -> list[tuple[dict, dict]]:
     """Done runs of variants ``a`` and ``b`` on the same scenario, as (metrics a, metrics b)."""
     by = {}
@@ -216,6 +249,7 @@ def summarize(records: list[dict], variants, n_boot: int = 2000, seed: int = 0) 
             flat = [flatten(m) for m in done]
             keys = sorted({k for f in flat for k in f})
             entry["metrics"] = {k: stats(f[k] for f in flat if k in f) for k in keys}
+            entry["diagnosis"] = diagnosis_rates(done, n_boot, seed)
         summary["variants"][v] = entry
     summary["comparisons"] = [
         compare(records, a, b, n_boot, seed) for b, a in combinations(variants, 2)

@@ -2,40 +2,42 @@
 
 For an arm ``M(q) ddq + n(q, dq) = g * u + b`` (``g``: effectiveness per
 joint, ``b``: additive torque, N m) the generalized momentum ``p = M(q) dq``
-obeys ``dp/dt = g * u + b + beta(q, dq)`` with ``beta = Mdot(q, dq) dq - n(q, dq)``
-(= C^T dq - gravity - friction). The observer works on the sampled plant: over
-one sample, from the estimate x(k) with the torque u(k) held, the model's
-momentum change
+obeys ``dp/dt = g * u + b + C(q, dq)^T dq - gravity(q) - friction(dq)``: its
+change over a sample is the applied torque plus terms of the model, joint by
+joint. The observer is built on the *sampled* plant, exactly: from the estimate
+x(k), with the torque u(k) held, the model's momentum after one sample,
+``p_model(k + 1; g, b) = p(F(x(k), g * u(k) + b))``, comes from the plant's own
+discretization F (RK4 with the plant's sub-steps on the plant's M(q) and
+n(q, dq)), so that on the plant's own model a fault-free sample leaves
+nothing unexplained (to machine precision from the true state; a rectangle
+rule on ``dp/dt`` would leave errors of the size of a fault in fast moves).
+What the model with the current (g_hat, b_hat) misses,
 
-    pi_k(g, b) = integral over [t_k, t_k + dt] of (g * u + b + beta(x(t))) dt
+    e_k = p(x(k + 1)) - p_model(k + 1; g_hat, b_hat),   tau_d = S_b^-1 e_k,
 
-is integrated along the model's trajectory by the plant's own rule (RK4 with the
-plant's sub-steps, the momentum integral as an extra state), ``Mdot dq`` by
-CasADi's automatic differentiation. What the model does not explain,
+with ``S_b = d p_model / d b`` (n, n) from CasADi's automatic differentiation,
+is the constant joint torque over the sample that explains the momentum
+change, the joints' coupling within the sample included: a loss on joint i,
+an additive torque ``(g_i - 1) u_i`` on joint i, gives ``tau_d`` on joint i
+only. Per joint:
 
-    e_k = p(x(k + 1)) - p(x(k)) - pi_k(g_hat, b_hat),
-
-is zero on a fault-free sample (to the integrator's accuracy and the state
-estimate's noise) and ``S_g (g - g_hat) + S_b (b - b_hat)`` after a fault,
-with the sensitivities ``S_g = d pi / d g``, ``S_b = d pi / d b`` (about
-``dt diag(u)`` and ``dt I``) from CasADi as well. Per joint:
-
-* the torque lost to the fault, ``w_k = -(e_k + S_g (g_hat - 1) + S_b b_hat) / dt``
+* the torque lost to the fault, ``w_k = -(tau_d + (g_hat - 1) u + b_hat)``
   (= (1 - g) u - b), and the observer residual ``r`` that follows it with gain
   K (1/s), ``r <- r + K dt (w - r)`` (the discrete form of De Luca's
-  ``r = K (p - p0 - integral(u + beta + r))``; K dt = 1 is one sample);
+  ``r = K (p - p0 - integral(u + C^T dq - gravity - friction + r))``; K dt = 1
+  is one sample);
 * detection: a two-sided CUSUM on ``w / sigma`` (sigma: the noise of ``w``,
   from its first differences) whose threshold h gives the stated false-alarm
-  rate by Siegmund's approximation of the in-control run length;
-  a residual per joint isolates by joint on a fully actuated arm;
+  rate by Siegmund's approximation of the in-control run length; a residual per
+  joint isolates by joint on a fully actuated arm;
 * identification: recursive least squares with forgetting on
-  ``e_k + S_g,ii g_hat_i + S_b,ii b_hat_i = S_g,ii g_i (+ S_b,ii b_i)``;
-  refit at the alarm from the CUSUM's change point, so that the estimate
-  starts from the fault's samples only. b is estimated only with ``bias``;
-  it is separable from g only where the torque varies (``identifiable``).
+  ``tau_d,i + g_hat_i u_i + b_hat_i = g_i u_i (+ b_i)``; refit at the alarm
+  from the CUSUM's change point, so that the estimate starts from the fault's
+  samples only. b is estimated only with ``bias``; it is separable from g only
+  where the torque varies (``identifiable``).
 
 The controller plans with g of the alarmed joints only; a joint without an
-alarm is reported with its estimate but planned healthy.
+alarm is planned healthy (its least-squares estimate is recorded as ``gain_rls``).
 """
 
 from __future__ import annotations
@@ -49,6 +51,7 @@ import numpy as np
 from toolbox.config_loader import ConfigError, require
 from toolbox.controllers.codegen import FAST_FLAGS, compile_function
 from toolbox.diagnosers.base import Diagnoser, Diagnosis
+from toolbox.models.base import rk4
 from toolbox.registry import Entry
 
 HOUR = 3600.0
@@ -204,35 +207,21 @@ class Momentum(Diagnoser):
 
     # -- model -------------------------------------------------------------------
     def _build_sample(self, n_substeps: int) -> ca.Function:
-        """(x, u, g, b) -> (x_next, pi, S_b): one sample of the model with the momentum integral."""
+        """(x, u, g, b) -> (x_next, p_next, S_b): one sample of the model and its momentum."""
         n = self.n_u
         x = ca.SX.sym("x", 2 * n)
         u, g, b = (ca.SX.sym(name, n) for name in ("u", "g", "b"))
-        q_s, dq_s, w = ca.SX.sym("q", n), ca.SX.sym("dq", n), ca.SX.sym("w", n)
-        # Mdot(q, dq) dq = d/dq (M(q) w) dq at w = dq, by forward AD
-        mdot = ca.substitute(ca.jtimes(self._mass(q_s) @ w, q_s, dq_s), w, dq_s)
-        mdot_dq = ca.Function("mdot_dq", [q_s, dq_s], [mdot])
 
         def rates(state, torque):
-            q, dq = state[:n], state[n : 2 * n]
-            m = self._mass(q)
-            h = self._bias(state[: 2 * n])
-            return ca.vertcat(dq, ca.solve(m, torque - h), torque + mdot_dq(q, dq) - h)
+            q, dq = state[:n], state[n:]
+            return ca.vertcat(dq, ca.solve(self._mass(q), torque - self._bias(state)))
 
-        torque = g * u + b
-        z = ca.vertcat(x, ca.SX.zeros(n))
-        step = self.dt / n_substeps
-        for _ in range(n_substeps):  # the plant's RK4 (toolbox.models.base.rk4), pi riding along
-            k1 = rates(z, torque)
-            k2 = rates(z + step / 2 * k1, torque)
-            k3 = rates(z + step / 2 * k2, torque)
-            k4 = rates(z + step * k3, torque)
-            z = z + step / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        pi = z[2 * n :]
+        # the plant's rule (toolbox.models.base.rk4, its sub-steps) on the plant's M and n
+        x_next = rk4(rates, x, g * u + b, self.dt, n_substeps)
+        p_next = self._mass(x_next[:n]) @ x_next[n:]
         return ca.Function(
-            "momentum_sample", [x, u, g, b],
-            [z[: 2 * n], pi, ca.jacobian(pi, b)],
-            ["x", "u", "g", "b"], ["x_next", "pi", "S_b"],
+            "momentum_sample", [x, u, g, b], [x_next, p_next, ca.jacobian(p_next, b)],
+            ["x", "u", "g", "b"], ["x_next", "p_next", "S_b"],
         )  # fmt: skip
 
     def _build_momentum(self) -> ca.Function:
@@ -254,8 +243,8 @@ class Momentum(Diagnoser):
         n = self.n_u
         g = np.ones(n) if g is None else g
         b = np.zeros(n) if b is None else b
-        _, pi, s_b = self.sample_function(x, u, g, b)
-        e = self.momentum(x_next) - self.momentum(x) - np.asarray(pi).ravel()
+        _, p_model, s_b = self.sample_function(x, u, g, b)
+        e = self.momentum(x_next) - np.asarray(p_model).ravel()
         return np.linalg.solve(np.asarray(s_b), e)
 
     # -- run state ---------------------------------------------------------------

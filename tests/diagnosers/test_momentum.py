@@ -1,0 +1,123 @@
+"""The generalized-momentum observer on the 2-DOF arm's sampled model, short runs."""
+
+import numpy as np
+import pytest
+
+from toolbox.config import ExperimentConfig
+from toolbox.config_loader import ConfigError
+from toolbox.diagnosers import Momentum, MomentumSettings, cusum_threshold
+from toolbox.models.faults import ActuatorFault
+from toolbox.models.robot_arm import RobotArm2DOF
+
+SETTINGS = MomentumSettings(compile=False, warmup=0.3)
+
+
+def transient(plant, n=80, noise=0.0, seed=0):
+    """States (n + 1, 4) and torques (n, 2) of a PD move from rest to (40, -30) deg."""
+    rng = np.random.default_rng(seed)
+    target = np.deg2rad([40.0, -30.0])
+    x = plant.reset()
+    states, inputs = [x], []
+    for k in range(n):
+        u = plant.holding_torque(*target) + [300, 60] * (target - x[:2]) - [30, 6] * x[2:]
+        u = u + 5 * np.sin(0.3 * k)  # keep the torque varying
+        inputs.append(u)
+        x = plant.step(u)
+        states.append(x + np.concatenate([np.zeros(2), noise * rng.standard_normal(2)]))
+    return np.array(states), np.array(inputs)
+
+
+def run(diagnoser, states, inputs, dt):
+    diagnoser.reset(states[0])
+    losses = []
+    for k in range(len(states)):
+        diagnoser.update(k * dt, states[k, :2], states[k], None if k == 0 else inputs[k - 1])
+        losses.append(diagnoser.loss.copy())
+    return np.array(losses[1:])
+
+
+def test_the_residual_is_zero_without_a_fault_on_a_transient():
+    plant = RobotArm2DOF()
+    states, inputs = transient(plant)
+    assert np.ptp(np.rad2deg(states[:, 0])) > 35  # a 40 deg transient
+    losses = run(Momentum(plant, SETTINGS), states, inputs, plant.dt)
+    assert np.max(np.abs(inputs)) > 50
+    assert np.max(np.abs(losses)) < 1e-6  # N m, against torques of 50 N m and more
+
+
+@pytest.mark.parametrize("joint", [0, 1])
+def test_after_a_loss_the_residual_is_the_lost_torque_on_that_joint_only(joint):
+    plant = RobotArm2DOF(faults=[ActuatorFault(actuator=joint, gain=0.6, start_time=0.3)])
+    states, inputs = transient(plant)
+    losses = run(Momentum(plant, SETTINGS), states, inputs, plant.dt)
+    after = np.arange(len(inputs)) * plant.dt >= 0.3 - 1e-9
+    before = ~after
+    assert np.max(np.abs(losses[before])) < 1e-6
+    np.testing.assert_allclose(
+        losses[after, joint], 0.4 * inputs[after, joint], rtol=1e-3, atol=1e-3
+    )
+    # isolates by joint: second-order leaks only, below 0.1 % of the lost torque
+    assert np.max(np.abs(losses[after, 1 - joint])) < 1e-3 * np.max(
+        np.abs(0.4 * inputs[after, joint])
+    )
+
+
+@pytest.mark.parametrize("joint", [0, 1])
+def test_alarm_isolates_and_least_squares_identifies_under_noise(joint):
+    plant = RobotArm2DOF(faults=[ActuatorFault(actuator=joint, gain=0.5, start_time=0.6)])
+    states, inputs = transient(plant, n=120, noise=2e-3)
+    diagnoser = Momentum(plant, SETTINGS)
+    run(diagnoser, states, inputs, plant.dt)
+    events = diagnoser.events()
+    assert [e["actuator"] for e in events] == [joint]
+    assert 0.6 <= events[0]["time"] < 0.75
+    diagnosis = diagnoser._diagnosis()
+    assert diagnosis.alarm.tolist() == [joint == 0, joint == 1]
+    assert diagnosis.effectiveness[joint] == pytest.approx(0.5, abs=0.03)
+    assert diagnosis.effectiveness[1 - joint] == 1.0
+
+
+def test_rls_converges_with_forgetting():
+    plant = RobotArm2DOF()
+    diagnoser = Momentum(plant, MomentumSettings(compile=False, forgetting=0.95))
+    rng = np.random.default_rng(1)
+    for _ in range(200):
+        u = rng.uniform(-30, 30)
+        diagnoser._rls(0, np.array([u]), 0.7 * u + rng.normal(0, 0.5))
+    assert diagnoser._theta[0, 0] == pytest.approx(0.7, abs=0.02)
+
+
+def test_cusum_threshold_gives_the_run_length_on_noise():
+    run_length, shift = 400.0, 1.0
+    h = cusum_threshold(shift, run_length)
+    rng = np.random.default_rng(0)
+    lengths = []
+    for _ in range(300):
+        s, k = 0.0, 0
+        while s <= h:
+            s = max(0.0, s + rng.standard_normal() - shift / 2)
+            k += 1
+        lengths.append(k)
+    assert np.mean(lengths) == pytest.approx(run_length, rel=0.2)
+    assert cusum_threshold(shift, 10 * run_length) > h
+
+
+def test_settings_and_config_errors():
+    with pytest.raises(ConfigError, match="forgetting"):
+        MomentumSettings(forgetting=1.5)
+    with pytest.raises(ConfigError, match="observer_gain"):
+        Momentum(RobotArm2DOF(), MomentumSettings(observer_gain=1000.0, compile=False))
+    with pytest.raises(ConfigError, match="actuators"):
+        Momentum(RobotArm2DOF(), MomentumSettings(actuators=(2,), compile=False))
+    data = ExperimentConfig.from_yaml("examples/configs/nominal_fault_sqp.yaml").to_dict()
+    data["controller"]["wrappers"] = [{"type": "adaptive", "diagnoser": "nonesuch"}]
+    with pytest.raises(ConfigError, match=r"controller\.wrappers\[0\]\.diagnoser\.type"):
+        ExperimentConfig.from_dict(data)
+    data["controller"]["wrappers"] = [
+        {"type": "adaptive", "diagnoser": {"type": "momentum", "shift": -1.0}}
+    ]
+    with pytest.raises(ConfigError, match=r"controller\.wrappers\[0\]\.diagnoser\.shift"):
+        ExperimentConfig.from_dict(data)
+    data["controller"]["wrappers"] = [{"type": "adaptive", "diagnoser": "momentum"}]
+    config = ExperimentConfig.from_dict(data)
+    assert config.to_dict()["controller"]["wrappers"][0]["diagnoser"] == "momentum"
