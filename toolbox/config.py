@@ -53,6 +53,7 @@ from toolbox.config_loader import (
     require,
     to_dict,
 )
+from toolbox.diagnosers.base import DIAGNOSER
 from toolbox.measurement import MeasurementSettings
 from toolbox.metrics import MetricsSettings
 from toolbox.references import StepReference
@@ -140,6 +141,11 @@ class ControllerConfig:
     time_budget : float or None
         Wall time per control step, s (``0.005``): every optimizer stops at it
         and applies the best plan found so far; None: no limit.
+    diagnoser : diagnoser settings or None
+        A registered diagnoser (``momentum``, ``{type: momentum, ...}``,
+        :mod:`toolbox.diagnosers`) that only reports: its alarms are events, its
+        residuals diagnostics, the plans are unchanged. An ``adaptive`` wrapper has
+        its own (``controller.wrappers[i].diagnoser``); both at once is an error.
     """
 
     type: str = "nmpc"
@@ -150,6 +156,7 @@ class ControllerConfig:
     estimator: Annotated[Any, ESTIMATOR] | None = None
     delay: Literal["none", "one_sample"] = "none"
     time_budget: float | None = None
+    diagnoser: Annotated[Any, DIAGNOSER] | None = None
 
     def __init__(
         self,
@@ -161,6 +168,7 @@ class ControllerConfig:
         estimator=None,
         delay: str = "none",
         time_budget: float | None = None,
+        diagnoser=None,
         **blocks,
     ):
         blocks = {**dict(options), **blocks}
@@ -189,12 +197,21 @@ class ControllerConfig:
             ("estimator", estimator),
             ("delay", delay),
             ("time_budget", None if time_budget is None else float(time_budget)),
+            ("diagnoser", diagnoser),
         ):
             object.__setattr__(self, key, value)
         require(
             time_budget is None or time_budget > 0,
             "time_budget",
             f"must be > 0 s, got {time_budget}",
+        )
+
+        adaptive = [i for i, w in enumerate(self.wrappers) if hasattr(w, "diagnoser")]
+        require(
+            diagnoser is None or not adaptive,
+            "diagnoser",
+            f"controller.wrappers[{adaptive[0] if adaptive else 0}] has its own diagnoser, which "
+            "takes precedence; give it there (wrappers[i].diagnoser) and remove this one",
         )
 
     def block(self, name: str) -> Any:
@@ -236,7 +253,8 @@ class ControllerConfig:
                 raise ConfigError(
                     join(str(key)),
                     "unknown key; expected one of optimizer, predictor, type, wrappers, "
-                    "estimator, delay, time_budget or an options block of a registered name: "
+                    "estimator, delay, time_budget, diagnoser or an options block of a "
+                    "registered name: "
                     f"{', '.join(block_names())}",
                 )
             blocks[key] = convert(registry.get(role, key).settings, value, join(key))
@@ -260,6 +278,8 @@ class ControllerConfig:
             data["delay"] = self.delay
         if self.time_budget is not None:
             data["time_budget"] = self.time_budget
+        if self.diagnoser is not None:
+            data["diagnoser"] = DIAGNOSER.dump(self.diagnoser)
         return data
 
 
@@ -391,4 +411,4 @@ def _rebuild(data: dict, base_dir: str | None) -> ExperimentConfig:
 
 
 #: ControllerConfig keys of the closed loop (not options blocks).
-_LOOP_KEYS = ("estimator", "delay", "time_budget")
+_LOOP_KEYS = ("estimator", "delay", "time_budget", "diagnoser")

@@ -13,10 +13,12 @@ import numpy as np
 from toolbox import registry
 from toolbox.config import ExperimentConfig, lookup
 from toolbox.config_loader import ConfigError
+from toolbox.controllers.adaptive import Monitor
 from toolbox.controllers.base import Controller
 from toolbox.controllers.lqr import LQR, LQRSettings
 from toolbox.controllers.nmpc import NMPC, NMPCSettings
 from toolbox.controllers.optimizers import Optimizer
+from toolbox.diagnosers import build_diagnoser
 from toolbox.estimators import Estimator
 from toolbox.measurement import Measurement, SensorFault
 from toolbox.models.base import Plant
@@ -160,6 +162,9 @@ def build_controller(config: ExperimentConfig, plant: Plant) -> Controller:
             raise err.within(key) from None
         except ValueError as err:
             raise ConfigError(key, str(err)) from None
+    if c.diagnoser is not None:  # reports only
+        diagnoser = build_diagnoser(c.diagnoser, plant, controller, "controller.diagnoser")
+        controller = Monitor(controller, diagnoser)
     return controller
 
 

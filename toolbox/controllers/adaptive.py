@@ -77,13 +77,70 @@ class AdaptiveSettings:
         require(self.alarm_samples >= 1, "alarm_samples", "must be >= 1")
 
 
-class Adaptive(ControllerWrapper):
-    """Plan with the effectiveness a diagnoser identifies, and raise its alarms.
+class Monitor(ControllerWrapper):
+    """Run a diagnoser beside a controller and report it; the plans stay the inner's.
 
     Each sample :meth:`observe` gives the diagnoser the state estimate, its
     outputs and the input the plant held during the last sample (the innermost
     controller's ``applied_input`` where it has one, :class:`NMPC`: with a
-    one-sample input delay the previous one); the inner controller plans with
+    one-sample input delay the previous one). Its events and diagnostics join
+    the inner controller's. Built for ``controller.diagnoser`` in a config.
+
+    Parameters
+    ----------
+    inner : Controller
+    diagnoser : Diagnoser
+    """
+
+    def __init__(self, inner: Controller, diagnoser: Diagnoser):
+        super().__init__(inner)
+        self.diagnoser = diagnoser
+        dt = inner.dt if inner.dt is not None else getattr(inner.predictor, "dt", None)
+        if dt is None:
+            raise ValueError(f"a diagnoser needs the sampling period of {inner!r}")
+        self._dt = dt  # s per sample
+        self._k = 0
+        self._applied = None
+
+    def reset(self, x0, u0=None) -> None:
+        self.build()
+        self.diagnoser.reset(np.asarray(x0, float))
+        self._k = 0
+        self._applied = None
+        self.inner.reset(x0, u0)
+
+    def observe(self, x) -> None:
+        x = np.asarray(x, float)
+        index = self.inner.output_index
+        y = x if index is None else x[list(index)]
+        self.diagnosed(self.diagnoser.update(self._k * self._dt, y, x, self._applied))
+        self._k += 1
+        self.inner.observe(x)
+
+    def diagnosed(self, diagnosis) -> None:  # noqa: B027 - optional hook
+        """Take this sample's :class:`~toolbox.diagnosers.base.Diagnosis` (a monitor: nothing)."""
+
+    def commit(self, solution: Solution) -> np.ndarray:
+        u = self.inner.commit(solution)
+        # what the plant holds in this sample: u, or with the NMPC's input delay the one before
+        self._applied = np.array(getattr(self.unwrapped, "applied_input", u), float)
+        return u
+
+    def diagnostics(self) -> dict:
+        """The inner diagnostics and the diagnoser's; ``non_finite`` sums both."""
+        inner = self.inner.diagnostics()
+        own = self.diagnoser.diagnostics()
+        non_finite = inner.get("non_finite", 0) + own.get("non_finite", 0)
+        return {**inner, **own, "non_finite": non_finite}
+
+    def events(self) -> list[dict]:
+        return self.inner.events() + self.diagnoser.events()
+
+
+class Adaptive(Monitor):
+    """Plan with the effectiveness a diagnoser identifies, and raise its alarms.
+
+    The diagnoser is fed as by :class:`Monitor`; the inner controller plans with
     its own parameters times the diagnosed effectiveness of ``actuators``
     (hook: :meth:`model_params`). The default diagnoser is the paper's gain
     search (:class:`~toolbox.diagnosers.search.GainSearch`) on the inner
@@ -107,32 +164,28 @@ class Adaptive(ControllerWrapper):
         plant=None,
         diagnoser: Diagnoser | None = None,
     ):
-        super().__init__(inner)
-        self.settings = s = AdaptiveSettings() if settings is None else settings
+        s = AdaptiveSettings() if settings is None else settings
         if inner.predictor is None or inner.output_index is None:
             raise ValueError(
                 f"Adaptive needs an inner controller with a prediction model (predictor and "
                 f"output_index), got {inner!r}"
             )
-        self._n_p = len(inner.model_params())
-        if max(s.actuators) >= self._n_p:
-            raise ValueError(
-                f"actuators {list(s.actuators)} out of range for {self._n_p} model gains"
-            )
+        n_p = len(inner.model_params())
+        if max(s.actuators) >= n_p:
+            raise ValueError(f"actuators {list(s.actuators)} out of range for {n_p} model gains")
         if diagnoser is None:
             if isinstance(s.diagnoser, SearchSettings):
                 diagnoser = GainSearch(inner, s)
             else:
                 diagnoser = build_diagnoser(s.diagnoser, plant, inner)
-        if diagnoser.n_u != self._n_p:
+        if diagnoser.n_u != n_p:
             raise ConfigError(
-                "diagnoser", f"diagnoses {diagnoser.n_u} actuators, the model has {self._n_p}"
+                "diagnoser", f"diagnoses {diagnoser.n_u} actuators, the model has {n_p}"
             )
-        self.diagnoser = diagnoser
-        self._dt = inner.predictor.dt if inner.dt is None else inner.dt  # s per sample
+        super().__init__(inner, diagnoser)
+        self.settings = s
+        self._n_p = n_p
         self.gains = np.ones(len(s.actuators))
-        self._k = 0
-        self._applied = None
 
     def build(self) -> Adaptive:
         """Build the inner controller and the diagnoser (the search compiles its replay)."""
@@ -145,44 +198,21 @@ class Adaptive(ControllerWrapper):
     def from_settings(cls, inner: Controller, settings: AdaptiveSettings, plant=None) -> Adaptive:
         return cls(inner, settings, plant=plant)
 
-    # -- hooks -----------------------------------------------------------------
     def reset(self, x0, u0=None) -> None:
-        self.build()
-        self.diagnoser.reset(np.asarray(x0, float))
         self.gains = np.ones(len(self.settings.actuators))
-        self._k = 0
-        self._applied = None
-        self.inner.reset(x0, u0)
+        super().reset(x0, u0)
 
-    def observe(self, x) -> None:
-        x = np.asarray(x, float)
-        y = x[list(self.inner.output_index)]
-        diagnosis = self.diagnoser.update(self._k * self._dt, y, x, self._applied)
+    def diagnosed(self, diagnosis) -> None:
         self.gains = diagnosis.effectiveness[list(self.settings.actuators)].copy()
-        self._k += 1
-        self.inner.observe(x)
 
     def model_params(self) -> np.ndarray:
         params = np.asarray(self.inner.model_params(), float).copy()
         params[list(self.settings.actuators)] *= self.gains
         return params
 
-    def commit(self, solution: Solution) -> np.ndarray:
-        u = self.inner.commit(solution)
-        # what the plant holds in this sample: u, or with the NMPC's input delay the one before
-        self._applied = np.array(getattr(self.unwrapped, "applied_input", u), float)
-        return u
-
     def diagnostics(self) -> dict:
-        """The inner diagnostics, ``gain_hat`` (n_p,): the gains planned with, NaN off
-        ``actuators``, the diagnoser's, and ``non_finite``: the inner count plus the
-        diagnoser's."""
+        """:meth:`Monitor.diagnostics` and ``gain_hat`` (n_p,): the gains planned with, NaN
+        off ``actuators``."""
         gain_hat = np.full(self._n_p, np.nan)
         gain_hat[list(self.settings.actuators)] = self.gains
-        inner = self.inner.diagnostics()
-        own = self.diagnoser.diagnostics()
-        non_finite = inner.get("non_finite", 0) + own.get("non_finite", 0)
-        return {**inner, **own, "gain_hat": gain_hat, "non_finite": non_finite}
-
-    def events(self) -> list[dict]:
-        return self.inner.events() + self.diagnoser.events()
+        return {**super().diagnostics(), "gain_hat": gain_hat}

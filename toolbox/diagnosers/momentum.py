@@ -78,6 +78,9 @@ class MomentumSettings:
         s after the start before any alarm (the noise level is learnt meanwhile).
     noise_window : float
         s: time constant of the noise estimate of each residual.
+    noise_floor : float
+        N m: the smallest noise standard deviation assumed (readings without noise
+        would otherwise make every rounding error an alarm).
     settle : float
         s after an alarm during which the other joints' tests are held at zero:
         the fault's first samples leak into their residuals through the state
@@ -100,6 +103,7 @@ class MomentumSettings:
     shift: float = 1.0
     warmup: float = 1.0
     noise_window: float = 2.0
+    noise_floor: float = 0.05
     settle: float = 0.5
     bias: bool = False
     min_excitation: float = 2.0
@@ -114,6 +118,7 @@ class MomentumSettings:
         require(self.false_alarm_rate > 0, "false_alarm_rate", "must be > 0 per hour")
         require(self.shift > 0, "shift", f"must be > 0, got {self.shift}")
         require(self.warmup >= 0, "warmup", f"must be >= 0 s, got {self.warmup}")
+        require(self.noise_floor > 0, "noise_floor", f"must be > 0 N m, got {self.noise_floor}")
         require(self.settle >= 0, "settle", f"must be >= 0 s, got {self.settle}")
         require(self.noise_window > 0, "noise_window", f"must be > 0 s, got {self.noise_window}")
         require(self.min_excitation >= 0, "min_excitation", "must be >= 0 N m")
@@ -340,7 +345,7 @@ class Momentum(Diagnoser):
 
     def _test(self, t: float, loss: np.ndarray) -> None:
         k = self.settings.shift / 2
-        z = loss / np.sqrt(np.maximum(self._var, 1e-12))
+        z = loss / np.maximum(np.sqrt(self._var), self.settings.noise_floor)
         holding = t < self._hold_until - 1e-9
         for i in self.actuators:
             if holding and not self.alarmed[i]:
