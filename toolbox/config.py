@@ -142,10 +142,7 @@ class ControllerConfig:
         Wall time per control step, s (``0.005``): every optimizer stops at it
         and applies the best plan found so far; None: no limit.
     diagnoser : diagnoser settings or None
-        A registered diagnoser (``momentum``, ``{type: momentum, ...}``,
-        :mod:`toolbox.diagnosers`) that only reports: its alarms are events, its
-        residuals diagnostics, the plans are unchanged. An ``adaptive`` wrapper has
-        its own (``controller.wrappers[i].diagnoser``); both at once is an error.
+        A diagnoser that only reports (:mod:`toolbox.diagnosers`); not with ``adaptive``.
     """
 
     type: str = "nmpc"
@@ -206,14 +203,6 @@ class ControllerConfig:
             f"must be > 0 s, got {time_budget}",
         )
 
-        adaptive = [i for i, w in enumerate(self.wrappers) if hasattr(w, "diagnoser")]
-        require(
-            diagnoser is None or not adaptive,
-            "diagnoser",
-            f"controller.wrappers[{adaptive[0] if adaptive else 0}] has its own diagnoser, which "
-            "takes precedence; give it there (wrappers[i].diagnoser) and remove this one",
-        )
-
     def block(self, name: str) -> Any:
         """Settings of the options block ``name``; ConfigError if no such name is registered."""
         for key, value in self.options:
@@ -252,9 +241,8 @@ class ControllerConfig:
             if role is None:
                 raise ConfigError(
                     join(str(key)),
-                    "unknown key; expected one of optimizer, predictor, type, wrappers, "
-                    "estimator, delay, time_budget, diagnoser or an options block of a "
-                    "registered name: "
+                    "unknown key; expected one of optimizer, predictor, type, wrappers, diagnoser, "
+                    "estimator, delay, time_budget or an options block of a registered name: "
                     f"{', '.join(block_names())}",
                 )
             blocks[key] = convert(registry.get(role, key).settings, value, join(key))
@@ -272,14 +260,12 @@ class ControllerConfig:
         for name in dict.fromkeys([self.type, self.predictor, self.optimizer, *dict(self.options)]):
             data[name] = to_dict(self.block(name))
         data["wrappers"] = [WRAPPER.dump(w) for w in self.wrappers]
-        if self.estimator is not None:  # the loop's keys only when set: older dumps unchanged
-            data["estimator"] = ESTIMATOR.dump(self.estimator)
+        tagged = {"estimator": ESTIMATOR, "diagnoser": DIAGNOSER}  # when set: older dumps same
+        data |= {k: t.dump(v) for k, t in tagged.items() if (v := getattr(self, k)) is not None}
         if self.delay != "none":
             data["delay"] = self.delay
         if self.time_budget is not None:
             data["time_budget"] = self.time_budget
-        if self.diagnoser is not None:
-            data["diagnoser"] = DIAGNOSER.dump(self.diagnoser)
         return data
 
 

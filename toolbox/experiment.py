@@ -13,7 +13,7 @@ import numpy as np
 from toolbox import registry
 from toolbox.config import ExperimentConfig, lookup
 from toolbox.config_loader import ConfigError
-from toolbox.controllers.adaptive import Monitor
+from toolbox.controllers.adaptive import AdaptiveSettings, Monitor, bind_diagnosers
 from toolbox.controllers.base import Controller
 from toolbox.controllers.lqr import LQR, LQRSettings
 from toolbox.controllers.nmpc import NMPC, NMPCSettings
@@ -104,11 +104,12 @@ def build_estimator(
 def loop_options(config: ExperimentConfig, plant: Plant, controller: Controller) -> dict:
     """Keyword arguments of :func:`run_closed_loop` for the config's sensors, estimator, delay."""
     measurement = build_measurement(config, plant)
-    return {
-        "measurement": measurement,
-        "estimator": build_estimator(config, plant, controller, measurement),
-        "delay": config.controller.delay,
-    }
+    estimator = build_estimator(config, plant, controller, measurement)
+    try:
+        bind_diagnosers(controller, estimator)
+    except ConfigError as err:
+        raise err.within("controller.estimator") from None
+    return {"measurement": measurement, "estimator": estimator, "delay": config.controller.delay}
 
 
 def initial_state(config: ExperimentConfig, plant: Plant) -> np.ndarray:
@@ -163,6 +164,13 @@ def build_controller(config: ExperimentConfig, plant: Plant) -> Controller:
         except ValueError as err:
             raise ConfigError(key, str(err)) from None
     if c.diagnoser is not None:  # reports only
+        own = [i for i, w in enumerate(c.wrappers) if isinstance(w, AdaptiveSettings)]
+        if own:
+            raise ConfigError(
+                "controller.diagnoser",
+                f"controller.wrappers[{own[0]}] has its own diagnoser, which takes precedence; "
+                "set it there (its diagnoser key) and remove this one",
+            )
         diagnoser = build_diagnoser(c.diagnoser, plant, controller, "controller.diagnoser")
         controller = Monitor(controller, diagnoser)
     return controller

@@ -168,7 +168,12 @@ class Result:
 
 def _config_faults(meta: dict) -> tuple:
     """The typed faults of ``meta["config"]`` (none without a config)."""
-    from toolbox.config_blocks import FAULT
+    from toolbox import registry
+    from toolbox.config_loader import from_dict
 
     faults = (meta.get("config") or {}).get("faults") or []
-    return tuple(FAULT.load(f, f"faults[{i}]") for i, f in enumerate(faults))
+    return tuple(
+        from_dict(registry.get("faults", f.get("type", "loss")).settings,
+                  {k: v for k, v in f.items() if k != "type"}, f"faults[{i}]")
+        for i, f in enumerate(faults)
+    )  # fmt: skip

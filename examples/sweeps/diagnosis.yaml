@@ -1,6 +1,7 @@
 # Diagnosis campaign (docs/diagnosis.md): 40 random losses (gain 0.3 to 0.9, either joint,
 # onset 3 to 16 s) on the 2-DOF arm with noisy encoders and the EKF, 20 s runs,
-# nominal NMPC / adaptive with the gain search / adaptive with the momentum observer.
+# nominal NMPC / adaptive with the gain search / with the momentum observer / with the
+# EKF's augmented gain states.
 #   toolbox sweep examples/sweeps/diagnosis.yaml --out runs/sweeps/diagnosis --workers 1
 base: ../configs/noise_ekf_sqp.yaml
 set: {duration: 20.0}
@@ -13,4 +14,8 @@ variants:
   nominal: {}
   search: {controller.wrappers: [{type: adaptive, actuators: [0, 1]}]}
   momentum: {controller.wrappers: [{type: adaptive, actuators: [0, 1], diagnoser: momentum}]}
+  ekf:
+    controller.estimator.gains: [0, 1]
+    controller.estimator.plan_with_gains: false
+    controller.wrappers: [{type: adaptive, actuators: [0, 1], diagnoser: ekf}]
 save: full

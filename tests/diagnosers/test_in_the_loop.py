@@ -56,8 +56,9 @@ def test_a_diagnoser_alone_reports_and_leaves_the_plans_alone():
 
 
 def test_a_diagnoser_beside_an_adaptive_wrapper_is_an_error():
+    config = short_config(diagnoser="momentum", wrappers=[{"type": "adaptive"}])
     with pytest.raises(ConfigError, match=r"^controller\.diagnoser: controller\.wrappers\[0\] has"):
-        short_config(diagnoser="momentum", wrappers=[{"type": "adaptive"}])
+        build_controller(config, build_plant(config))
 
 
 def test_momentum_on_a_plant_without_a_rigid_body_model_is_an_error():

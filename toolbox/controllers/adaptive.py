@@ -10,6 +10,7 @@ import numpy as np
 from toolbox.config_loader import ConfigError, require
 from toolbox.controllers.base import Controller, ControllerWrapper, Solution
 from toolbox.diagnosers.base import DIAGNOSER, Diagnoser, build_diagnoser
+from toolbox.diagnosers.ekf import EkfGains
 from toolbox.diagnosers.search import GainSearch, SearchSettings
 
 
@@ -175,6 +176,12 @@ class Adaptive(Monitor):
             raise ValueError(f"actuators {list(s.actuators)} out of range for {n_p} model gains")
         if diagnoser is None:
             if isinstance(s.diagnoser, SearchSettings):
+                if s.diagnoser != SearchSettings():
+                    raise ConfigError(
+                        "diagnoser",
+                        "the search's keys are the adaptive wrapper's own: set them beside "
+                        "type: adaptive",
+                    )
                 diagnoser = GainSearch(inner, s)
             else:
                 diagnoser = build_diagnoser(s.diagnoser, plant, inner)
@@ -216,3 +223,15 @@ class Adaptive(Monitor):
         gain_hat = np.full(self._n_p, np.nan)
         gain_hat[list(self.settings.actuators)] = self.gains
         return {**super().diagnostics(), "gain_hat": gain_hat}
+
+
+def bind_diagnosers(controller: Controller, estimator) -> None:
+    """Give the loop's estimator to the diagnosers that read it (``diagnoser: ekf``).
+
+    ConfigError when such a diagnoser finds no EKF with gain states.
+    """
+    layer = controller
+    while isinstance(layer, ControllerWrapper):
+        if isinstance(layer, Monitor) and isinstance(layer.diagnoser, EkfGains):
+            layer.diagnoser.bind(estimator)
+        layer = layer.inner

@@ -1,14 +1,21 @@
 """Fault diagnosers: detection, isolation and identification (registered role ``diagnosers``)."""
 
 from toolbox.diagnosers.base import DIAGNOSER, Diagnoser, Diagnosis, build_diagnoser
-from toolbox.diagnosers.momentum import Momentum, MomentumSettings, cusum_threshold
+from toolbox.diagnosers.cusum import cusum_threshold
+from toolbox.diagnosers.ekf import EkfGains, EkfGainsSettings
+from toolbox.diagnosers.momentum import Momentum, MomentumSettings
+from toolbox.diagnosers.search import GainSearch, SearchSettings
 
 __all__ = [
     "DIAGNOSER",
     "Diagnoser",
     "Diagnosis",
+    "EkfGains",
+    "EkfGainsSettings",
+    "GainSearch",
     "Momentum",
     "MomentumSettings",
+    "SearchSettings",
     "build_diagnoser",
     "cusum_threshold",
 ]

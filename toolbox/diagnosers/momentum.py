@@ -42,7 +42,6 @@ alarm is planned healthy (its least-squares estimate is recorded as ``gain_rls``
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import casadi as ca
@@ -51,6 +50,7 @@ import numpy as np
 from toolbox.config_loader import ConfigError, require
 from toolbox.controllers.codegen import FAST_FLAGS, compile_function
 from toolbox.diagnosers.base import Diagnoser, Diagnosis
+from toolbox.diagnosers.cusum import cusum_threshold
 from toolbox.models.base import rk4
 from toolbox.registry import Entry
 
@@ -130,35 +130,6 @@ class MomentumSettings:
                 "actuators",
                 f"must be distinct indices >= 0, got {list(self.actuators)}",
             )
-
-
-def cusum_threshold(shift: float, run_length: float) -> float:
-    """Threshold h of a one-sided CUSUM with drift shift / 2 on N(0, 1) samples.
-
-    Solves Siegmund's approximation of the mean run length without a change,
-    ``(exp(2 k b) - 2 k b - 1) / (2 k^2) = run_length`` with k = shift / 2 and
-    b = h + 1.166, for h >= 0 (bisection).
-
-    Parameters
-    ----------
-    shift : float
-        Designed shift of the mean, in standard deviations.
-    run_length : float
-        Wanted mean number of samples between false alarms.
-    """
-    k = shift / 2
-
-    def arl(h):
-        b = h + 1.166
-        return (math.exp(2 * k * b) - 2 * k * b - 1) / (2 * k * k)
-
-    lo, hi = 0.0, 1.0
-    while arl(hi) < run_length:
-        hi *= 2
-    for _ in range(100):
-        mid = (lo + hi) / 2
-        lo, hi = (mid, hi) if arl(mid) < run_length else (lo, mid)
-    return hi
 
 
 class Momentum(Diagnoser):

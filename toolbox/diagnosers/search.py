@@ -12,12 +12,12 @@ the adaptive wrapper's (:class:`~toolbox.controllers.adaptive.AdaptiveSettings`)
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import casadi as ca
 import numpy as np
 
-from toolbox.config_loader import ConfigError
+from toolbox.config_loader import ConfigError, require
 from toolbox.controllers.codegen import FAST_FLAGS, compile_function
 from toolbox.diagnosers.base import Diagnoser, Diagnosis
 from toolbox.registry import Entry
@@ -25,13 +25,42 @@ from toolbox.registry import Entry
 
 @dataclass(frozen=True)
 class SearchSettings:
-    """``diagnoser: search``: the gain search of the adaptive wrapper.
+    """``controller.diagnoser: {type: search, ...}``: the gain search, reporting only.
 
-    The search's parameters (``actuators``, ``n_samples``, ``n_consecutive``,
-    ``step_init``, ``gain_min``, ``gain_max``, ``alarm_threshold``,
-    ``alarm_samples``, ``compile``) are the keys of the ``adaptive`` wrapper;
-    alone (``controller.diagnoser: search``) it runs with their defaults.
+    Inside an ``adaptive`` wrapper (``diagnoser: search``, its default) the
+    search's parameters are the wrapper's own keys, of the same names and
+    defaults (:class:`~toolbox.controllers.adaptive.AdaptiveSettings`), and
+    these must stay at their defaults.
+
+    Attributes
+    ----------
+    actuators : tuple of int or None
+        Actuators whose gain is searched; None: all of the model's.
+    n_samples, n_consecutive, step_init, gain_min, gain_max, alarm_threshold, alarm_samples, compile
+        As in :class:`~toolbox.controllers.adaptive.AdaptiveSettings`.
     """
+
+    actuators: tuple[int, ...] | None = None
+    n_samples: int = 20
+    n_consecutive: int = 5
+    step_init: float = 0.02
+    gain_min: float = 0.05
+    gain_max: float = 2.0
+    alarm_threshold: float = 0.2
+    alarm_samples: int = 20
+    compile: bool = True
+
+    def __post_init__(self):
+        require(self.n_samples >= 1, "n_samples", f"must be >= 1, got {self.n_samples}")
+        require(self.n_consecutive >= 1, "n_consecutive", f"must be >= 1, got {self.n_consecutive}")
+        require(self.step_init > 0, "step_init", f"must be > 0, got {self.step_init}")
+        require(
+            0 < self.gain_min < 1 < self.gain_max,
+            "gain_min",
+            f"need 0 < gain_min < 1 < gain_max, got {self.gain_min} and {self.gain_max}",
+        )
+        require(self.alarm_threshold > 0, "alarm_threshold", "must be > 0")
+        require(self.alarm_samples >= 1, "alarm_samples", "must be >= 1")
 
 
 class GainSearch(Diagnoser):
@@ -42,8 +71,8 @@ class GainSearch(Diagnoser):
     controller : Controller
         Gives ``predictor``, ``output_index``, ``dt`` and ``model_params()`` (the
         base parameters the gains multiply).
-    settings : AdaptiveSettings
-        The search's parameters.
+    settings : AdaptiveSettings or SearchSettings
+        The search's parameters (``actuators`` given).
     """
 
     def __init__(self, controller, settings):
@@ -290,13 +319,12 @@ class GainSearch(Diagnoser):
 
 
 def build(settings: SearchSettings, plant, controller) -> GainSearch:
-    """Diagnoser factory of the registry (``controller.diagnoser: search``, default parameters)."""
-    from toolbox.controllers.adaptive import AdaptiveSettings
-
+    """Diagnoser factory of the registry (``controller.diagnoser: search``)."""
     if controller is None:
         raise ConfigError("type", "the gain search needs the controller's prediction model")
-    n_p = len(controller.model_params())
-    return GainSearch(controller, AdaptiveSettings(actuators=tuple(range(n_p))))
+    if settings.actuators is None:
+        settings = replace(settings, actuators=tuple(range(len(controller.model_params()))))
+    return GainSearch(controller, settings)
 
 
 ENTRY = Entry(build, SearchSettings)
