@@ -121,3 +121,24 @@ def test_settings_and_config_errors():
     data["controller"]["wrappers"] = [{"type": "adaptive", "diagnoser": "momentum"}]
     config = ExperimentConfig.from_dict(data)
     assert config.to_dict()["controller"]["wrappers"][0]["diagnoser"] == "momentum"
+
+
+def test_on_the_urdf_arm_a_loss_shows_on_its_joint_only():
+    pytest.importorskip("adam")
+    from toolbox.models.urdf_arm import UrdfArm
+
+    fault = ActuatorFault(actuator=2, gain=0.5, start_time=0.15)
+    plant = UrdfArm("examples/robots/arm3dof.urdf", faults=[fault])
+    x = plant.reset(np.array([0.0, 0.3, -0.5, 0.0, 0.0, 0.0]))
+    states, inputs = [x], []
+    for k in range(20):
+        u = plant.holding_torque(x[:3]) + 3 * np.sin(0.5 * k + np.arange(3))
+        inputs.append(u)
+        x = plant.step(u)
+        states.append(x)
+    losses = run(Momentum(plant, SETTINGS), np.array(states), np.array(inputs), plant.dt)
+    after = np.arange(20) * plant.dt >= 0.15 - 1e-9
+    assert np.max(np.abs(losses[~after])) < 1e-6
+    lost = 0.5 * np.array(inputs)[after, 2]
+    np.testing.assert_allclose(losses[after, 2], lost, rtol=5e-3, atol=1e-3)  # second order
+    assert np.max(np.abs(losses[after, :2])) < 1e-2 * np.max(np.abs(lost))

@@ -252,7 +252,9 @@ class Momentum(Diagnoser):
         return g, b
 
     def update(self, t, y, x_hat, u_applied) -> Diagnosis:
-        x_hat = np.asarray(x_hat, float)
+        """See :meth:`Diagnoser.update`; of a longer ``x_hat`` (a model with disturbance
+        states) the plant's state [q, dq] comes first and the rest is not used."""
+        x_hat = np.asarray(x_hat, float)[: 2 * self.n_u]
         diagnosis = self._diagnosis()
         if u_applied is None:
             self._x = x_hat.copy()
