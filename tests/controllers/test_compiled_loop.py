@@ -56,7 +56,7 @@ def test_closed_loop_on_the_compiled_path(monkeypatch, cache, optimizer, wrapper
     }[optimizer]()
     assert all(f.is_a("External") for f in functions)  # compiled, not the VM fallback
     if wrappers and wrappers[0]["type"] == "adaptive":
-        assert controller.replay_function_.is_a("External")
+        assert controller.diagnoser.replay_function_.is_a("External")
     assert np.all(np.isfinite(compiled.inputs)) and compiled.stats["success"].mean() > 0.5
     monkeypatch.setenv("FTNMPC_COMPILE", "0")
     _, vm = run(optimizer, wrappers)

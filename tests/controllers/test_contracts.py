@@ -123,10 +123,10 @@ def test_constructing_compiles_nothing_and_reset_builds_once(toy_predictor):
     optimizer = CountingBobyqa()
     adaptive = Adaptive(Robust(NMPC(toy_predictor, optimizer, TOY), [[1.0, 1.0], [0.5, 1.0]]))
     assert optimizer.n_setups == 0 and adaptive.unwrapped.solver_ is None
-    assert adaptive.replay_function_ is None
+    assert adaptive.diagnoser.replay_function_ is None
     adaptive.reset(np.zeros(4))
     adaptive.reset(np.zeros(4))
-    assert optimizer.n_setups == 1 and adaptive.replay_function_ is not None
+    assert optimizer.n_setups == 1 and adaptive.diagnoser.replay_function_ is not None
 
 
 def test_solve_or_observe_before_reset_is_a_clear_error(toy_predictor):

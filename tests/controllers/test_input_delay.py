@@ -115,4 +115,5 @@ def test_adaptive_history_holds_the_applied_inputs(delay):
     fault = {"actuator": 0, "gain": 0.5, "start_time": 0.2}
     controller, result = run(loop_config(delay, [{"type": "adaptive"}], [fault]))
     n = controller.settings.n_samples
-    np.testing.assert_array_equal(controller._u_hist, result.inputs[-n:])
+    # the search takes u(k - 1) with x(k): after the last step it holds all inputs but the last
+    np.testing.assert_array_equal(controller.diagnoser._u_hist, result.inputs[-n - 1 : -1])

@@ -294,18 +294,19 @@ def test_adaptive_replay_matches_a_numpy_replay(compiling, toy_predictor, rng, c
         NMPC(toy_predictor, Bobyqa(), s), AdaptiveSettings(actuators=(0, 1), compile=compile_)
     )
     adaptive.build()
-    assert adaptive.replay_function_.is_a("External") == compile_
+    search = adaptive.diagnoser
+    assert adaptive.diagnoser.replay_function_.is_a("External") == compile_
     n = adaptive.settings.n_samples
-    adaptive._x_hist[:] = rng.normal(size=(n + 1, 4))
-    adaptive._u_hist[:] = rng.normal(size=(n, 2))
-    adaptive.gains[:] = [0.6, 1.95]
-    adaptive._dg[:] = [0.1, 0.2]  # the second actuator's upper neighbour is clipped
+    search._x_hist[:] = rng.normal(size=(n + 1, 4))
+    search._u_hist[:] = rng.normal(size=(n, 2))
+    search.gains[:] = [0.6, 1.95]
+    search._dg[:] = [0.1, 0.2]  # the second actuator's upper neighbour is clipped
     base = np.array([0.9, 1.1])
-    got = adaptive._replay(base)
+    got = search._replay(base)
     expected = []
-    for column in adaptive.candidates(base).T:
-        states = toy_predictor.simulate(adaptive._x_hist[0], adaptive._u_hist, column)
-        expected.append(np.sum((states[1:, :2] - adaptive._x_hist[1:, :2]) ** 2))
+    for column in search.candidates(base).T:
+        states = toy_predictor.simulate(search._x_hist[0], search._u_hist, column)
+        expected.append(np.sum((states[1:, :2] - search._x_hist[1:, :2]) ** 2))
     np.testing.assert_allclose(got, expected, rtol=1e-12)
 
 

@@ -114,7 +114,8 @@ def test_adaptive_plans_with_identified_gain():
     adaptive = Adaptive(CostIsGainWithPredictor())
     adaptive.gains[:] = 0.6
     np.testing.assert_allclose(adaptive.model_params(), [0.6, 1.0])
-    candidates = adaptive.candidates(np.ones(2))
+    adaptive.diagnoser.gains[:] = 0.6  # the gain search's own state
+    candidates = adaptive.diagnoser.candidates(np.ones(2))
     np.testing.assert_allclose(candidates[0], [0.6, 0.58, 0.62])
 
 
@@ -179,8 +180,8 @@ def test_both_orders_plan_with_scenarios_around_the_identified_gain():
     inner = CostIsGainWithPredictor()
     outer_adaptive = Adaptive(Robust(inner, [[1.0, 1.0], [0.5, 1.0]]))
     outer_robust = Robust(Adaptive(CostIsGainWithPredictor()), [[1.0, 1.0], [0.5, 1.0]])
-    outer_adaptive.gains[:] = 0.8
-    outer_robust.inner.gains[:] = 0.8
+    outer_adaptive.diagnoser.gains[:] = 0.8  # as if the search had found it
+    outer_robust.inner.diagnoser.gains[:] = 0.8
     for stack in (outer_adaptive, outer_robust):
         _, solution = stack.step(np.zeros(4), np.zeros((1, 2)))
         np.testing.assert_allclose(solution.params, [0.8, 1.0])  # worst: 10*0.8 - 1 > 10*0.4 - 1
