@@ -7,7 +7,7 @@ config (:func:`toolbox.ftc.ftc_metrics`) and prints, per variant: isolation,
 detection and identification rates with 95 % bootstrap intervals, the median
 detection delay (all faults, and losses to gain 0.7 or less), runs with an alarm
 before the onset, and the chi (rad^2, summed) against the nominal NMPC in the same
-scenario.
+scenario and against the adaptive NMPC with the gain search.
 """
 
 from __future__ import annotations
@@ -44,11 +44,12 @@ def load_runs(folder: Path) -> list[dict]:
 
 def table(runs: list[dict]) -> str:
     nominal = {r["key"]: chi_sum(r["metrics"]) for r in runs if r["variant"] == "nominal"}
+    search = {r["key"]: chi_sum(r["metrics"]) for r in runs if r["variant"] == "search"}
     lines = [
         "| variant | runs | isolated | detected | identified within 0.05 by 1 s | "
         "median delay s (gain <= 0.7) | alarm before onset | beats nominal (chi) | "
-        "median chi rad^2 |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "beats search (chi) | median chi rad^2 |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for variant in sorted({r["variant"] for r in runs}):
         mine = [r for r in runs if r["variant"] == variant]
@@ -62,6 +63,7 @@ def table(runs: list[dict]) -> str:
         ]
         n_big = sum(r["gain"] is not None and r["gain"] <= 0.7 for r in mine)
         wins = [chi_sum(r["metrics"]) < nominal[r["key"]] for r in mine if r["key"] in nominal]
+        beats = [chi_sum(r["metrics"]) < search[r["key"]] for r in mine if r["key"] in search]
         chis = [chi_sum(r["metrics"]) for r in mine]
 
         def rate(flags):
@@ -80,7 +82,8 @@ def table(runs: list[dict]) -> str:
             f"| {variant} | {len(mine)} | {rate([f['isolated'] for f in ftc])} | "
             f"{rate([p['detected'] for p in faults])} | {rate(settled)} | {delay} | "
             f"{sum(f['false_alarms_before_onset'] > 0 for f in ftc)} | "
-            f"{rate(wins) if variant != 'nominal' else '-'} | {np.median(chis):.4f} |"
+            f"{rate(wins) if variant != 'nominal' else '-'} | "
+            f"{rate(beats) if variant != 'search' else '-'} | {np.median(chis):.4f} |"
         )
     return "\n".join(lines)
 

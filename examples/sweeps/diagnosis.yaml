@@ -1,7 +1,7 @@
 # Diagnosis campaign (docs/diagnosis.md): 40 random losses (gain 0.3 to 0.9, either joint,
 # onset 3 to 16 s) on the 2-DOF arm with noisy encoders and the EKF, 20 s runs,
 # nominal NMPC / adaptive with the gain search / with the momentum observer / with the
-# EKF's augmented gain states.
+# EKF's augmented gain states, and the momentum observer on that EKF's estimate.
 #   toolbox sweep examples/sweeps/diagnosis.yaml --out runs/sweeps/diagnosis --workers 1
 base: ../configs/noise_ekf_sqp.yaml
 set: {duration: 20.0}
@@ -14,6 +14,12 @@ variants:
   nominal: {}
   search: {controller.wrappers: [{type: adaptive, actuators: [0, 1]}]}
   momentum: {controller.wrappers: [{type: adaptive, actuators: [0, 1], diagnoser: momentum}]}
+  # the momentum observer on the estimate of an EKF that also carries gain states (not
+  # used for planning): its estimate is not biased by the fault it has not been told of
+  momentum_gain_ekf:
+    controller.estimator.gains: [0, 1]
+    controller.estimator.plan_with_gains: false
+    controller.wrappers: [{type: adaptive, actuators: [0, 1], diagnoser: momentum}]
   ekf:
     controller.estimator.gains: [0, 1]
     controller.estimator.plan_with_gains: false
