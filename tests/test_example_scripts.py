@@ -32,3 +32,33 @@ def test_delay_study_prints_the_three_cases(monkeypatch, capsys):
     for key in ("adaptive", "nominal"):
         for case in ("no delay", "delay, planned for", "delay, not told"):
             assert f"| {key}, {case} |" in out
+
+
+def test_diagnosis_endurance_prints_the_false_alarms(monkeypatch, capsys):
+    monkeypatch.setenv("FTNMPC_COMPILE", "0")  # no gcc in tests
+    config = str(ROOT / "examples/configs/noise_ekf_sqp.yaml")
+    out = run_script("diagnosis_endurance.py", [config, "--duration", "0.3"], monkeypatch, capsys)
+    assert '"false_alarms_per_hour": 0.0' in out and '"simulated_s": 0.3' in out
+
+
+def test_diagnosis_table_scores_saved_runs(tmp_path, monkeypatch, capsys):
+    import json
+
+    from toolbox.config import ExperimentConfig
+    from toolbox.experiment import run_experiment
+
+    monkeypatch.setenv("FTNMPC_COMPILE", "0")
+    data = ExperimentConfig.from_yaml(ROOT / "examples/configs/nominal_fault_sqp.yaml").to_dict()
+    data.update(duration=0.9, faults=[{"actuator": 0, "gain": 0.5, "start_time": 0.3}])
+    for variant, wrappers in (
+        ("nominal", []),
+        ("momentum", [{"type": "adaptive", "diagnoser": "momentum"}]),
+    ):
+        data["controller"]["wrappers"] = wrappers
+        run = tmp_path / "runs" / variant
+        run.mkdir(parents=True)
+        run_experiment(ExperimentConfig.from_dict(data)).save(run / "result")
+        scenario = {"faults.0.gain": 0.5}
+        (run / "run.json").write_text(json.dumps({"variant": variant, "scenario": scenario}))
+    out = run_script("diagnosis_table.py", [str(tmp_path)], monkeypatch, capsys)
+    assert "| momentum | 1 |" in out and "| nominal | 1 |" in out
