@@ -53,6 +53,7 @@ from toolbox.config_loader import (
     require,
     to_dict,
 )
+from toolbox.diagnosers.base import DIAGNOSER
 from toolbox.measurement import MeasurementSettings
 from toolbox.metrics import MetricsSettings
 from toolbox.references import StepReference
@@ -143,6 +144,8 @@ class ControllerConfig:
     time_budget : float or None
         Wall time per control step, s (``0.005``): every optimizer stops at it
         and applies the best plan found so far; None: no limit.
+    diagnoser : diagnoser settings or None
+        A diagnoser that only reports (:mod:`toolbox.diagnosers`); not with ``adaptive``.
     """
 
     type: str = "nmpc"
@@ -153,6 +156,7 @@ class ControllerConfig:
     estimator: Annotated[Any, ESTIMATOR] | None = None
     delay: Literal["none", "one_sample"] = "none"
     time_budget: float | None = None
+    diagnoser: Annotated[Any, DIAGNOSER] | None = None
 
     def __init__(
         self,
@@ -164,6 +168,7 @@ class ControllerConfig:
         estimator=None,
         delay: str = "none",
         time_budget: float | None = None,
+        diagnoser=None,
         **blocks,
     ):
         blocks = {**dict(options), **blocks}
@@ -192,6 +197,7 @@ class ControllerConfig:
             ("estimator", estimator),
             ("delay", delay),
             ("time_budget", None if time_budget is None else float(time_budget)),
+            ("diagnoser", diagnoser),
         ):
             object.__setattr__(self, key, value)
         require(
@@ -238,7 +244,7 @@ class ControllerConfig:
             if role is None:
                 raise ConfigError(
                     join(str(key)),
-                    "unknown key; expected one of optimizer, predictor, type, wrappers, "
+                    "unknown key; expected one of optimizer, predictor, type, wrappers, diagnoser, "
                     "estimator, delay, time_budget or an options block of a registered name: "
                     f"{', '.join(block_names())}",
                 )
@@ -257,8 +263,8 @@ class ControllerConfig:
         for name in dict.fromkeys([self.type, self.predictor, self.optimizer, *dict(self.options)]):
             data[name] = to_dict(self.block(name))
         data["wrappers"] = [WRAPPER.dump(w) for w in self.wrappers]
-        if self.estimator is not None:  # the loop's keys only when set: older dumps unchanged
-            data["estimator"] = ESTIMATOR.dump(self.estimator)
+        tagged = {"estimator": ESTIMATOR, "diagnoser": DIAGNOSER}  # when set: older dumps same
+        data |= {k: t.dump(v) for k, t in tagged.items() if (v := getattr(self, k)) is not None}
         if self.delay != "none":
             data["delay"] = self.delay
         if self.time_budget is not None:
@@ -405,4 +411,4 @@ def _rebuild(data: dict, base_dir: str | None) -> ExperimentConfig:
 
 
 #: ControllerConfig keys of the closed loop (not options blocks).
-_LOOP_KEYS = ("estimator", "delay", "time_budget")
+_LOOP_KEYS = ("estimator", "delay", "time_budget", "diagnoser")

@@ -23,9 +23,11 @@ from toolbox import registry
 from toolbox.config import ExperimentConfig
 from toolbox.config_loader import ConfigError
 from toolbox.controllers import codegen
+from toolbox.controllers.adaptive import AdaptiveSettings, Monitor, bind_diagnosers
 from toolbox.controllers.base import Controller, ControllerWrapper
 from toolbox.controllers.delayed import InputDelay
 from toolbox.controllers.estimated import Estimated
+from toolbox.diagnosers import build_diagnoser
 from toolbox.measurement import Measurement
 from toolbox.metrics import MetricsSettings
 from toolbox.models.base import Plant
@@ -239,15 +241,29 @@ def build_stack(
     for i, settings in enumerate(c.wrappers):
         inner = dataclasses.replace(ctx, inner=controller)
         controller = _built("wrappers", settings, inner, f"controller.wrappers[{i}]")
+    if c.diagnoser is not None:  # reports only
+        own = [i for i, w in enumerate(c.wrappers) if isinstance(w, AdaptiveSettings)]
+        if own:
+            raise ConfigError(
+                "controller.diagnoser",
+                f"controller.wrappers[{own[0]}] has its own diagnoser, which takes precedence; "
+                "set it there (its diagnoser key) and remove this one",
+            )
+        diagnoser = build_diagnoser(c.diagnoser, plant, controller, "controller.diagnoser")
+        controller = Monitor(controller, diagnoser)
     if c.delay == "one_sample":
         controller = InputDelay(controller)
+    estimator = None
     if c.estimator is not None:
         sensing = dataclasses.replace(
             ctx, predictor=controller.predictor or predictor, sensors=sensors or Measurement(plant)
         )
-        controller = Estimated(controller, _built("estimators", c.estimator, sensing,
-                                                  "controller.estimator"))  # fmt: skip
-    return controller
+        estimator = _built("estimators", c.estimator, sensing, "controller.estimator")
+    try:
+        bind_diagnosers(controller, estimator)  # diagnoser: ekf reads the loop's EKF
+    except ConfigError as err:
+        raise err.within("controller.estimator") from None
+    return controller if estimator is None else Estimated(controller, estimator)
 
 
 def _built(role: str, settings, ctx: registry.BuildContext, key: str):

@@ -24,6 +24,8 @@ What ``settings.build(ctx)`` gets, per role (and the config key that names it):
   build. A fault that subclasses :class:`toolbox.models.faults.SensorFault`
   (``sensor_bias``, ``sensor_drift``) acts on the measured output ``sensor``,
   the others on the plant.
+* ``diagnosers``: ``ctx.plant``, ``ctx.inner`` (the controller it watches)
+  (``controller.diagnoser``, ``controller.wrappers[i].diagnoser``)
 
 ``base_dir`` is the folder of the config file (None for configs built in
 Python): relative file names in settings resolve against it. A build raises
@@ -50,7 +52,7 @@ role's positional signature (plants: ``factory(settings, dt=, faults=,
 n_substeps=)``; predictors: ``factory(settings, plant, base_dir)``; optimizers:
 ``factory(settings)``; wrappers: ``factory(inner, settings)``; controllers:
 ``factory(config, plant)``; estimators: ``factory(settings, predictor,
-sensors)``), is still taken.
+sensors)``; diagnosers: ``factory(settings, plant, controller)``), is still taken.
 """
 
 from __future__ import annotations
@@ -77,6 +79,7 @@ ROLES = (
     "faults",
     "references",
     "estimators",
+    "diagnosers",
 )
 _SINGULAR = {role: role[:-1] for role in ROLES}
 #: Roles whose settings class is the component itself (nothing to build).
@@ -245,6 +248,8 @@ def build(role: str, settings: Any, ctx: BuildContext) -> Any:
         return factory(ctx.config, ctx.plant)
     if role == "estimators":
         return factory(settings, ctx.predictor, ctx.sensors)
+    if role == "diagnosers":
+        return factory(settings, ctx.plant, ctx.inner)
     return factory(settings, ctx)  # a role added later: the new signature
 
 

@@ -150,7 +150,7 @@ class Result:
         """True controlled angles (n + 1, n_y), rad."""
         return self.states[:, list(self.facts.output_index)]
 
-    def metrics(self, recovery_band_deg: float | None = None) -> dict:
+    def metrics(self, recovery_band_deg: float | None = None, faults=None) -> dict:
         """chi per segment (rad^2; the paper's per step interval), tracking errors, step times.
 
         ``deadline_missed`` and ``non_finite`` sum the per-step diagnostics
@@ -164,9 +164,12 @@ class Result:
         settling time (s) and overshoot (%) of :func:`toolbox.metrics.step_metrics`;
         ``ftc`` the fault-tolerance metrics of :func:`toolbox.ftc.ftc_metrics`
         (detection delay, false alarms, identification error, recovery time
-        into ``recovery_band_deg`` and the largest deviation after each fault).
+        into ``recovery_band_deg`` and the largest deviation after each fault)
+        of ``faults`` (typed fault objects; default: those of the run's config).
         """
         facts = self.facts
+        if faults is None:
+            faults = facts.faults
         if recovery_band_deg is None:
             recovery_band_deg = facts.recovery_band_deg
         band_deg = facts.tracking_band_deg
@@ -202,7 +205,7 @@ class Result:
                 labels,
                 shift=facts.chi_shift,
             ),
-            "ftc": ftc_metrics(self, recovery_band_deg),
+            "ftc": ftc_metrics(self, faults, recovery_band_deg),
         }
 
     def _dt(self) -> float:

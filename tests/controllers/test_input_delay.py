@@ -118,4 +118,5 @@ def test_adaptive_history_holds_the_applied_inputs(delay):
     stack, result = run(loop_config(delay, [{"type": "adaptive"}], [fault]))
     adaptive = next(c for c in layers(stack) if isinstance(c, Adaptive))
     n = adaptive.settings.n_samples
-    np.testing.assert_array_equal(adaptive._u_hist, result.inputs[-n:])
+    # the search takes u(k - 1) with x(k): after the last step it holds all inputs but the last
+    np.testing.assert_array_equal(adaptive.diagnoser._u_hist, result.inputs[-n - 1 : -1])
