@@ -68,6 +68,22 @@ def test_detection_delay_and_false_alarms():
     assert healthy["recovery_time_s"] == [] and healthy["chi_before_fault"] is None
 
 
+def test_faults_listed_out_of_time_order_take_the_earliest_onset():
+    """The first onset is the earliest ``start_time``, not the first fault of the config;
+    per-fault lists stay in config order.
+
+    Bug this catches: ``first = min(onsets)`` changed to ``first = onsets[0]`` in
+    ``ftc_metrics`` (fault time 6.0, detection delay 0.5 and 2 false alarms here).
+    """
+    m = ftc_metrics(make_result(deviation(), FAULTS[::-1], alarms=(1.0, 2.4, 6.5)))
+    assert m["fault_time_s"] == 2.0
+    assert m["detection_delay_s"] == pytest.approx(0.4)
+    assert m["false_alarms"] == 1
+    assert m["recovery_time_s"] == [None, pytest.approx(1.0)]
+    assert m["max_deviation_deg"] == pytest.approx([2.0, 4.0])
+    assert m["chi_before_fault"]["th1"] == 0.0  # nothing before 2 s
+
+
 def test_recovery_time_and_max_deviation_per_fault():
     m = ftc_metrics(make_result(deviation(), FAULTS), recovery_band_deg=1.0)
     assert m["recovery_time_s"][0] == pytest.approx(1.0)  # inside the band from 3.0 s on

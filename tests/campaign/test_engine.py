@@ -220,3 +220,32 @@ def test_a_cached_controller_is_not_reused_for_another_base_folder(tmp_path):
         outcomes.append(execute(task))
     assert [o["state"] for o in outcomes] == ["done", "done"]
     assert [o["cached"] for o in outcomes] == [False, False]
+
+
+def test_a_rescheduled_task_of_a_done_run_neither_recomputes_nor_rewrites(
+    tiny_sweep, tmp_path, monkeypatch
+):
+    """Dask may run a task twice (a worker lost after the run ended): the second time the
+    stored metrics come back and ``metrics.json`` is left as it is.
+
+    Bug this catches: the ``if store.state(run_id) == DONE`` early return of ``execute``
+    removed (or tested against FAILED): the run is recomputed and its files rewritten.
+    """
+    import toolbox.experiment
+
+    calls = []
+    real = toolbox.experiment.run_config
+    monkeypatch.setattr(
+        toolbox.experiment, "run_config", lambda *a, **k: calls.append(1) or real(*a, **k)
+    )
+    (run,) = load_sweep(tiny_sweep({"variants": {"nominal": {}}})).runs
+    task = task_of(run, tmp_path / "out", "metrics")
+    first = execute(task)
+    assert first["state"] == "done" and calls == [1]
+    store = RunStore(tmp_path / "out")
+    folder = store.path(run.run_id)
+    files = {p.name: p.stat().st_mtime_ns for p in folder.iterdir()}
+    again = execute(task)
+    assert calls == [1]  # not recomputed
+    assert again["state"] == "done" and again["metrics"] == store.metrics(run.run_id)
+    assert {p.name: p.stat().st_mtime_ns for p in folder.iterdir()} == files

@@ -101,6 +101,26 @@ def test_bootstrap_interval_is_seeded():
     assert lo < np.median(d) < hi
 
 
+def test_the_default_bootstrap_interval_is_95_percent():
+    """Reference numbers, computed once: the seeded 95 % percentile interval of the median
+    of these 40 normal samples is [-0.387, 0.217] (a 90 % one would be [-0.316, 0.170]).
+
+    Bug this catches: ``level: float = 0.95`` changed to ``0.90`` in
+    ``bootstrap_median_ci`` (or the tail computed as ``100 * (1 - level)``).
+    """
+    d = np.random.default_rng(0).normal(size=40)
+    assert bootstrap_median_ci(d, seed=5) == pytest.approx([-0.387, 0.217], abs=1e-3)
+    assert bootstrap_median_ci(d, seed=5, level=0.9) == pytest.approx([-0.316, 0.170], abs=1e-3)
+
+
+def test_the_summary_comparison_interval_is_the_95_percent_one(records):
+    s = summarize(records, ["nominal", "adaptive"], n_boot=500, seed=1)
+    (c,) = s["comparisons"]
+    diff = [7 - 14, 8 - 14, 9 - 14, 0]  # adaptive - nominal chi sums, scenario order
+    assert c["ci95"] == bootstrap_median_ci(diff, n_boot=500, seed=1, level=0.95)
+    assert c["ci95"] != bootstrap_median_ci(diff, n_boot=500, seed=1, level=0.9)
+
+
 def test_figures_box_and_heat_map(records, tmp_path):
     figures = campaign_figures(records, ["nominal", "adaptive"])
     assert set(figures) == {"chi_box", "chi_heat"}
@@ -153,3 +173,4 @@ def test_an_interval_no_run_reached_is_not_counted_as_a_loss(recwarn):
     assert s["variants"]["adaptive"]["chi_interval"]["th1"]["mean"] == [1.0, 1.0, None]
     assert not [w for w in recwarn if issubclass(w.category, RuntimeWarning)]
     assert "| th1 | 0 % | 100 % | - |" in to_markdown(s)
+

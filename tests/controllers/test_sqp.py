@@ -177,6 +177,36 @@ def test_sqp_reports_a_line_search_that_fails_off_the_optimum_as_failure(toy_pre
     assert better.cost < result.cost - 10.0
 
 
+def atan_problem() -> Problem:
+    """J(z) = atan(z)^2: Newton on atan overshoots past |z| = 1.3917 (its 2-cycle)."""
+    z, p = ca.SX.sym("z"), ca.SX.sym("P")
+    r = ca.atan(z) * p
+    return Problem(
+        cost=ca.Function("J", [z, p], [r**2]),
+        lower=np.array([-10.0]),
+        upper=np.array([10.0]),
+        residuals=ca.Function("r", [z, p], [r]),
+    )
+
+
+def test_sqp_line_search_never_accepts_a_cost_increase():
+    """From z0 = 1.39183 the full Gauss-Newton step lands at -1.39197, where the cost is
+    higher by 1e-4 of J(z0): less than the Armijo margin 1e-4 * 2 |g'd| = 2e-4 J(z0), so
+    only the condition's sign keeps the step out; half a step lands near the optimum 0.
+
+    Bug this catches: ``trial <= cost + 1e-4 * alpha * 2 * slope`` changed to
+    ``trial <= cost - 1e-4 * alpha * 2 * slope`` in ``SqpSolver.solve``: the step
+    is taken and the solve reports ``ftol_reached`` at a higher cost than its start.
+    """
+    z0, params = np.array([1.39183]), np.array([1.0])
+    solver = Sqp(SqpSettings(compile=False, model_tol=0.0)).setup(atan_problem())
+    start = solver.evaluate(params, z0)
+    full = solver.evaluate(params, z0 - np.arctan(z0) * (1 + z0**2))  # Newton step on atan
+    assert start < full < start * (1 + 2e-4)  # the crafted case: a small increase
+    result = solver.solve(params, z0)
+    assert result.success and result.cost < 1e-12 and abs(result.z[0]) < 1e-6
+
+
 class NanForPositiveTau1(Predictor):
     """The toy double integrator, NaN wherever tau1 > 0: a predictor with a NaN region."""
 

@@ -230,3 +230,64 @@ def test_robust_warm_starts_each_scenario_from_its_own_plan():
     assert inner.warm[:2] == [None, None]
     np.testing.assert_allclose(inner.warm[2], [100.0, 100.0])
     np.testing.assert_allclose(inner.warm[3], [50.0, 100.0])
+
+
+class ToyInner(CostIsGain):
+    """CostIsGain with the double-integrator toy predictor (its model gains multiply u)."""
+
+    def __init__(self, predictor):
+        super().__init__()
+        self.predictor = predictor
+        self.output_index = (0, 1)
+
+
+def drive_search(predictor, true_gain, settings, n_steps, seed=3):
+    """Run the gain search on exact toy data: the plant is the predictor with gain
+    ``true_gain`` on actuator 0, excited by seeded random torques.
+
+    Returns the wrapper and the identified gain after each observe (n_steps,).
+    """
+    adaptive = Adaptive(ToyInner(predictor), settings)
+    rng = np.random.default_rng(seed)
+    x, truth, gains = np.zeros(4), np.array([true_gain, 1.0]), []
+    for _ in range(n_steps):
+        adaptive.observe(x)
+        gains.append(adaptive.gains[0])
+        u = rng.normal(size=2)
+        adaptive.commit(Solution(u=u, params=np.ones(2)))
+        x = np.asarray(predictor.function(x, u, truth)).ravel()
+    return adaptive, np.array(gains)
+
+
+def test_adaptive_search_halves_its_step_off_the_grid(toy_predictor):
+    """A true gain of 0.71 lies between the 0.02 grid points 0.70 and 0.72 that the search
+    reaches from 1 with its initial step; only halving the step gets closer.
+
+    Bug this catches: ``self._dg[i] /= 2`` changed to ``self._dg[i] /= 1`` in
+    ``Adaptive._update_search`` (the search then ends at 0.72 or 0.70, error 0.01).
+    """
+    settings = AdaptiveSettings(n_samples=10, n_consecutive=3, compile=False)
+    adaptive, gains = drive_search(toy_predictor, 0.71, settings, 200)
+    assert gains[0] == 1.0
+    assert abs(gains[-1] - 0.71) < 1e-3, gains[-20:]
+    assert adaptive._dg[0] < settings.step_init / 8  # halved at least four times
+
+
+def test_alarm_fires_on_the_sample_the_gain_has_been_beyond_the_threshold_long_enough(
+    toy_predictor,
+):
+    """``alarm_samples`` consecutive samples with |gain - 1| > ``alarm_threshold``: the alarm
+    is stamped with the last of them, k_first + alarm_samples - 1 (k: observe count).
+
+    Bug this catches: ``self._beyond[i] >= s.alarm_samples`` changed to ``>`` in
+    ``Adaptive._check_alarm`` (the alarm one sample late).
+    """
+    settings = AdaptiveSettings(
+        n_samples=10, n_consecutive=3, alarm_threshold=0.2, alarm_samples=7, compile=False
+    )
+    adaptive, gains = drive_search(toy_predictor, 0.6, settings, 120)
+    first = int(np.flatnonzero(np.abs(gains - 1) > 0.2)[0])  # gains[k]: seen by check k
+    alarms = [e for e in adaptive.events() if e["type"] == "fault_alarm"]
+    assert len(alarms) == 1 and alarms[0]["actuator"] == 0
+    assert alarms[0]["time"] == round((first + 7 - 1) * toy_predictor.dt, 9)
+    assert abs(alarms[0]["gain"] - 1) > 0.2
