@@ -1,4 +1,8 @@
+import random
+
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from toolbox.campaign.spec import load_sweep, run_id, set_path
 from toolbox.config_loader import ConfigError
@@ -148,3 +152,35 @@ def test_a_bad_sweep_writes_nothing(tiny_sweep, tmp_path):
     with pytest.raises(ConfigError):
         args.func(args)
     assert not out.exists()
+
+
+def _shuffled(data, rng):
+    """``data`` with the keys of every mapping (nested too) in a random order."""
+    if isinstance(data, dict):
+        keys = list(data)
+        rng.shuffle(keys)
+        return {k: _shuffled(data[k], rng) for k in keys}
+    if isinstance(data, list):
+        return [_shuffled(x, rng) for x in data]
+    return data
+
+
+json_leaf = st.one_of(
+    st.none(), st.booleans(), st.integers(), st.floats(allow_nan=False, allow_infinity=False),
+    st.text(max_size=5),
+)  # fmt: skip
+json_data = st.recursive(
+    json_leaf,
+    lambda inner: (
+        st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=5), inner, max_size=5)
+    ),
+    max_leaves=12,
+)
+
+
+@settings(max_examples=50, deadline=None)
+@given(config=st.dictionaries(st.text(max_size=8), json_data, max_size=6), seed=st.integers(0, 99))
+def test_the_run_id_does_not_depend_on_key_order(config, seed):
+    shuffled = _shuffled(config, random.Random(seed))
+    assert run_id(shuffled, "1.0") == run_id(config, "1.0")
+    assert run_id(config, "1.0") != run_id(config, "1.1")  # the version is part of it

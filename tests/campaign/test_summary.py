@@ -1,5 +1,7 @@
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from toolbox.campaign.figures import campaign_figures
 from toolbox.campaign.summary import bootstrap_median_ci, chi_sum, summarize, to_markdown
@@ -174,3 +176,16 @@ def test_an_interval_no_run_reached_is_not_counted_as_a_loss(recwarn):
     assert not [w for w in recwarn if issubclass(w.category, RuntimeWarning)]
     assert "| th1 | 0 % | 100 % | - |" in to_markdown(s)
 
+
+@settings(max_examples=60, deadline=None)
+@given(
+    diff=st.lists(st.floats(-1e3, 1e3, allow_nan=False), min_size=1, max_size=30),
+    levels=st.lists(st.floats(0.05, 0.99), min_size=2, max_size=2, unique=True),
+    seed=st.integers(0, 2**16),
+)
+def test_the_bootstrap_interval_widens_with_the_level(diff, levels, seed):
+    """Same seed, same resamples: a higher level's interval contains the lower one's."""
+    low, high = sorted(levels)
+    lo_a, hi_a = bootstrap_median_ci(diff, n_boot=200, seed=seed, level=low)
+    lo_b, hi_b = bootstrap_median_ci(diff, n_boot=200, seed=seed, level=high)
+    assert lo_b <= lo_a <= hi_a <= hi_b

@@ -4,6 +4,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from toolbox.cli import main
 from toolbox.config import ExperimentConfig
@@ -254,3 +256,49 @@ def test_an_example_config_per_actuator_fault_type():
         (fault,) = config.faults
         assert config.to_dict()["faults"][0]["type"] == path.stem
         assert build_plant(config).n_u > fault.actuator
+
+
+# -- properties over random faults and times (hypothesis) --
+finite = {"allow_nan": False, "allow_infinity": False}
+unit_gain = st.floats(0.0, 1.0, **finite)
+when = st.floats(0.0, 50.0, **finite)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    kind=st.sampled_from(["loss", "drift", "stuck", "float", "bias"]),
+    gain=unit_gain,
+    start=when,
+    duration=st.floats(1e-3, 20.0, **finite),
+    times=st.lists(st.floats(0.0, 100.0, **finite), min_size=1, max_size=20),
+)
+def test_effectiveness_stays_within_0_and_1(kind, gain, start, duration, times):
+    fault = {
+        "loss": lambda: ActuatorFault(0, gain, start),
+        "drift": lambda: DriftFault(0, gain, start, duration),
+        "stuck": lambda: StuckFault(0, start),
+        "float": lambda: FloatFault(0, start),
+        "bias": lambda: BiasFault(1, 5.0, start),
+    }[kind]()
+    for t in times:
+        g = actuator_gains([fault], t, 2)
+        assert np.all((0.0 <= g) & (g <= 1.0)), (t, g)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    gain=st.floats(0.0, 2.0, **finite),
+    start=when,
+    duration=st.floats(1e-3, 20.0, **finite),
+    times=st.lists(st.floats(0.0, 100.0, **finite), min_size=2, max_size=30),
+)
+def test_drift_effectiveness_moves_monotonically_from_1_to_its_gain(gain, start, duration, times):
+    """Over time a drift's effectiveness only moves from 1 towards ``gain``: it never
+    overshoots either end, and never comes back."""
+    fault = DriftFault(0, gain, start, duration)
+    factors = np.array([fault.factor(t) for t in sorted(times)])
+    lo, hi = min(1.0, gain), max(1.0, gain)
+    assert np.all((lo - 1e-12 <= factors) & (factors <= hi + 1e-12))
+    steps = np.diff(factors) * np.sign(gain - 1.0)  # >= 0 when moving towards gain
+    assert np.all(steps >= -1e-12), factors
+    assert fault.factor(start + duration) == pytest.approx(gain, abs=1e-9)  # t - start rounds
