@@ -5,11 +5,11 @@ import json
 import numpy as np
 import pytest
 
-from toolbox.ftc import ftc_metrics
+from toolbox.ftc import ftc_metrics, recovery_after
 from toolbox.result import Result
 
 DT = 0.1
-N = 100  # 10 s; reference steps at 0 and 5 s, no shift: intervals [0, 50) and [50, 101)
+N = 100  # 10 s; reference steps at 0 and 5 s, no shift: intervals [0, 51) and [51, 101)
 
 
 def make_result(deviation_deg, faults, alarms=(), gain_hat=None, gains=None, pre_error=0.0):
@@ -131,3 +131,53 @@ def test_result_metrics_carry_ftc_and_p99_and_serialize():
     assert metrics["ftc"]["detection_delay_s"] == pytest.approx(0.4)
     assert metrics["step_time_ms"]["p99"] == pytest.approx(1.0)
     json.dumps(metrics)
+
+
+def test_an_alarm_at_the_onset_is_a_detection_with_no_delay():
+    for at in (2.0, 2.0 - 1e-12):  # the onset, or the sample computed as 1.9999... s
+        m = ftc_metrics(make_result(deviation(), FAULTS, alarms=(at,)))
+        assert m["detection_delay_s"] == pytest.approx(0.0, abs=1e-11)
+        assert m["false_alarms"] == 0
+
+
+def test_the_window_starts_at_the_onset_sample():
+    """Only the onset sample leaves the band: recovery one sample later."""
+    d = np.zeros(N + 1)
+    d[20] = 3.0
+    m = ftc_metrics(make_result(d, FAULTS[:1]))
+    assert m["max_deviation_deg"] == pytest.approx([3.0])
+    assert m["recovery_time_s"] == [pytest.approx(DT)]
+
+
+def test_a_fault_on_an_interval_boundary_is_scored_in_the_interval_it_starts():
+    """Onset at 5.1 s, the first sample of the second interval [51, 101)."""
+    d = np.zeros(N + 1)
+    d[51:61] = 2.0
+    m = ftc_metrics(make_result(d, [{"start_time": 5.1}]))
+    assert m["max_deviation_deg"] == pytest.approx([2.0])
+    assert m["recovery_time_s"] == [pytest.approx(1.0)]
+
+
+def test_a_run_whose_config_has_no_faults_key_has_no_fault():
+    result = make_result(deviation(), [], alarms=(1.0,))
+    del result.meta["config"]["faults"]
+    assert ftc_metrics(result)["fault_time_s"] is None
+    result.meta.pop("config")
+    m = ftc_metrics(result)
+    assert m["fault_time_s"] is None and m["false_alarms"] == 1
+
+
+def test_an_actuator_without_estimates_in_the_last_interval_does_not_hide_the_next():
+    gain_hat = np.full((N, 2), 0.8)
+    gain_hat[50:, 0] = np.nan  # actuator 0 identified before the last interval only
+    m = ftc_metrics(make_result(deviation(), FAULTS, gain_hat=gain_hat))
+    assert m["identified_gain"] == {"1": pytest.approx(0.8)}
+
+
+def test_a_deviation_on_the_band_is_inside_it():
+    time = np.arange(4) * DT
+    assert recovery_after(time, [2.0, 1.0, 1.0, 1.0], (0, 4), 0.0, band=1.0) == (
+        pytest.approx(DT),
+        2.0,
+    )
+    assert recovery_after(time, [1.0, 1.0, 1.0, 1.0], (0, 4), 0.0, band=1.0) == (0.0, 1.0)

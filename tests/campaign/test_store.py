@@ -1,6 +1,6 @@
 import json
 
-from toolbox.campaign.store import DONE, FAILED, TODO, RunStore
+from toolbox.campaign.store import DONE, FAILED, TODO, RunStore, write_bytes, write_text
 
 
 def test_states_follow_the_files(tmp_path):
@@ -38,3 +38,59 @@ def test_metrics_are_written_after_the_result(tmp_path, monkeypatch):
 
     store.finish("abc", {"chi": {}}, FakeResult())
     assert order == [("result", TODO)] and store.state("abc") == DONE
+
+
+def test_the_layout_is_runs_then_the_run_id(tmp_path):
+    store = RunStore(tmp_path)
+    assert store.path("abc") == tmp_path / "runs" / "abc"
+    store.begin("abc", {"name": "x"}, {"variant": "v", "scenario": {}})
+    info = json.loads((tmp_path / "runs" / "abc" / "run.json").read_text())
+    assert info == {"run_id": "abc", "variant": "v", "scenario": {}}
+
+
+def test_config_yaml_names_the_base_folder(tmp_path):
+    store = RunStore(tmp_path)
+    store.begin("abc", {"name": "x"}, {"variant": "v", "scenario": {}}, base_dir="/some/configs")
+    text = (store.path("abc") / "config.yaml").read_text()
+    assert "relative_to: /some/configs" in text
+    store.begin("def", {"name": "x"}, {"variant": "v", "scenario": {}})
+    assert "relative_to" not in (store.path("def") / "config.yaml").read_text()
+
+
+def test_a_failure_without_traceback_and_the_answers_for_a_run_never_started(tmp_path):
+    store = RunStore(tmp_path)
+    assert store.error("abc") is None and store.metrics("abc") is None
+    store.fail("abc", "ValueError: boom")
+    assert store.error("abc") == {"error": "ValueError: boom", "traceback": ""}
+    assert store.metrics("abc") is None
+
+
+def test_the_full_result_is_saved_as_result_npz_in_the_run_folder(tmp_path):
+    store = RunStore(tmp_path)
+    saved = []
+
+    class FakeResult:
+        def save(self, path):
+            saved.append(path)
+
+    store.finish("abc", {"chi": {}}, FakeResult())
+    assert saved == [store.path("abc") / "result.npz"]
+
+
+def test_clean_counts_every_leftover_and_an_empty_campaign_has_none(tmp_path):
+    store = RunStore(tmp_path)
+    assert store.clean() == 0  # no runs folder yet
+    for run_id in ("a", "b"):
+        store.path(run_id).mkdir(parents=True)
+        (store.path(run_id) / ".metrics.json.x.tmp").write_text("{")
+    (store.path("a") / ".config.yaml.y.tmp").write_text("")
+    assert store.clean() == 3
+    assert store.clean() == 0
+
+
+def test_write_text_and_write_bytes_write_whole_files(tmp_path):
+    write_text(tmp_path / "a.md", "# title\n")
+    write_bytes(tmp_path / "b.bin", lambda f: f.write(b"\x00\x01"))
+    assert (tmp_path / "a.md").read_text() == "# title\n"
+    assert (tmp_path / "b.bin").read_bytes() == b"\x00\x01"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.md", "b.bin"]  # no temporaries

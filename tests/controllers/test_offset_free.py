@@ -66,6 +66,16 @@ def test_disturbance_model_adds_d_to_the_torques_and_holds_it():
         model.augment(np.zeros(5))
 
 
+def test_disturbance_model_states_are_float_arrays_and_its_base_is_checked():
+    """An integer state given as a list comes back as floats (estimators write into it)."""
+    model = InputDisturbanceModel(AnalyticPredictor(RobotArm2DOF()))
+    for x in ([1, 0, 0, 0], [1, 0, 0, 0, 2, 3]):
+        assert model.augment(x).dtype == float
+    assert model.check_estimate([1, 0, 0, 0, 2, 3]).dtype == float
+    with pytest.raises(TypeError, match="base must be a Predictor, got str"):
+        InputDisturbanceModel("analytic")
+
+
 def test_disturbance_observer_removes_the_offset_of_a_constant_torque_bias():
     result = run_experiment(config())
     error = final_error_deg(result)

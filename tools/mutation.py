@@ -1,0 +1,182 @@
+"""Mutation testing of the core modules with mutmut, module by module, resumable.
+
+Usage (from the repository root, with ``pip install -e ".[dev,mutation]"``)::
+
+    python tools/mutation.py faults ftc          # test the mutants of these modules
+    python tools/mutation.py --all               # every core module, smallest first
+    python tools/mutation.py --report            # scores only, from what is stored
+    python tools/mutation.py --survivors ftc     # the surviving mutants, with their diffs
+
+mutmut's configuration is the ``[mutmut]`` section of ``setup.cfg``: the core
+modules it mutates and the tests it may run. On its first run mutmut runs that
+test selection once to learn which tests call which function; each mutant then
+runs only the tests that call the mutated function, fastest first, until one
+fails. Results are kept in ``mutants/`` (git-ignored): an interrupted run
+resumes where it stopped, and a module already done is not run again (delete
+``mutants/`` after the code moves to start over).
+
+The score of a module is killed / (mutants - equivalent - not covered):
+mutants that a timeout stopped count as killed; the equivalent mutants are
+listed in ``tools/equivalent_mutants.txt`` (one name per line, ``#`` and the
+reason after it); "no tests" mutants are in code that no selected test calls,
+and are reported apart.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+MUTANTS = ROOT / "mutants"
+EQUIVALENT = ROOT / "tools" / "equivalent_mutants.txt"
+
+#: short name -> source file, smallest first (the order of --all)
+MODULES = {
+    "ftc": "toolbox/ftc.py",
+    "store": "toolbox/campaign/store.py",
+    "metrics": "toolbox/metrics.py",
+    "offset_free": "toolbox/controllers/offset_free.py",
+    "robust": "toolbox/controllers/robust.py",
+    "summary": "toolbox/campaign/summary.py",
+    "faults": "toolbox/models/faults.py",
+    "measurement": "toolbox/measurement.py",
+    "engine": "toolbox/campaign/engine.py",
+    "ekf": "toolbox/estimators/ekf.py",
+    "adaptive": "toolbox/controllers/adaptive.py",
+    "nmpc_problem": "toolbox/controllers/nmpc_problem.py",
+    "optimizers.problem": "toolbox/controllers/optimizers/problem.py",
+    "optimizers.base": "toolbox/controllers/optimizers/base.py",
+    "optimizers.bobyqa": "toolbox/controllers/optimizers/bobyqa.py",
+    "optimizers.ipopt": "toolbox/controllers/optimizers/ipopt.py",
+    "optimizers.sqp": "toolbox/controllers/optimizers/sqp.py",
+    "nmpc": "toolbox/controllers/nmpc.py",
+}
+
+KILLED = {1, 3, 36, 24, -24, 152, 255}  # a failing test, pytest's internal error, a timeout
+SURVIVED, NO_TESTS = {0}, {5, 33}
+
+
+def prefix(module: str) -> str:
+    """The mutant-name prefix of a module: its dotted path and a dot."""
+    return MODULES[module].removesuffix(".py").replace("/", ".") + "."
+
+
+def results(module: str) -> dict[str, int | None]:
+    """Mutant name -> mutmut exit code (None: not tested yet), {} before the first run."""
+    meta = MUTANTS / (MODULES[module] + ".meta")
+    if not meta.is_file():
+        return {}
+    return json.loads(meta.read_text())["exit_code_by_key"]
+
+
+def equivalent() -> dict[str, str]:
+    """Mutant name -> the reason it is equivalent (``tools/equivalent_mutants.txt``)."""
+    out = {}
+    for line in EQUIVALENT.read_text().splitlines() if EQUIVALENT.is_file() else []:
+        name, _, reason = line.partition("#")
+        if name.strip():
+            out[name.strip()] = reason.strip()
+    return out
+
+
+def score(module: str) -> dict:
+    """Counts and score of a module from the stored results."""
+    codes = results(module)
+    equiv = {k for k in equivalent() if k.startswith(prefix(module))}
+    counted = {k: c for k, c in codes.items() if k not in equiv}
+    killed = sum(c in KILLED for c in counted.values())
+    survived = sorted(k for k, c in counted.items() if c in SURVIVED)
+    no_tests = sorted(k for k, c in counted.items() if c in NO_TESTS)
+    pending = sorted(k for k, c in counted.items() if c is None)
+    other = sorted(
+        k for k, c in counted.items() if c is not None and c not in KILLED | SURVIVED | NO_TESTS
+    )
+    tested = killed + len(survived) + len(other)
+    return {
+        "mutants": len(codes),
+        "equivalent": len(equiv & set(codes)),
+        "stale_equivalent": sorted(equiv - set(codes)),
+        "killed": killed,
+        "survived": survived,
+        "no_tests": no_tests,
+        "pending": pending,
+        "other": other,
+        "score": killed / tested if tested else None,
+    }
+
+
+def run(module: str, max_children: int) -> int:
+    """Test the untested mutants of ``module`` (all of them on the first run)."""
+    codes = results(module)
+    todo = [k for k, c in codes.items() if c is None] if codes else [prefix(module) + "*"]
+    if not todo:
+        print(f"{module}: every mutant has a result (delete mutants/ to start over)")
+        return 0
+    print(f"{module}: {len(todo) if codes else 'all'} mutants to test", flush=True)
+    env = {**os.environ, "FTNMPC_COMPILE": "0"}
+    command = [sys.executable, "-m", "mutmut", "run", "--max-children", str(max_children)]
+    return subprocess.call(command + todo, cwd=ROOT, env=env)
+
+
+def survivors(module: str) -> None:
+    """Print each surviving mutant of ``module`` with its diff (``mutmut show``)."""
+    for name in score(module)["survived"]:
+        subprocess.call([sys.executable, "-m", "mutmut", "show", name], cwd=ROOT)
+
+
+def report(modules) -> None:
+    print(
+        f"{'module':20} {'mutants':>7} {'equiv':>5} {'killed':>6} {'surv':>5} "
+        f"{'no test':>7} {'pending':>7} {'score':>6}"
+    )
+    for module in modules:
+        s = score(module)
+        if not s["mutants"]:
+            print(f"{module:20} not run")
+            continue
+        pct = "-" if s["score"] is None else f"{100 * s['score']:.1f} %"
+        print(
+            f"{module:20} {s['mutants']:7} {s['equivalent']:5} {s['killed']:6} "
+            f"{len(s['survived']):5} {len(s['no_tests']):7} {len(s['pending']):7} {pct:>6}"
+        )
+        for name in s["stale_equivalent"]:
+            print(f"    listed as equivalent but no such mutant: {name}")
+        for name in s["other"]:
+            print(f"    {name}: exit code {results(module)[name]}")
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("modules", nargs="*", help=f"among: {', '.join(MODULES)}")
+    parser.add_argument("--all", action="store_true", help="every core module, smallest first")
+    parser.add_argument("--report", action="store_true", help="print the scores, run nothing")
+    parser.add_argument("--survivors", action="store_true", help="show the surviving mutants")
+    parser.add_argument("--max-children", type=int, default=1, help="parallel mutants (1)")
+    args = parser.parse_args(argv)
+    if not (args.modules or args.all or args.report):
+        parser.error("name the modules to test, or --all")
+    modules = args.modules or list(MODULES)
+    unknown = [m for m in modules if m not in MODULES]
+    if unknown:
+        parser.error(f"unknown module(s) {unknown}; known: {', '.join(MODULES)}")
+    if args.survivors:
+        for module in modules:
+            survivors(module)
+        return 0
+    if not args.report:
+        for module in modules:
+            code = run(module, args.max_children)
+            if code != 0:
+                print(f"{module}: mutmut exited with {code}", file=sys.stderr)
+                return code
+    report(modules)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
