@@ -1,4 +1,5 @@
 import dataclasses
+import time
 
 import numpy as np
 import pytest
@@ -12,6 +13,7 @@ from toolbox.controllers import (
     Bobyqa,
     Controller,
     Robust,
+    RobustSettings,
     Solution,
 )
 from toolbox.experiment import build_controller, build_plant, run_closed_loop
@@ -291,3 +293,88 @@ def test_alarm_fires_on_the_sample_the_gain_has_been_beyond_the_threshold_long_e
     assert len(alarms) == 1 and alarms[0]["actuator"] == 0
     assert alarms[0]["time"] == round((first + 7 - 1) * toy_predictor.dt, 9)
     assert abs(alarms[0]["gain"] - 1) > 0.2
+
+
+class Scripted(CostIsGain):
+    """CostIsGain whose solutions report given per-scenario stats (by the first gain)."""
+
+    def __init__(self, stats):
+        super().__init__()
+        self.stats, self.deadlines = stats, []
+
+    def solve(self, x, ref, params, warm_plan=None, deadline=None):
+        self.deadlines.append(deadline)
+        s = super().solve(x, ref, params)
+        return dataclasses.replace(s, **self.stats.get(float(params[0]), {}))
+
+
+def test_robust_adds_up_the_scenarios_work_and_names_the_one_that_failed():
+    stats = {
+        1.0: dict(n_evals=4, solve_time=0.25, n_non_finite=1, status="ok"),
+        0.5: dict(n_evals=6, solve_time=0.5, success=False, timed_out=True, status="max_iter"),
+    }
+    robust = Robust(Scripted(stats), scenarios=[[1.0, 1.0], [0.5, 1.0]])
+    solution = robust.solve(np.zeros(4), np.zeros((1, 2)), np.ones(2))
+    assert robust.inner.deadlines == [None, None]  # no budget: no deadline
+    assert (solution.n_evals, solution.n_solves, solution.solve_time) == (10, 2, 0.75)
+    assert solution.n_non_finite == 1 and solution.timed_out
+    assert not solution.success and solution.status == "scenario 1: max_iter"
+    np.testing.assert_allclose(solution.tracked_params, [[1.0, 1.0], [0.5, 1.0]])
+    # the chosen scenario failing: its own status
+    robust = Robust(Scripted({1.0: dict(success=False, status="diverged")}), [[1.0, 1.0]])
+    solution = robust.solve(np.zeros(4), np.zeros((1, 2)), np.ones(2))
+    assert not solution.success and solution.status == "diverged"
+
+
+def test_robust_gives_each_scenario_an_equal_share_of_the_time_left():
+    inner = Scripted({})
+    robust = Robust(inner, scenarios=[[1.0, 1.0], [0.8, 1.0], [0.5, 1.0]])
+    start = time.perf_counter()
+    robust.solve(np.zeros(4), np.zeros((1, 2)), np.ones(2), deadline=start + 3.0)
+    first, second, third = inner.deadlines
+    assert start + 1.0 - 0.05 < first <= start + 1.0 + 0.05  # a third of 3 s
+    assert first < second < third == start + 3.0  # the last one gets what is left
+    inner.deadlines.clear()
+    robust.solve(np.zeros(4), np.zeros((1, 2)), np.ones(2), deadline=start - 1.0)  # past
+    assert all(d <= time.perf_counter() for d in inner.deadlines)
+    robust.inner.time_budget = 0.3  # no deadline given: the budget from now
+    inner.deadlines.clear()
+    now = time.perf_counter()
+    robust.solve(np.zeros(4), np.zeros((1, 2)), np.ones(2))
+    assert now + 0.3 <= inner.deadlines[-1] <= now + 0.3 + 0.05
+
+
+def test_robust_reset_forgets_the_choice_and_the_plans():
+    robust = Robust(CostIsGain(), scenarios=[[1.0, 1.0], [0.5, 1.0]])
+    robust.reset(np.zeros(4))
+    assert robust.diagnostics()["scenario"] == -1
+    assert np.isnan(robust.diagnostics()["scenario_costs"]).all()
+    robust.step(np.zeros(4), np.zeros((1, 2)))
+    assert robust.diagnostics()["scenario"] == 0
+    robust.reset(np.zeros(4))
+    assert robust.diagnostics()["scenario"] == -1 and robust._plans == [None, None]
+    assert np.isnan(robust.diagnostics()["scenario_costs"]).all()
+    # a solution made elsewhere (no entry of this wrapper) is committed as it is
+    u = robust.commit(Solution(u=np.array([3.0, 4.0]), params=np.ones(2)))
+    np.testing.assert_allclose(u, [3.0, 4.0])
+    assert robust.diagnostics()["scenario"] == -1
+
+
+def test_robust_settings_and_default_scenarios_errors():
+    with pytest.raises(ConfigError, match="scenarios: needs at least one scenario"):
+        RobustSettings(scenarios=())
+    with pytest.raises(ConfigError, match=r"same number of gains, got \[\[1.0\], \[1.0, 0.5\]\]"):
+        RobustSettings(scenarios=((1.0,), (1.0, 0.5)))
+    with pytest.raises(ConfigError, match="scenarios: gains must be > 0"):
+        RobustSettings(scenarios=((1.0, 0.0),))
+    assert RobustSettings().scenarios == ((1.0, 1.0), (0.5, 1.0))
+
+    class OneGain(CostIsGain):
+        def model_params(self):
+            return np.ones(1)
+
+    with pytest.raises(ValueError, match=r"are the paper's for 2 actuators; give scenarios of 1"):
+        Robust(OneGain())
+    with pytest.raises(ValueError, match=r"got shape \(1, 3\)"):
+        Robust(CostIsGain(), scenarios=[[1.0, 1.0, 1.0]])
+    np.testing.assert_allclose(Robust(CostIsGain()).scenarios, [[1.0, 1.0], [0.5, 1.0]])

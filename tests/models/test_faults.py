@@ -125,6 +125,31 @@ def test_true_effectiveness_of_every_type():
     assert plant.actuator_gains(1.5).tolist() == [0.5, 0.0]
 
 
+def test_effectiveness_is_one_per_actuator_with_the_faulty_one_scaled():
+    fault = ActuatorFault(1, 0.3, 1.0)
+    assert fault.effectiveness(0.5, 3).tolist() == [1.0, 1.0, 1.0]  # before onset
+    assert fault.effectiveness(1.5, 3).tolist() == [1.0, 0.3, 1.0]
+
+
+def test_delivered_torques_of_integer_commands_keep_their_fractions():
+    delivered = delivered_torques([ActuatorFault(0, 0.5, 0.0)], [0.0, 0.1], [[3, 1], [5, -1]])
+    assert delivered.tolist() == [[1.5, 1.0], [2.5, -1.0]]
+
+
+def test_bad_fault_values_are_named_in_the_error():
+    with pytest.raises(ValueError, match="torque must be finite"):
+        BiasFault(0, float("nan"), 1.0)
+    with pytest.raises(ValueError, match="gain must be >= 0, got -0.5"):
+        DriftFault(0, -0.5, 1.0)
+    with pytest.raises(ValueError, match="gain must be >= 0, got -0.5"):
+        ActuatorFault(0, -0.5, 1.0)
+    for actuator in (True, 1.0, -1):
+        with pytest.raises(ValueError, match=f"actuator must be an integer >= 0, got {actuator}"):
+            FloatFault(actuator, 1.0)
+    with pytest.raises(ValueError, match="start_time must be >= 0 s, got -1.0"):
+        FloatFault(0, -1.0)
+
+
 @pytest.mark.parametrize(
     "entry, cls",
     [
