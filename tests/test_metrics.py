@@ -116,3 +116,49 @@ def test_the_metrics_block_is_validated_and_sets_the_recovery_band():
     scored = ExperimentConfig.from_dict({"metrics": {"recovery_band_deg": 2.5}})
     assert scored.to_dict()["metrics"] == {"recovery_band_deg": 2.5}
     assert ExperimentConfig.from_dict(scored.to_dict()) == scored
+
+
+def test_time_stats_percentiles_and_an_empty_run():
+    stats = time_stats_ms(np.arange(1, 101) * 1e-3)  # 1 ... 100 ms
+    assert stats == pytest.approx({"median": 50.5, "p90": 90.1, "p99": 99.01, "max": 100.0})
+    empty = time_stats_ms(np.array([]))
+    assert sorted(empty) == ["max", "median", "p90", "p99"]
+    assert all(np.isnan(v) for v in empty.values())
+
+
+def short_steps():
+    """Steps at samples 0 and 3 of 7 (1 s apart); the second segment, [4, 7), has 3 samples."""
+    t = np.arange(7.0)
+    r = np.array([1.0, 1.0, 1.0, 2.0, 2.0, 2.0, 2.0])[:, None]
+    y = np.array([0.0, 0.95, 1.0, 1.0, 1.95, 2.0, 2.0])[:, None]
+    return t, y, r
+
+
+def test_step_metrics_defaults_score_segments_of_three_samples_without_shift():
+    t, y, r = short_steps()
+    table = step_metrics(t, y, r, [0, 3])["y0"]
+    assert table == step_metrics(t, y, r, [0, 3], shift=0, min_samples=3)["y0"]
+    assert np.isfinite(table[1]["rise_time"])  # 3 samples: scored
+    assert np.isnan(step_metrics(t, y, r, [0, 3], min_samples=4)["y0"][1]["rise_time"])
+    # shift 1 starts the segment at the step sample itself: another segment, other numbers
+    assert step_metrics(t, y, r, [0, 3], shift=1)["y0"] != table
+
+
+def test_step_metrics_short_segments_and_steps_at_the_end_give_nan_rows():
+    t, y, r = short_steps()
+    for steps in ([0, 4], [0, 7]):  # a 2-sample segment [5, 7); a step on sample n = 7
+        row = step_metrics(t, y, r, steps)["y0"][1]
+        assert sorted(row) == ["overshoot_pct", "rise_time", "settling_time"]
+        assert all(np.isnan(v) for v in row.values()), (steps, row)
+    # a step on sample n whose segment, anticipated by the shift, still has 4 samples
+    row = step_metrics(t, y, r, [0, 7], shift=5)["y0"][1]
+    assert all(np.isnan(v) for v in row.values())
+
+
+def test_metrics_settings_accept_a_band_below_one_degree_and_name_a_bad_one():
+    from toolbox.config_loader import ConfigError
+    from toolbox.metrics import MetricsSettings
+
+    assert MetricsSettings(recovery_band_deg=0.5).recovery_band_deg == 0.5
+    with pytest.raises(ConfigError, match=r"recovery_band_deg: must be > 0 deg, got -1"):
+        MetricsSettings(recovery_band_deg=-1)

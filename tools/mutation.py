@@ -29,6 +29,7 @@ import json
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -69,9 +70,14 @@ def prefix(module: str) -> str:
 def results(module: str) -> dict[str, int | None]:
     """Mutant name -> mutmut exit code (None: not tested yet), {} before the first run."""
     meta = MUTANTS / (MODULES[module] + ".meta")
-    if not meta.is_file():
-        return {}
-    return json.loads(meta.read_text())["exit_code_by_key"]
+    for _ in range(10):  # mutmut may be rewriting it
+        if not meta.is_file():
+            return {}
+        try:
+            return json.loads(meta.read_text())["exit_code_by_key"]
+        except json.JSONDecodeError:
+            time.sleep(0.2)
+    raise RuntimeError(f"cannot read {meta}")
 
 
 def equivalent() -> dict[str, str]:

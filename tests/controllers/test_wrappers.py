@@ -296,34 +296,46 @@ def test_alarm_fires_on_the_sample_the_gain_has_been_beyond_the_threshold_long_e
 
 
 class Scripted(CostIsGain):
-    """CostIsGain whose solutions report given per-scenario stats (by the first gain)."""
+    """CostIsGain whose solutions report given per-scenario stats (by the first gain);
+    records the states and deadlines it is asked to solve with, and its resets."""
 
     def __init__(self, stats):
         super().__init__()
-        self.stats, self.deadlines = stats, []
+        self.stats, self.deadlines, self.states, self.resets = stats, [], [], []
+
+    def reset(self, x0, u0=None):
+        self.resets.append((x0, u0))
 
     def solve(self, x, ref, params, warm_plan=None, deadline=None):
         self.deadlines.append(deadline)
+        self.states.append(x)
         s = super().solve(x, ref, params)
         return dataclasses.replace(s, **self.stats.get(float(params[0]), {}))
 
 
-def test_robust_adds_up_the_scenarios_work_and_names_the_one_that_failed():
-    stats = {
-        1.0: dict(n_evals=4, solve_time=0.25, n_non_finite=1, status="ok"),
+def test_robust_adds_up_the_scenarios_work_and_names_the_ones_that_failed():
+    stats = {  # costs 9, 7, 4: scenario 0 is chosen
+        1.0: dict(n_evals=4, solve_time=0.25, status="ok"),
+        0.8: dict(n_evals=1, solve_time=0.5, success=False, n_non_finite=2, status="nan cost"),
         0.5: dict(n_evals=6, solve_time=0.5, success=False, timed_out=True, status="max_iter"),
     }
-    robust = Robust(Scripted(stats), scenarios=[[1.0, 1.0], [0.5, 1.0]])
-    solution = robust.solve(np.zeros(4), np.zeros((1, 2)), np.ones(2))
-    assert robust.inner.deadlines == [None, None]  # no budget: no deadline
-    assert (solution.n_evals, solution.n_solves, solution.solve_time) == (10, 2, 0.75)
-    assert solution.n_non_finite == 1 and solution.timed_out
-    assert not solution.success and solution.status == "scenario 1: max_iter"
-    np.testing.assert_allclose(solution.tracked_params, [[1.0, 1.0], [0.5, 1.0]])
+    inner = Scripted(stats)
+    robust = Robust(inner, scenarios=[[1.0, 1.0], [0.8, 1.0], [0.5, 1.0]])
+    x = np.array([0.1, 0.2, 0.0, 0.0])
+    solution = robust.solve(x, np.zeros((1, 2)), np.ones(2))
+    assert inner.deadlines == [None] * 3  # no budget: no deadline
+    assert all(state is x for state in inner.states)
+    assert (solution.n_evals, solution.n_solves, solution.solve_time) == (11, 3, 1.25)
+    assert solution.n_non_finite == 2 and solution.timed_out
+    assert solution.success is False
+    assert solution.status == "scenario 1: nan cost; scenario 2: max_iter"
+    np.testing.assert_allclose(solution.tracked_params, [[1.0, 1.0], [0.8, 1.0], [0.5, 1.0]])
     # the chosen scenario failing: its own status
     robust = Robust(Scripted({1.0: dict(success=False, status="diverged")}), [[1.0, 1.0]])
     solution = robust.solve(np.zeros(4), np.zeros((1, 2)), np.ones(2))
-    assert not solution.success and solution.status == "diverged"
+    assert solution.success is False and solution.status == "diverged"
+    solution = Robust(Scripted({}), [[1.0, 1.0]]).solve(np.zeros(4), np.zeros((1, 2)), [1, 1])
+    assert solution.success is True and solution.status == "ok"
 
 
 def test_robust_gives_each_scenario_an_equal_share_of_the_time_left():
@@ -345,25 +357,39 @@ def test_robust_gives_each_scenario_an_equal_share_of_the_time_left():
 
 
 def test_robust_reset_forgets_the_choice_and_the_plans():
-    robust = Robust(CostIsGain(), scenarios=[[1.0, 1.0], [0.5, 1.0]])
-    robust.reset(np.zeros(4))
-    assert robust.diagnostics()["scenario"] == -1
-    assert np.isnan(robust.diagnostics()["scenario_costs"]).all()
-    robust.step(np.zeros(4), np.zeros((1, 2)))
-    assert robust.diagnostics()["scenario"] == 0
-    robust.reset(np.zeros(4))
-    assert robust.diagnostics()["scenario"] == -1 and robust._plans == [None, None]
-    assert np.isnan(robust.diagnostics()["scenario_costs"]).all()
+    inner = Scripted({})
+    robust = Robust(inner, scenarios=[[1.0, 1.0], [0.5, 1.0]])
+    for _ in range(2):  # new, then reset after a step
+        assert robust.diagnostics()["scenario"] == -1 and robust._plans == [None, None]
+        costs = robust.diagnostics()["scenario_costs"]
+        assert costs.shape == (2,) and np.isnan(costs).all()
+        robust.step(np.zeros(4), np.zeros((1, 2)))
+        assert robust.diagnostics()["scenario"] == 0
+        robust.reset(np.zeros(4), np.array([1.0, 2.0]))
+    np.testing.assert_allclose(inner.resets[-1][1], [1.0, 2.0])  # u0 passed on
     # a solution made elsewhere (no entry of this wrapper) is committed as it is
     u = robust.commit(Solution(u=np.array([3.0, 4.0]), params=np.ones(2)))
     np.testing.assert_allclose(u, [3.0, 4.0])
     assert robust.diagnostics()["scenario"] == -1
 
 
+def test_nested_robust_wrappers_keep_their_own_choice():
+    inner = Robust(CostIsGain(), scenarios=[[1.0, 1.0], [0.5, 1.0], [0.8, 0.1]])
+    outer = Robust(inner, scenarios=[[1.0, 1.0], [0.5, 1.0]])
+    outer.step(np.zeros(4), np.zeros((1, 2)))
+    assert outer.diagnostics()["scenario_costs"].shape == (2,)
+    # the inner wrapper's choice is the one of the outer scenario applied (gains 1, 1)
+    assert inner.diagnostics()["scenario"] == 0
+    np.testing.assert_allclose(inner.diagnostics()["scenario_costs"], [9.0, 4.0, 7.9])
+
+
 def test_robust_settings_and_default_scenarios_errors():
     with pytest.raises(ConfigError, match="scenarios: needs at least one scenario"):
         RobustSettings(scenarios=())
-    with pytest.raises(ConfigError, match=r"same number of gains, got \[\[1.0\], \[1.0, 0.5\]\]"):
+    with pytest.raises(
+        ConfigError,
+        match=r"scenarios: all scenarios need the same number of gains, got \[\[1.0\], \[1",
+    ):
         RobustSettings(scenarios=((1.0,), (1.0, 0.5)))
     with pytest.raises(ConfigError, match="scenarios: gains must be > 0"):
         RobustSettings(scenarios=((1.0, 0.0),))
@@ -378,3 +404,7 @@ def test_robust_settings_and_default_scenarios_errors():
     with pytest.raises(ValueError, match=r"got shape \(1, 3\)"):
         Robust(CostIsGain(), scenarios=[[1.0, 1.0, 1.0]])
     np.testing.assert_allclose(Robust(CostIsGain()).scenarios, [[1.0, 1.0], [0.5, 1.0]])
+    settings = RobustSettings(scenarios=((1.0, 1.0), (0.3, 1.0)))
+    np.testing.assert_allclose(
+        Robust.from_settings(CostIsGain(), settings).scenarios, [[1, 1], [0.3, 1]]
+    )
