@@ -6,6 +6,7 @@ Usage (from the repository root, with ``pip install -e ".[dev,mutation]"``)::
     python tools/mutation.py --all               # every core module, smallest first
     python tools/mutation.py --report            # scores only, from what is stored
     python tools/mutation.py --survivors ftc     # the surviving mutants, with their diffs
+    python tools/mutation.py --markdown          # the scores and equivalents for docs/testing.md
 
 mutmut's configuration is the ``[mutmut]`` section of ``setup.cfg``: the core
 modules it mutates and the tests it may run. On its first run mutmut runs that
@@ -156,14 +157,44 @@ def report(modules) -> None:
             print(f"    {name}: exit code {results(module)[name]}")
 
 
+def markdown(modules) -> None:
+    """The score table and the equivalent mutants, as docs/testing.md shows them."""
+    print("| module | mutants | equivalent | killed | survived | not covered | score |")
+    print("|---|---|---|---|---|---|---|")
+    for module in modules:
+        s = score(module)
+        if not s["mutants"] or len(s["pending"]) == s["mutants"]:
+            print(f"| {module} | {s['mutants'] or '-'} | | | | | not run |")
+            continue
+        if s["pending"]:
+            print(
+                f"| {module} | {s['mutants']} | | | | | unfinished, {len(s['pending'])} to test |"
+            )
+            continue
+        pct = "-" if s["score"] is None else f"{100 * s['score']:.1f} %"
+        print(
+            f"| {module} | {s['mutants']} | {s['equivalent']} | {s['killed']} | "
+            f"{len(s['survived'])} | {len(s['no_tests'])} | {pct} |"
+        )
+    print()
+    print("| mutant | why it is equivalent |")
+    print("|---|---|")
+    for name, reason in equivalent().items():
+        print(f"| `{name}` | {reason} |")
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("modules", nargs="*", help=f"among: {', '.join(MODULES)}")
     parser.add_argument("--all", action="store_true", help="every core module, smallest first")
     parser.add_argument("--report", action="store_true", help="print the scores, run nothing")
     parser.add_argument("--survivors", action="store_true", help="show the surviving mutants")
+    parser.add_argument("--markdown", action="store_true", help="scores and equivalents as tables")
     parser.add_argument("--max-children", type=int, default=1, help="parallel mutants (1)")
     args = parser.parse_args(argv)
+    if args.markdown:
+        markdown(args.modules or list(MODULES))
+        return 0
     if not (args.modules or args.all or args.report):
         parser.error("name the modules to test, or --all")
     modules = args.modules or list(MODULES)
