@@ -162,3 +162,23 @@ def test_metrics_settings_accept_a_band_below_one_degree_and_name_a_bad_one():
     assert MetricsSettings(recovery_band_deg=0.5).recovery_band_deg == 0.5
     with pytest.raises(ConfigError, match=r"recovery_band_deg: must be > 0 deg, got -1"):
         MetricsSettings(recovery_band_deg=-1)
+
+
+def test_step_metrics_score_every_output_of_every_interval():
+    """A short segment or a zero step on one output leaves the other outputs scored."""
+    t = np.arange(8.0)
+    r = np.column_stack([np.full(8, 1.0), [1, 2, 2, 2, 2, 2, 2, 2]])  # y0 never steps
+    y = np.column_stack([np.full(8, 1.0), [1, 1, 1.5, 2, 2, 2, 2, 2]])
+    table = step_metrics(t, y, r, [0, 1], labels=["a", "b"])
+    assert len(table["a"]) == len(table["b"]) == 2
+    # interval 0 has 2 samples: NaN for both; interval 1: a zero step for a, b scored
+    assert np.isnan(table["b"][0]["rise_time"]) and np.isnan(table["a"][1]["rise_time"])
+    assert np.isfinite(table["b"][1]["rise_time"])  # the step from references[0] = 1 to 2
+
+
+def test_step_metrics_a_response_exactly_at_90_percent_has_risen():
+    t = np.arange(6.0)
+    r = np.full((6, 1), -1.0)
+    y = np.array([0.0, -0.5, -0.9, -0.9, -0.9, -0.9])[:, None]  # a step of -1 from 0
+    row = step_metrics(t, y, r, [0])["y0"][0]
+    assert np.isfinite(row["rise_time"])
