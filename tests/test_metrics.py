@@ -165,15 +165,33 @@ def test_metrics_settings_accept_a_band_below_one_degree_and_name_a_bad_one():
 
 
 def test_step_metrics_score_every_output_of_every_interval():
-    """A short segment or a zero step on one output leaves the other outputs scored."""
+    """A short segment, a zero step or a response that never reaches 90 % on one output
+    leaves the other outputs scored."""
     t = np.arange(8.0)
-    r = np.column_stack([np.full(8, 1.0), [1, 2, 2, 2, 2, 2, 2, 2]])  # y0 never steps
-    y = np.column_stack([np.full(8, 1.0), [1, 1, 1.5, 2, 2, 2, 2, 2]])
-    table = step_metrics(t, y, r, [0, 1], labels=["a", "b"])
-    assert len(table["a"]) == len(table["b"]) == 2
-    # interval 0 has 2 samples: NaN for both; interval 1: a zero step for a, b scored
+    r = np.column_stack([np.full(8, 1.0), [0, 1, 1, 1, 1, 1, 1, 1], [1, 2, 2, 2, 2, 2, 2, 2]])
+    y = np.column_stack(
+        [np.full(8, 1.0), [0, 0, 0.1, 0.2, 0.2, 0.2, 0.2, 0.2], [2, 1, 1.5, 2, 2, 2, 2, 2]]
+    )  # a never steps; c stops at 20 % of its step; b starts away from its reference
+    table = step_metrics(t, y, r, [0, 1], labels=["a", "c", "b"])
+    assert len(table["a"]) == len(table["b"]) == len(table["c"]) == 2
+    # interval 0 has 2 samples: NaN for all; interval 1: a zero step for a, c never rises
     assert np.isnan(table["b"][0]["rise_time"]) and np.isnan(table["a"][1]["rise_time"])
-    assert np.isfinite(table["b"][1]["rise_time"])  # the step from references[0] = 1 to 2
+    assert table["c"][1]["overshoot_pct"] == 0.0
+    # b's step is from references[0] = 1 to 2 (not from its first output, 2)
+    assert np.isfinite(table["b"][1]["rise_time"])
+
+
+def test_step_metrics_a_step_at_sample_0_starts_from_the_first_output():
+    import control
+
+    t, y, r = short_steps()
+    row = step_metrics(t, y, r, [0, 3])["y0"][0]
+    info = control.step_info(y[:4, 0] - y[0, 0], T=t[:4], yfinal=r[0, 0] - y[0, 0])
+    assert row["rise_time"] == info["RiseTime"] and row["overshoot_pct"] == info["Overshoot"]
+
+
+def test_interval_bounds_of_steps_anticipated_past_the_start():
+    assert interval_bounds([0, 3], 10, shift=5) == [(0, 0), (0, 10)]
 
 
 def test_step_metrics_a_response_exactly_at_90_percent_has_risen():

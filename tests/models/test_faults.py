@@ -148,6 +148,13 @@ def test_bad_fault_values_are_named_in_the_error():
             FloatFault(actuator, 1.0)
     with pytest.raises(ValueError, match="start_time must be >= 0 s, got -1.0"):
         FloatFault(0, -1.0)
+    with pytest.raises(ValueError, match=r"end_time must be > start_time \(1.0 s\) or null"):
+        FloatFault(0, 1.0, end_time=1.0)  # a fault that never acts
+
+
+def test_two_faults_on_one_actuator_multiply_its_effectiveness():
+    faults = [ActuatorFault(0, 0.5, 1.0), DriftFault(0, 0.6, 0.0, duration=1.0)]
+    assert actuator_gains(faults, 2.0, 2).tolist() == pytest.approx([0.3, 1.0])
 
 
 @pytest.mark.parametrize(
