@@ -13,8 +13,8 @@ modules it mutates and the tests it may run. On its first run mutmut runs that
 test selection once to learn which tests call which function; each mutant then
 runs only the tests that call the mutated function, fastest first, until one
 fails. Results are kept in ``mutants/`` (git-ignored): an interrupted run
-resumes where it stopped, and a module already done is not run again (delete
-``mutants/`` after the code moves to start over).
+resumes where it stopped, and a killed mutant is not run again, a surviving one
+is (delete ``mutants/`` after the code moves to start over).
 
 The score of a module is killed / (mutants - equivalent - not covered):
 mutants that a timeout stopped count as killed; the equivalent mutants are
@@ -118,11 +118,13 @@ def score(module: str) -> dict:
 
 
 def run(module: str, max_children: int) -> int:
-    """Test the untested mutants of ``module`` (all of them on the first run)."""
+    """Test the untested mutants of ``module`` (all of them on the first run), and again
+    those that survived or had no test (tests may have been added since)."""
     codes = results(module)
-    todo = [k for k, c in codes.items() if c is None] if codes else [prefix(module) + "*"]
+    again = {None} | SURVIVED | NO_TESTS
+    todo = [k for k, c in codes.items() if c in again] if codes else [prefix(module) + "*"]
     if not todo:
-        print(f"{module}: every mutant has a result (delete mutants/ to start over)")
+        print(f"{module}: every mutant is killed (delete mutants/ to start over)")
         return 0
     print(f"{module}: {len(todo) if codes else 'all'} mutants to test", flush=True)
     env = {**os.environ, "FTNMPC_COMPILE": "0"}
