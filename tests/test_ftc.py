@@ -7,10 +7,11 @@ import pytest
 
 from toolbox.config import ExperimentConfig
 from toolbox.ftc import ftc_metrics as ftc_of_faults
+from toolbox.ftc import recovery_after
 from toolbox.result import Result, RunFacts
 
 DT = 0.1
-N = 100  # 10 s; reference steps at 0 and 5 s, no shift: intervals [0, 50) and [50, 101)
+N = 100  # 10 s; reference steps at 0 and 5 s, no shift: intervals [0, 51) and [51, 101)
 
 
 def make_result(deviation_deg, faults, alarms=(), gain_hat=None, gains=None, pre_error=0.0):
@@ -82,6 +83,22 @@ def test_detection_delay_and_false_alarms():
     healthy = ftc_metrics(make_result(deviation(), [], alarms=(1.0, 7.0)))
     assert healthy["false_alarms"] == 2 and healthy["detection_delay_s"] is None
     assert healthy["recovery_time_s"] == [] and healthy["chi_before_fault"] is None
+
+
+def test_faults_listed_out_of_time_order_take_the_earliest_onset():
+    """The first onset is the earliest ``start_time``, not the first fault of the config;
+    per-fault lists stay in config order.
+
+    Bug this catches: ``first = min(onsets)`` changed to ``first = onsets[0]`` in
+    ``ftc_metrics`` (fault time 6.0, detection delay 0.5 and 2 false alarms here).
+    """
+    m = ftc_metrics(make_result(deviation(), FAULTS[::-1], alarms=(1.0, 2.4, 6.5)))
+    assert m["fault_time_s"] == 2.0
+    assert m["detection_delay_s"] == pytest.approx(0.4)
+    assert m["false_alarms"] == 1
+    assert m["recovery_time_s"] == [None, pytest.approx(1.0)]
+    assert m["max_deviation_deg"] == pytest.approx([2.0, 4.0])
+    assert m["chi_before_fault"]["th1"] == 0.0  # nothing before 2 s
 
 
 def test_recovery_time_and_max_deviation_per_fault():
@@ -185,3 +202,50 @@ def test_the_faults_passed_in_before_the_runs_own():
     m = ftc_of_faults(result, typed(FAULTS))
     assert m["fault_time_s"] == 2.0 and m["detection_delay_s"] == pytest.approx(0.4)
     assert result.metrics(faults=typed(FAULTS))["ftc"]["false_alarms"] == 0
+
+
+def test_an_alarm_at_the_onset_is_a_detection_with_no_delay():
+    for at in (2.0, 2.0 - 1e-12):  # the onset, or the sample computed as 1.9999... s
+        m = ftc_metrics(make_result(deviation(), FAULTS, alarms=(at,)))
+        assert m["detection_delay_s"] == pytest.approx(0.0, abs=1e-11)
+        assert m["false_alarms"] == 0
+
+
+def test_the_window_starts_at_the_onset_sample():
+    """Only the onset sample leaves the band: recovery one sample later."""
+    d = np.zeros(N + 1)
+    d[20] = 3.0
+    m = ftc_metrics(make_result(d, FAULTS[:1]))
+    assert m["max_deviation_deg"] == pytest.approx([3.0])
+    assert m["recovery_time_s"] == [pytest.approx(DT)]
+
+
+def test_a_fault_on_an_interval_boundary_is_scored_in_the_interval_it_starts():
+    """Onset at 5.1 s, the first sample of the second interval [51, 101)."""
+    d = np.zeros(N + 1)
+    d[51:61] = 2.0
+    m = ftc_metrics(make_result(d, [{"start_time": 5.1}]))
+    assert m["max_deviation_deg"] == pytest.approx([2.0])
+    assert m["recovery_time_s"] == [pytest.approx(1.0)]
+
+
+def test_a_run_without_faults_has_no_fault_and_every_alarm_is_false():
+    result = make_result(deviation(), [], alarms=(1.0,))
+    m = ftc_metrics(result)
+    assert m["fault_time_s"] is None and m["false_alarms"] == 1
+
+
+def test_an_actuator_without_estimates_in_the_last_interval_does_not_hide_the_next():
+    gain_hat = np.full((N, 2), 0.8)
+    gain_hat[50:, 0] = np.nan  # actuator 0 identified before the last interval only
+    m = ftc_metrics(make_result(deviation(), FAULTS, gain_hat=gain_hat))
+    assert m["identified_gain"] == {"1": pytest.approx(0.8)}
+
+
+def test_a_deviation_on_the_band_is_inside_it():
+    time = np.arange(4) * DT
+    assert recovery_after(time, [2.0, 1.0, 1.0, 1.0], (0, 4), 0.0, band=1.0) == (
+        pytest.approx(DT),
+        2.0,
+    )
+    assert recovery_after(time, [1.0, 1.0, 1.0, 1.0], (0, 4), 0.0, band=1.0) == (0.0, 1.0)

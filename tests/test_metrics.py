@@ -155,3 +155,87 @@ def test_chi_and_tracking_follow_the_segments_of_every_reference():
         errors = result.references - result.outputs
         total = np.sum(errors[:, 0] ** 2)
         assert sum(metrics["chi"]["th1"]) == pytest.approx(total)  # the segments cover the run
+
+
+def test_time_stats_percentiles_and_an_empty_run():
+    stats = time_stats_ms(np.arange(1, 101) * 1e-3)  # 1 ... 100 ms
+    assert stats == pytest.approx({"median": 50.5, "p90": 90.1, "p99": 99.01, "max": 100.0})
+    empty = time_stats_ms(np.array([]))
+    assert sorted(empty) == ["max", "median", "p90", "p99"]
+    assert all(np.isnan(v) for v in empty.values())
+
+
+def short_steps():
+    """Steps at samples 0 and 3 of 7 (1 s apart); the second segment, [4, 7), has 3 samples."""
+    t = np.arange(7.0)
+    r = np.array([1.0, 1.0, 1.0, 2.0, 2.0, 2.0, 2.0])[:, None]
+    y = np.array([0.0, 0.95, 1.0, 1.0, 1.95, 2.0, 2.0])[:, None]
+    return t, y, r
+
+
+def test_step_metrics_defaults_score_segments_of_three_samples_without_shift():
+    t, y, r = short_steps()
+    table = step_metrics(t, y, r, [0, 3])["y0"]
+    assert table == step_metrics(t, y, r, [0, 3], shift=0, min_samples=3)["y0"]
+    assert np.isfinite(table[1]["rise_time"])  # 3 samples: scored
+    assert np.isnan(step_metrics(t, y, r, [0, 3], min_samples=4)["y0"][1]["rise_time"])
+    # shift 1 starts the segment at the step sample itself: another segment, other numbers
+    assert step_metrics(t, y, r, [0, 3], shift=1)["y0"] != table
+
+
+def test_step_metrics_short_segments_and_steps_at_the_end_give_nan_rows():
+    t, y, r = short_steps()
+    for steps in ([0, 4], [0, 7]):  # a 2-sample segment [5, 7); a step on sample n = 7
+        row = step_metrics(t, y, r, steps)["y0"][1]
+        assert sorted(row) == ["overshoot_pct", "rise_time", "settling_time"]
+        assert all(np.isnan(v) for v in row.values()), (steps, row)
+    # a step on sample n whose segment, anticipated by the shift, still has 4 samples
+    row = step_metrics(t, y, r, [0, 7], shift=5)["y0"][1]
+    assert all(np.isnan(v) for v in row.values())
+
+
+def test_metrics_settings_accept_a_band_below_one_degree_and_name_a_bad_one():
+    from toolbox.config_loader import ConfigError
+    from toolbox.metrics import MetricsSettings
+
+    assert MetricsSettings(recovery_band_deg=0.5).recovery_band_deg == 0.5
+    with pytest.raises(ConfigError, match=r"recovery_band_deg: must be > 0 deg, got -1"):
+        MetricsSettings(recovery_band_deg=-1)
+
+
+def test_step_metrics_score_every_output_of_every_interval():
+    """A short segment, a zero step or a response that never reaches 90 % on one output
+    leaves the other outputs scored."""
+    t = np.arange(8.0)
+    r = np.column_stack([np.full(8, 1.0), [0, 1, 1, 1, 1, 1, 1, 1], [1, 2, 2, 2, 2, 2, 2, 2]])
+    y = np.column_stack(
+        [np.full(8, 1.0), [0, 0, 0.1, 0.2, 0.2, 0.2, 0.2, 0.2], [2, 1, 1.5, 2, 2, 2, 2, 2]]
+    )  # a never steps; c stops at 20 % of its step; b starts away from its reference
+    table = step_metrics(t, y, r, [0, 1], labels=["a", "c", "b"])
+    assert len(table["a"]) == len(table["b"]) == len(table["c"]) == 2
+    # interval 0 has 2 samples: NaN for all; interval 1: a zero step for a, c never rises
+    assert np.isnan(table["b"][0]["rise_time"]) and np.isnan(table["a"][1]["rise_time"])
+    assert table["c"][1]["overshoot_pct"] == 0.0
+    # b's step is from references[0] = 1 to 2 (not from its first output, 2)
+    assert np.isfinite(table["b"][1]["rise_time"])
+
+
+def test_step_metrics_a_step_at_sample_0_starts_from_the_first_output():
+    import control
+
+    t, y, r = short_steps()
+    row = step_metrics(t, y, r, [0, 3])["y0"][0]
+    info = control.step_info(y[:4, 0] - y[0, 0], T=t[:4], yfinal=r[0, 0] - y[0, 0])
+    assert row["rise_time"] == info["RiseTime"] and row["overshoot_pct"] == info["Overshoot"]
+
+
+def test_interval_bounds_of_steps_anticipated_past_the_start():
+    assert interval_bounds([0, 3], 10, shift=5) == [(0, 0), (0, 10)]
+
+
+def test_step_metrics_a_response_exactly_at_90_percent_has_risen():
+    t = np.arange(6.0)
+    r = np.full((6, 1), -1.0)
+    y = np.array([0.0, -0.5, -0.9, -0.9, -0.9, -0.9])[:, None]  # a step of -1 from 0
+    row = step_metrics(t, y, r, [0])["y0"][0]
+    assert np.isfinite(row["rise_time"])

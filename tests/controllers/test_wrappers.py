@@ -1,8 +1,10 @@
 import dataclasses
+import time
 
 import numpy as np
 import pytest
 
+from toolbox import registry
 from toolbox.config import ExperimentConfig
 from toolbox.config_loader import ConfigError
 from toolbox.controllers import (
@@ -12,6 +14,7 @@ from toolbox.controllers import (
     Bobyqa,
     Controller,
     Robust,
+    RobustSettings,
     Solution,
 )
 from toolbox.experiment import Rig, build_plant, build_stack, run_closed_loop
@@ -231,3 +234,180 @@ def test_robust_warm_starts_each_scenario_from_its_own_plan():
     assert inner.warm[:2] == [None, None]
     np.testing.assert_allclose(inner.warm[2], [100.0, 100.0])
     np.testing.assert_allclose(inner.warm[3], [50.0, 100.0])
+
+
+class ToyInner(CostIsGain):
+    """CostIsGain with the double-integrator toy predictor (its model gains multiply u)."""
+
+    def __init__(self, predictor):
+        super().__init__()
+        self.predictor = predictor
+        self.output_index = (0, 1)
+
+
+def drive_search(predictor, true_gain, settings, n_steps, seed=3):
+    """Run the gain search on exact toy data: the plant is the predictor with gain
+    ``true_gain`` on actuator 0, excited by seeded random torques.
+
+    Returns the wrapper and the identified gain after each observe (n_steps,).
+    """
+    adaptive = Adaptive(ToyInner(predictor), settings)
+    rng = np.random.default_rng(seed)
+    x, truth, gains = np.zeros(4), np.array([true_gain, 1.0]), []
+    for _ in range(n_steps):
+        adaptive.observe(x)
+        gains.append(adaptive.gains[0])
+        u = rng.normal(size=2)
+        adaptive.commit(Solution(u=u, params=np.ones(2)))
+        x = np.asarray(predictor.function(x, u, truth)).ravel()
+    return adaptive, np.array(gains)
+
+
+def test_adaptive_search_halves_its_step_off_the_grid(toy_predictor):
+    """A true gain of 0.71 lies between the 0.02 grid points 0.70 and 0.72 that the search
+    reaches from 1 with its initial step; only halving the step gets closer.
+
+    Bug this catches: ``self._dg[i] /= 2`` changed to ``self._dg[i] /= 1`` in the gain
+    search (:class:`toolbox.diagnosers.search.GainSearch`; it then ends at 0.72 or 0.70,
+    error 0.01).
+    """
+    settings = AdaptiveSettings(n_samples=10, n_consecutive=3, compile=False)
+    adaptive, gains = drive_search(toy_predictor, 0.71, settings, 200)
+    assert gains[0] == 1.0
+    assert abs(gains[-1] - 0.71) < 1e-3, gains[-20:]
+    assert adaptive.diagnoser._dg[0] < settings.step_init / 8  # halved at least four times
+
+
+def test_alarm_fires_on_the_sample_the_gain_has_been_beyond_the_threshold_long_enough(
+    toy_predictor,
+):
+    """``alarm_samples`` consecutive samples with |gain - 1| > ``alarm_threshold``: the alarm
+    is stamped with the last of them, k_first + alarm_samples - 1 (k: observe count).
+
+    Bug this catches: ``self._beyond[i] >= s.alarm_samples`` changed to ``>`` in
+    ``Adaptive._check_alarm`` (the alarm one sample late).
+    """
+    settings = AdaptiveSettings(
+        n_samples=10, n_consecutive=3, alarm_threshold=0.2, alarm_samples=7, compile=False
+    )
+    adaptive, gains = drive_search(toy_predictor, 0.6, settings, 120)
+    first = int(np.flatnonzero(np.abs(gains - 1) > 0.2)[0])  # gains[k]: seen by check k
+    alarms = [e for e in adaptive.events() if e["type"] == "fault_alarm"]
+    assert len(alarms) == 1 and alarms[0]["actuator"] == 0
+    assert alarms[0]["time"] == round((first + 7 - 1) * toy_predictor.dt, 9)
+    assert abs(alarms[0]["gain"] - 1) > 0.2
+
+
+class Scripted(CostIsGain):
+    """CostIsGain whose solutions report given per-scenario stats (by the first gain);
+    records the states and deadlines it is asked to solve with, and its resets."""
+
+    def __init__(self, stats):
+        super().__init__()
+        self.stats, self.deadlines, self.states, self.resets = stats, [], [], []
+
+    def reset(self, x0, u0=None):
+        self.resets.append((x0, u0))
+
+    def solve(self, x, ref, params, warm_plan=None, deadline=None):
+        self.deadlines.append(deadline)
+        self.states.append(x)
+        s = super().solve(x, ref, params)
+        return dataclasses.replace(s, **self.stats.get(float(params[0]), {}))
+
+
+def test_robust_adds_up_the_scenarios_work_and_names_the_ones_that_failed():
+    stats = {  # costs 9, 7, 4: scenario 0 is chosen
+        1.0: dict(n_evals=4, solve_time=0.25, status="ok"),
+        0.8: dict(n_evals=1, solve_time=0.5, success=False, n_non_finite=2, status="nan cost"),
+        0.5: dict(n_evals=6, solve_time=0.5, success=False, timed_out=True, status="max_iter"),
+    }
+    inner = Scripted(stats)
+    robust = Robust(inner, scenarios=[[1.0, 1.0], [0.8, 1.0], [0.5, 1.0]])
+    x = np.array([0.1, 0.2, 0.0, 0.0])
+    solution = robust.solve(x, np.zeros((1, 2)), np.ones(2))
+    assert inner.deadlines == [None] * 3  # no budget: no deadline
+    assert all(state is x for state in inner.states)
+    assert (solution.n_evals, solution.n_solves, solution.solve_time) == (11, 3, 1.25)
+    assert solution.n_non_finite == 2 and solution.timed_out
+    assert solution.success is False
+    assert solution.status == "scenario 1: nan cost; scenario 2: max_iter"
+    np.testing.assert_allclose(solution.tracked_params, [[1.0, 1.0], [0.8, 1.0], [0.5, 1.0]])
+    # the chosen scenario failing: its own status
+    robust = Robust(Scripted({1.0: dict(success=False, status="diverged")}), [[1.0, 1.0]])
+    solution = robust.solve(np.zeros(4), np.zeros((1, 2)), np.ones(2))
+    assert solution.success is False and solution.status == "diverged"
+    solution = Robust(Scripted({}), [[1.0, 1.0]]).solve(np.zeros(4), np.zeros((1, 2)), [1, 1])
+    assert solution.success is True and solution.status == "ok"
+
+
+def test_robust_gives_each_scenario_an_equal_share_of_the_time_left():
+    inner = Scripted({})
+    robust = Robust(inner, scenarios=[[1.0, 1.0], [0.8, 1.0], [0.5, 1.0]])
+    start = time.perf_counter()
+    robust.solve(np.zeros(4), np.zeros((1, 2)), np.ones(2), deadline=start + 3.0)
+    first, second, third = inner.deadlines
+    assert start + 1.0 - 0.05 < first <= start + 1.0 + 0.05  # a third of 3 s
+    assert first < second < third == start + 3.0  # the last one gets what is left
+    inner.deadlines.clear()
+    robust.solve(np.zeros(4), np.zeros((1, 2)), np.ones(2), deadline=start - 1.0)  # past
+    assert all(d <= time.perf_counter() for d in inner.deadlines)
+    robust.inner.time_budget = 0.3  # no deadline given: the budget from now
+    inner.deadlines.clear()
+    now = time.perf_counter()
+    robust.solve(np.zeros(4), np.zeros((1, 2)), np.ones(2))
+    assert now + 0.3 <= inner.deadlines[-1] <= now + 0.3 + 0.05
+
+
+def test_robust_reset_forgets_the_choice_and_the_plans():
+    inner = Scripted({})
+    robust = Robust(inner, scenarios=[[1.0, 1.0], [0.5, 1.0]])
+    for _ in range(2):  # new, then reset after a step
+        assert robust.diagnostics()["scenario"] == -1 and robust._plans == [None, None]
+        costs = robust.diagnostics()["scenario_costs"]
+        assert costs.shape == (2,) and np.isnan(costs).all()
+        robust.step(np.zeros(4), np.zeros((1, 2)))
+        assert robust.diagnostics()["scenario"] == 0
+        robust.reset(np.zeros(4), np.array([1.0, 2.0]))
+    np.testing.assert_allclose(inner.resets[-1][1], [1.0, 2.0])  # u0 passed on
+    # a solution made elsewhere (no entry of this wrapper) is committed as it is
+    u = robust.commit(Solution(u=np.array([3.0, 4.0]), params=np.ones(2)))
+    np.testing.assert_allclose(u, [3.0, 4.0])
+    assert robust.diagnostics()["scenario"] == -1
+
+
+def test_nested_robust_wrappers_keep_their_own_choice():
+    inner = Robust(CostIsGain(), scenarios=[[1.0, 1.0], [0.5, 1.0], [0.8, 0.1]])
+    outer = Robust(inner, scenarios=[[1.0, 1.0], [0.5, 1.0]])
+    outer.step(np.zeros(4), np.zeros((1, 2)))
+    assert outer.diagnostics()["scenario_costs"].shape == (2,)
+    # the inner wrapper's choice is the one of the outer scenario applied (gains 1, 1)
+    assert inner.diagnostics()["scenario"] == 0
+    np.testing.assert_allclose(inner.diagnostics()["scenario_costs"], [9.0, 4.0, 7.9])
+
+
+def test_robust_settings_and_default_scenarios_errors():
+    with pytest.raises(ConfigError, match="scenarios: needs at least one scenario"):
+        RobustSettings(scenarios=())
+    with pytest.raises(
+        ConfigError,
+        match=r"scenarios: all scenarios need the same number of gains, got \[\[1.0\], \[1",
+    ):
+        RobustSettings(scenarios=((1.0,), (1.0, 0.5)))
+    with pytest.raises(ConfigError, match="scenarios: gains must be > 0"):
+        RobustSettings(scenarios=((1.0, 0.0),))
+    assert RobustSettings().scenarios == ((1.0, 1.0), (0.5, 1.0))
+
+    class OneGain(CostIsGain):
+        def model_params(self):
+            return np.ones(1)
+
+    with pytest.raises(ValueError, match=r"are the paper's for 2 actuators; give scenarios of 1"):
+        Robust(OneGain())
+    with pytest.raises(ValueError, match=r"got shape \(1, 3\)"):
+        Robust(CostIsGain(), scenarios=[[1.0, 1.0, 1.0]])
+    np.testing.assert_allclose(Robust(CostIsGain()).scenarios, [[1.0, 1.0], [0.5, 1.0]])
+    settings = RobustSettings(scenarios=((1.0, 1.0), (0.3, 1.0)))
+    np.testing.assert_allclose(
+        settings.build(registry.BuildContext(inner=CostIsGain())).scenarios, [[1, 1], [0.3, 1]]
+    )
