@@ -51,7 +51,9 @@ def test_format_metrics_any_intervals_and_labels():
     lines = text.splitlines()
     assert lines[1].split() == ["chi", "(rad^2)", "a", "b", "c"]
     assert lines[2].split() == ["elbow_angle", "0.500", "1.000", "1.500"]
-    assert "solver failures: 0" in lines[3]
+    assert lines[4].strip() == "solves not converged: 0"
+    text = format_metrics("run", {**metrics({"q": [1.0]}), "solver_failures": 328}, steps=2667)
+    assert text.splitlines()[-1].strip().startswith("solves not converged: 328 of 2667 (the best")
 
 
 def test_side_by_side_table_sums_chi_per_output():

@@ -32,14 +32,17 @@ def _run(args) -> int:
     out = prepare_folder(Path(args.out) if args.out else Path("runs") / config.name)
     result = run_experiment(config, progress=not args.quiet)
     metrics = write_run(out, config, result)
-    print(format_metrics(f"{config.name} ({result.facts.controller})", metrics))
+    steps = len(result.stats["success"])
+    print(format_metrics(f"{config.name} ({result.facts.controller})", metrics, steps))
     print(f"wrote {out}/")
     return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="toolbox", description=__doc__)
-    parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    parser.add_argument(
+        "-v", "--verbose", action="store_true", help="debug logging (Dask and distributed at INFO)"
+    )
     sub = parser.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="run one experiment from a YAML config")
     run.add_argument("config", help="experiment YAML file")
@@ -49,6 +52,14 @@ def build_parser() -> argparse.ArgumentParser:
     run.set_defaults(func=_run)
     for module in SUBCOMMANDS:
         __import__(module, fromlist=["add_subcommands"]).add_subcommands(sub)
+    for command in sub.choices.values():  # -v also after the command (toolbox sweep X -v)
+        command.add_argument(
+            "-v",
+            "--verbose",
+            action="store_true",
+            default=argparse.SUPPRESS,
+            help="debug logging (Dask and distributed at INFO)",
+        )
     return parser
 
 
@@ -60,6 +71,8 @@ def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING)
+    for name in ("distributed", "dask", "bokeh", "tornado"):  # as the sweep's workers
+        logging.getLogger(name).setLevel(logging.INFO if args.verbose else logging.WARNING)
     try:
         return args.func(args)
     except ConfigError as err:

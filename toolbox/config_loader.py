@@ -203,6 +203,8 @@ def _dump(hint: Any, value: Any) -> Any:
 def load_yaml(path: str | Path) -> Any:
     """Read a YAML file into plain data, with errors that name the file."""
     path = Path(path)
+    if path.is_dir():
+        raise ConfigError("", f"{path} is a directory, not a config file")
     if not path.is_file():
         raise ConfigError("", f"config file not found: {path}")
     try:

@@ -280,7 +280,8 @@ def run_paper(
     text += "\n## The paper's claims on our runs\n\n"
     verdicts = {True: "holds", False: "DOES NOT HOLD", None: "NOT EVALUATED"}
     for claim in summary["claims"]:
-        text += f"- {verdicts[claim['holds']]}: {claim['claim']}\n"
+        why = " (why: see docs/results.md)" if claim["holds"] is False else ""
+        text += f"- {verdicts[claim['holds']]}: {claim['claim']}{why}\n"
     if runs.failures:
         text += "\n## Failed runs\n\n"
         text += "".join(f"- {name}: {error}\n" for name, error in runs.failures.items())
@@ -294,7 +295,19 @@ def run_paper(
     return summary
 
 
+#: Why each preset, printed before the runs
+PRESET_WHY = {
+    "tuned": "the default: Table 2 with lambda_d = 9000, fast and without overshoot as the "
+    "paper describes its nominal loop (--preset table2 for the weights as printed, the "
+    "README's API example; docs/results.md compares both)",
+    "table2": "Table 2's weights as printed (the default, tuned, raises lambda_d to 9000 "
+    "against overshoot: see docs/results.md)",
+}
+
+
 def _command(args) -> int:
+    why = PRESET_WHY.get(args.preset, "")
+    print(f"preset {args.preset}" + (f": {why}" if why else ""))
     summary = run_paper(
         Path(args.out),
         predictor=args.predictor,
@@ -319,8 +332,24 @@ def add_subcommands(subparsers) -> None:
     """Register ``toolbox paper``."""
     p = subparsers.add_parser("paper", help="reproduce the paper's experiment (Table 3, figs 5-8)")
     p.add_argument("--out", default="runs/paper", help="output folder (default runs/paper)")
-    p.add_argument("--predictor", choices=("fcc", "analytic"), default="fcc")
-    p.add_argument("--optimizer", choices=OPTIMIZER_CHOICES, default="bobyqa")
+    from toolbox import registry
+
+    predictors = [n for n in registry.names("predictors") if n in ("fcc", "analytic")]
+    optimizers = [n for n in registry.names("optimizers") if n in OPTIMIZER_CHOICES]
+    p.add_argument(
+        "--predictor",
+        choices=predictors,
+        default="fcc",
+        help="prediction model: fcc (the trained network, as the paper) or analytic "
+        "(the arm's equations); default fcc",
+    )
+    p.add_argument(
+        "--optimizer",
+        choices=optimizers,
+        default="bobyqa",
+        help=f"NMPC optimizer, one of {', '.join(optimizers)} (default bobyqa, as the "
+        "paper; the table also shows the other of bobyqa/ipopt unless --no-compare)",
+    )
     p.add_argument(
         "--preset",
         choices=tuple(PRESETS),

@@ -48,8 +48,9 @@ def _number(values, i: int, digits: int) -> str:
     return f"{values[i]:.{digits}f}"
 
 
-def format_metrics(name: str, metrics: dict) -> str:
-    """A short text table: chi per output and interval (rad^2), then step times (ms)."""
+def format_metrics(name: str, metrics: dict, steps: int | None = None) -> str:
+    """A short text table: chi per output and interval (rad^2), step times (ms), and the
+    control steps whose solve did not converge (of ``steps``, when given)."""
     letters = interval_letters(_n_intervals({name: metrics}))
     width = max([12] + [len(label) + 1 for label in metrics["chi"]])
     lines = [name, f"  {'chi (rad^2)':<{width}}" + "".join(f"{c:>9}" for c in letters)]
@@ -61,9 +62,22 @@ def format_metrics(name: str, metrics: dict) -> str:
     st = metrics["step_time_ms"]
     lines.append(
         f"  step time ms: median {st['median']:.3f}  p90 {st['p90']:.3f}  max {st['max']:.3f}"
-        f"   solver failures: {metrics.get('solver_failures', 0)}"
     )
+    lines.append(f"  {not_converged(metrics.get('solver_failures', 0), steps)}")
     return "\n".join(lines)
+
+
+def not_converged(failures: int, steps: int | None = None) -> str:
+    """What ``solver_failures`` counts, in words: control steps whose solve stopped before
+    its convergence test (iteration or evaluation cap, deadline); their best point found
+    was applied."""
+    of = f" of {steps}" if steps is not None else ""
+    if not failures:
+        return f"solves not converged: 0{of}"
+    return (
+        f"solves not converged: {failures}{of} (the best point found was applied; "
+        "see docs/performance.md)"
+    )
 
 
 def chi_table(entries: dict[str, dict], reference: dict | None = None, digits: int = 2) -> str:

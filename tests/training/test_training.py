@@ -177,7 +177,7 @@ def test_cli_validate_closed_loop(tmp_path, monkeypatch):
 def test_cli_bad_input_returns_2(tmp_path, capsys):
     assert cli(["validate", str(tmp_path / "missing.json")]) == 2
     err = capsys.readouterr().err
-    assert err.startswith("error: ") and "missing.json" in err and err.count("\n") == 1
+    assert err.startswith("toolbox: ") and "missing.json" in err and err.count("\n") == 1
     assert cli(["train", str(tmp_path / "missing.yaml"), "--out", str(tmp_path)]) == 2
     assert "config file not found" in capsys.readouterr().err
     bad = tmp_path / "bad.yaml"

@@ -11,6 +11,7 @@ from toolbox.campaign.figures import campaign_figures, save_figures
 from toolbox.campaign.spec import Sweep, load_sweep
 from toolbox.campaign.store import DONE, FAILED, TODO, RunStore, write_json, write_text
 from toolbox.campaign.summary import summarize, to_markdown
+from toolbox.campaign.table import write_runs_csv
 
 SUMMARY_EVERY_S = 10.0
 
@@ -31,9 +32,11 @@ def records(sweep: Sweep, store: RunStore) -> dict[str, dict]:
 
 
 def write_summary(out: str | Path, sweep: Sweep, recs: dict, figures: bool = False) -> dict:
-    """Write ``summary.json`` and ``summary.md`` (and the figures' PNGs) into ``out``."""
+    """Write ``summary.json``, ``summary.md`` and ``runs.csv`` (and the figures' PNGs)
+    into ``out``."""
     out = Path(out)
     listing = list(recs.values())
+    write_runs_csv(out, listing)
     summary = summarize(listing, sweep.variants)
     summary["sweep"] = {"source": sweep.source, "save": sweep.save, "axes": sweep.axes}
     write_json(out / "summary.json", summary)
@@ -74,8 +77,9 @@ def run_sweep(
     The sweep file is loaded and every run validated first (a
     :class:`ConfigError` then, and nothing written); done runs are skipped,
     failed ones too unless ``retry_failed``. The summary is rewritten at most
-    every ``SUMMARY_EVERY_S`` seconds while runs finish, and with the figures
-    at the end.
+    every ``SUMMARY_EVERY_S`` seconds while runs finish, from the store on an
+    interrupt (``KeyboardInterrupt``, raised again), and with the figures at
+    the end.
     """
     if not isinstance(sweep, Sweep):
         sweep = load_sweep(sweep)
@@ -93,16 +97,20 @@ def run_sweep(
             write_summary(out, sweep, recs)
             last[0] = time.monotonic()
 
-    counts = run_campaign(
-        sweep,
-        out,
-        workers=workers,
-        scheduler=scheduler,
-        retry_failed=retry_failed,
-        progress=progress,
-        on_result=on_result,
-        client=client,
-    )
+    try:
+        counts = run_campaign(
+            sweep,
+            out,
+            workers=workers,
+            scheduler=scheduler,
+            retry_failed=retry_failed,
+            progress=progress,
+            on_result=on_result,
+            client=client,
+        )
+    except KeyboardInterrupt:  # the summary of what the store holds, then stop
+        write_summary(out, sweep, records(sweep, store))
+        raise
     summary = write_summary(out, sweep, recs, figures=True)
     return {"counts": counts, "summary": summary}
 
@@ -112,9 +120,10 @@ def dry_run(sweep: Sweep, out: str | Path, workers: int | None = None, probe_s: 
 
     The estimate comes from one short timed run (``probe_s`` simulated seconds)
     per variant that has pending runs, here in this process: the controller's
-    build time (counted once per distinct controller shape) plus the run's
-    time per simulated second, scaled to the pending runs' durations and
-    divided over the workers.
+    build time and its first step (which compiles and warms up; counted once per
+    distinct controller shape) plus the time per simulated second of the steps
+    after the first, scaled to the pending runs' durations and divided over the
+    workers.
     """
     from toolbox.config import ExperimentConfig
     from toolbox.experiment import assemble, run_closed_loop
@@ -133,10 +142,14 @@ def dry_run(sweep: Sweep, out: str | Path, workers: int | None = None, probe_s: 
         start = time.perf_counter()
         rig = assemble(config)
         built = time.perf_counter()
-        run_closed_loop(rig, duration)
+        result = run_closed_loop(rig, duration)
+        wall = time.perf_counter() - built
+        steps = result.stats["step_time"]
+        # the first step compiles and warms up (a worker pays it once): left out
+        warm = (wall - steps[0]) / (len(steps) - 1) if len(steps) > 1 else wall
         per_variant[run.variant] = {
-            "build_s": built - start,
-            "s_per_sim_s": (time.perf_counter() - built) / duration,
+            "build_s": built - start + float(steps[0]),
+            "s_per_sim_s": warm / config.plant.dt,
         }
     shapes = {controller_shape(r.config): r.variant for r in todo}
     build = sum(per_variant[v]["build_s"] for v in shapes.values())

@@ -18,8 +18,10 @@ therefore see the output folder at the same path (a shared file system).
 from __future__ import annotations
 
 import importlib.util
+import ipaddress
 import logging
 import os
+import signal
 import threading
 import time
 import traceback
@@ -140,8 +142,55 @@ def pending(sweep: Sweep, store: RunStore, retry_failed: bool = False) -> list[R
     return [run for run in sweep.runs if store.state(run.run_id) in wanted]
 
 
+#: Loggers of Dask and distributed, quiet (WARNING) unless ``verbose``
+DASK_LOGGERS = ("distributed", "dask", "bokeh", "tornado")
+
+
+def quiet_dask(verbose: bool = False) -> None:
+    """Dask and distributed log at WARNING (INFO with ``verbose``), here and in the
+    worker processes started from here (through the ``DASK_LOGGING__*`` variables)."""
+    level = "info" if verbose else "warning"
+    os.environ["DASK_LOGGING__DISTRIBUTED"] = level
+    for name in DASK_LOGGERS:
+        logging.getLogger(name).setLevel(level.upper())
+
+
+def check_scheduler(address: str, insecure: bool = False) -> None:
+    """Refuse a plain ``tcp://`` scheduler that is not on this machine, unless ``insecure``.
+
+    A Dask scheduler runs the pickled tasks of any client that reaches it; on a
+    shared network use ``tls://`` (see docs/security.md).
+
+    Raises
+    ------
+    ValueError
+        For a ``tcp://`` (or scheme-less) address whose host is not loopback.
+    """
+    scheme, _, rest = address.rpartition("://")
+    if (scheme or "tcp") != "tcp" or insecure:
+        return
+    host = rest.rsplit(":", 1)[0].strip("[]") if ":" in rest else rest
+    if host == "localhost":
+        return
+    try:
+        loopback = ipaddress.ip_address(host).is_loopback
+    except ValueError:  # a host name: not known to be this machine
+        loopback = False
+    if not loopback:
+        raise ValueError(
+            f"--scheduler {address}: a plain tcp:// scheduler beyond this machine runs "
+            "pickled tasks from any client that reaches it; use tls:// (see "
+            "docs/security.md), or pass --insecure on a network you trust"
+        )
+
+
 def open_client(workers: int | None = None, scheduler: str | None = None):
     """A Dask client: on an existing scheduler, or on a new local cluster of processes.
+
+    A ``tls://`` scheduler takes its certificates from Dask's configuration
+    (``distributed.comm.tls``, see docs/security.md). The local workers ignore
+    SIGINT (Ctrl-C), so that an interrupt reaches the client alone, which then
+    closes them.
 
     Returns
     -------
@@ -153,14 +202,20 @@ def open_client(workers: int | None = None, scheduler: str | None = None):
     if scheduler:
         return Client(scheduler), None
     os.environ.update(WORKER_ENV)  # inherited by the worker processes
-    cluster = LocalCluster(
-        n_workers=workers or os.cpu_count() or 1,
-        threads_per_worker=1,
-        processes=True,
-        env=dict(WORKER_ENV),
-        dashboard_address=":0",
-        silence_logs=logging.ERROR,
-    )
+    main = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None  # inherited
+    try:
+        cluster = LocalCluster(
+            n_workers=workers or os.cpu_count() or 1,
+            threads_per_worker=1,
+            processes=True,
+            env=dict(WORKER_ENV),
+            dashboard_address=":0",
+            silence_logs=logging.ERROR,
+        )
+    finally:
+        if main:
+            signal.signal(signal.SIGINT, previous)
     return Client(cluster), cluster
 
 
@@ -215,12 +270,10 @@ def run_campaign(
     if own:
         client, cluster = open_client(workers, scheduler)
     start = time.perf_counter()
+    bar = None
     try:
-        link = getattr(client, "dashboard_link", None)
-        if importlib.util.find_spec("bokeh") is None:
-            link = f"{link} (needs bokeh: pip install 'bokeh>=3.1')"
-        log.info("dask dashboard: %s", link)
-        if progress:
+        if progress and importlib.util.find_spec("bokeh") is not None:
+            link = getattr(client, "dashboard_link", None)
             print(f"dask dashboard: {link}  ({len(client.scheduler_info()['workers'])} workers)")
         futures = [
             client.submit(
@@ -247,9 +300,9 @@ def run_campaign(
             if bar is not None:
                 bar.set_postfix(done=counts["done"], failed=counts["failed"], refresh=False)
                 bar.update()
-        if bar is not None:
-            bar.close()
     finally:
+        if bar is not None:  # also on an interrupt: the next line starts on its own
+            bar.close()
         counts["wall_s"] = time.perf_counter() - start
         if own:
             client.close()

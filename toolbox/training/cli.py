@@ -63,7 +63,7 @@ def add_subcommands(subparsers) -> None:
 
 
 def _error(message: str) -> int:
-    print(f"error: {message}", file=sys.stderr)
+    print(f"toolbox: {message}", file=sys.stderr)
     return 2
 
 
@@ -104,7 +104,8 @@ def run_train(args: argparse.Namespace) -> int:
     try:
         from toolbox.training.train import train
     except ImportError as err:
-        return _error(f"training needs PyTorch (pip install ftnmpc[train]): {err}")
+        hint = 'the CPU build: pip install "torch==2.13.0" -e ".[train]"'
+        return _error(f"training needs PyTorch ({hint}): {err}")
     from toolbox.training.validate import evaluate, validate
 
     out = Path(args.out)
