@@ -1,5 +1,7 @@
 # Nominal NMPC (paper Table 2 horizons and weights), analytic predictor, bobyqa.
 # Change 'predictor: analytic' to 'predictor: fcc' or 'optimizer: bobyqa' to the other one; nothing else.
+# th1 dips to about 7 deg near 27 s: the parallel model, fed the commanded torque that the
+# fault halves, drifts from the arm (offset -304 deg at 27 s); see docs/results.md.
 name: nominal_fault_bobyqa
 duration: 40.0
 reference:

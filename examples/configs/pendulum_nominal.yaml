@@ -20,4 +20,13 @@ controller:
   predictor: analytic
   optimizer: sqp
   nmpc: {horizon: 10, control_horizon: 3}   # weights and bounds sized from the plant
+# What this run shows: the nominal NMPC does NOT hold the 45 deg step (it ends near
+# -7 deg, chi c = 20.1 rad^2). Its parallel model (offset: parallel_model, the default)
+# runs open loop on the commanded torque, which the 50 % loss halves at the plant:
+# from 4.5 s it is given 5.2 to 5.6 N m, more than m g l = 4.9 N m, so the model pendulum
+# swings over the top, the offset e(k) (measured minus modelled angle) ramps to -285
+# deg by 5.9 s, and the controller, seeing the pendulum far above the reference,
+# lowers the torque to 0: the pendulum falls. Compare pendulum_robust.yaml and
+# pendulum_adaptive.yaml; 'offset: disturbance_observer' here gives chi c = 8.6
+# (it reaches 45 deg and oscillates about it, at the torque limit).
   wrappers: []

@@ -115,7 +115,7 @@ def run_sweep(
     return {"counts": counts, "summary": summary}
 
 
-def dry_run(sweep: Sweep, out: str | Path, workers: int | None = None, probe_s: float = 1.0):
+def dry_run(sweep: Sweep, out: str | Path, workers: int | None = None, probe_s: float = 5.0):
     """Counts of done, failed and pending runs and a time estimate; writes nothing.
 
     The estimate comes from one short timed run (``probe_s`` simulated seconds)
