@@ -48,6 +48,18 @@ def test_compare_on_a_three_interval_reference(tmp_path, capsys):
     assert (out / "compare.png").is_file()
 
 
+def test_a_directory_as_config_is_named_so(tmp_path, capsys):
+    assert main(["run", str(tmp_path)]) == 2
+    assert one_error_line(capsys).strip().endswith(f"{tmp_path} is a directory, not a config file")
+
+
+def test_predictor_and_optimizer_have_help(capsys):
+    with pytest.raises(SystemExit):
+        main(["paper", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "prediction model: fcc" in text and "NMPC optimizer, one of bobyqa" in text
+
+
 def test_missing_config_file_exits_2(tmp_path, capsys):
     assert main(["run", str(tmp_path / "missing.yaml")]) == 2
     assert "missing.yaml" in one_error_line(capsys)

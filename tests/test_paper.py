@@ -87,7 +87,12 @@ def test_paper_command_writes_tables_and_figures(tmp_path, optimizer, capsys):
     assert set(table["optimizers"]) == {"bobyqa", "ipopt"}
     assert "lqr" in table["baseline"]
     assert np.isfinite(table["controllers"]["nominal"]["chi"]["th1"][0])
-    assert "[24.8]" in (out / "table.md").read_text()
+    text = (out / "table.md").read_text()
+    assert "[24.8]" in text
+    for line in text.splitlines():  # a claim that does not hold points to its explanation
+        if line.startswith("- DOES NOT HOLD"):
+            assert line.endswith("(why: see docs/results.md)")
+    assert capsys.readouterr().out.startswith("preset tuned: the default")
     assert table["preset"] == "tuned"
     config = yaml.safe_load((out / "runs" / f"{optimizer}_nominal" / "config.yaml").read_text())
     assert config["controller"]["nmpc"]["change_weights"] == [9000.0, 9000.0]

@@ -153,6 +153,8 @@ def quiet_dask(verbose: bool = False) -> None:
     os.environ["DASK_LOGGING__DISTRIBUTED"] = level
     for name in DASK_LOGGERS:
         logging.getLogger(name).setLevel(level.upper())
+    # "worker process still alive after 4 s, killing" when closing on a busy machine
+    logging.getLogger("distributed.nanny").setLevel("INFO" if verbose else "ERROR")
 
 
 def check_scheduler(address: str, insecure: bool = False) -> None:
