@@ -367,6 +367,8 @@ class NMPC(Controller):
         under it, the moves act from the sample after (``preview`` is N + 1), and the
         reference models step with the input the plant actually had.
 
+    Notes
+    -----
     A non-finite prediction never propagates: a reference model whose state goes
     non-finite restarts from the measured state, a solve whose cost is not finite falls
     back to the best finite candidate (else holds the torque); each is counted
