@@ -40,3 +40,14 @@ def test_trajectory_study_prints_both_controllers_and_draws(tmp_path, monkeypatc
     )
     assert "nominal   after 8 s" in out and "adaptive  after 8 s" in out
     assert sorted(p.name for p in tmp_path.iterdir()) == ["summary.json", "trajectories.png"]
+
+
+def test_tutorial_goes_from_the_urdf_to_a_campaign_summary(tmp_path, monkeypatch, capsys):
+    out = run_script("tutorial.py", ["--quick", "--out", str(tmp_path)], monkeypatch, capsys)
+    assert "by hand: [44.145 14.715]" in out  # the URDF's holding torque, by hand
+    for controller in ("Robust<NMPC(AnalyticPredictor, sqp)>", "Adaptive<NMPC("):
+        assert controller in out
+    assert "8 runs" in out and "Runs: 8 total, 8 done, 0 failed." in out
+    campaign = tmp_path / "campaign"
+    assert {"chi_box.png", "chi_heat.png"} <= {p.name for p in campaign.glob("*.png")}
+    assert len(list((campaign / "runs").iterdir())) == 8
