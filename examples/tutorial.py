@@ -7,6 +7,7 @@ of 12); the tests run it so. The cells (``# %%``) open as a notebook with jupyte
 """
 
 # %% 0. Settings: where to write, how long to run
+# --8<-- [start:settings]
 import argparse
 import json
 from pathlib import Path
@@ -30,12 +31,18 @@ args = parser.parse_args()
 duration = 1.5 if args.quick else 12.0  # s
 onset = duration / 3  # s, when the fault starts
 args.out.mkdir(parents=True, exist_ok=True)
+# --8<-- [end:settings]
+
 
 # %% 1. Load the arm from its URDF file
+# --8<-- [start:load]
 arm = UrdfArm(URDF)
 print(arm.joint_names, "torque limits (N m):", arm.input_limits)
+# --8<-- [end:load]
+
 
 # %% 2. Check its dynamics: the torque that holds it still, and the closed form
+# --8<-- [start:check]
 # The angles are measured from hanging down: at q = (90, 0) deg both links are level.
 # Point masses m1 = m2 = 5 kg at the links' ends, l1 = l2 = 0.3 m, g = 9.81 m/s^2.
 q = np.array([np.pi / 2, 0.0])
@@ -49,8 +56,11 @@ print("drift over one sample under it (rad):", np.abs(arm.step(tau)[:2] - q).max
 x, u = np.array([0.3, -0.5, 0.2, 0.1]), np.array([10.0, -4.0])
 difference = np.abs(arm.rhs(x, u) - RobotArm2DOF().rhs(x, u)).max()
 print(f"largest difference of dx/dt to the closed form: {difference:.1e}")
+# --8<-- [end:check]
+
 
 # %% 3. Nominal NMPC: a config as a dict, assembled into a rig and run
+# --8<-- [start:nominal]
 config = {
     "name": "tutorial_nominal",
     "duration": duration,
@@ -61,22 +71,31 @@ config = {
 nominal = run_closed_loop(assemble(ExperimentConfig.from_dict(config)), duration)
 print("nominal, no fault: chi (rad^2)", nominal.metrics()["chi"])
 nominal.plot(args.out / "nominal.png", title="nominal NMPC, no fault")
+# --8<-- [end:nominal]
+
 
 # %% 4. Add a fault: tau1 loses half its torque
+# --8<-- [start:fault]
 config["faults"] = [{"type": "loss", "actuator": 0, "gain": 0.5, "start_time": onset}]
 faulty = run_closed_loop(assemble(ExperimentConfig.from_dict(config)), duration)
 print("nominal, fault: chi (rad^2)", faulty.metrics()["chi"])
 faulty.plot(args.out / "nominal_fault.png", title=f"nominal NMPC, tau1 at 50 % from {onset} s")
+# --8<-- [end:fault]
+
 
 # %% 5. The fault-tolerant decorators: robust (min-max over gains), adaptive (gain search)
+# --8<-- [start:wrappers]
 for wrapper in ("robust", "adaptive"):
     tolerant = dict(config, controller={**config["controller"], "wrappers": [{"type": wrapper}]})
     result = run_closed_loop(assemble(ExperimentConfig.from_dict(tolerant)), duration)
     print(f"{result.facts.controller}: chi (rad^2)", result.metrics()["chi"])
     result.plot(args.out / f"{wrapper}_fault.png", title=f"{wrapper} NMPC, tau1 at 50 %")
 print("gain identified by the adaptive NMPC at the end:", result.identified_gains()[0][-1])
+# --8<-- [end:wrappers]
+
 
 # %% 6. A small campaign: fault magnitudes x onsets, nominal and adaptive
+# --8<-- [start:campaign]
 (args.out / "base.yaml").write_text(ExperimentConfig.from_dict(config).to_yaml())
 sweep_file = args.out / "sweep.yaml"
 sweep_file.write_text(
@@ -100,10 +119,14 @@ print(f"{len(sweep.runs)} runs")
 # notebook) cannot start worker processes. ``toolbox sweep`` starts one per core.
 with Client(processes=False, n_workers=1, threads_per_worker=1, dashboard_address=None) as client:
     run_sweep(sweep, args.out / "campaign", client=client, progress=False)
+# --8<-- [end:campaign]
+
 
 # %% 7. Read the summary and the figures
+# --8<-- [start:summary]
 summary = json.loads((args.out / "campaign/summary.json").read_text())
 for variant, row in summary["variants"].items():
     print(f"{variant}: chi sum median {row['chi_sum']['median']:.4g} rad^2 over {row['runs']} runs")
 print((args.out / "campaign/summary.md").read_text().split("\n## ")[0])
 print("figures:", sorted(p.name for p in (args.out / "campaign").glob("*.png")))
+# --8<-- [end:summary]

@@ -113,6 +113,33 @@ def test_figures_box_and_heat_map(records, tmp_path):
     figures["chi_box"].savefig(tmp_path / "box.png")
 
 
+def test_heat_maps_share_one_scale_and_name_the_axes_and_what_was_averaged(records):
+    heat = campaign_figures(records, ["nominal", "adaptive"])["chi_heat"]
+    panels = [ax for ax in heat.axes if ax.images]
+    (nominal, adaptive), diff = panels[:2], panels[2]
+    assert (
+        nominal.images[0].get_clim() == adaptive.images[0].get_clim() == (7.0, 14.0)
+    )  # adaptive 7 to 14, nominal 14
+    low, high = diff.images[0].get_clim()
+    assert low == -high == -7.0  # symmetric around 0
+    assert nominal.get_xlabel() == "fault: actuator effectiveness"
+    assert nominal.get_ylabel() == "fault onset (s)"
+    assert heat.get_suptitle().endswith("one run per cell")
+    colorbars = [ax for ax in heat.axes if not ax.images and ax.get_ylabel()]
+    assert len(colorbars) == 2  # one per row, not one per panel
+
+
+def test_axis_labels_are_readable_with_units():
+    from toolbox.campaign.figures import axis_label, tick_labels
+
+    assert axis_label("faults.0.start_time") == "fault onset (s)"
+    assert axis_label("faults.1.torque") == "fault 2: bias torque (N m)"
+    assert axis_label("controller.nmpc.horizon") == "prediction horizon (samples)"
+    assert axis_label("something.else") == "something.else"
+    assert tick_labels("faults.0.actuator", [0, 1]) == ["tau1", "tau2"]
+    assert tick_labels("faults.0.gain", [0.3, 0.5]) == ["0.3", "0.5"]
+
+
 def test_per_fault_lists_are_summarized_per_index_and_none_is_counted():
     """recovery_time_s and max_deviation_deg: one key per fault; None (never recovered) counted."""
     recoveries = [[1.0, 4.0], [3.0, None], [None, None], [2.0]]  # the last run has one fault

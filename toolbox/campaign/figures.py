@@ -43,8 +43,10 @@ def heat_axes(records) -> list[str]:
 def heat_maps(records, variants, x: str, y: str) -> Figure:
     """Mean chi sum over swept axes ``x`` and ``y`` per variant, and its difference to the first.
 
-    Other swept axes are averaged over. The second row shows each variant's
-    mean of the paired differences to the reference variant (negative: better).
+    Each cell is the mean over its runs (other swept axes are averaged over, as the
+    title says). The variants share one colour scale; the second row shows each
+    variant's mean of the paired differences to the reference variant (negative:
+    better), on one symmetric scale.
     """
     done = [r for r in records if r["metrics"] is not None and x in r["scenario"]]
     done = [r for r in done if y in r["scenario"]]
@@ -53,25 +55,85 @@ def heat_maps(records, variants, x: str, y: str) -> Figure:
     ref = "nominal" if "nominal" in variants else variants[0]
     others = [v for v in variants if v != ref]
     rows = 2 if others else 1
-    fig = Figure(figsize=(3.6 * len(variants), 3.2 * rows), layout="constrained")
+    fig = Figure(figsize=(0.9 + 3.3 * len(variants), 0.6 + 3.0 * rows), layout="constrained")
     axes = fig.subplots(rows, len(variants), squeeze=False)
     ref_by = {_scenario_key(r): chi_sum(r["metrics"]) for r in done if r["variant"] == ref}
+    means = {
+        v: _cell_means([r for r in done if r["variant"] == v], x, y, xs, ys, chi_sum_of)
+        for v in variants
+    }
+
+    def diff(r):
+        base = ref_by.get(_scenario_key(r))
+        return None if base is None else chi_sum(r["metrics"]) - base
+
+    diffs = {
+        v: _cell_means([r for r in done if r["variant"] == v], x, y, xs, ys, diff) for v in others
+    }
+    scale = _finite(means.values())
+    image = None
     for j, v in enumerate(variants):
-        runs = [r for r in done if r["variant"] == v]
-        grid = _cell_means(runs, x, y, xs, ys, lambda r: chi_sum(r["metrics"]))
-        _draw(fig, axes[0, j], grid, xs, ys, x, y, f"{v}: mean chi sum (rad$^2$)", "viridis")
-        if rows == 2:
+        image = _draw(axes[0, j], means[v], xs, ys, x, y, v, "viridis", (scale.min(), scale.max()))
+    fig.colorbar(image, ax=axes[0, :].tolist(), shrink=0.85, label="mean chi sum (rad$^2$)")
+    if rows == 2:
+        span = np.abs(_finite(diffs.values())).max()
+        for j, v in enumerate(variants):
             if v == ref:
                 axes[1, j].set_axis_off()
                 continue
-
-            def diff(r):
-                base = ref_by.get(_scenario_key(r))
-                return None if base is None else chi_sum(r["metrics"]) - base
-
-            grid = _cell_means(runs, x, y, xs, ys, diff)
-            _draw(fig, axes[1, j], grid, xs, ys, x, y, f"{v} - {ref} (rad$^2$)", "RdBu_r", True)
+            image = _draw(
+                axes[1, j], diffs[v], xs, ys, x, y, f"{v} - {ref}", "RdBu_r", (-span, span)
+            )
+        fig.colorbar(image, ax=axes[1, :].tolist(), shrink=0.85, label="mean difference (rad$^2$)")
+    per_cell = sorted({n for n in _cell_counts(done, x, y, variants[0]) if n})
+    averaged = [k for k in heat_axes(done) if k not in (x, y)]
+    over = f", averaged over {', '.join(axis_label(k) for k in averaged)}" if averaged else ""
+    each = (
+        "one run per cell"
+        if per_cell == [1]
+        else (f"mean over the {'/'.join(map(str, per_cell))} runs of each cell")
+    )
+    fig.suptitle(f"chi summed over intervals and angles: {each}{over}", fontsize="medium")
     return fig
+
+
+def axis_label(key: str) -> str:
+    """A readable name with its unit for a swept config key (the key itself if unknown)."""
+    parts = key.split(".")
+    if len(parts) == 3 and parts[0] == "faults" and parts[1].isdigit():
+        which = "fault" if parts[1] == "0" else f"fault {int(parts[1]) + 1}"
+        names = {
+            "start_time": f"{which} onset (s)",
+            "end_time": f"{which} end (s)",
+            "gain": f"{which}: actuator effectiveness",
+            "actuator": f"{which}: actuator",
+            "duration": f"{which}: drift duration (s)",
+            "torque": f"{which}: bias torque (N m)",
+            "sensor": f"{which}: sensor",
+            "offset": f"{which}: sensor offset",
+            "rate": f"{which}: sensor drift rate (per s)",
+        }
+        return names.get(parts[2], key)
+    names = {
+        "duration": "run duration (s)",
+        "controller.nmpc.horizon": "prediction horizon (samples)",
+        "controller.nmpc.control_horizon": "control horizon (samples)",
+        "controller.time_budget": "time budget (s)",
+        "plant.dt": "sampling period (s)",
+    }
+    return names.get(key, key)
+
+
+def tick_labels(key: str, values) -> list[str]:
+    """Tick labels of a swept axis: actuators as tau1, tau2, ...; numbers in %g."""
+    if key.startswith("faults.") and key.endswith(".actuator"):
+        return [f"tau{int(v) + 1}" for v in values]
+    return [f"{v:g}" if isinstance(v, float) else str(v) for v in values]
+
+
+def chi_sum_of(record) -> float:
+    """chi summed over intervals and outputs of one run record, rad^2."""
+    return chi_sum(record["metrics"])
 
 
 def gain_plot(records, variants) -> Figure | None:
@@ -87,7 +149,7 @@ def gain_plot(records, variants) -> Figure | None:
     ax = fig.add_subplot()
     for (variant, actuator), xy in sorted(points.items()):
         xy = np.array(xy)
-        ax.scatter(xy[:, 0], xy[:, 1], s=14, alpha=0.7, label=f"{variant}, actuator {actuator}")
+        ax.scatter(xy[:, 0], xy[:, 1], s=14, alpha=0.7, label=f"{variant}, tau{int(actuator) + 1}")
     ax.plot([0, 1.1], [0, 1.1], color="0.5", lw=0.8, ls="--")
     ax.set_xlabel("true gain at the end")
     ax.set_ylabel("identified gain at the end")
@@ -139,16 +201,32 @@ def _cell_means(runs, x, y, xs, ys, value) -> np.ndarray:
         return np.where(counts > 0, sums / np.maximum(counts, 1), np.nan)
 
 
-def _draw(fig, ax, grid, xs, ys, x, y, title, cmap, centered=False):
-    kwargs = {}
-    if centered:
-        span = np.nanmax(np.abs(grid)) if np.isfinite(grid).any() else 1.0
-        kwargs = {"vmin": -span, "vmax": span}
-    image = ax.imshow(grid, origin="lower", aspect="auto", cmap=cmap, **kwargs)
-    ax.set_xticks(range(len(xs)), [f"{v:g}" if isinstance(v, float) else str(v) for v in xs])
-    ax.set_yticks(range(len(ys)), [f"{v:g}" if isinstance(v, float) else str(v) for v in ys])
-    ax.set_xlabel(x)
-    ax.set_ylabel(y)
+def _finite(grids) -> np.ndarray:
+    """Every finite value of the grids (one value, 1, if there is none)."""
+    values = np.concatenate([np.ravel(g) for g in grids]) if grids else np.array([])
+    values = values[np.isfinite(values)]
+    return values if values.size else np.array([1.0])
+
+
+def _cell_counts(runs, x, y, variant) -> list[int]:
+    """Runs of ``variant`` per cell of the ``x``-``y`` grid."""
+    cells: dict = {}
+    for r in runs:
+        if r["variant"] == variant:
+            cell = (r["scenario"][x], r["scenario"][y])
+            cells[cell] = cells.get(cell, 0) + 1
+    return list(cells.values())
+
+
+def _draw(ax, grid, xs, ys, x, y, title, cmap, limits):
+    vmin, vmax = limits
+    if vmin == vmax:
+        vmin, vmax = vmin - 0.5, vmax + 0.5
+    image = ax.imshow(grid, origin="lower", aspect="auto", cmap=cmap, vmin=vmin, vmax=vmax)
+    ax.set_xticks(range(len(xs)), tick_labels(x, xs))
+    ax.set_yticks(range(len(ys)), tick_labels(y, ys))
+    ax.set_xlabel(axis_label(x))
+    ax.set_ylabel(axis_label(y))
     ax.set_title(title, fontsize="medium")
     for i in range(len(ys)):
         for j in range(len(xs)):
@@ -159,4 +237,4 @@ def _draw(fig, ax, grid, xs, ys, x, y, title, cmap, centered=False):
                 ax.text(
                     j, i, f"{grid[i, j]:.3g}", ha="center", va="center", fontsize=7, color=color
                 )
-    fig.colorbar(image, ax=ax, shrink=0.85)
+    return image
