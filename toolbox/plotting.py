@@ -10,8 +10,26 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import matplotlib as mpl
+import matplotlib.ticker as mticker
 import numpy as np
 from matplotlib.figure import Figure
+
+OUTSIDE = {"loc": "upper left", "bbox_to_anchor": (1.01, 1.0), "borderaxespad": 0.0}
+"""Legend keywords that put it beside the axes, on the right, where it covers no data."""
+
+
+class PlainLogFormatter(mticker.LogFormatter):
+    """Log-axis labels as plain numbers ("20", "0.5"), not "2x10^1"."""
+
+    def _num_to_string(self, x, vmin, vmax):
+        return f"{x:g}"
+
+
+def plain_log_axis(axis) -> None:
+    """Put ``axis`` (an ``ax.xaxis`` or ``ax.yaxis``) on a log scale labelled in plain numbers."""
+    (axis.axes.set_xscale if axis is axis.axes.xaxis else axis.axes.set_yscale)("log")
+    axis.set_major_formatter(PlainLogFormatter())
+    axis.set_minor_formatter(PlainLogFormatter(labelOnlyBase=False, minor_thresholds=(1, 0.4)))
 
 
 def fault_times(result) -> list[float]:
@@ -69,7 +87,7 @@ def plot_overlay(
     rows = _rows(results, panels)
     if not rows:
         raise ValueError(f"nothing to draw for panels {list(panels)}")
-    fig = Figure(figsize=(10, 1.9 * len(rows) + 0.6))
+    fig = Figure(figsize=(11.5, 1.9 * len(rows) + 0.6))
     axes = np.atleast_1d(fig.subplots(len(rows), 1, sharex=True))
     colors = mpl.rcParams["axes.prop_cycle"].by_key()["color"]
     for ax, (kind, i) in zip(axes, rows):
@@ -90,14 +108,14 @@ def plot_overlay(
         for tf in faults:
             ax.axvline(tf, color="tab:red", lw=0.8, ls=":")
         ax.grid(alpha=0.3)
-    if len(results) <= 3:
-        axes[0].legend(loc="upper right", fontsize=8, ncol=len(results) + 1)
+    if len(results) <= 3:  # beside the first panel, off the curves
+        axes[0].legend(**OUTSIDE, fontsize=8)
     else:  # many runs: one legend below the panels, off the curves
         handles, names = axes[0].get_legend_handles_labels()
         fig.legend(handles, names, loc="lower center", fontsize=8, ncol=4, frameon=False)
     for ax, (kind, _) in zip(axes[1:], rows[1:]):
         if kind == "gain":  # each gain panel names its own true gain
-            ax.legend(loc="upper right", fontsize=8, ncol=len(results) + 1)
+            ax.legend(**OUTSIDE, fontsize=8)
     for tf in faults:
         axes[0].annotate(
             "fault",
@@ -160,7 +178,7 @@ def _draw(ax, kind: str, i: int, name: str, res, color: str, labels: dict, singl
     elif kind == "step_time":
         ax.plot(t[:-1], 1e3 * res.stats["step_time"], color=color, lw=0.6, label=name)
         ax.set_ylabel("step time (ms)")
-        ax.set_yscale("log")
+        plain_log_axis(ax.yaxis)
     elif kind == "gain":
         gain_label = f"{labels['inputs'][i]} gain"
         ax.set_ylabel(gain_label)

@@ -10,6 +10,7 @@ from matplotlib.figure import Figure
 from toolbox.campaign.spec import canonical_json
 from toolbox.campaign.store import write_bytes
 from toolbox.campaign.summary import chi_sum
+from toolbox.plotting import plain_log_axis
 
 MAX_LEVELS = 12
 
@@ -24,7 +25,7 @@ def box_plot(records, variants) -> Figure:
     ax = fig.add_subplot()
     ax.boxplot(data, showmeans=True)
     ax.set_xticks(range(1, len(variants) + 1), list(variants))
-    ax.set_yscale("log")
+    plain_log_axis(ax.yaxis)
     ax.set_ylabel("chi summed over intervals and angles (rad$^2$)")
     ax.set_title(f"chi per variant ({sum(map(len, data))} runs)")
     ax.grid(True, axis="y", alpha=0.3)
@@ -153,7 +154,7 @@ def gain_plot(records, variants) -> Figure | None:
     ax.plot([0, 1.1], [0, 1.1], color="0.5", lw=0.8, ls="--")
     ax.set_xlabel("true gain at the end")
     ax.set_ylabel("identified gain at the end")
-    ax.legend(fontsize="small")
+    ax.legend(fontsize="small", loc="upper left")  # the diagonal runs from lower left
     ax.grid(True, alpha=0.3)
     return fig
 

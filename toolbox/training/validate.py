@@ -125,20 +125,20 @@ def plot_free_run(
     paths = []
 
     names = angle_labels(predictor)
-    fig = Figure(figsize=(8, 2.2 * (len(names) + 1) + 0.4))
+    fig = Figure(figsize=(9.5, 2.2 * (len(names) + 1) + 0.4))
     axes = fig.subplots(len(names) + 1, 1, sharex=True)
     for i, name in enumerate(names):
         axes[i].plot(t, deg(truth[:, i]), "k-", lw=1.5, label="plant")
         axes[i].plot(t, deg(pred[:, i]), "r--", lw=1.2, label=f"{label} free run")
         axes[i].set_ylabel(f"{name} (deg)")
         axes[i].grid(alpha=0.3)
-        axes[i].legend(loc="upper right")
+        axes[i].legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     for j, name in enumerate(predictor.input_labels):
         axes[-1].step(t[:-1], inputs[:, j], where="post", label=name)
     axes[-1].set_ylabel("torque (N m)")
     axes[-1].set_xlabel("time (s)")
     axes[-1].grid(alpha=0.3)
-    axes[-1].legend(loc="upper right")
+    axes[-1].legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     fig.suptitle(f"{label} vs plant on a held-out torque sequence (free run, never reset)")
     fig.tight_layout()
     paths.append(out_dir / "validation_response.png")
