@@ -91,6 +91,8 @@ def test_paper_command_writes_tables_and_figures(tmp_path, optimizer, capsys):
     assert table["preset"] == "tuned"
     config = yaml.safe_load((out / "runs" / f"{optimizer}_nominal" / "config.yaml").read_text())
     assert config["controller"]["nmpc"]["change_weights"] == [9000.0, 9000.0]
+    runs = sorted((out / "runs").iterdir())
+    assert runs and all((run / "trajectories.png").stat().st_size > 10_000 for run in runs)
 
 
 def test_compare_command_runs_configs_and_rejects_duplicates(tmp_path, capsys):

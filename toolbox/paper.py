@@ -240,10 +240,8 @@ def run_paper(
     entries = {}
 
     def write(key: str, result) -> None:
-        # figures 5 to 8 overlay these runs; no figure per run
-        metrics = write_run(
-            out / "runs" / key.replace("/", "_"), configs[key], result, figure=False
-        )
+        # figures 5 to 8 overlay these runs; each run's folder has its own trajectories.png
+        metrics = write_run(out / "runs" / key.replace("/", "_"), configs[key], result)
         entries[key] = summarize(result, metrics)
 
     start = time.perf_counter()

@@ -92,7 +92,9 @@ def plot_overlay(
     colors = mpl.rcParams["axes.prop_cycle"].by_key()["color"]
     for ax, (kind, i) in zip(axes, rows):
         for j, (name, res) in enumerate(results.items()):
-            _draw(ax, kind, i, name, res, colors[j % len(colors)], labels, single=len(results) == 1)
+            single = len(results) == 1
+            name = "closed loop" if single else name  # one run: the title names it
+            _draw(ax, kind, i, name, res, colors[j % len(colors)], labels, single=single)
         if kind == "angle":
             ax.step(
                 first.time,
