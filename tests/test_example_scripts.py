@@ -1,5 +1,6 @@
 """The study scripts of examples/ on short runs: they run and print their tables."""
 
+import re
 import runpy
 import sys
 from pathlib import Path
@@ -51,3 +52,12 @@ def test_tutorial_goes_from_the_urdf_to_a_campaign_summary(tmp_path, monkeypatch
     campaign = tmp_path / "campaign"
     assert {"chi_box.png", "chi_heat.png"} <= {p.name for p in campaign.glob("*.png")}
     assert len(list((campaign / "runs").iterdir())) == 8
+
+
+def test_the_tutorial_page_shows_every_section_of_the_script_in_order():
+    script = (ROOT / "examples/tutorial.py").read_text()
+    page = (ROOT / "docs/tutorial.md").read_text()
+    sections = re.findall(r"^# --8<-- \[start:(\w+)\]$", script, re.M)
+    assert sections == re.findall(r"^# --8<-- \[end:(\w+)\]$", script, re.M)
+    shown = re.findall(r'^--8<-- "examples/tutorial.py:(\w+)"$', page, re.M)
+    assert shown == sections and len(sections) == 8
