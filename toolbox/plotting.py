@@ -93,7 +93,8 @@ def plot_overlay(
     for ax, (kind, i) in zip(axes, rows):
         for j, (name, res) in enumerate(results.items()):
             single = len(results) == 1
-            name = "closed loop" if single else name  # one run: the title names it
+            if single and kind != "gain":  # one run: the title names it
+                name = "closed loop"
             _draw(ax, kind, i, name, res, colors[j % len(colors)], labels, single=single)
         if kind == "angle":
             ax.step(
