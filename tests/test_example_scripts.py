@@ -1,5 +1,6 @@
 """The study scripts of examples/ on short runs: they run and print their tables."""
 
+import re
 import runpy
 import sys
 from pathlib import Path
@@ -70,3 +71,23 @@ def test_diagnosis_table_scores_saved_runs(tmp_path, monkeypatch, capsys):
         (run / "run.json").write_text(json.dumps({"variant": variant, "scenario": scenario}))
     out = run_script("diagnosis_table.py", [str(tmp_path)], monkeypatch, capsys)
     assert "| momentum | 1 |" in out and "| nominal | 1 |" in out
+
+
+def test_tutorial_goes_from_the_urdf_to_a_campaign_summary(tmp_path, monkeypatch, capsys):
+    out = run_script("tutorial.py", ["--quick", "--out", str(tmp_path)], monkeypatch, capsys)
+    assert "by hand: [44.145 14.715]" in out  # the URDF's holding torque, by hand
+    for controller in ("Robust<NMPC(AnalyticPredictor, sqp)>", "Adaptive<NMPC("):
+        assert controller in out
+    assert "8 runs" in out and "Runs: 8 total, 8 done, 0 failed." in out
+    campaign = tmp_path / "campaign"
+    assert {"chi_box.png", "chi_heat.png"} <= {p.name for p in campaign.glob("*.png")}
+    assert len(list((campaign / "runs").iterdir())) == 8
+
+
+def test_the_tutorial_page_shows_every_section_of_the_script_in_order():
+    script = (ROOT / "examples/tutorial.py").read_text()
+    page = (ROOT / "docs/tutorial.md").read_text()
+    sections = re.findall(r"^# --8<-- \[start:(\w+)\]$", script, re.M)
+    assert sections == re.findall(r"^# --8<-- \[end:(\w+)\]$", script, re.M)
+    shown = re.findall(r'^--8<-- "examples/tutorial.py:(\w+)"$', page, re.M)
+    assert shown == sections and len(sections) == 8
