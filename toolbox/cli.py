@@ -28,19 +28,12 @@ SUBCOMMANDS = (
 
 def _run(args) -> int:
     from toolbox.config import ExperimentConfig
-    from toolbox.experiment import run_experiment
-    from toolbox.report import format_metrics
-    from toolbox.runs import prepare_folder, write_run
+    from toolbox.runs import run_into
 
     config = ExperimentConfig.from_yaml(args.config)
     if args.duration is not None:
         config = config.replace(duration=args.duration)
-    out = prepare_folder(Path(args.out) if args.out else Path("runs") / config.name)
-    result = run_experiment(config, progress=not args.quiet)
-    metrics = write_run(out, config, result)
-    steps = len(result.stats["success"])
-    print(format_metrics(f"{config.name} ({result.facts.controller})", metrics, steps))
-    print(f"wrote {out}/")
+    run_into(Path(args.out) if args.out else Path("runs") / config.name, config, not args.quiet)
     return 0
 
 

@@ -153,3 +153,17 @@ def write_run(
     finally:
         shutil.rmtree(staging, ignore_errors=True)
     return metrics
+
+
+def run_into(out: str | Path, config: ExperimentConfig, progress: bool = True) -> Path:
+    """Run ``config``, write its files into ``out`` (:func:`write_run`) and print its
+    metrics table and the folder; returns the folder."""
+    from toolbox.report import format_metrics
+
+    out = prepare_folder(out)
+    result = run_experiment(config, progress=progress)
+    metrics = write_run(out, config, result)
+    steps = len(result.stats["success"])
+    print(format_metrics(f"{config.name} ({result.facts.controller})", metrics, steps))
+    print(f"wrote {out}/")
+    return out

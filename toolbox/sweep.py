@@ -63,9 +63,7 @@ def _show(args) -> int:
 def _rerun(args) -> int:
     from toolbox.campaign.table import index_records
     from toolbox.config import ExperimentConfig
-    from toolbox.experiment import run_experiment
-    from toolbox.report import format_metrics
-    from toolbox.runs import prepare_folder, write_run
+    from toolbox.runs import run_into
 
     _, recs = index_records(args.dir)
     ids = {r["run_id"] for r in recs}
@@ -75,12 +73,8 @@ def _rerun(args) -> int:
     if not source.is_file():
         raise FileNotFoundError(f"{source}: the run never started (no config stored)")
     config = ExperimentConfig.from_yaml(source)
-    out = prepare_folder(Path(args.out) if args.out else Path(args.dir) / "rerun" / args.run_id)
-    result = run_experiment(config, progress=not args.quiet)
-    metrics = write_run(out, config, result)
-    steps = len(result.stats["success"])
-    print(format_metrics(f"{config.name} ({result.facts.controller})", metrics, steps))
-    print(f"wrote {out}/")
+    out = Path(args.out) if args.out else Path(args.dir) / "rerun" / args.run_id
+    run_into(out, config, not args.quiet)
     return 0
 
 

@@ -11,7 +11,7 @@ from toolbox.config_loader import ConfigError, require
 from toolbox.controllers.base import Controller, ControllerWrapper, Solution
 from toolbox.diagnosers.base import DIAGNOSER, Diagnoser, build_diagnoser
 from toolbox.diagnosers.ekf import EkfGains
-from toolbox.diagnosers.search import GainSearch, SearchSettings
+from toolbox.diagnosers.search import GainSearch, SearchSettings, check_search_parameters
 
 
 @dataclass(frozen=True)
@@ -70,16 +70,7 @@ class AdaptiveSettings:
             "actuators",
             f"must be distinct indices >= 0, got {list(self.actuators)}",
         )
-        require(self.n_samples >= 1, "n_samples", f"must be >= 1, got {self.n_samples}")
-        require(self.n_consecutive >= 1, "n_consecutive", f"must be >= 1, got {self.n_consecutive}")
-        require(self.step_init > 0, "step_init", f"must be > 0, got {self.step_init}")
-        require(
-            0 < self.gain_min < 1 < self.gain_max,
-            "gain_min",
-            f"need 0 < gain_min < 1 < gain_max, got {self.gain_min} and {self.gain_max}",
-        )
-        require(self.alarm_threshold > 0, "alarm_threshold", "must be > 0")
-        require(self.alarm_samples >= 1, "alarm_samples", "must be >= 1")
+        check_search_parameters(self)
 
 
 class Monitor(ControllerWrapper):

@@ -51,16 +51,22 @@ class SearchSettings:
     compile: bool = True
 
     def __post_init__(self):
-        require(self.n_samples >= 1, "n_samples", f"must be >= 1, got {self.n_samples}")
-        require(self.n_consecutive >= 1, "n_consecutive", f"must be >= 1, got {self.n_consecutive}")
-        require(self.step_init > 0, "step_init", f"must be > 0, got {self.step_init}")
-        require(
-            0 < self.gain_min < 1 < self.gain_max,
-            "gain_min",
-            f"need 0 < gain_min < 1 < gain_max, got {self.gain_min} and {self.gain_max}",
-        )
-        require(self.alarm_threshold > 0, "alarm_threshold", "must be > 0")
-        require(self.alarm_samples >= 1, "alarm_samples", "must be >= 1")
+        check_search_parameters(self)
+
+
+def check_search_parameters(s) -> None:
+    """ConfigError naming the key of a bad search parameter of ``s`` (the search's own
+    settings, or the adaptive wrapper's, which carry the same keys)."""
+    require(s.n_samples >= 1, "n_samples", f"must be >= 1, got {s.n_samples}")
+    require(s.n_consecutive >= 1, "n_consecutive", f"must be >= 1, got {s.n_consecutive}")
+    require(s.step_init > 0, "step_init", f"must be > 0, got {s.step_init}")
+    require(
+        0 < s.gain_min < 1 < s.gain_max,
+        "gain_min",
+        f"need 0 < gain_min < 1 < gain_max, got {s.gain_min} and {s.gain_max}",
+    )
+    require(s.alarm_threshold > 0, "alarm_threshold", "must be > 0")
+    require(s.alarm_samples >= 1, "alarm_samples", "must be >= 1")
 
 
 class GainSearch(Diagnoser):
