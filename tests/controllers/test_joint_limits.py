@@ -17,6 +17,7 @@ from toolbox.controllers.optimizers import (
     SoftInequalities,
     SqpSettings,
 )
+from toolbox.controllers.optimizers.rti import Rti, RtiSettings
 from toolbox.experiment import Rig, build_plant, build_stack, run_closed_loop
 from toolbox.models import RobotArm2DOF
 from toolbox.predictors import AnalyticPredictor
@@ -30,6 +31,7 @@ OPTIMIZERS = {
     "ipopt": Ipopt(IpoptSettings(compile=False)),
     "sqp": Sqp(SqpSettings(compile=False)),
     "bobyqa": Bobyqa(BobyqaSettings(compile=False)),
+    "rti": Rti(RtiSettings(compile=False)),
 }
 
 
@@ -238,3 +240,14 @@ def test_limits_under_a_time_budget(name):
     free = run_closed_loop(Rig(plant, nmpc(plant, OPTIMIZERS[name], s), PAST_THE_LIMIT), 0.3)
     np.testing.assert_allclose(timed.states, free.states, atol=1e-9)
     assert not timed.stats["deadline_missed"].any()
+
+
+def test_rti_takes_limits_only_in_its_condensed_form_with_a_general_qp():
+    plant = RobotArm2DOF()
+    limited = settings(joint_limits=LIMITS)
+    for rti, message in (
+        (RtiSettings(formulation="multiple_shooting", compile=False), "multiple_shooting"),
+        (RtiSettings(qp_solver="osqp", compile=False), "general inequalities"),
+    ):
+        with pytest.raises(ValueError, match=message):
+            nmpc(plant, Rti(rti), limited).build()

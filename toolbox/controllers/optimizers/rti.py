@@ -135,7 +135,9 @@ class Rti(Optimizer):
             return frozenset({"shooting"})
         return frozenset({"residuals", "gauss_newton"})
 
-    def setup(self, problem: Problem) -> RtiSolver:
+    def setup(self, problem: Problem) -> Solver:
+        if problem.inequalities is not None:  # soft limits: the iterations of the soft SQP
+            return SoftRtiSolver(problem, self.settings)
         if self.settings.formulation == "multiple_shooting":
             if problem.shooting is None:
                 raise ValueError(
@@ -368,3 +370,46 @@ class RtiSolver(Solver):
             if math.isfinite(trial) and trial < cost:
                 return trial_z, trial
         return None
+
+
+class SoftRtiSolver(Solver):
+    """Real-time iterations on a problem with soft inequalities (the NMPC's joint limits).
+
+    ``max_iter`` iterations of the Gauss-Newton SQP with a QP in the moves and the
+    slacks per iteration (:class:`~toolbox.controllers.optimizers.sqp.SoftSqpSolver`,
+    the condensed form); as in :class:`RtiSolver`, iterations that lower the exact
+    penalty objective count as success (status ``improved``). Multiple shooting
+    does not take soft inequalities yet.
+    """
+
+    def __init__(self, problem: Problem, settings: RtiSettings):
+        from toolbox.controllers.optimizers.slack_qp import QP_SOLVERS
+        from toolbox.controllers.optimizers.sqp import SoftSqpSolver, SqpSettings
+
+        if settings.formulation == "multiple_shooting":
+            raise ValueError(
+                "rti's multiple_shooting form does not take soft limits; use condensed"
+            )
+        if settings.qp_solver not in QP_SOLVERS:
+            raise ValueError(
+                f"rti with soft limits needs a QP with general inequalities, one of "
+                f"{', '.join(QP_SOLVERS)}; got qp_solver {settings.qp_solver!r}"
+            )
+        self.problem, self.settings = problem, settings
+        sqp = SqpSettings(
+            max_iter=settings.max_iter, xtol=settings.xtol, compile=settings.compile,
+            qp_solver=settings.qp_solver,
+        )  # fmt: skip
+        self._sqp = SoftSqpSolver(problem, sqp)
+
+    def evaluate(self, params: np.ndarray, z: np.ndarray) -> float:
+        return self._sqp.evaluate(params, z)
+
+    def solve(self, params, z0, deadline=None, carry=None) -> OptimizerResult:
+        result = self._sqp.solve(params, z0, deadline)
+        if result.success or result.status != "max_iter_reached":
+            return result
+        start = self._sqp.evaluate(params, np.clip(z0, self.problem.lower, self.problem.upper))
+        if math.isfinite(result.cost) and result.cost < start:
+            result.success, result.status = True, "improved"
+        return result
