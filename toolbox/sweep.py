@@ -33,9 +33,12 @@ def _command(args) -> int:
         for variant, probe in info["probe"].items():
             print(
                 f"  {variant}: build {probe['build_s']:.1f} s, "
-                f"{probe['s_per_sim_s']:.3f} s per simulated s"
+                f"{probe['s_per_sim_s']:.3f} s per simulated s, {probe['per_run_s']:.2f} s per run"
             )
-        print(f"estimate: {info['estimate_s'] / 60:.1f} min on {info['workers']} workers")
+        print(f"  a worker process starts in {info['startup_s']:.1f} s")
+        estimate = info["estimate_s"]
+        when = f"{estimate / 60:.1f} min" if estimate >= 60 else f"{estimate:.0f} s"
+        print(f"estimate: {when} on {info['workers']} workers")
         return 0
     outcome = run_sweep(
         sweep,

@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -121,9 +124,12 @@ def dry_run(sweep: Sweep, out: str | Path, workers: int | None = None, probe_s: 
     The estimate comes from one short timed run (``probe_s`` simulated seconds)
     per variant that has pending runs, here in this process: the controller's
     build time and its first step (which compiles and warms up; counted once per
-    distinct controller shape) plus the time per simulated second of the steps
-    after the first, scaled to the pending runs' durations and divided over the
-    workers.
+    distinct controller shape), the time per simulated second of the steps after
+    the first, scaled to the pending runs' durations, and what a worker does
+    around each run (assembling its rig with the cached controller, scoring and
+    storing it); the runs are divided over the workers, at most one per core.
+    Starting the local cluster is added as the time a fresh process takes to
+    import what a worker imports (measured once; the processes start together).
     """
     from toolbox.config import ExperimentConfig
     from toolbox.experiment import assemble, run_closed_loop
@@ -147,18 +153,39 @@ def dry_run(sweep: Sweep, out: str | Path, workers: int | None = None, probe_s: 
         steps = result.stats["step_time"]
         # the first step compiles and warms up (a worker pays it once): left out
         warm = (wall - steps[0]) / (len(steps) - 1) if len(steps) > 1 else wall
+        around = time.perf_counter()  # a worker's own work around each run
+        assemble(config, controller=rig.controller)
+        with tempfile.TemporaryDirectory() as scratch:  # storing it, as a worker does
+            probe_store = RunStore(scratch)
+            probe_store.begin(run.run_id, run.config, {"variant": run.variant}, sweep.base_dir)
+            probe_store.finish(run.run_id, result.metrics(), None)
         per_variant[run.variant] = {
             "build_s": built - start + float(steps[0]),
             "s_per_sim_s": warm / config.plant.dt,
+            "per_run_s": time.perf_counter() - around,
         }
     shapes = {controller_shape(r.config): r.variant for r in todo}
     build = sum(per_variant[v]["build_s"] for v in shapes.values())
-    compute = sum(per_variant[r.variant]["s_per_sim_s"] * r.config["duration"] for r in todo)
-    estimate = build + compute / workers
+    compute = sum(
+        per_variant[r.variant]["s_per_sim_s"] * r.config["duration"]
+        + per_variant[r.variant]["per_run_s"]
+        for r in todo
+    )
+    startup = worker_start_s() if todo else 0.0
+    estimate = startup + build + compute / min(workers, os.cpu_count() or 1)
     return {
         "runs": len(sweep.runs),
         **counts,
         "workers": workers,
         "probe": per_variant,
+        "startup_s": startup,
         "estimate_s": estimate,
     }
+
+
+def worker_start_s() -> float:
+    """Wall time, s, of a fresh Python process that imports what a campaign worker imports."""
+    code = "import distributed, casadi, nlopt, toolbox.experiment, toolbox.campaign.engine"
+    start = time.perf_counter()
+    subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)
+    return time.perf_counter() - start
