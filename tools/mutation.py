@@ -50,12 +50,17 @@ MODULES = {
     "engine": "toolbox/campaign/engine.py",
     "ekf": "toolbox/estimators/ekf.py",
     "adaptive": "toolbox/controllers/adaptive.py",
+    "diagnosers.cusum": "toolbox/diagnosers/cusum.py",
+    "diagnosers.search": "toolbox/diagnosers/search.py",
+    "diagnosers.momentum": "toolbox/diagnosers/momentum.py",
     "nmpc_problem": "toolbox/controllers/nmpc_problem.py",
     "optimizers.problem": "toolbox/controllers/optimizers/problem.py",
     "optimizers.base": "toolbox/controllers/optimizers/base.py",
     "optimizers.bobyqa": "toolbox/controllers/optimizers/bobyqa.py",
     "optimizers.ipopt": "toolbox/controllers/optimizers/ipopt.py",
     "optimizers.sqp": "toolbox/controllers/optimizers/sqp.py",
+    "optimizers.rti": "toolbox/controllers/optimizers/rti.py",
+    "optimizers.fatrop": "toolbox/controllers/optimizers/fatrop.py",
     "nmpc": "toolbox/controllers/nmpc.py",
 }
 
