@@ -24,7 +24,7 @@ from toolbox.config import ExperimentConfig
 from toolbox.config_loader import ConfigError
 from toolbox.controllers import codegen
 from toolbox.controllers.adaptive import AdaptiveSettings, Monitor, bind_diagnosers
-from toolbox.controllers.base import Controller, ControllerWrapper
+from toolbox.controllers.base import Controller, layers
 from toolbox.controllers.delayed import InputDelay
 from toolbox.controllers.estimated import Estimated
 from toolbox.diagnosers import build_diagnoser
@@ -150,14 +150,6 @@ class Rig:
             output_limits=_limits_facts(controller.unwrapped.limits_),
             config=self.config,
         )
-
-
-def layers(controller: Controller) -> list[Controller]:
-    """The stack from the outermost wrapper to the innermost controller."""
-    stack = [controller]
-    while isinstance(stack[-1], ControllerWrapper):
-        stack.append(stack[-1].inner)
-    return stack
 
 
 def assemble(config: ExperimentConfig, controller: Controller | None = None) -> Rig:

@@ -8,7 +8,7 @@ from typing import Annotated, Any, Literal
 import numpy as np
 
 from toolbox.config_loader import ConfigError, require
-from toolbox.controllers.base import Controller, ControllerWrapper, Solution
+from toolbox.controllers.base import Controller, ControllerWrapper, Solution, layers
 from toolbox.diagnosers.base import DIAGNOSER, Diagnoser, build_diagnoser
 from toolbox.diagnosers.ekf import EkfGains
 from toolbox.diagnosers.search import GainSearch, SearchSettings, check_search_parameters
@@ -221,8 +221,6 @@ def bind_diagnosers(controller: Controller, estimator) -> None:
 
     ConfigError when such a diagnoser finds no EKF with gain states.
     """
-    layer = controller
-    while isinstance(layer, ControllerWrapper):
+    for layer in layers(controller):
         if isinstance(layer, Monitor) and isinstance(layer.diagnoser, EkfGains):
             layer.diagnoser.bind(estimator)
-        layer = layer.inner

@@ -277,3 +277,11 @@ class ControllerWrapper(Controller):
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}<{self.inner!r}>"
+
+
+def layers(controller: Controller) -> list[Controller]:
+    """The stack from the outermost wrapper to the innermost controller."""
+    stack = [controller]
+    while isinstance(stack[-1], ControllerWrapper):
+        stack.append(stack[-1].inner)
+    return stack
