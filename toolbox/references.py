@@ -30,6 +30,8 @@ class Reference(ABC):
     """
 
     size_key = "angles_deg"
+    #: The frame whose position the reference gives (an end-effector reference), else None.
+    frame: str | None = None
 
     @property
     @abstractmethod

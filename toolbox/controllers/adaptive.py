@@ -166,9 +166,11 @@ class Adaptive(Monitor):
                 f"Adaptive needs an inner controller with a prediction model (predictor and "
                 f"output_index), got {inner!r}"
             )
-        n_p = len(inner.model_params())
-        if max(s.actuators) >= n_p:
-            raise ValueError(f"actuators {list(s.actuators)} out of range for {n_p} model gains")
+        n_gains = inner.predictor.n_u
+        if max(s.actuators) >= n_gains:
+            raise ValueError(
+                f"actuators {list(s.actuators)} out of range for {n_gains} model gains"
+            )
         if diagnoser is None:
             if isinstance(s.diagnoser, SearchSettings):
                 if s.diagnoser != SearchSettings():
@@ -180,14 +182,17 @@ class Adaptive(Monitor):
                 diagnoser = GainSearch(inner, s)
             else:
                 diagnoser = build_diagnoser(s.diagnoser, plant, inner)
-        if diagnoser.n_u != n_p:
+        if diagnoser.n_u != n_gains:
             raise ConfigError(
-                "diagnoser", f"diagnoses {diagnoser.n_u} actuators, the model has {n_p}"
+                "diagnoser", f"diagnoses {diagnoser.n_u} actuators, the model has {n_gains}"
             )
+        if getattr(diagnoser, "finds_locks", False):
+            inner.predictor.part("free", key="diagnoser")  # a model that can lock joints
         super().__init__(inner, diagnoser)
         self.settings = s
-        self._n_p = n_p
+        self._n_gains = n_gains
         self.gains = np.ones(len(s.actuators))
+        self.locked = np.zeros(n_gains, bool)
 
     def build(self) -> Adaptive:
         """Build the inner controller and the diagnoser (the search compiles its replay)."""
@@ -198,22 +203,34 @@ class Adaptive(Monitor):
 
     def reset(self, x0, u0=None) -> None:
         self.gains = np.ones(len(self.settings.actuators))
+        self.locked = np.zeros(self._n_gains, bool)
         super().reset(x0, u0)
 
     def diagnosed(self, diagnosis) -> None:
         self.gains = diagnosis.effectiveness[list(self.settings.actuators)].copy()
+        if diagnosis.locked is not None:
+            self.locked = np.asarray(diagnosis.locked, bool).copy()
 
     def model_params(self) -> np.ndarray:
+        """The inner parameters with the diagnosed gains of ``actuators`` and, from a
+        diagnoser that finds locks, the locked joints held (``free`` 0)."""
         params = np.asarray(self.inner.model_params(), float).copy()
-        params[list(self.settings.actuators)] *= self.gains
+        gains = params[self.inner.predictor.part("gain")]
+        gains[list(self.settings.actuators)] *= self.gains
+        if self.locked.any():
+            params[self.inner.predictor.part("free")][self.locked] = 0.0
         return params
 
     def diagnostics(self) -> dict:
-        """:meth:`Monitor.diagnostics` and ``gain_hat`` (n_p,): the gains planned with, NaN
-        off ``actuators``."""
-        gain_hat = np.full(self._n_p, np.nan)
+        """:meth:`Monitor.diagnostics`, ``gain_hat`` (n_u,): the gains planned with, NaN
+        off ``actuators``, and with a diagnoser that finds locks ``lock_hat`` (n_u,): 1
+        where a joint is planned locked."""
+        gain_hat = np.full(self._n_gains, np.nan)
         gain_hat[list(self.settings.actuators)] = self.gains
-        return {**super().diagnostics(), "gain_hat": gain_hat}
+        out = {**super().diagnostics(), "gain_hat": gain_hat}
+        if getattr(self.diagnoser, "finds_locks", False):
+            out["lock_hat"] = self.locked.astype(float)
+        return out
 
 
 def bind_diagnosers(controller: Controller, estimator) -> None:

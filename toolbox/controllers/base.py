@@ -124,6 +124,10 @@ class Controller(ABC):
         Whether the controller tracks reference velocities too: ``ref`` then
         has shape ``(preview + 1, 2 n_y)``, the angles (rad) and then their
         time derivatives (rad/s).
+    tool_frame : str or None
+        The frame whose position the controller tracks (an end-effector
+        reference): ``ref`` then has 3 more columns, the frame's reference
+        position (m), after the angles' (the rest posture). None: joint angles.
     dt : float or None
         Sampling period in s (None if the controller does not know it).
     predictor : Predictor or None
@@ -146,6 +150,7 @@ class Controller(ABC):
     input_delay: int = 0
     limits_: tuple | None = None
     reference_velocities: bool = False
+    tool_frame: str | None = None
     dt: float | None = None
     predictor: Predictor | None = None
     output_index: tuple[int, ...] | None = None
@@ -213,8 +218,9 @@ class ControllerWrapper(Controller):
 
     Subclasses override one or two hooks and call ``self.inner`` for the rest;
     they use only the documented :class:`Controller` interface of the inner
-    controller (its attributes ``preview``, ``reference_velocities``, ``dt``, ``predictor``,
-    ``output_index`` and ``time_budget`` are forwarded here). The wrapper prints as ``Name<Inner>``.
+    controller (its attributes ``preview``, ``reference_velocities``, ``tool_frame``, ``dt``,
+    ``predictor``, ``output_index`` and ``time_budget`` are forwarded here). The wrapper prints
+    as ``Name<Inner>``.
     """
 
     def __init__(self, inner: Controller):
@@ -229,6 +235,10 @@ class ControllerWrapper(Controller):
     @property
     def reference_velocities(self) -> bool:
         return self.inner.reference_velocities
+
+    @property
+    def tool_frame(self) -> str | None:
+        return self.inner.tool_frame
 
     @property
     def dt(self) -> float | None:

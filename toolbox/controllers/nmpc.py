@@ -160,6 +160,15 @@ class NMPCSettings:
         Exact (L1) penalty per deg (deg/s) of violation of a limit at one
         prediction step, plus a tenth of it per deg^2; large
         enough that the optimum keeps the limits when it can.
+    tool_weights : tuple of float or None
+        With an end-effector reference (``reference: {type: cartesian, frame: ...}``):
+        weight per axis (x, y, z) on the squared error of the frame's position, per
+        mm^2 [1.0 per axis]. The angles are then drawn to the reference's rest posture
+        with ``posture_weights``, not ``tracking_weights``.
+    posture_weights : tuple of float or None
+        With an end-effector reference: weight per joint on the squared distance of
+        the predicted angles from the rest posture, in the ``tracking_unit`` [0.01 per
+        output], small: it resolves a redundant arm's free motions.
     """
 
     horizon: int = 15
@@ -180,11 +189,15 @@ class NMPCSettings:
     joint_limits: Literal["none", "urdf"] | PositionLimits = "none"
     velocity_limits: Literal["none", "urdf"] | VelocityLimits = "none"
     limit_weight: float = 1000.0
+    tool_weights: tuple[float, ...] | None = None
+    posture_weights: tuple[float, ...] | None = None
 
     def build(self, ctx) -> NMPC:
         """Controller ``nmpc`` on ``ctx.plant`` with ``ctx.predictor`` and ``ctx.optimizer``;
-        the time budget and the delay from ``ctx.config.controller``."""
+        the time budget and the delay from ``ctx.config.controller``; with an end-effector
+        reference, the tracked frame's position from ``ctx.plant``."""
         c = ctx.config.controller
+        frame = ctx.config.reference.frame
         return NMPC(
             ctx.predictor,
             ctx.optimizer,
@@ -195,6 +208,8 @@ class NMPCSettings:
             input_delay=1 if c.delay == "one_sample" else 0,
             joint_limits=ctx.plant.position_limits,
             velocity_limits=ctx.plant.velocity_limits,
+            tool=None if frame is None else ctx.plant.frame_position(frame),
+            tool_frame=frame,
         )
 
     def __post_init__(self):
@@ -214,7 +229,14 @@ class NMPCSettings:
             f"must be <= {MAX_HORIZON} samples (the NLP grows with it), got {self.horizon}",
         )
         require(self.limit_weight > 0, "limit_weight", f"must be > 0, got {self.limit_weight}")
-        for key in ("move_weights", "tracking_weights", "change_weights", "velocity_weights"):
+        for key in (
+            "move_weights",
+            "tracking_weights",
+            "change_weights",
+            "velocity_weights",
+            "tool_weights",
+            "posture_weights",
+        ):
             values = getattr(self, key)
             if values is not None:
                 require(
@@ -288,6 +310,8 @@ class NMPCSettings:
             weights["velocity_weights"] = per_signal(
                 "velocity_weights", self.velocity_weights, n_y, 0.0
             )
+        weights["tool_weights"] = per_signal("tool_weights", self.tool_weights, 3, 1.0)
+        weights["posture_weights"] = per_signal("posture_weights", self.posture_weights, n_y, 0.01)
         return dataclasses.replace(
             self, torque_min=torque_min, torque_max=torque_max, move_max=move_max, **weights
         )
@@ -366,6 +390,12 @@ class NMPC(Controller):
         one committed last step, so the prediction starts from the state one sample ahead
         under it, the moves act from the sample after (``preview`` is N + 1), and the
         reference models step with the input the plant actually had.
+    tool : ca.Function, optional
+        ``q (n_y,) -> p (3,)``: the position, m, of the frame the NMPC tracks (an
+        end-effector reference); ``ref`` then has the tool's reference position as 3
+        more columns, and the angles' columns are the rest posture.
+    tool_frame : str, optional
+        The name of that frame (for the loop and the result).
 
     Notes
     -----
@@ -397,6 +427,8 @@ class NMPC(Controller):
         input_delay: int = 0,
         joint_limits=None,
         velocity_limits=None,
+        tool: ca.Function | None = None,
+        tool_frame: str | None = None,
     ):
         if not isinstance(optimizer, Optimizer):
             raise TypeError(f"optimizer must be an Optimizer, got {type(optimizer).__name__}")
@@ -426,6 +458,17 @@ class NMPC(Controller):
         self.settings_ = self.settings.sized(self.n_u, self.n_y, input_limits)
         self.limits_ = self.settings_.limit_bounds(self.n_y, joint_limits, velocity_limits)
         self.reference_velocities = self.settings_.velocity_weights is not None
+        if tool is not None and (tool.nnz_in(0) != self.n_y or tool.nnz_out(0) != 3):
+            raise ValueError(
+                f"tool must map the {self.n_y} controlled angles to a position (3,), takes "
+                f"{tool.nnz_in(0)} and gives {tool.nnz_out(0)}"
+            )
+        if tool is not None and self.reference_velocities:
+            raise ConfigError(
+                "velocity_weights", "track joint velocities; an end-effector reference has none"
+            )
+        self.tool = tool
+        self.tool_frame = tool_frame if tool is not None else None
         self._layout = (self.predictor, self.settings_, self.output_index, self.velocity_index)
         if input_delay not in (0, 1):
             raise ValueError(f"input_delay must be 0 or 1 samples, got {input_delay!r}")
@@ -443,7 +486,8 @@ class NMPC(Controller):
         return self.settings_.control_horizon * self.n_u
 
     def pack(self, x, u_prev, offset, ref_future, params) -> np.ndarray:
-        """P: [x (n_x), u_prev (n_u), e (n_y), r (N*n_y, or N*2n_y with velocities), p (n_p)]."""
+        """P: [x (n_x), u_prev (n_u), e (n_y), r (N * n_ref: n_y, 2 n_y with velocities,
+        n_y + 3 with a tool), p (n_p)]."""
         parts = (x, u_prev, offset, ref_future, params)
         return np.concatenate([np.asarray(part, float).ravel() for part in parts])
 
@@ -451,7 +495,7 @@ class NMPC(Controller):
         """Residuals ``r(z, P)`` with ``J(z, P) = sum(r**2)`` (built on first use; rows:
         :func:`toolbox.controllers.nmpc_problem.build_residuals`)."""
         if self._residuals is None:
-            self._residuals = build_residuals(*self._layout)
+            self._residuals = build_residuals(*self._layout, self.tool)
         return self._residuals
 
     @property
@@ -464,19 +508,20 @@ class NMPC(Controller):
     def gauss_newton_function(self) -> ca.Function:
         """``(z, P) -> (J, g, H, d)``, built anew on each call (:func:`~toolbox.controllers.
         nmpc_problem.build_gauss_newton`: cost, gradient, Gauss-Newton Hessian and step)."""
-        return build_gauss_newton(*self._layout)
+        return build_gauss_newton(*self._layout, self.tool)
 
     def problem(self, parts=frozenset({"residuals", "gauss_newton"})) -> Problem:
         """The optimization problem, with the optional ``parts`` of it (see ``Optimizer.uses``)."""
         s, ms = self.settings_, "shooting" in parts
         if ms and (
             s.velocity_weights is not None
+            or self.tool is not None
             or self.limits_ is not None
             and any(np.isfinite(b).any() for b in self.limits_)
         ):
             raise ValueError(
                 "the multiple-shooting form (rti: multiple_shooting, fatrop) takes neither "
-                "velocity_weights nor joint or velocity limits"
+                "velocity_weights, an end-effector reference nor joint or velocity limits"
             )
         move_max = np.tile(np.asarray(s.move_max, float), s.control_horizon)
         return Problem(
@@ -485,7 +530,7 @@ class NMPC(Controller):
             upper=move_max,
             residuals=self.residual_function() if "residuals" in parts else None,
             gauss_newton=self.gauss_newton_function() if "gauss_newton" in parts else None,
-            inequalities=soft_limits(*self._layout, self.limits_),
+            inequalities=soft_limits(*self._layout, self.limits_, self.tool),
             shooting=build_shooting(self.predictor, s, self.output_index) if ms else None,
         )
 
@@ -572,7 +617,8 @@ class NMPC(Controller):
 
     def solve(self, x, ref, params, warm_plan=None, deadline=None) -> Solution:
         """Optimize the moves; ``ref`` has shape (preview + 1, n_y), row i = r(k + i), in rad
-        (with ``reference_velocities``: (preview + 1, 2 n_y), then the velocities in rad/s).
+        (with ``reference_velocities``: (preview + 1, 2 n_y), then the velocities in rad/s;
+        with a tool: (preview + 1, n_y + 3), the rest posture then the tool's position, m).
         ``deadline`` (absolute :func:`time.perf_counter` time; None: ``time_budget`` from
         now, or no limit) stops the optimizer with the best plan found so far. Changes no
         state (see :class:`~toolbox.controllers.base.Controller`)."""
@@ -581,7 +627,8 @@ class NMPC(Controller):
         if deadline is None:
             deadline = self.deadline(start)
         ref = np.asarray(ref, float)
-        s, shape = self.settings_, (self.preview + 1, n_reference(self.settings_, self.n_y))
+        s = self.settings_
+        shape = (self.preview + 1, n_reference(s, self.n_y, self.tool))
         if ref.shape != shape:
             raise ValueError(f"ref must have shape {shape}, got {ref.shape}")
         params = np.asarray(params, float)

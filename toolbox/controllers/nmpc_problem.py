@@ -19,17 +19,26 @@ _DEG2 = (180.0 / np.pi) ** 2
 QUADRATIC_FRACTION = 0.1
 
 
-def n_reference(s, n_y: int) -> int:
-    """Reference values per prediction step: the angles, and their velocities with
-    ``velocity_weights``."""
+#: Tool positions enter the cost in mm.
+_MM = 1000.0
+
+
+def n_reference(s, n_y: int, tool: ca.Function | None = None) -> int:
+    """Reference values per prediction step: the angles, then their velocities with
+    ``velocity_weights`` or, with a ``tool`` frame, its position (3, m)."""
+    if tool is not None:
+        return n_y + 3
     return 2 * n_y if s.velocity_weights is not None else n_y
 
 
-def _checked_reference(s, n_y: int, velocity_index) -> int:
-    """:func:`n_reference`; ValueError for velocity weights without velocity states."""
+def _checked_reference(s, n_y: int, velocity_index, tool=None) -> int:
+    """:func:`n_reference`; ValueError for velocity weights without velocity states or
+    with a tool frame."""
     if s.velocity_weights is not None and velocity_index is None:
         raise ValueError("velocity_weights need a state [q, dq] (velocity_index)")
-    return n_reference(s, n_y)
+    if s.velocity_weights is not None and tool is not None:
+        raise ValueError("velocity_weights track joint velocities; a tool reference has none")
+    return n_reference(s, n_y, tool)
 
 
 def _split(big_p, predictor: Predictor, n_y: int, horizon: int, n_ref: int | None = None) -> list:
@@ -62,11 +71,13 @@ def saturate(u, lo, hi):
     return ca.vertcat(*entries)
 
 
-def _row_weights(s) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Square roots of the move, tracking and change weights (units folded in)."""
+def _row_weights(s, tool=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Square roots of the move, tracking (with a tool: posture) and change weights
+    (units folded in)."""
     s_t = _DEG2 if s.tracking_unit == "deg" else 1.0
     s_c = _DEG2 if s.change_unit == "deg" else 1.0
-    w_t = np.sqrt(s_t * np.asarray(s.tracking_weights, float))
+    joint = s.posture_weights if tool is not None else s.tracking_weights
+    w_t = np.sqrt(s_t * np.asarray(joint, float))
     w_c = np.sqrt(s_c * np.asarray(s.change_weights, float))
     w_r = np.sqrt(np.asarray(s.move_weights, float))
     return w_r, w_t, w_c
@@ -78,28 +89,37 @@ def _velocity_weights(s) -> np.ndarray:
     return np.sqrt(s_t * np.asarray(s.velocity_weights, float))
 
 
+def _tool_weights(s) -> np.ndarray:
+    """Square roots of the tool weights, per m (the weights are per mm^2)."""
+    return _MM * np.sqrt(np.asarray(s.tool_weights, float))
+
+
 def build_residuals(
     predictor: Predictor,
     s,
     output_index: tuple[int, ...],
     velocity_index: tuple[int, ...] | None = None,
+    tool: ca.Function | None = None,
 ) -> ca.Function:
     """Residuals ``r(z, P)`` with ``J(z, P) = sum(r**2)``, the cost as least squares.
 
     Rows: sqrt(rho) dtau per move, then per prediction step sqrt(lambda s_t)
     times the tracking errors and sqrt(lambda_d s_c) times the changes (and,
     with ``velocity_weights``, the weighted velocity errors of the states
-    ``velocity_index``).
+    ``velocity_index``). With ``tool`` (``q -> p``, the tracked frame's position,
+    m) the angles are drawn to the reference's posture with ``posture_weights``
+    instead, and the frame's position ``tool(th + e)`` to its reference with
+    ``tool_weights`` (per mm^2).
     """
     f, idx = predictor, list(output_index)
     n_u, n_y, n, m = f.n_u, len(idx), s.horizon, s.control_horizon
-    n_ref = _checked_reference(s, n_y, velocity_index)
+    n_ref = _checked_reference(s, n_y, velocity_index, tool)
     z = ca.SX.sym("z", m * n_u)
     big_p = ca.SX.sym("P", n_parameters(f, n_y, n, n_ref))
     x0, u_prev, offset, ref, params = _split(big_p, f, n_y, n, n_ref)
     moves = ca.reshape(z, n_u, m)
     lo, hi = np.asarray(s.torque_min, float), np.asarray(s.torque_max, float)
-    w_r, w_t, w_c = (ca.DM(w) for w in _row_weights(s))
+    w_r, w_t, w_c = (ca.DM(w) for w in _row_weights(s, tool))
     rows = [ca.vec(w_r * moves)]
     x, u = x0, u_prev
     angles = x0[idx]
@@ -109,7 +129,9 @@ def build_residuals(
         x = f.function(x, saturate(u, lo, hi), params)
         new_angles = x[idx]
         rows += [w_t * (new_angles + offset - ref[:n_y, i]), w_c * (new_angles - angles)]
-        if n_ref > n_y:
+        if tool is not None:
+            rows.append(ca.DM(_tool_weights(s)) * (tool(new_angles + offset) - ref[n_y:, i]))
+        elif n_ref > n_y:
             rows.append(ca.DM(_velocity_weights(s)) * (x[list(velocity_index)] - ref[n_y:, i]))
         angles = new_angles
     return ca.Function("nmpc_residuals", [z, big_p], [ca.vertcat(*rows)], ["z", "P"], ["r"])
@@ -128,6 +150,7 @@ def build_gauss_newton(
     s,
     output_index: tuple[int, ...],
     velocity_index: tuple[int, ...] | None = None,
+    tool: ca.Function | None = None,
 ) -> ca.Function:
     """Cost, gradient, Gauss-Newton Hessian and step ``(z, P) -> (J, g, H, d)``.
 
@@ -140,13 +163,14 @@ def build_gauss_newton(
     and the step's residual rows), called N times from an MX function: the
     generated C code holds that step function once, so it compiles in
     seconds (the fully expanded Jacobian of the rollout takes minutes of gcc,
-    docs/performance.md).
+    docs/performance.md). The rows are those of :func:`build_residuals`, ``tool``
+    included.
     """
     f, idx = predictor, list(output_index)
     n_x, n_u, n_y, n, m = f.n_x, f.n_u, len(idx), s.horizon, s.control_horizon
-    n_z, n_ref = m * n_u, _checked_reference(s, n_y, velocity_index)
+    n_z, n_ref = m * n_u, _checked_reference(s, n_y, velocity_index, tool)
     lo, hi = np.asarray(s.torque_min, float), np.asarray(s.torque_max, float)
-    w_r, w_t, w_c = _row_weights(s)
+    w_r, w_t, w_c = _row_weights(s, tool)
 
     # one prediction step with sensitivities: (x, S, u, Su, move, dmove/dz, p, e, r)
     x, sens = ca.SX.sym("x", n_x), ca.SX.sym("S", n_x, n_z)
@@ -164,7 +188,14 @@ def build_gauss_newton(
     d_rows = ca.vertcat(
         ca.mtimes(ca.diag(w_t), d_angles), ca.mtimes(ca.diag(w_c), d_angles - sens[idx, :])
     )
-    if n_ref > n_y:
+    if tool is not None:
+        q = ca.SX.sym("q", n_y)
+        with_jacobian = ca.Function("tool", [q], [tool(q), ca.jacobian(tool(q), q)])
+        w_p, (position, jacobian) = ca.DM(_tool_weights(s)), with_jacobian(angles + e)
+        rows = ca.vertcat(rows, w_p * (position - r[n_y:]))
+        d_position = ca.mtimes(jacobian, d_angles)
+        d_rows = ca.vertcat(d_rows, ca.mtimes(ca.diag(w_p), d_position))
+    elif n_ref > n_y:
         w_v, vdx = _velocity_weights(s), list(velocity_index)
         rows = ca.vertcat(rows, w_v * (x_next[vdx] - r[n_y:]))
         d_rows = ca.vertcat(d_rows, ca.mtimes(ca.diag(w_v), sens_next[vdx, :]))
@@ -215,13 +246,15 @@ def soft_limits(
     output_index: tuple[int, ...],
     velocity_index: tuple[int, ...] | None,
     bounds: tuple[np.ndarray, np.ndarray, np.ndarray],
+    tool: ca.Function | None = None,
 ) -> SoftInequalities | None:
     """The limits of :func:`build_limits` with their penalty (``limit_weight`` per deg and
-    ``QUADRATIC_FRACTION`` of it per deg^2); None without finite bounds."""
-    function = build_limits(predictor, s, output_index, velocity_index, bounds)
+    ``QUADRATIC_FRACTION`` of it per deg^2); None without finite bounds. ``tool``: the
+    tracked frame, for the size of ``P``."""
+    function = build_limits(predictor, s, output_index, velocity_index, bounds, tool)
     if function is None:
         return None
-    jacobian = build_limits_linearization(predictor, s, output_index, velocity_index, bounds)
+    jacobian = build_limits_linearization(predictor, s, output_index, velocity_index, bounds, tool)
     weights = (s.limit_weight, QUADRATIC_FRACTION * s.limit_weight)
     return SoftInequalities(function, *weights, linearization_function=jacobian)
 
@@ -244,6 +277,7 @@ def build_limits_linearization(
     output_index: tuple[int, ...],
     velocity_index: tuple[int, ...] | None,
     bounds: tuple[np.ndarray, np.ndarray, np.ndarray],
+    tool: ca.Function | None = None,
 ) -> ca.Function:
     """``(z, P) -> (g, G)``: the rows of :func:`build_limits` and their Jacobian ``dg/dz``.
 
@@ -253,7 +287,7 @@ def build_limits_linearization(
     """
     f, idx = predictor, list(output_index)
     n_x, n_u, n_y, n, m = f.n_x, f.n_u, len(idx), s.horizon, s.control_horizon
-    n_z, n_ref = m * n_u, n_reference(s, n_y)
+    n_z, n_ref = m * n_u, n_reference(s, n_y, tool)
     lo, hi = np.asarray(s.torque_min, float), np.asarray(s.torque_max, float)
     x, sens = ca.SX.sym("x", n_x), ca.SX.sym("S", n_x, n_z)
     u, sens_u = ca.SX.sym("u", n_u), ca.SX.sym("Su", n_u, n_z)
@@ -298,6 +332,7 @@ def build_limits(
     output_index: tuple[int, ...],
     velocity_index: tuple[int, ...] | None,
     bounds: tuple[np.ndarray, np.ndarray, np.ndarray],
+    tool: ca.Function | None = None,
 ) -> ca.Function | None:
     """Limit violations ``g(z, P)`` (deg, deg/s), the soft constraints ``g <= 0``; None if none.
 
@@ -319,7 +354,7 @@ def build_limits(
         raise ValueError("velocity limits need a state [q, dq] (velocity_index)")
     f, idx = predictor, list(output_index)
     n_u, n_y, n, m = f.n_u, len(idx), s.horizon, s.control_horizon
-    n_ref = n_reference(s, n_y)
+    n_ref = n_reference(s, n_y, tool)
     z = ca.SX.sym("z", m * n_u)
     big_p = ca.SX.sym("P", n_parameters(f, n_y, n, n_ref))
     x0, u_prev, offset, _, params = _split(big_p, f, n_y, n, n_ref)

@@ -52,8 +52,8 @@ class InputDisturbanceModel(Predictor):
         super().__init__(base.dt)
 
     @property
-    def n_p(self) -> int:
-        return self.base.n_p
+    def parameters(self) -> dict[str, slice]:
+        return self.base.parameters
 
     def default_params(self) -> np.ndarray:
         return self.base.default_params()

@@ -30,14 +30,19 @@ class RobustSettings:
         parameters the wrapper is asked to plan with. Default: the paper's two
         for the two-joint arm, healthy and 50 % loss on tau1 (other plants
         must give their own).
+    locks : tuple of int
+        More scenarios, one per joint index: healthy actuators with that joint
+        locked (a prediction model with a lock mask, ``predictor: {type: analytic,
+        lock_mask: true}``).
     """
 
     type: Literal["robust"] = "robust"
     scenarios: tuple[tuple[float, ...], ...] = PAPER_SCENARIOS
+    locks: tuple[int, ...] = ()
 
     def build(self, ctx) -> Robust:
         """Wrapper ``robust`` around ``ctx.inner``."""
-        return Robust(ctx.inner, self.scenarios)
+        return Robust(ctx.inner, self.scenarios, locks=self.locks)
 
     def __post_init__(self):
         require(len(self.scenarios) >= 1, "scenarios", "needs at least one scenario")
@@ -51,14 +56,20 @@ class RobustSettings:
             "scenarios",
             "gains must be > 0",
         )
+        require(
+            all(j >= 0 for j in self.locks) and len(set(self.locks)) == len(self.locks),
+            "locks",
+            f"must be distinct joint indices >= 0, got {list(self.locks)}",
+        )
 
 
 class Robust(ControllerWrapper):
     """Solve once per scenario and apply the plan whose optimal cost is the largest.
 
-    With ``params`` p asked of it, scenario i plans with ``p * scenarios[i]``
-    (so around an identified gain when an adaptive wrapper sits outside or
-    inside). No fault identification; n_scenarios times the computation.
+    With ``params`` p asked of it, scenario i plans with p times its multiplier
+    (:attr:`scenarios`: the scenario's gains on p's ``gain`` part, so around an
+    identified gain when an adaptive wrapper sits outside or inside; 0 on the
+    ``free`` entry of a locked joint). No fault identification; n_scenarios times the computation.
     The chosen solution carries every scenario's params in
     :attr:`Solution.tracked_params`, so that the inner controller keeps one
     reference model per scenario.
@@ -67,27 +78,48 @@ class Robust(ControllerWrapper):
     ----------
     inner : Controller
         Controller to decorate (an NMPC or another wrapper).
-    scenarios : sequence of array_like (n_p,), optional
+    scenarios : sequence of array_like (n_u,), optional
         Actuator-gain vectors. Default: the paper's :data:`PAPER_SCENARIOS`,
-        which need n_p = 2; for other plants they must be given.
+        which need n_u = 2; for other plants they must be given.
+    locks : sequence of int
+        Joints, one more scenario each: that joint locked, the actuators healthy.
+
+    Attributes
+    ----------
+    scenarios : ndarray (n_scenarios, n_p)
+        Each scenario's multiplier of the parameters.
     """
 
-    def __init__(self, inner: Controller, scenarios: Sequence | None = None):
+    def __init__(self, inner: Controller, scenarios: Sequence | None = None, locks=()):
         super().__init__(inner)
         n_p = len(inner.model_params())
+        predictor = inner.predictor
+        gain = slice(0, n_p) if predictor is None else predictor.part("gain")
+        n_gains = gain.stop - gain.start
         if scenarios is None:
-            if n_p != len(PAPER_SCENARIOS[0]):
+            if n_gains != len(PAPER_SCENARIOS[0]):
                 raise ValueError(
                     f"scenarios: the default scenarios {[list(s) for s in PAPER_SCENARIOS]} "
-                    f"are the paper's for 2 actuators; give scenarios of {n_p} gains"
+                    f"are the paper's for 2 actuators; give scenarios of {n_gains} gains"
                 )
             scenarios = PAPER_SCENARIOS
-        self.scenarios = np.atleast_2d(np.asarray(scenarios, float))
-        if self.scenarios.shape[1] != n_p:
+        gains = np.atleast_2d(np.asarray(scenarios, float))
+        if gains.shape[1] != n_gains:
             raise ValueError(
-                f"scenarios: each scenario needs {n_p} gains (one per actuator), got shape "
-                f"{self.scenarios.shape}"
+                f"scenarios: each scenario needs {n_gains} gains (one per actuator), got shape "
+                f"{gains.shape}"
             )
+        multipliers = np.ones((len(gains) + len(locks), n_p))
+        multipliers[: len(gains), gain] = gains
+        if len(locks):
+            if predictor is None:
+                raise ValueError("locks: the inner controller has no prediction model")
+            free = predictor.part("free", key="locks")
+            for row, joint in enumerate(locks, start=len(gains)):
+                if not 0 <= joint < free.stop - free.start:
+                    raise ValueError(f"locks: joint {joint} out of range")
+                multipliers[row, free.start + joint] = 0.0
+        self.scenarios = multipliers
         self._key = f"robust@{id(self):x}"  # this wrapper's entry in Solution.extra
         self._chosen = -1
         self._costs = np.full(len(self.scenarios), np.nan)

@@ -4,8 +4,9 @@ Each sample k a diagnoser gets the readings y(k), the state estimate x_hat(k)
 (the readings themselves when the loop has no estimator and reads the full
 state) and the input the plant held during the last sample, u(k - 1) (None at
 k = 0), and returns a :class:`Diagnosis`. The alarms it decides are events,
-as controllers raise them: ``{"type": "fault_alarm", "actuator": i, "time": s}``
-and ``{"type": "sensor_alarm", "sensor": i, "time": s}``.
+as controllers raise them: ``{"type": "fault_alarm", "actuator": i, "time": s}``,
+``{"type": "sensor_alarm", "sensor": i, "time": s}`` and
+``{"type": "joint_lock", "joint": i, "time": s}``.
 
 Factories of the ``diagnosers`` role have the signature
 ``factory(settings, plant, controller) -> Diagnoser``: ``plant`` the plant
@@ -48,6 +49,9 @@ class Diagnosis:
         Its variance, N^2 m^2 (NaN where not estimated).
     sensor_alarm : ndarray (n_y,) of bool
         Per measured output, whether a sensor alarm is raised now.
+    locked : ndarray (n_u,) of bool or None
+        Per joint of an arm (one actuator each), whether the diagnoser finds it
+        locked; None from a diagnoser that does not look for locks.
     """
 
     residual: np.ndarray
@@ -57,6 +61,7 @@ class Diagnosis:
     bias: np.ndarray
     bias_var: np.ndarray
     sensor_alarm: np.ndarray
+    locked: np.ndarray | None = None
 
     @classmethod
     def healthy(cls, n_u: int, n_y: int) -> Diagnosis:

@@ -89,12 +89,11 @@ class GainSearch(Diagnoser):
             )
         self.controller = controller
         self.settings = settings
-        n_p = len(controller.model_params())
-        if max(settings.actuators) >= n_p:
+        n_p, self.n_u = len(controller.model_params()), controller.predictor.n_u
+        if max(settings.actuators) >= self.n_u:
             raise ValueError(
-                f"actuators {list(settings.actuators)} out of range for {n_p} model gains"
+                f"actuators {list(settings.actuators)} out of range for {self.n_u} model gains"
             )
-        self._n_p = self.n_u = n_p
         self.n_y = len(controller.output_index)
         f = controller.predictor
         self._dt = f.dt if controller.dt is None else controller.dt  # s per sample
@@ -237,7 +236,7 @@ class GainSearch(Diagnoser):
 
     def diagnosis(self) -> Diagnosis:
         """Gains of the identified actuators (1 elsewhere), |g - 1| as residual, the alarms."""
-        out = Diagnosis.healthy(self._n_p, self.n_y)
+        out = Diagnosis.healthy(self.n_u, self.n_y)
         actuators = list(self.settings.actuators)
         out.effectiveness[actuators] = self.gains
         out.residual[actuators] = np.abs(self.gains - 1)
@@ -329,7 +328,7 @@ def build(settings: SearchSettings, plant, controller) -> GainSearch:
     if controller is None:
         raise ConfigError("type", "the gain search needs the controller's prediction model")
     if settings.actuators is None:
-        settings = replace(settings, actuators=tuple(range(len(controller.model_params()))))
+        settings = replace(settings, actuators=tuple(range(controller.predictor.n_u)))
     return GainSearch(controller, settings)
 
 

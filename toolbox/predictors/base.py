@@ -7,12 +7,16 @@ from abc import ABC, abstractmethod
 import casadi as ca
 import numpy as np
 
+from toolbox.config_loader import ConfigError
+
 
 class Predictor(ABC):
     """Discrete-time prediction model with run-time parameters.
 
-    ``p`` holds one input gain per actuator (default ones): the model sees the
-    torque ``p * u``. Fault-tolerant decorators change ``p``; the predictor
+    ``p`` is a vector of named parts (:attr:`parameters`): ``gain``, one input gain
+    per actuator (the model sees the torque ``gain * u``), and, in a model that can
+    lock joints, ``free``, one 0/1 entry per joint (0: locked). Every default is 1
+    (:meth:`default_params`). Fault-tolerant decorators change ``p``; the predictor
     itself never changes.
 
     Subclasses implement :meth:`expression`; the base class builds, once,
@@ -57,13 +61,30 @@ class Predictor(ABC):
         return len(self.input_labels)
 
     @property
+    def parameters(self) -> dict[str, slice]:
+        """The named parts of ``p``: ``gain`` (n_u,) here, ``free`` (n_q,) in a model
+        with a lock mask; each name maps to its slice of ``p``."""
+        return {"gain": slice(0, self.n_u)}
+
+    @property
     def n_p(self) -> int:
-        """Number of model parameters (one input gain per actuator)."""
-        return self.n_u
+        """Number of model parameters (the length of :attr:`parameters`)."""
+        return max(part.stop for part in self.parameters.values())
 
     def default_params(self) -> np.ndarray:
-        """Healthy-actuator parameters, shape (n_p,)."""
+        """Healthy parameters, shape (n_p,): every gain 1, every joint free."""
         return np.ones(self.n_p)
+
+    def part(self, name: str, key: str = "predictor") -> slice:
+        """The slice of ``p`` named ``name``; ConfigError at ``key`` when the model has none."""
+        parts = self.parameters
+        if name not in parts:
+            raise ConfigError(
+                key,
+                f"the prediction model {self!r} has no {name!r} parameters "
+                f"(it has {', '.join(parts)})",
+            )
+        return parts[name]
 
     @abstractmethod
     def expression(self, x, u, p):
