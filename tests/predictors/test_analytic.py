@@ -37,3 +37,60 @@ def test_bad_shapes_are_named():
 def test_simulate_shape():
     predictor = AnalyticPredictor(RobotArm2DOF())
     assert predictor.simulate(np.zeros(4), np.zeros((5, 2))).shape == (6, 4)
+
+
+def test_lock_mask_holds_the_locked_joint_and_keeps_the_free_ones_exact():
+    """free = 1: the arm's own model (to rounding: an LDL solve, not its 2x2 inverse); free = 0 on a joint: its rate stays and
+    the other joint moves as the arm with that joint made rigid."""
+    import casadi as ca
+
+    from toolbox.models.robot_arm import RobotArm2DOF
+    from toolbox.predictors.analytic import AnalyticPredictor
+
+    arm = RobotArm2DOF()
+    plain, lockable = AnalyticPredictor(arm), AnalyticPredictor(arm, lock_mask=True)
+    assert plain.parameters == {"gain": slice(0, 2)}
+    assert lockable.parameters == {"gain": slice(0, 2), "free": slice(2, 4)}
+    np.testing.assert_array_equal(lockable.default_params(), np.ones(4))
+    x, u = np.array([0.3, -0.5, 0.4, 0.0]), np.array([10.0, -3.0])
+    np.testing.assert_allclose(
+        plain.step(x, u, [0.8, 1.0]), lockable.step(x, u, [0.8, 1, 1, 1]), rtol=1e-13, atol=1e-15
+    )
+    held = lockable.step(x, u, [1, 1, 1, 0])
+    assert held[1] == x[1] and held[3] == 0.0
+    # joint 1 alone: m11(th2) ddth1 = tau1 - n1(x) with th2 fixed and dth2 = 0
+    mass, bias = arm.rigid_body_terms()
+    th = ca.SX.sym("th", 2)
+    rhs = ca.Function(
+        "rhs",
+        [th],
+        [
+            ca.vertcat(
+                th[1],
+                (u[0] - bias(ca.vertcat(th[0], x[1], th[1], 0))[0])
+                / mass(ca.vertcat(th[0], x[1]))[0, 0],
+            )
+        ],
+    )
+    state = x[[0, 2]]
+    h = arm.dt / 3
+    for _ in range(3):  # the predictor's RK4 sub-steps on the one-joint model
+        k1 = np.asarray(rhs(state)).ravel()
+        k2 = np.asarray(rhs(state + h / 2 * k1)).ravel()
+        k3 = np.asarray(rhs(state + h / 2 * k2)).ravel()
+        k4 = np.asarray(rhs(state + h * k3)).ravel()
+        state = state + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    np.testing.assert_allclose(held[[0, 2]], state, rtol=1e-12, atol=1e-14)
+
+
+def test_lock_mask_needs_a_rigid_body_model():
+    from toolbox.config_loader import ConfigError
+    from toolbox.predictors.analytic import AnalyticSettings
+    from toolbox.registry import BuildContext
+
+    class NoModel:
+        def rigid_body_terms(self):
+            return None
+
+    with pytest.raises(ConfigError, match="lock_mask"):
+        AnalyticSettings(lock_mask=True).build(BuildContext(plant=NoModel()))

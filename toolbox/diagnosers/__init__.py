@@ -3,6 +3,7 @@
 from toolbox.diagnosers.base import DIAGNOSER, Diagnoser, Diagnosis, build_diagnoser
 from toolbox.diagnosers.cusum import cusum_threshold
 from toolbox.diagnosers.ekf import EkfGains, EkfGainsSettings
+from toolbox.diagnosers.lock import LockDiagnoser, LockSettings
 from toolbox.diagnosers.momentum import Momentum, MomentumSettings
 from toolbox.diagnosers.search import GainSearch, SearchSettings
 
@@ -13,6 +14,8 @@ __all__ = [
     "EkfGains",
     "EkfGainsSettings",
     "GainSearch",
+    "LockDiagnoser",
+    "LockSettings",
     "Momentum",
     "MomentumSettings",
     "SearchSettings",

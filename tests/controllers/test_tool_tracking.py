@@ -1,0 +1,98 @@
+"""The NMPC tracking a frame's position: Gauss-Newton rows, sizes, a short closed loop."""
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from toolbox.config_loader import ConfigError
+from toolbox.controllers.nmpc import NMPC, NMPCSettings
+from toolbox.controllers.optimizers import Sqp, SqpSettings
+from toolbox.models.robot_arm import RobotArm2DOF
+from toolbox.predictors.analytic import AnalyticPredictor
+
+
+def tip(arm: RobotArm2DOF) -> ca.Function:
+    """The 2-DOF arm's tip in its plane (x, 0, z), m, angles from the downward vertical."""
+    p, q = arm.params, ca.SX.sym("q", 2)
+    x = p.l1 * ca.sin(q[0]) + p.l2 * ca.sin(q[0] + q[1])
+    z = -p.l1 * ca.cos(q[0]) - p.l2 * ca.cos(q[0] + q[1])
+    return ca.Function("frame_position", [q], [ca.vertcat(x, 0, z)], ["q"], ["p"])
+
+
+@pytest.fixture(scope="module")
+def arm():
+    return RobotArm2DOF(dt=0.015)
+
+
+def settings(**extra) -> NMPCSettings:
+    return NMPCSettings(horizon=6, control_horizon=2, move_max=(20.0, 10.0), **extra)
+
+
+def test_gauss_newton_rows_with_a_tool_match_the_residual_jacobian(arm):
+    nmpc = NMPC(AnalyticPredictor(arm), Sqp(), settings(), input_limits=arm.input_limits,
+                tool=tip(arm))  # fmt: skip
+    residuals, gn = nmpc.residual_function(), nmpc.gauss_newton_function()
+    z_sym, p_sym = ca.SX.sym("z", nmpc.n_z), ca.SX.sym("P", residuals.nnz_in(1))
+    jac = ca.Function(
+        "residual_jacobian", [z_sym, p_sym], [ca.jacobian(residuals(z_sym, p_sym), z_sym)]
+    )
+    rng = np.random.default_rng(3)
+    for _ in range(3):
+        ref = np.hstack([rng.normal(size=(6, 2)) * 0.2, rng.normal(size=(6, 3)) * 0.3])
+        packed = nmpc.pack(rng.normal(size=4) * 0.3, rng.normal(size=2) * 10,
+                           [0.01, -0.02], ref, [1.0, 1.0])  # fmt: skip
+        z = rng.uniform(-5, 5, nmpc.n_z)
+        r, d = np.asarray(residuals(z, packed)).ravel(), np.asarray(jac(z, packed))
+        cost, g, h, _ = (np.asarray(v) for v in gn(z, packed))
+        assert cost.item() == pytest.approx(r @ r, rel=1e-12)
+        np.testing.assert_allclose(g.ravel(), d.T @ r, rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(h, d.T @ d, rtol=1e-9, atol=1e-6)
+
+
+def test_the_tool_rows_are_the_position_error_in_mm(arm):
+    """With zero posture weights, one stage's tool rows are sqrt(w) * 1000 * (p - r)."""
+    s = settings(posture_weights=(0.0, 0.0), tool_weights=(4.0, 1.0, 9.0))
+    nmpc = NMPC(AnalyticPredictor(arm), Sqp(), s, input_limits=arm.input_limits, tool=tip(arm))
+    x = np.array([0.3, 0.4, 0.0, 0.0])
+    target = np.array([0.1, 0.02, -0.5])
+    ref = np.hstack([np.zeros((6, 2)), np.tile(target, (6, 1))])
+    rows = np.asarray(nmpc.residual_function()(np.zeros(nmpc.n_z),
+                      nmpc.pack(x, np.zeros(2), np.zeros(2), ref, [1, 1]))).ravel()  # fmt: skip
+    first = AnalyticPredictor(arm).step(x, np.zeros(2))[:2]
+    expected = np.array([2.0, 1.0, 3.0]) * 1000 * (np.asarray(tip(arm)(first)).ravel() - target)
+    # rows: 2 moves x 2 inputs, then per step 2 posture, 2 change and 3 tool rows
+    np.testing.assert_allclose(rows[4 + 4 : 4 + 7], expected, rtol=1e-12)
+
+
+def test_tool_tracking_closes_the_loop_on_the_tip(arm):
+    """From rest, the tip goes to a point 5 cm away and holds it within 1 mm."""
+    f = AnalyticPredictor(arm)
+    nmpc = NMPC(f, Sqp(SqpSettings(compile=False)), settings(), input_limits=arm.input_limits,
+                tool=tip(arm), tool_frame="tip")  # fmt: skip
+    x0 = np.array([0.4, 0.6, 0.0, 0.0])
+    arm.reset(x0)
+    nmpc.reset(x0, u0=arm.holding_torque(0.4, 0.6))
+    start = np.asarray(tip(arm)(x0[:2])).ravel()
+    target = start + np.array([0.05, 0.0, 0.03])
+    ref = np.hstack([np.tile(x0[:2], (7, 1)), np.tile(target, (7, 1))])
+    x = x0
+    for _ in range(120):
+        u, _ = nmpc.step(x, ref)
+        x = arm.step(u)
+    error = np.linalg.norm(np.asarray(tip(arm)(x[:2])).ravel() - target)
+    assert error < 1e-3
+    assert nmpc.tool_frame == "tip"
+
+
+def test_a_tool_that_does_not_fit_is_refused(arm):
+    q = ca.SX.sym("q", 3)
+    wrong = ca.Function("frame_position", [q], [q[:2]])
+    with pytest.raises(ValueError, match="tool must map the 2 controlled angles"):
+        NMPC(AnalyticPredictor(arm), Sqp(), settings(), input_limits=arm.input_limits, tool=wrong)
+    with pytest.raises(ConfigError, match="velocity_weights"):
+        NMPC(AnalyticPredictor(arm), Sqp(), settings(velocity_weights=(1.0, 1.0)),
+             input_limits=arm.input_limits, tool=tip(arm))  # fmt: skip
+    nmpc = NMPC(AnalyticPredictor(arm), Sqp(), settings(), input_limits=arm.input_limits,
+                tool=tip(arm))  # fmt: skip
+    with pytest.raises(ValueError, match="multiple-shooting"):
+        nmpc.problem({"shooting"})

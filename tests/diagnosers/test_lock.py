@@ -1,0 +1,90 @@
+"""The lock diagnoser, and the adaptive wrapper planning with the joints it finds locked."""
+
+import numpy as np
+import pytest
+
+from toolbox.config_loader import ConfigError
+from toolbox.controllers.adaptive import Adaptive
+from toolbox.controllers.nmpc import NMPC, NMPCSettings
+from toolbox.controllers.optimizers import Sqp, SqpSettings
+from toolbox.diagnosers.lock import LockDiagnoser, LockSettings
+from toolbox.models.robot_arm import RobotArm2DOF
+from toolbox.predictors.analytic import AnalyticPredictor
+
+DT = 0.015
+
+
+@pytest.fixture(scope="module")
+def arm():
+    return RobotArm2DOF(dt=DT)
+
+
+def nmpc(arm, lock_mask=True) -> NMPC:
+    s = NMPCSettings(
+        horizon=8, control_horizon=2, prediction_start="measured", offset_correction=False
+    )
+    return NMPC(
+        AnalyticPredictor(arm, lock_mask=lock_mask),
+        Sqp(SqpSettings(compile=False)),
+        s,
+        input_limits=arm.input_limits,
+    )
+
+
+def run(arm, controller, samples, lock_at=None, joint=1, reference=(0.6, 0.5)):
+    """Closed loop on the arm; from sample ``lock_at`` joint ``joint`` stops at once and
+    stays (the locked model of the arm, as the plant of a lock fault after its brake)."""
+    locked = AnalyticPredictor(arm, n_substeps=20, lock_mask=True)
+    free = np.ones(4)
+    x = np.zeros(4)
+    controller.reset(x)
+    ref = np.tile(reference, (controller.preview + 1, 1))
+    for k in range(samples):
+        if k == lock_at:
+            free[2 + joint] = 0.0
+            x[2 + joint] = 0.0
+        u, _ = controller.step(x, ref)
+        x = locked.step(x, u, free)
+    return x
+
+
+def test_a_moving_joint_that_locks_is_found_within_a_few_samples(arm):
+    inner = nmpc(arm)
+    diagnoser = LockDiagnoser(inner)
+    adaptive = Adaptive(inner, diagnoser=diagnoser)
+    run(arm, adaptive, 40, lock_at=10)
+    events = diagnoser.events()
+    assert [e["joint"] for e in events] == [1]
+    delay = events[0]["time"] - 10 * DT
+    assert 0 < delay <= (LockSettings().n_samples + 1) * DT
+    np.testing.assert_array_equal(adaptive.model_params(), [1, 1, 1, 0])
+    assert adaptive.diagnostics()["lock_hat"].tolist() == [0.0, 1.0]
+
+
+def test_no_lock_is_found_in_a_healthy_run(arm):
+    inner = nmpc(arm)
+    diagnoser = LockDiagnoser(inner)
+    # a step and back: the joints stop and reverse, as the model predicts
+    run(arm, Adaptive(inner, diagnoser=diagnoser), 60, reference=(0.3, -0.4))
+    assert diagnoser.events() == []
+    assert not diagnoser.locked.any()
+
+
+def test_the_lock_aware_plan_holds_the_other_joint_on_its_reference(arm):
+    """Joint 2 locks on its way; the adaptive plan brings joint 1 to its reference."""
+    inner = nmpc(arm)
+    x = run(arm, Adaptive(inner, diagnoser=LockDiagnoser(inner)), 120, lock_at=8)
+    assert x[0] == pytest.approx(0.6, abs=2e-3)
+
+
+def test_a_lock_finding_diagnoser_needs_a_model_with_a_lock_mask(arm):
+    inner = nmpc(arm, lock_mask=False)
+    with pytest.raises(ConfigError, match="no 'free' parameters"):
+        Adaptive(inner, diagnoser=LockDiagnoser(inner))
+
+
+def test_lock_settings_are_checked():
+    with pytest.raises(ConfigError, match="rest_speed"):
+        LockSettings(rest_speed=0.0)
+    with pytest.raises(ConfigError, match="n_samples"):
+        LockSettings(n_samples=0)

@@ -1,0 +1,140 @@
+"""Joint-lock diagnoser: a joint at rest that the model says should move.
+
+On an arm with state ``[q, dq]`` (one actuator per joint), each sample the
+prediction model replays the last sample from the previous estimate under the
+torque the plant held, with the joints found locked so far held (its ``free``
+parameters, when it has them):
+
+    e_k = dq(k) - dq_model(k; x(k - 1), u(k - 1)),
+
+the velocity residual per joint, rad/s. A joint that locks decelerates and then
+stays at rest whatever the torque: its residual is large while its speed is
+about 0. A joint is found locked when, for ``n_samples`` samples in a row, its
+speed is at most ``rest_speed`` and its residual at least ``residual``. A joint
+that merely reverses (speed 0 for a sample, as the model predicts) has a small
+residual; a torque loss leaves the joint moving. A joint that locks at rest
+under a torque that holds it shows nothing until it is asked to move.
+
+The lock is kept to the end of the run: the diagnosis' ``locked`` mask, which a
+lock-aware controller plans with (:class:`~toolbox.controllers.adaptive.Adaptive`
+with a prediction model with a lock mask), and one event per joint,
+``{"type": "joint_lock", "joint": i, "time": s}``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from toolbox.config_loader import ConfigError, require
+from toolbox.diagnosers.base import Diagnoser, Diagnosis
+
+
+@dataclass(frozen=True)
+class LockSettings:
+    """``diagnoser: {type: lock, ...}``.
+
+    Attributes
+    ----------
+    rest_speed : float
+        rad/s: a joint no faster than this is at rest (above the readings' noise).
+    residual : float
+        rad/s: the smallest velocity residual over one sample that counts as the
+        model's motion being refused (above the model's error over one sample).
+    n_samples : int
+        Consecutive samples both must hold before the joint is found locked.
+    """
+
+    rest_speed: float = 0.005
+    residual: float = 0.005
+    n_samples: int = 3
+
+    def __post_init__(self):
+        require(self.rest_speed > 0, "rest_speed", f"must be > 0 rad/s, got {self.rest_speed}")
+        require(self.residual > 0, "residual", f"must be > 0 rad/s, got {self.residual}")
+        require(self.n_samples >= 1, "n_samples", f"must be >= 1, got {self.n_samples}")
+
+    def build(self, ctx) -> LockDiagnoser:
+        """Diagnoser ``lock`` on the prediction model of ``ctx.inner``."""
+        if ctx.inner is None or ctx.inner.predictor is None:
+            raise ConfigError("type", "the lock diagnoser needs the controller's prediction model")
+        return LockDiagnoser(ctx.inner, self)
+
+
+class LockDiagnoser(Diagnoser):
+    """Finds locked joints from the velocity residual of the controller's prediction model.
+
+    Parameters
+    ----------
+    controller : Controller
+        Gives ``predictor`` (state ``[q, dq, ...]``, one actuator per joint) and
+        ``output_index`` (the joint angles) and ``dt``.
+    settings : LockSettings, optional
+
+    Attributes
+    ----------
+    finds_locks : bool
+        True: its diagnoses carry the ``locked`` mask.
+    """
+
+    finds_locks = True
+
+    def __init__(self, controller, settings: LockSettings | None = None):
+        f = controller.predictor
+        self.settings = LockSettings() if settings is None else settings
+        self.n_u = f.n_u
+        self.n_y = len(controller.output_index)
+        if f.n_x < 2 * f.n_u:
+            raise ConfigError(
+                "type",
+                f"the lock diagnoser needs an arm's state [q, dq] with one actuator per joint; "
+                f"the model has {f.n_x} states and {f.n_u} actuators",
+            )
+        self.predictor = f
+        self._free = f.parameters.get("free")
+        self._dt = f.dt if controller.dt is None else controller.dt
+        self._velocities = slice(f.n_u, 2 * f.n_u)
+        self.reset(None)
+
+    def reset(self, x0) -> None:
+        self.locked = np.zeros(self.n_u, bool)
+        self._count = np.zeros(self.n_u, int)
+        self._previous = None
+        self._residual = np.full(self.n_u, np.nan)
+        self._events: list[dict] = []
+
+    def _params(self) -> np.ndarray:
+        params = self.predictor.default_params()
+        if self._free is not None:
+            params[self._free][self.locked] = 0.0
+        return params
+
+    def update(self, t, y, x_hat, u_applied) -> Diagnosis:
+        x = np.asarray(x_hat, float)
+        if self._previous is not None and u_applied is not None:
+            predicted = self.predictor.step(self._previous, u_applied, self._params())
+            speed = x[self._velocities]
+            self._residual = speed - predicted[self._velocities]
+            refused = (np.abs(speed) <= self.settings.rest_speed) & (
+                np.abs(self._residual) >= self.settings.residual
+            )
+            self._count = np.where(refused & ~self.locked, self._count + 1, 0)
+            for joint in np.flatnonzero(self._count >= self.settings.n_samples):
+                self.locked[joint] = True
+                self._events.append(
+                    {"type": "joint_lock", "joint": int(joint), "time": round(t, 9)}
+                )
+        self._previous = x.copy()
+        out = Diagnosis.healthy(self.n_u, self.n_y)
+        out.residual = np.abs(self._residual)
+        out.alarm = self.locked.copy()
+        out.locked = self.locked.copy()
+        return out
+
+    def events(self) -> list[dict]:
+        return list(self._events)
+
+    def diagnostics(self) -> dict[str, np.ndarray]:
+        """``lock_residual`` (n_u,): the velocity residual of this sample, rad/s."""
+        return {"lock_residual": self._residual.copy()}
