@@ -40,8 +40,9 @@ def test_simulate_shape():
 
 
 def test_lock_mask_holds_the_locked_joint_and_keeps_the_free_ones_exact():
-    """free = 1: the arm's own model (to rounding: an LDL solve, not its 2x2 inverse); free = 0 on a joint: its rate stays and
-    the other joint moves as the arm with that joint made rigid."""
+    """free = 1: the arm's own model (to rounding: an LDL solve, not its 2x2 inverse);
+    free = 0 on a joint: its rate stays and the other joint moves as the arm with that
+    joint made rigid."""
     import casadi as ca
 
     from toolbox.models.robot_arm import RobotArm2DOF
