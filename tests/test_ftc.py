@@ -249,3 +249,28 @@ def test_a_deviation_on_the_band_is_inside_it():
         2.0,
     )
     assert recovery_after(time, [1.0, 1.0, 1.0, 1.0], (0, 4), 0.0, band=1.0) == (0.0, 1.0)
+
+
+def test_a_lock_is_detected_by_a_joint_lock_event_on_its_joint():
+    from dataclasses import dataclass
+
+    @dataclass(frozen=True)
+    class Lock:  # what the metrics read of a lock fault
+        joint: int
+        start_time: float
+
+    lock = Lock(joint=1, start_time=2.0)
+    result = make_result(deviation(), [])
+    result.events = [
+        {"type": "fault_alarm", "actuator": 1, "time": 2.1},  # a gain alarm is not a lock's
+        {"type": "joint_lock", "joint": 1, "time": 2.3},
+    ]
+    m = ftc_of_faults(result, faults=[lock])
+    assert m["per_fault"][0]["joint"] == 1 and m["per_fault"][0]["actuator"] is None
+    assert m["detection_delay_s"] == pytest.approx(0.3) and m["missed_detections"] == 0
+    assert not m["isolated"] and m["false_alarms_healthy"] == 1  # the alarm on actuator 1
+    result.events = result.events[1:]
+    assert ftc_of_faults(result, faults=[lock])["isolated"]
+    result.events = [{"type": "joint_lock", "joint": 0, "time": 2.3}]
+    wrong = ftc_of_faults(result, faults=[lock])
+    assert wrong["missed_detections"] == 1 and wrong["false_alarms_healthy"] == 1

@@ -3,12 +3,13 @@
 One implementation for ``metrics.json`` (``Result.metrics()["ftc"]``) and the
 campaigns. The faults are the run's own (``Result.facts.faults``) or the typed fault
 objects passed in (each with a ``start_time`` in s; an actuator fault also has
-``actuator``); the fault
-alarms are the run's events (``{"type": "fault_alarm", "actuator": i, "time": s}``);
-identified gains from ``Result.identified_gains()``.
+``actuator``, a locked joint ``joint``); the fault alarms are the run's events
+(``{"type": "fault_alarm", "actuator": i, "time": s}``, and for a lock
+``{"type": "joint_lock", "joint": i, "time": s}``); identified gains from
+``Result.identified_gains()``.
 
-Diagnosis, per actuator fault: it is *detected* by the first alarm on its actuator at
-or after its onset (the *detection delay* is that alarm's time minus the onset);
+Diagnosis, per actuator fault (or lock): it is *detected* by the first alarm on its
+actuator (joint) at or after its onset (the *detection delay* is that alarm's time minus the onset);
 a run is *isolated* when its first alarm at or after the first onset names a
 faulty actuator, every fault is detected, and no alarm names a healthy actuator
 (one no fault acts on) before the run ends. *False alarms* are the alarms before the
@@ -56,9 +57,10 @@ def ftc_metrics(result, faults=None, recovery_band_deg: float = 1.0) -> dict:
         ``false_alarms``: alarms before the first onset or on a healthy actuator
         (all of them without a fault); ``false_alarms_before_onset`` and
         ``false_alarms_healthy`` the two kinds (an alarm may be both).
-        ``isolated``: bool, or None without an actuator fault. ``missed_detections``:
-        actuator faults without a detection. ``per_fault``: one mapping per fault,
-        in order, with ``actuator`` (None for a sensor fault), ``onset_s``,
+        ``isolated``: bool, or None without an actuator fault or lock.
+        ``missed_detections``: actuator faults and locks without a detection.
+        ``per_fault``: one mapping per fault, in order, with ``actuator`` (None but
+        for an actuator fault), ``joint`` (a lock's joint, else None), ``onset_s``,
         ``detected``, ``detection_delay_s`` and ``gain_settling_s``: time from the
         onset until the identified gain of its actuator stays within 0.05 of the
         true one to the end (None if it does not, or nothing is identified).
@@ -100,55 +102,75 @@ def ftc_metrics(result, faults=None, recovery_band_deg: float = 1.0) -> dict:
     return out
 
 
+def _channel(fault) -> tuple[str, int] | None:
+    """What a fault acts on, as its alarms name it: ``("actuator", i)`` for an actuator
+    fault, ``("joint", i)`` for a locked joint, None for a sensor fault."""
+    for kind in ("actuator", "joint"):
+        if hasattr(fault, kind):
+            return kind, int(getattr(fault, kind))
+    return None
+
+
+#: The alarms a diagnoser raises, and the field of each that names its channel.
+_ALARMS = {"fault_alarm": "actuator", "joint_lock": "joint"}
+
+
 def diagnosis_metrics(result, faults) -> dict:
-    """The detection, isolation and false-alarm entries of :func:`ftc_metrics`."""
+    """The detection, isolation and false-alarm entries of :func:`ftc_metrics`.
+
+    An actuator fault is detected by a ``fault_alarm`` on its actuator, a ``lock``
+    fault by a ``joint_lock`` event on its joint; each alarm names one such channel.
+    """
     alarms = sorted(
         (
-            (float(e["time"]), e.get("actuator"))
+            (float(e["time"]), (kind, None if e.get(kind) is None else int(e[kind])))
             for e in result.events
-            if e.get("type") == "fault_alarm"
+            for kind in [_ALARMS.get(e.get("type"))]
+            if kind is not None
         ),
         key=lambda a: a[0],
     )
     onsets = [float(f.start_time) for f in faults]
     first = min(onsets) if onsets else None
-    faulty = {int(f.actuator) for f in faults if hasattr(f, "actuator")}
+    faulty = {_channel(f) for f in faults} - {None}
     before = [a for a in alarms if first is None or a[0] < first - _EPS]
-    healthy = [a for a in alarms if a[1] is not None and int(a[1]) not in faulty]
+    healthy = [a for a in alarms if a[1][1] is not None and a[1] not in faulty]
     false = {id(a): a for a in before + healthy}
     identified = result.identified_gains()
     per_fault = []
     for f in faults:
-        actuator = int(f.actuator) if hasattr(f, "actuator") else None
+        channel = _channel(f)
+        actuator = channel[1] if channel and channel[0] == "actuator" else None
         onset = float(f.start_time)
-        hits = [t for t, a in alarms if a == actuator and t >= onset - _EPS]
+        hits = [t for t, c in alarms if channel is not None and c == channel and t >= onset - _EPS]
         settling = None
         if actuator is not None and actuator in identified:
             settling = _gain_settling(result, identified[actuator], actuator, onset)
         per_fault.append(
             {
                 "actuator": actuator,
+                "joint": channel[1] if channel and channel[0] == "joint" else None,
                 "onset_s": onset,
                 "detected": bool(hits),
                 "detection_delay_s": hits[0] - onset if hits else None,
                 "gain_settling_s": settling,
             }
         )
-    actuator_faults = [p for p in per_fault if p["actuator"] is not None]
+    diagnosed = [p for p, f in zip(per_fault, faults) if _channel(f) is not None]
     after = [a for a in alarms if first is not None and a[0] >= first - _EPS]
     isolated = None
-    if actuator_faults:
+    if diagnosed:
         isolated = (
             bool(after)
             and after[0][1] in faulty
-            and all(p["detected"] for p in actuator_faults)
+            and all(p["detected"] for p in diagnosed)
             and not healthy
         )
-    delays = [p["detection_delay_s"] for p in actuator_faults if p["detected"]]
+    delays = [p["detection_delay_s"] for p in diagnosed if p["detected"]]
     return {
         "detection_delay_s": min(delays) if delays else None,
         "isolated": isolated,
-        "missed_detections": sum(not p["detected"] for p in actuator_faults),
+        "missed_detections": sum(not p["detected"] for p in diagnosed),
         "false_alarms": len(false),
         "false_alarms_before_onset": len(before),
         "false_alarms_healthy": len(healthy),
