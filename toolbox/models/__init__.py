@@ -13,6 +13,7 @@ from toolbox.models.faults import (
     deliver,
     delivered_torques,
 )
+from toolbox.models.joint_lock import LockFault, constrained_rhs
 from toolbox.models.mujoco_arm import MujocoArm
 from toolbox.models.robot_arm import ArmParams, RobotArm2DOF
 from toolbox.models.urdf_arm import UrdfArm
@@ -24,6 +25,7 @@ __all__ = [
     "BiasFault",
     "DriftFault",
     "FloatFault",
+    "LockFault",
     "MujocoArm",
     "Plant",
     "RobotArm2DOF",
@@ -31,6 +33,7 @@ __all__ = [
     "UrdfArm",
     "actuator_faults",
     "actuator_gains",
+    "constrained_rhs",
     "deliver",
     "delivered_torques",
     "rk4",

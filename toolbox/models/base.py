@@ -4,11 +4,13 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
+from functools import cached_property
 
 import casadi as ca
 import numpy as np
 
 from toolbox.models.faults import actuator_faults, actuator_gains, checked_faults, deliver
+from toolbox.models.joint_lock import JointLocks, LockFault, constrained_rhs
 
 
 class Plant(ABC):
@@ -20,14 +22,19 @@ class Plant(ABC):
     torque that reaches the joints numerically (:func:`toolbox.models.faults.deliver`,
     remembering what a stuck actuator holds) and passes it to the step.
 
+    Joint locks (:class:`~toolbox.models.joint_lock.LockFault`) change the dynamics
+    instead: from the sample a lock begins the plant steps with
+    :attr:`lock_step_function`, the locked joint braking at a constant rate and then
+    held exactly at rest, the others moving under the constraint.
+
     Parameters
     ----------
     dt : float
         Sampling period in s.
     faults : sequence of faults
         Registered faults (:mod:`toolbox.models.faults`); the plant applies the
-        actuator faults among them, in order. Every fault is checked: one that
-        does not fit raises ConfigError with key ``faults[i]...``.
+        actuator faults among them, in order, and the joint locks. Every fault is
+        checked: one that does not fit raises ConfigError with key ``faults[i]...``.
     n_substeps : int
         RK4 sub-steps per sample.
     """
@@ -75,6 +82,8 @@ class Plant(ABC):
             ["x", "u", "g"],
             ["x_next"],
         )
+        locks = [f for f in self.faults if isinstance(f, LockFault)]
+        self._locks = JointLocks(locks, self.n_u, self.dt) if locks else None
         self.t = 0.0
         self.x = np.zeros(self.n_x)
         self._held = np.zeros(len(self._actuator_faults))
@@ -130,6 +139,47 @@ class Plant(ABC):
         """
         return None
 
+    @cached_property
+    def lock_step_function(self) -> ca.Function | None:
+        """One sample with locked joints, ``(x, u, free, accel) -> x_next``; None if none can lock.
+
+        RK4 with the plant's sub-steps of
+        :func:`~toolbox.models.joint_lock.constrained_rhs` on :meth:`rigid_body_terms`,
+        the torque ``u`` (n_u,) N m, the mask ``free`` (n_u,; 1 moves, 0 locked) and the
+        locked joints' accelerations ``accel`` (n_u,) rad/s^2 held over the sample (RK4
+        integrates a constant acceleration exactly). Built once, on first use (the
+        check of a lock fault, at construction); None for a plant without a rigid-body
+        model, which then cannot take a ``lock`` fault. A plant that locks joints its
+        own way overrides it with a function of the same inputs.
+        """
+        terms = self.rigid_body_terms()
+        if terms is None:
+            return None
+        mass, bias = terms
+        n = self.n_u
+        x, u = ca.SX.sym("x", self.n_x), ca.SX.sym("u", n)
+        free, accel = ca.SX.sym("free", n), ca.SX.sym("accel", n)
+        x_next = rk4(
+            lambda xs, us: constrained_rhs(mass, bias, xs, us, free, accel),
+            x,
+            u,
+            self.dt,
+            self.n_substeps,
+        )
+        return ca.Function(
+            "plant_lock_step",
+            [x, u, free, accel],
+            [x_next],
+            ["x", "u", "free", "accel"],
+            ["x_next"],
+        )
+
+    def locked_joints(self) -> np.ndarray:
+        """Bool mask (n_u,) of the joints locked now: braking or held at rest."""
+        if self._locks is None:
+            return np.zeros(self.n_u, dtype=bool)
+        return self._locks.locked.copy()
+
     def rhs(self, x, u) -> np.ndarray:
         """Numeric dx/dt, shape (n_x,), for healthy actuators."""
         x, u = self._check(x, u)
@@ -156,17 +206,25 @@ class Plant(ABC):
         return self._held.copy()
 
     def reset(self, x0=None) -> np.ndarray:
-        """Set t = 0, the state to x0 (default zeros), forget held torques; return the state."""
+        """Set t = 0, the state to x0 (default zeros), forget held torques, free every
+        joint; return the state."""
         self.t = 0.0
         self.x = np.zeros(self.n_x) if x0 is None else self._check(x0, np.zeros(self.n_u))[0]
         self._held = np.zeros(len(self._actuator_faults))
+        if self._locks is not None:
+            self._locks.reset()
         return self.x.copy()
 
     def step(self, u) -> np.ndarray:
         """Hold u for one sample (faults evaluated at the sample start); return the new state."""
         x, u = self._check(self.x, u)
         delivered, self._held = deliver(self._actuator_faults, self.t, u, self._held)
-        self.x = np.asarray(self.step_function(x, delivered, np.ones(self.n_u))).ravel()
+        if self._locks is not None and self._locks.begin(self.t, x):
+            locks = self._locks
+            x_next = self.lock_step_function(x, delivered, locks.free, locks.accel)
+            self.x = locks.end(np.asarray(x_next).ravel())
+        else:
+            self.x = np.asarray(self.step_function(x, delivered, np.ones(self.n_u))).ravel()
         self.t += self.dt
         return self.x.copy()
 
@@ -181,7 +239,7 @@ class Plant(ABC):
         sample's value), and, without memory, a stuck actuator holds
         ``params["held"][i]`` N m (fault i; default :meth:`held_torques` at
         the time of the call, so build it after the onset, or pass the
-        torque).
+        torque). A plant with a joint lock has no such system: ValueError.
 
         Parameters
         ----------
@@ -190,6 +248,11 @@ class Plant(ABC):
         """
         import control
 
+        if self._locks is not None:
+            raise ValueError(
+                "to_iosys: a plant with a lock fault has no continuous-time system "
+                "(the lock keeps the brake's state); simulate it with step()"
+            )
         faults = self._actuator_faults
 
         def updfcn(t, x, u, params):

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 
 import casadi as ca
@@ -50,6 +51,13 @@ class MujocoArm(Plant):
     loses its geometry (meshes need not exist) and takes its inertias from
     ``<inertial>`` only, as UrdfArm does; its ``<dynamics damping>`` is MuJoCo's joint
     damping and its armature is 0.
+
+    A ``lock`` fault (:class:`~toolbox.models.joint_lock.LockFault`) is simulated by
+    MuJoCo too (:meth:`simulate_locked`): at every RK4 stage MuJoCo's control callback
+    adds to the locked joints the torque that gives them their prescribed
+    acceleration, from MuJoCo's own mass matrix and forces at that stage, so that the
+    others carry the lock's reaction as the reduced model. On the shipped arms this
+    agrees with :class:`UrdfArm`'s lock to 1e-9 rad over 1 s (tests/models/test_joint_lock.py).
 
     Parameters
     ----------
@@ -141,6 +149,15 @@ class MujocoArm(Plant):
         self.rhs_function = _NumericFunction("mujoco_rhs", self, self.accelerations)
         self.step_function = _NumericFunction("mujoco_step", self, self.simulate)
 
+    @cached_property
+    def lock_step_function(self) -> ca.Function:
+        """MuJoCo's sample with locked joints, ``(x, u, free, accel) -> x_next`` (numeric only).
+
+        :meth:`simulate_locked` as a CasADi function with the inputs of
+        :attr:`Plant.lock_step_function`; no derivatives.
+        """
+        return _NumericFunction("mujoco_lock_step", self, self.simulate_locked, lock=True)
+
     @property
     def n_joints(self) -> int:
         return len(self.joint_names)
@@ -172,6 +189,58 @@ class MujocoArm(Plant):
         """State (n_x,) after one sample of MuJoCo from x (n_x,) with torques tau (n,) held."""
         self._load(x, tau)
         self._mj.mj_step(self.model, self.data, nstep=self.n_substeps)
+        return np.concatenate([self.data.qpos[self._qpos], self.data.qvel[self._dof]])
+
+    def simulate_locked(self, x, tau, free, accel) -> np.ndarray:
+        """State (n_x,) after one sample of MuJoCo with the joints ``free == 0`` locked.
+
+        Parameters
+        ----------
+        x : array (n_x,)
+            State at the sample's start, [rad, rad/s].
+        tau : array (n,)
+            Joint torques held over the sample, N m.
+        free : array (n,)
+            1 for a joint that moves, 0 for a locked one.
+        accel : array (n,)
+            Prescribed acceleration of the locked joints, rad/s^2 (0: held at rest).
+
+        Notes
+        -----
+        At every stage of MuJoCo's RK4 (its control callback, called after the mass
+        matrix, bias and passive forces of the stage and before the accelerations),
+        the locked joints L get the torque ``r`` solving ``(M^-1)_LL r = a_L -
+        (M^-1 f)_L`` on top of ``tau``, with M and f (passive minus bias plus applied
+        forces) MuJoCo's: their acceleration is then the prescribed one and the
+        other joints move as the reduced model. The callback is MuJoCo's global one;
+        it is set for this call only and the previous one put back.
+        """
+        mujoco, model = self._mj, self.model
+        locked = np.flatnonzero(np.asarray(free) == 0)
+        dofs = self._dof[locked]
+        target = np.asarray(accel, float)[locked]
+        unit = np.zeros((len(locked), model.nv))
+        unit[np.arange(len(locked)), dofs] = 1.0
+        response = np.empty_like(unit)  # rows of M^-1 of the locked joints
+        drift = np.empty((1, model.nv))  # M^-1 f, without the lock
+        applied = np.zeros(model.nv)
+        applied[self._dof] = tau
+
+        def constrain(model, data):
+            data.qfrc_applied[:] = applied
+            force = data.qfrc_passive - data.qfrc_bias + applied
+            mujoco.mj_solveM(model, data, drift, force[None, :])
+            mujoco.mj_solveM(model, data, response, unit)
+            reaction = np.linalg.solve(response[:, dofs], target - drift[0, dofs])
+            data.qfrc_applied[dofs] += reaction
+
+        self._load(x, tau)
+        previous = mujoco.get_mjcb_control()
+        mujoco.set_mjcb_control(constrain)
+        try:
+            mujoco.mj_step(model, self.data, nstep=self.n_substeps)
+        finally:
+            mujoco.set_mjcb_control(previous)
         return np.concatenate([self.data.qpos[self._qpos], self.data.qvel[self._dof]])
 
     def _load(self, x, tau) -> None:
@@ -230,27 +299,30 @@ class _NumericFunction(ca.Callback):
 
     Stands in for the base class's ``rhs_function`` and ``step_function`` (same inputs:
     the torque is ``g * u``), so that batch users (``step_function.map(n)``, the
-    training data) simulate MuJoCo. No derivatives.
+    training data) simulate MuJoCo. No derivatives. ``lock``: the inputs of
+    ``lock_step_function`` instead, ``(x, u, free, accel)``, passed on as they are.
     """
 
-    def __init__(self, name: str, arm: MujocoArm, method):
+    def __init__(self, name: str, arm: MujocoArm, method, lock: bool = False):
         ca.Callback.__init__(self)
-        self._sizes = (arm.n_x, arm.n_u, arm.n_u)
+        self._names = ("x", "u", "free", "accel") if lock else ("x", "u", "g")
+        self._sizes = (arm.n_x,) + (arm.n_u,) * (len(self._names) - 1)
+        self._lock = lock
         self._n_out = arm.n_x
         self._method = method
         self.construct(name, {})
 
     def get_n_in(self):
-        return 3
+        return len(self._sizes)
 
     def get_n_out(self):
         return 1
 
     def get_name_in(self, i):
-        return ("x", "u", "g")[i]
+        return self._names[i]
 
     def get_name_out(self, i):
-        return "x_next" if self.name() == "mujoco_step" else "dx"
+        return "dx" if self.name() == "mujoco_rhs" else "x_next"
 
     def get_sparsity_in(self, i):
         return ca.Sparsity.dense(self._sizes[i], 1)
@@ -259,7 +331,10 @@ class _NumericFunction(ca.Callback):
         return ca.Sparsity.dense(self._n_out, 1)
 
     def eval(self, args):
-        x, u, g = (np.asarray(a, float).ravel() for a in args)
+        values = [np.asarray(a, float).ravel() for a in args]
+        if self._lock:
+            return [ca.DM(self._method(*values))]
+        x, u, g = values
         return [ca.DM(self._method(x, g * u))]
 
 
