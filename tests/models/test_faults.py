@@ -184,7 +184,7 @@ def test_config_errors_name_the_key():
     with pytest.raises(
         ConfigError,
         match=r"faults\[0\].type: unknown fault 'jam'; registered: "
-        r"bias, drift, float, loss, sensor_bias, sensor_drift, stuck",
+        r"bias, drift, float, lock, loss, sensor_bias, sensor_drift, stuck",
     ):
         ExperimentConfig.from_dict({"faults": [{"type": "jam"}]})
     with pytest.raises(ConfigError, match=r"faults\[0\]: duration must be > 0 s"):
