@@ -1,6 +1,7 @@
 """The ``lock`` fault: a joint that brakes to rest and stays there, on every plant kind."""
 
 import importlib.util
+from importlib import metadata
 from pathlib import Path
 
 import casadi as ca
@@ -30,14 +31,28 @@ def urdf_arm3(faults=()):
     return UrdfArm(ARM3, faults=faults)
 
 
-#: plant factory, its URDF (for Pinocchio), the joint that locks
-ARMS = {"robot_arm": (paper_arm, ARM2, 1), "arm3dof": (urdf_arm3, ARM3, 1)}
+def panda(faults=()):
+    """The Panda (7 joints, its fingers locked at 0), if example-robot-data is installed."""
+    try:
+        metadata.distribution("example-robot-data")
+    except metadata.PackageNotFoundError:
+        pytest.skip("example-robot-data is not installed (the robots extra)")
+    return UrdfArm.from_robot("panda", faults=faults)
+
+
+#: plant factory, its URDF (for Pinocchio; None: the plant's own), the joint that locks
+ARMS = {
+    "robot_arm": (paper_arm, ARM2, 1),
+    "arm3dof": (urdf_arm3, ARM3, 1),
+    "panda": (panda, None, 3),
+}
 
 
 def moving_start(plant):
-    """Joints at 0.3 rad, turning at 2 rad/s: the locking joint moves at onset."""
+    """Joints 0.3 rad from home (zeros by default), turning at 2 rad/s: the locking
+    joint moves at onset."""
     n = plant.n_u
-    return np.concatenate([np.full(n, 0.3), np.full(n, 2.0)])
+    return np.concatenate([getattr(plant, "home", np.zeros(n)) + 0.3, np.full(n, 2.0)])
 
 
 def torques(plant, n_samples, seed=0):
@@ -54,15 +69,24 @@ def run(plant, x0, inputs):
     return np.array(states), np.array(masks)
 
 
-def pinocchio_reduced(urdf, joint, q_rest):
-    """Pinocchio's model of ``urdf`` with ``joint`` made fixed at ``q_rest`` (rad)."""
+def pinocchio_reduced(arm, joint, q_rest):
+    """Pinocchio's model of the UrdfArm's file with joint ``joint`` made fixed at
+    ``q_rest`` (rad), and the joints the arm does not actuate at their positions."""
     pinocchio = pytest.importorskip("pinocchio")
-    full = pinocchio.buildModelFromUrdf(str(urdf))
+    full = pinocchio.buildModelFromUrdf(str(arm.urdf))
+    fixed = {**arm.chain.locked, arm.joint_names[joint]: q_rest}
     reference = pinocchio.neutral(full)
-    reference[joint] = q_rest
-    model = pinocchio.buildReducedModel(full, [joint + 1], reference)
+    for name, value in fixed.items():
+        reference[full.joints[full.getJointId(name)].idx_q] = value
+    model = pinocchio.buildReducedModel(full, [full.getJointId(name) for name in fixed], reference)
     model.gravity.linear = np.array([0.0, 0.0, -9.81])
     return pinocchio, model
+
+
+def urdf_twin(name):
+    """The UrdfArm of an arm in ARMS (the 2-DOF arm's is arm2dof.urdf)."""
+    make, urdf, _ = ARMS[name]
+    return make() if urdf is None else UrdfArm(urdf, n_substeps=1)
 
 
 @pytest.mark.parametrize("name", ARMS)
@@ -105,10 +129,11 @@ def test_the_rest_comes_before_start_plus_brake_time_off_the_sample_grid():
 @pytest.mark.parametrize("name", ARMS)
 def test_after_rest_the_free_joints_accelerate_as_pinocchios_reduced_model(name):
     """constrained_rhs on the plant's rigid-body terms, at random states and torques with
-    the locked joint at rest, against pinocchio.buildReducedModel: to 1e-8 rad/s^2."""
-    make, urdf, j = ARMS[name]
-    plant = make()
-    damping = UrdfArm(urdf).damping
+    the locked joint at rest, against pinocchio.buildReducedModel: to 1e-8 rad/s^2
+    (measured 1e-14 on the 2- and 3-joint arms, 1.4e-12 on the Panda, up to 3.6e3 rad/s^2)."""
+    make, _, j = ARMS[name]
+    plant, twin = make(), urdf_twin(name)
+    damping = twin.damping
     mass, bias = plant.rigid_body_terms()
     n = plant.n_u
     x, u = ca.SX.sym("x", 2 * n), ca.SX.sym("u", n)
@@ -120,7 +145,7 @@ def test_after_rest_the_free_joints_accelerate_as_pinocchios_reduced_model(name)
     for _ in range(20):
         q, dq, tau = rng.uniform(-2, 2, n), rng.uniform(-3, 3, n), rng.uniform(-20, 20, n)
         dq[j] = 0.0
-        pinocchio, model = pinocchio_reduced(urdf, j, q[j])
+        pinocchio, model = pinocchio_reduced(twin, j, q[j])
         expected = pinocchio.aba(
             model, model.createData(), q[keep], dq[keep], tau[keep] - damping[keep] * dq[keep]
         )
@@ -132,15 +157,17 @@ def test_after_rest_the_free_joints_accelerate_as_pinocchios_reduced_model(name)
 @pytest.mark.parametrize("name", ARMS)
 def test_after_rest_the_plant_follows_the_reduced_model_over_half_a_second(name):
     """The locked plant against RK4 (the plant's sub-steps) on Pinocchio's reduced model,
-    33 samples of random torques from the rest: to 1e-9 rad and rad/s (measured 4e-16)."""
-    make, urdf, j = ARMS[name]
+    33 samples of random torques from the rest: to 1e-9 rad and rad/s (measured 4e-16 on
+    the 2- and 3-joint arms, 2e-13 on the Panda)."""
+    make, _, j = ARMS[name]
     plant = make([LockFault(joint=j, start_time=0.0, brake_time=0.03)])
+    twin = urdf_twin(name)
     inputs = torques(plant, 36, seed=4)
     states, _ = run(plant, moving_start(plant), inputs)
     n, h = plant.n_u, plant.dt / plant.n_substeps
     assert states[2, n + j] == 0.0  # at rest after two samples
-    pinocchio, model = pinocchio_reduced(urdf, j, states[2, j])
-    data, damping = model.createData(), UrdfArm(urdf).damping
+    pinocchio, model = pinocchio_reduced(twin, j, states[2, j])
+    data, damping = model.createData(), twin.damping
     keep = [i for i in range(n) if i != j]
 
     def f(z, tau):

@@ -212,8 +212,10 @@ class MujocoArm(Plant):
         the locked joints L get the torque ``r`` solving ``(M^-1)_LL r = a_L -
         (M^-1 f)_L`` on top of ``tau``, with M and f (passive minus bias plus applied
         forces) MuJoCo's: their acceleration is then the prescribed one and the
-        other joints move as the reduced model. The callback is MuJoCo's global one;
-        it is set for this call only and the previous one put back.
+        other joints move as the reduced model. The callback is MuJoCo's global one
+        (one per process): it is set for this call only and the previous one put
+        back, so two threads must not step locked MuJoCo arms at once (the campaigns
+        run one thread per worker process).
         """
         mujoco, model = self._mj, self.model
         locked = np.flatnonzero(np.asarray(free) == 0)
