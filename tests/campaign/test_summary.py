@@ -156,6 +156,7 @@ def test_axis_labels_are_readable_with_units():
 
     assert axis_label("faults.0.start_time") == "fault onset (s)"
     assert axis_label("faults.1.torque") == "fault 2: bias torque (N m)"
+    assert axis_label("faults.0.joint") == "fault: locked joint"
     assert axis_label("controller.nmpc.horizon") == "prediction horizon (samples)"
     assert axis_label("something.else") == "something.else"
     assert tick_labels("faults.0.actuator", [0, 1]) == ["tau1", "tau2"]

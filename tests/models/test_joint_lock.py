@@ -342,3 +342,20 @@ def test_mujoco_locks_as_the_analytic_arm(urdf):
     healthy = UrdfArm(urdf)
     c, _ = run(healthy, moving_start(model), inputs)
     assert np.abs(c - b).max() > 0.1  # the lock changed the motion
+
+
+def test_a_campaign_sweeps_the_locked_joint_and_its_onset(tmp_path):
+    """A grid over faults.0.joint and faults.0.start_time: four runs, four ids, each a
+    config that loads with its lock."""
+    from toolbox.campaign import load_sweep
+
+    (tmp_path / "base.yaml").write_text(
+        "duration: 0.3\nfaults: [{type: lock, joint: 1, start_time: 0.1}]\n"
+    )
+    (tmp_path / "sweep.yaml").write_text(
+        "base: base.yaml\ngrid: {faults.0.joint: [0, 1], faults.0.start_time: [0.05, 0.15]}\n"
+    )
+    runs = load_sweep(tmp_path / "sweep.yaml").runs
+    assert len({run.run_id for run in runs}) == 4
+    faults = {ExperimentConfig.from_dict(run.config).faults for run in runs}
+    assert faults == {(LockFault(joint=j, start_time=t),) for j in (0, 1) for t in (0.05, 0.15)}

@@ -113,6 +113,8 @@ def axis_label(key: str) -> str:
             "sensor": f"{which}: sensor",
             "offset": f"{which}: sensor offset",
             "rate": f"{which}: sensor drift rate (per s)",
+            "joint": f"{which}: locked joint",
+            "brake_time": f"{which}: brake time (s)",
         }
         return names.get(parts[2], key)
     names = {
