@@ -12,6 +12,11 @@ the reduced model of the arm with the locked joints made fixed (at rest, a_L = 0
 CasADi expression, so that the same function serves every lock pattern: the plant's
 simulation of a ``lock`` fault, and a prediction model with a lock mask among its
 parameters.
+
+:class:`LockFault` is the fault (``{type: lock, joint, start_time, brake_time}``) and
+:class:`JointLocks` what a plant keeps of its locks from sample to sample (which joints
+are locked, their brakes, their rest angles); the plant's step with the mask is
+:attr:`toolbox.models.base.Plant.lock_step_function`.
 """
 
 from __future__ import annotations
