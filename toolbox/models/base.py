@@ -8,6 +8,7 @@ from collections.abc import Sequence
 import casadi as ca
 import numpy as np
 
+from toolbox.config_loader import ConfigError
 from toolbox.models.faults import actuator_faults, actuator_gains, checked_faults, deliver
 
 
@@ -129,6 +130,45 @@ class Plant(ABC):
             not such an arm (the default).
         """
         return None
+
+    #: Names of the frames :meth:`frame_position` knows (links of an arm); none by default.
+    frames: tuple[str, ...] = ()
+
+    def frame_position(self, frame: str) -> ca.Function:
+        """Forward kinematics of a frame: ``frame_position(q) -> p``.
+
+        Parameters
+        ----------
+        frame : str
+            One of :attr:`frames`.
+
+        Returns
+        -------
+        casadi.Function
+            Named ``frame_position``, SX (it inlines into an NMPC's expressions): input
+            ``q`` (n_q,), the joint angles (the outputs, rad); output ``p`` (3,), the
+            frame's origin in the world frame of the plant's dynamics, m.
+
+        Raises
+        ------
+        ConfigError
+            At key ``frame``: the plant has no frames, or does not know this one (the
+            message lists those it knows).
+        """
+        if not self.frames:
+            raise ConfigError("frame", f"the plant {type(self).__name__} has no frames")
+        if frame not in self.frames:
+            raise ConfigError(
+                "frame",
+                f"unknown frame {frame!r}; the plant's frames: {', '.join(self.frames)}",
+            )
+        q = ca.SX.sym("q", len(self.output_index))
+        return ca.Function("frame_position", [q], [self._frame_expression(frame, q)], ["q"], ["p"])
+
+    def _frame_expression(self, frame: str, q: ca.SX) -> ca.SX:
+        """Position (3,) of a known frame, m, as an expression of the joint angles q (rad);
+        plants that declare :attr:`frames` define it."""
+        raise NotImplementedError(f"{type(self).__name__} declares frames but no kinematics")
 
     def rhs(self, x, u) -> np.ndarray:
         """Numeric dx/dt, shape (n_x,), for healthy actuators."""

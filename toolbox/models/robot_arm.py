@@ -53,6 +53,11 @@ class RobotArm2DOF(Plant):
     State ``[th1, th2, dth1, dth2]`` (rad, rad/s): th1 from the downward vertical,
     th2 relative to link 1. Input ``[tau1, tau2]`` in N m. Outputs: the two angles.
 
+    Frames (:meth:`frame_position`): ``elbow`` and ``tip``, the two point masses. The arm
+    moves in the world's x/z plane, z up against gravity and the shoulder at the origin:
+    ``elbow = l1 (sin th1, 0, -cos th1)``, ``tip = elbow + l2 (sin(th1 + th2), 0,
+    -cos(th1 + th2))`` (positive angles swing the arm from hanging down towards +x).
+
     The Coriolis/centrifugal term of joint 2 is ``m2 l1 l2 sin(th2) dth1^2``, as the
     Lagrangian gives; the paper prints ``dth2^2`` there, which does not conserve
     energy (SPEC ambiguity A1).
@@ -76,6 +81,7 @@ class RobotArm2DOF(Plant):
     input_units = ("N m", "N m")
     output_labels = ("th1", "th2")
     output_index = (0, 1)
+    frames = ("elbow", "tip")
 
     def __init__(
         self,
@@ -120,6 +126,13 @@ class RobotArm2DOF(Plant):
             ca.Function("mass", [q], [self.mass_matrix(q[1])], ["q"], ["M"]),
             ca.Function("bias", [x], [self.bias_torques(x)], ["x"], ["n"]),
         )
+
+    def _frame_expression(self, frame: str, q):
+        p = self.params
+        elbow = p.l1 * ca.vertcat(ca.sin(q[0]), 0, -ca.cos(q[0]))
+        if frame == "elbow":
+            return elbow
+        return elbow + p.l2 * ca.vertcat(ca.sin(q[0] + q[1]), 0, -ca.cos(q[0] + q[1]))
 
     def rhs_symbolic(self, x, u):
         m = self.mass_matrix(x[1])

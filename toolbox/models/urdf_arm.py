@@ -15,7 +15,7 @@ from toolbox.models import rigid_body
 from toolbox.models.base import Plant
 from toolbox.models.faults import ActuatorFault
 from toolbox.models.serial_chain import serial_chain
-from toolbox.models.urdf_tree import read_urdf
+from toolbox.models.urdf_tree import REVOLUTE, read_urdf
 
 #: robot name -> (URDF file inside example-robot-data's ``robots`` folder, a posture
 #: inside the joint limits in rad, or None for zeros)
@@ -73,6 +73,10 @@ class UrdfArm(Plant):
     is not actuated (gripper fingers, prismatic joints, other branches) is locked at
     ``locked[name]`` (0 by default), its links' masses kept.
 
+    Every link of the URDF is a frame (:attr:`frames`, :meth:`frame_position`), those
+    beyond the last actuated joint too (a tool centre point hanging from the hand by a
+    fixed joint), in the root link's frame; locked joints stay at their positions.
+
     Parameters
     ----------
     urdf : str or Path
@@ -97,6 +101,10 @@ class UrdfArm(Plant):
     ----------
     urdf : Path
         The resolved file.
+    tree : toolbox.models.urdf_tree.UrdfTree
+        The file's kinematic tree.
+    frames : tuple of str
+        Every link of the tree, in file order.
     joint_names : tuple of str
         The actuated joints.
     chain : toolbox.models.serial_chain.SerialChain
@@ -141,7 +149,8 @@ class UrdfArm(Plant):
         n_substeps: int = 20,
     ):
         self.urdf = Path(urdf).expanduser().resolve()
-        tree = read_urdf(self.urdf)
+        self.tree = tree = read_urdf(self.urdf)
+        self.frames = tuple(tree.links)
         self.chain = serial_chain(tree, joints, locked)
         self.joint_names = self.chain.joint_names
         chain = [tree.joints[name] for name in self.joint_names]
@@ -256,6 +265,14 @@ class UrdfArm(Plant):
         q, dq = x[:n], x[n:]
         return ca.vertcat(dq, self.forward_dynamics_function(q, dq, u))
 
+    def _frame_expression(self, frame: str, q):
+        angles = dict(zip(self.joint_names, ca.vertsplit(q)))
+        pose = ca.SX.eye(4)
+        for joint in self.tree.joints_to(frame):
+            value = angles.get(joint.name, self.chain.locked.get(joint.name, 0.0))
+            pose = ca.mtimes([pose, ca.DM(joint.origin), _joint_motion(joint, value)])
+        return pose[:3, 3]
+
     def holding_torque(self, q) -> np.ndarray:
         """Torques (N m), shape (n,), that hold the arm still at the joint angles q (rad)."""
         q = np.asarray(q, dtype=float)
@@ -268,6 +285,19 @@ class UrdfArm(Plant):
             f"UrdfArm({str(self.urdf)!r}, joints={list(self.joint_names)}, "
             f"gravity={self.gravity}, dt={self.dt}, faults={list(self.faults)})"
         )
+
+
+def _joint_motion(joint, value):
+    """Pose (4, 4) of a joint's child frame in its joint frame at position ``value`` (rad or
+    m; a number or a CasADi expression), as a CasADi matrix."""
+    pose = ca.SX.eye(4)
+    axis = ca.DM(joint.axis)
+    if joint.type in REVOLUTE:
+        k = ca.skew(axis)
+        pose[:3, :3] = ca.DM.eye(3) + ca.sin(value) * k + (1 - ca.cos(value)) * ca.mtimes(k, k)
+    elif joint.type == "prismatic":
+        pose[:3, 3] = axis * value
+    return pose
 
 
 @dataclass(frozen=True)

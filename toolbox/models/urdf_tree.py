@@ -93,6 +93,15 @@ class UrdfTree:
         """Joints whose parent is ``link``, in file order."""
         return [j for j in self.joints.values() if j.parent == link]
 
+    def joints_to(self, link: str) -> list[UrdfJoint]:
+        """The joints from the root to ``link``, root first (none for the root)."""
+        parent_joint = {j.child: j for j in self.joints.values()}
+        path = []
+        while link in parent_joint:
+            path.append(parent_joint[link])
+            link = path[-1].parent
+        return path[::-1]
+
     def tree_order(self) -> list[str]:
         """Joint names depth first from the root, each branch in file order."""
         order = []
