@@ -1,9 +1,12 @@
-"""Reference profiles of the outputs: steps, waypoint trajectories, sines and recorded paths.
+"""Reference profiles of the outputs: steps, waypoint trajectories, sines, recorded paths,
+and end-effector paths.
 
 A reference (a registered ``references`` entry) is a frozen dataclass deriving from
 :class:`Reference`: angles ``sample(t)`` (rad) and their ``velocity(t)`` (rad/s) at any
 times, the ``segment_times`` its metrics are given per, and the checks against the
-plant. The NMPC previews them over its horizon.
+plant. The NMPC previews them over its horizon. A :class:`CartesianReference` moves a
+frame of the arm through positions in space; its angles are the rest posture the
+joints are drawn to.
 """
 
 from __future__ import annotations
@@ -72,8 +75,9 @@ def _times(t) -> np.ndarray:
     return np.atleast_1d(np.asarray(t, float))
 
 
-def _check_rows(times, rows, key_times="times", key_rows="angles_deg") -> int:
-    """Number of angles per row; ConfigError unless the table is rectangular and times increase."""
+def _check_rows(times, rows, key_times="times", key_rows="angles_deg", noun="angle") -> int:
+    """Number of values per row; ConfigError unless the table is rectangular and times
+    increase (``noun``: what a value is, for the messages)."""
     require(len(times) >= 1, key_times, "needs at least one time")
     require(
         len(rows) == len(times),
@@ -81,8 +85,8 @@ def _check_rows(times, rows, key_times="times", key_rows="angles_deg") -> int:
         f"needs one row per time ({len(times)}), got {len(rows)}",
     )
     n_y = len(rows[0]) if rows else 0
-    require(n_y >= 1, key_rows, "rows need at least one angle")
-    require(all(len(row) == n_y for row in rows), key_rows, f"every row needs {n_y} angles")
+    require(n_y >= 1, key_rows, f"rows need at least one {noun}")
+    require(all(len(row) == n_y for row in rows), key_rows, f"every row needs {n_y} {noun}s")
     require(
         all(b > a for a, b in zip(times, times[1:])) and times[0] >= 0,
         key_times,
@@ -150,6 +154,44 @@ class StepReference(Reference):
         return np.ceil(np.asarray(self.times) / dt - 1e-9).astype(int)
 
 
+def waypoint_path(times, rows, profile: str, t) -> tuple[np.ndarray, np.ndarray]:
+    """A path through waypoints and its velocity at times t (T,).
+
+    ``rows[i]`` is reached at ``times[i]``; the first row is held before ``times[0]``, the
+    last after ``times[-1]``. In between the path is ``min_jerk`` (the quintic ``10 s^3 -
+    15 s^4 + 6 s^5`` of the normalized time ``s``) or ``linear``.
+
+    Parameters
+    ----------
+    times : sequence of float
+        Waypoint times, s, strictly increasing.
+    rows : array_like (n_waypoints, m)
+        Waypoints, any unit.
+    profile : {"min_jerk", "linear"}
+    t : array_like (T,)
+        Times, s.
+
+    Returns
+    -------
+    values, velocities : ndarray (T, m)
+        The path and its time derivative (unit / s): exactly zero outside the waypoints'
+        span, right-continuous at the waypoints of a ``linear`` path.
+    """
+    times, table, t = np.asarray(times, float), np.asarray(rows, float), _times(t)
+    if times.size == 1:
+        return np.repeat(table, t.size, axis=0), np.zeros((t.size, table.shape[1]))
+    index = np.clip(np.searchsorted(times, t, side="right") - 1, 0, times.size - 2)
+    length = (times[index + 1] - times[index])[:, None]
+    s = np.clip((t - times[index])[:, None] / length, 0.0, 1.0)
+    if profile == "linear":
+        shape, slope = s, np.ones_like(s)
+    else:
+        shape, slope = s**3 * (10 - 15 * s + 6 * s**2), 30 * s**2 * (1 - s) ** 2
+    step = table[index + 1] - table[index]
+    inside = ((t >= times[0]) & (t < times[-1]))[:, None]
+    return table[index] + shape * step, np.where(inside, slope / length * step, 0.0)
+
+
 @dataclass(frozen=True)
 class WaypointReference(Reference):
     """A trajectory through waypoints: ``angles_deg[i]`` at ``times[i]``, the last one held.
@@ -191,42 +233,13 @@ class WaypointReference(Reference):
     def n_y(self) -> int:
         return len(self.angles_deg[0])
 
-    def _phase(self, t):
-        """Segment index (T,), normalized time s in [0, 1] (T, 1), segment duration (T, 1), s."""
-        times = np.asarray(self.times, float)
-        t = _times(t)
-        if times.size == 1:
-            return np.zeros(t.size, int), np.ones((t.size, 1)), np.ones((t.size, 1))
-        index = np.clip(np.searchsorted(times, t, side="right") - 1, 0, times.size - 2)
-        length = (times[index + 1] - times[index])[:, None]
-        s = np.clip((t - times[index])[:, None] / length, 0.0, 1.0)
-        return index, s, length
-
-    def _shape(self, s):
-        """Profile value and its derivative in s."""
-        if self.profile == "linear":
-            return s, np.ones_like(s)
-        return s**3 * (10 - 15 * s + 6 * s**2), 30 * s**2 * (1 - s) ** 2
-
     def sample(self, t) -> np.ndarray:
-        table = np.deg2rad(np.asarray(self.angles_deg, float))
-        index, s, _ = self._phase(t)
-        if table.shape[0] == 1:
-            return np.repeat(table, s.shape[0], axis=0)
-        value, _ = self._shape(s)
-        return table[index] + value * (table[index + 1] - table[index])
+        return waypoint_path(self.times, np.deg2rad(self.angles_deg), self.profile, t)[0]
 
     def velocity(self, t) -> np.ndarray:
         """Exactly zero at and outside the waypoints' span for ``min_jerk``; the segment's
         slope inside it for ``linear`` (right-continuous, zero before the first time)."""
-        t = _times(t)
-        table = np.deg2rad(np.asarray(self.angles_deg, float))
-        if table.shape[0] == 1:
-            return np.zeros((t.size, self.n_y))
-        index, s, length = self._phase(t)
-        _, slope = self._shape(s)
-        inside = ((t >= self.times[0]) & (t < self.times[-1]))[:, None]
-        return np.where(inside, slope / length * (table[index + 1] - table[index]), 0.0)
+        return waypoint_path(self.times, np.deg2rad(self.angles_deg), self.profile, t)[1]
 
     def segment_times(self, duration: float) -> np.ndarray:
         """The waypoint times."""
@@ -389,3 +402,138 @@ class CsvReference(Reference):
     def segment_times(self, duration: float) -> np.ndarray:
         """One segment: the whole run."""
         return np.zeros(1)
+
+
+@dataclass(frozen=True)
+class CartesianReference(Reference):
+    """A frame of the arm moved through positions: ``positions_m[i]`` at ``times[i]``.
+
+    The path between positions is that of :class:`WaypointReference` (``min_jerk`` or
+    ``linear``, the first position held before ``times[0]``, the last after the last
+    time): :meth:`tool_sample` and :meth:`tool_velocity`, in the world frame of the
+    plant's dynamics (:meth:`toolbox.models.Plant.frame_position`). The joint-space
+    reference, :meth:`sample`, is the rest posture ``rest_deg`` at all times (its
+    velocity zero): what the joint-space regularisation of a redundant arm draws the
+    joints to. Its segments are the intervals between positions.
+
+    Attributes
+    ----------
+    frame : str
+        The frame that follows the path, one of the plant's ``frames`` (a link of a URDF
+        arm; ``elbow`` or ``tip`` of the 2-DOF arm).
+    positions_m : tuple of tuple of float
+        One position (x, y, z), m, per time.
+    times : tuple of float
+        Times, s, strictly increasing, >= 0.
+    profile : {"min_jerk", "linear"}
+        Shape of the motion between positions.
+    rest_deg : tuple of float or None
+        Rest posture, deg, one angle per plant output; None: the initial posture (set by
+        the assembly through :meth:`with_rest`).
+    """
+
+    frame: str = "tip"
+    positions_m: tuple[tuple[float, ...], ...] = ((0.3, 0.0, -0.45), (0.45, 0.0, -0.2))
+    times: tuple[float, ...] = (0.5, 2.0)
+    profile: Literal["min_jerk", "linear"] = "min_jerk"
+    rest_deg: tuple[float, ...] | None = None
+
+    size_key = "rest_deg"
+
+    def __post_init__(self):
+        require(bool(self.frame), "frame", "needs the name of a frame of the plant")
+        for i, row in enumerate(self.positions_m):
+            require(
+                len(row) == 3 and all(np.isfinite(row)),
+                f"positions_m[{i}]",
+                f"needs 3 finite coordinates (x, y, z in m), got {list(row)}",
+            )
+        _check_rows(self.times, self.positions_m, key_rows="positions_m", noun="coordinate")
+        require(
+            self.profile in ("min_jerk", "linear"),
+            "profile",
+            f"expected min_jerk or linear, got {self.profile!r}",
+        )
+        require(
+            self.rest_deg is None or (len(self.rest_deg) >= 1 and all(np.isfinite(self.rest_deg))),
+            "rest_deg",
+            f"needs one finite angle (deg) per output, got {self.rest_deg}",
+        )
+
+    def with_rest(self, q0_rad) -> CartesianReference:
+        """A copy whose ``rest_deg`` is ``q0_rad`` (n_y,), rad, if it has none; itself if it
+        has one (a rest posture given in the config stays)."""
+        if self.rest_deg is not None:
+            return self
+        rest = np.rad2deg(np.asarray(q0_rad, float).ravel())
+        return dataclasses.replace(self, rest_deg=tuple(float(a) for a in rest))
+
+    @property
+    def n_y(self) -> int:
+        return len(self._rest())
+
+    def _rest(self) -> tuple[float, ...]:
+        if self.rest_deg is None:
+            raise ValueError(
+                "cartesian reference: no rest posture yet (rest_deg: None means the initial "
+                "posture, which with_rest(q0) sets before the run)"
+            )
+        return self.rest_deg
+
+    def sample(self, t) -> np.ndarray:
+        """The rest posture, rad, shape (T, n_y)."""
+        return np.tile(np.deg2rad(self._rest()), (_times(t).size, 1))
+
+    def velocity(self, t) -> np.ndarray:
+        """Zeros, rad/s, shape (T, n_y)."""
+        return np.zeros((_times(t).size, len(self._rest())))
+
+    def tool_sample(self, t) -> np.ndarray:
+        """Positions of the frame, m, at times t (T,), shape (T, 3)."""
+        return waypoint_path(self.times, self.positions_m, self.profile, t)[0]
+
+    def tool_velocity(self, t) -> np.ndarray:
+        """Velocities of the frame, m/s, at times t (T,), shape (T, 3); as
+        :meth:`WaypointReference.velocity`."""
+        return waypoint_path(self.times, self.positions_m, self.profile, t)[1]
+
+    def segment_times(self, duration: float) -> np.ndarray:
+        """The times of the positions."""
+        return np.asarray(self.times, float)
+
+    def check(self, plant) -> None:
+        """ConfigError at ``frame`` unless the plant knows the frame, at ``rest_deg`` unless
+        it has one angle per plant output."""
+        plant.frame_position(self.frame)
+        if self.rest_deg is not None:
+            super().check(plant)
+
+
+def tool_signals(
+    reference, plant, time, states
+) -> tuple[np.ndarray, np.ndarray] | tuple[None, None]:
+    """The end-effector reference and position of a run, or (None, None) for a run whose
+    reference is not a :class:`CartesianReference`.
+
+    Parameters
+    ----------
+    reference : Reference
+        The run's reference.
+    plant : toolbox.models.Plant
+        The plant, for the forward kinematics of ``reference.frame``.
+    time : ndarray (n + 1,)
+        Sample times, s.
+    states : ndarray (n + 1, n_x)
+        The plant's states; their outputs are the joint angles, rad.
+
+    Returns
+    -------
+    tool_references, tool_positions : ndarray (n + 1, 3) or None
+        The reference position and the frame's position at each sample, m.
+    """
+    if not isinstance(reference, CartesianReference):
+        return None, None
+    time = np.asarray(time, float)
+    angles = np.asarray(states, float)[:, list(plant.output_index)]
+    position = plant.frame_position(reference.frame).map(len(angles))
+    return reference.tool_sample(time), np.asarray(position(angles.T)).T
