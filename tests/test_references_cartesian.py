@@ -1,14 +1,20 @@
 """End-effector references: the path of the frame, the rest posture, checks and tool signals."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from toolbox import registry
 from toolbox.config import ExperimentConfig
 from toolbox.config_loader import ConfigError
+from toolbox.controllers.base import Controller, Solution
+from toolbox.experiment import Rig, run_closed_loop
 from toolbox.models import RobotArm2DOF
+from toolbox.models.urdf_arm import UrdfArm
 from toolbox.references import CartesianReference, WaypointReference, tool_signals
 
+ARM2DOF_URDF = Path(__file__).parents[1] / "examples/robots/arm2dof.urdf"
 PATH = CartesianReference(
     frame="tip",
     positions_m=((0.3, 0.0, -0.45), (0.45, 0.1, -0.2), (0.2, -0.1, -0.5)),
@@ -117,3 +123,43 @@ def test_tool_signals_are_the_reference_and_the_frame_of_the_states(arm):
     np.testing.assert_allclose(positions, expected, atol=1e-15)
     assert references.shape == positions.shape == (4, 3)
     assert tool_signals(WaypointReference(), arm, time, states) == (None, None)
+
+
+class Hold(Controller):
+    """Zero torque: the arm swings under gravity."""
+
+    preview = 2
+    reference_velocities = False
+
+    def reset(self, x0, u0=None):
+        pass
+
+    def solve(self, x, ref, params, warm_plan=None, deadline=None):
+        return Solution(u=np.zeros(2), params=params, cost=0.0, success=True)
+
+    def commit(self, solution):
+        return solution.u
+
+    def model_params(self):
+        return np.ones(2)
+
+
+def test_a_run_of_a_urdf_arm_gets_tool_signals_and_its_joint_limit_margins():
+    plant = UrdfArm(ARM2DOF_URDF, dt=0.015, n_substeps=2)
+    ref = CartesianReference("link2", ((0.2, 0.0, -0.2),), (0.0,), rest_deg=(30.0, -20.0))
+    x0 = np.array([0.5, -0.3, 0.0, 0.0])
+    result = run_closed_loop(Rig(plant, Hold(), ref, x0=x0), 0.15)
+    result.tool_references, result.tool_positions = tool_signals(
+        ref, plant, result.time, result.states
+    )
+    np.testing.assert_allclose(result.references, np.deg2rad([[30.0, -20.0]] * 11))
+    assert result.tool_positions.shape == (11, 3)
+    # link2 is at the elbow: link1's length from the shoulder whatever the posture
+    lengths = np.linalg.norm(result.tool_positions, axis=1)
+    np.testing.assert_allclose(lengths, lengths[0], rtol=1e-12)
+    assert result.metrics()["tool"]["max_mm"] > 0
+    # the URDF's limits are +-3.1416 rad on both joints
+    margins = result.metrics()["joint_limits"]
+    expected = np.rad2deg(3.1416 - np.abs(result.outputs)).min(axis=0)
+    assert margins["margin_deg"] == pytest.approx(dict(zip(plant.joint_names, expected)))
+    assert margins["worst_joint"] == plant.joint_names[int(np.argmin(expected))]

@@ -63,6 +63,8 @@ class Rig:
         Chi interval shift, samples; default the controller's preview less its planned delay.
     recovery_band_deg, tracking_band_deg : float
         FTC recovery band and tracking-metric band, deg.
+    tool_band_mm : float
+        End-effector recovery band, mm.
     config : dict or None
         The resolved config the rig was assembled from.
     build : dict
@@ -86,6 +88,7 @@ class Rig:
     chi_shift: int | None = None
     recovery_band_deg: float = 1.0
     tracking_band_deg: float = 2.0
+    tool_band_mm: float = 5.0
     config: dict | None = None
     build: dict = field(default_factory=dict)
 
@@ -148,6 +151,8 @@ class Rig:
             recovery_band_deg=self.recovery_band_deg,
             tracking_band_deg=self.tracking_band_deg,
             output_limits=_limits_facts(controller.unwrapped.limits_),
+            position_limits=_limits_facts(plant.position_limits),
+            tool_band_mm=self.tool_band_mm,
             config=self.config,
         )
 
@@ -179,6 +184,7 @@ def assemble(config: ExperimentConfig, controller: Controller | None = None) -> 
             faults=config.faults, chi_shift=config.chi_shift,
             recovery_band_deg=scoring.recovery_band_deg,
             tracking_band_deg=scoring.tracking_band_deg,
+            tool_band_mm=scoring.tool_band_mm,
             config=config.to_dict(), build=build,
         )  # fmt: skip
     except ValueError as err:

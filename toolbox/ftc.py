@@ -202,6 +202,51 @@ def recovery_after(time, deviation, window, onset: float, band: float):
     return float(time[a + last] - onset), peak
 
 
+def tool_metrics(time, tool_references, tool_positions, onset: float | None, band_mm: float):
+    """End-effector position error of a run, mm: over the run, before and after a fault.
+
+    Parameters
+    ----------
+    time : ndarray (n + 1,)
+        Sample times, s.
+    tool_references, tool_positions : ndarray (n + 1, 3)
+        Reference and true position of the frame, m.
+    onset : float or None
+        The first fault's start time, s (None: a run without faults).
+    band_mm : float
+        Error band, mm, of the recovery time.
+
+    Returns
+    -------
+    dict
+        ``rms_mm``, ``max_mm``: the Euclidean position error over the run. ``onset_s``:
+        ``onset``. ``before``, ``after``: ``{"rms_mm", "max_mm"}`` over the samples before
+        the onset and from the first sample at or after it (None where there are none:
+        no fault, an onset at 0 or after the run). ``recovery_s``: time from the onset to
+        the first sample from which the error stays within ``band_mm`` to the end (0 if
+        it never leaves the band; None if it is outside at the end, or no fault acts
+        within the run). ``band_mm`` as given.
+    """
+    time = np.asarray(time, float)
+    error = 1e3 * np.linalg.norm(
+        np.asarray(tool_references, float) - np.asarray(tool_positions, float), axis=1
+    )
+
+    def summary(part):
+        if part.size == 0:
+            return None
+        return {"rms_mm": float(np.sqrt(np.mean(part**2))), "max_mm": float(part.max())}
+
+    out = {**summary(error), "onset_s": onset, "before": None, "after": None}
+    out |= {"recovery_s": None, "band_mm": float(band_mm)}
+    if onset is None:
+        return out
+    start = int(np.searchsorted(time, onset - _EPS))
+    out["before"], out["after"] = summary(error[:start]), summary(error[start:])
+    out["recovery_s"] = recovery_after(time, error, (start, error.size), onset, band_mm)[0]
+    return out
+
+
 def identification(result, interval: tuple[int, int]) -> dict:
     """Median identified and true effectiveness and their error over ``interval``, per actuator."""
     identified = result.identified_gains()

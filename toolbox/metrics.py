@@ -25,15 +25,20 @@ class MetricsSettings:
     tracking_band_deg : float
         Band around the reference, deg: the tracking metrics count the time
         each output spends outside it (:func:`tracking_metrics`).
+    tool_band_mm : float
+        End-effector position error band, mm, of the recovery time after a fault
+        (:func:`toolbox.ftc.tool_metrics`).
     """
 
     recovery_band_deg: float = 1.0
     tracking_band_deg: float = field(default=2.0, metadata={OMIT_DEFAULT: True})
+    tool_band_mm: float = field(default=5.0, metadata={OMIT_DEFAULT: True})
 
     def __post_init__(self):
         for key in ("recovery_band_deg", "tracking_band_deg"):
             value = getattr(self, key)
             require(value > 0, key, f"must be > 0 deg, got {value}")
+        require(self.tool_band_mm > 0, "tool_band_mm", f"must be > 0 mm, got {self.tool_band_mm}")
 
 
 def diagnostic_counts(stats: dict) -> dict[str, int]:
@@ -109,6 +114,43 @@ def tracking_metrics(
             )
         table[name] = rows
     return table
+
+
+def joint_limit_margins(outputs: np.ndarray, limits: dict | None, labels) -> dict | None:
+    """The smallest distance of each joint to its position limits over a run.
+
+    Parameters
+    ----------
+    outputs : ndarray (n, n_y)
+        Joint angles, rad.
+    limits : dict or None
+        ``lower_deg`` and ``upper_deg``, one value per joint (None: no limit on that
+        side), as :attr:`toolbox.result.RunFacts.position_limits`.
+    labels : sequence of str
+        Joint names.
+
+    Returns
+    -------
+    dict or None
+        ``margin_deg``: joint name -> the minimum over the run of the distance to the
+        nearer limit, deg, negative where a limit was passed (None for a joint without
+        limits); ``worst_joint`` and ``worst_margin_deg``: the joint with the smallest
+        margin and that margin. None without limits.
+    """
+    if not limits:
+        return None
+    degrees = np.rad2deg(np.asarray(outputs, float))
+    margins = {}
+    for i, name in enumerate(labels):
+        lower, upper = limits["lower_deg"][i], limits["upper_deg"][i]
+        sides = [degrees[:, i] - lower] if lower is not None else []
+        sides += [upper - degrees[:, i]] if upper is not None else []
+        margins[name] = float(np.min(sides)) if sides else None
+    limited = {name: m for name, m in margins.items() if m is not None}
+    if not limited:
+        return None
+    worst = min(limited, key=limited.get)
+    return {"margin_deg": margins, "worst_joint": worst, "worst_margin_deg": limited[worst]}
 
 
 def time_stats_ms(seconds: np.ndarray) -> dict[str, float]:

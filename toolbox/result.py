@@ -11,18 +11,21 @@ import numpy as np
 
 from toolbox import registry
 from toolbox.config_loader import convert
-from toolbox.ftc import ftc_metrics
+from toolbox.ftc import ftc_metrics, tool_metrics
 from toolbox.io import atomic_write, write_json
 from toolbox.metrics import (
     chi,
     diagnostic_counts,
     interval_bounds,
+    joint_limit_margins,
     step_metrics,
     time_stats_ms,
     tracking_metrics,
 )
 
 _ARRAYS = ("time", "states", "inputs", "references", "actuator_gains")
+#: arrays only some runs have (None in the others; absent from older files)
+_OPTIONAL_ARRAYS = ("tool_references", "tool_positions")
 _FAULT = registry.tagged("faults", default="loss")
 _REFERENCE = registry.tagged("references", default="steps")
 
@@ -66,6 +69,11 @@ class RunFacts:
     output_limits : dict or None
         The soft limits the controller kept: ``lower_deg``, ``upper_deg``,
         ``speed_deg_s`` (None where none), or None.
+    position_limits : dict or None
+        The plant's joint position limits of the outputs: ``lower_deg``, ``upper_deg``
+        (None where none), or None for a plant without limits.
+    tool_band_mm : float
+        Band, mm, of the end-effector recovery time.
     config : dict or None
         The resolved config of a run built from one.
     """
@@ -85,6 +93,8 @@ class RunFacts:
     recovery_band_deg: float = 1.0
     tracking_band_deg: float = 2.0
     output_limits: dict | None = None
+    position_limits: dict | None = None
+    tool_band_mm: float = 5.0
     config: dict | None = None
 
     def to_json(self) -> dict:
@@ -134,6 +144,10 @@ class Result:
         Controller events (for example ``{"type": "fault_alarm", "time": 8.6}``).
     facts : RunFacts
         What the run was: labels, faults, reference, scenario, build info.
+    tool_references, tool_positions : ndarray (n + 1, 3) or None
+        The end-effector reference and the true position of its frame, m, in the world
+        frame of the plant's dynamics, for a run with a ``cartesian`` reference
+        (:func:`toolbox.references.tool_signals`); None otherwise.
     """
 
     time: np.ndarray
@@ -144,6 +158,8 @@ class Result:
     stats: dict[str, np.ndarray] = field(default_factory=dict)
     events: list[dict] = field(default_factory=list)
     facts: RunFacts | None = None
+    tool_references: np.ndarray | None = None
+    tool_positions: np.ndarray | None = None
 
     @property
     def outputs(self) -> np.ndarray:
@@ -166,6 +182,13 @@ class Result:
         (detection delay, false alarms, identification error, recovery time
         into ``recovery_band_deg`` and the largest deviation after each fault)
         of ``faults`` (typed fault objects; default: those of the run's config).
+
+        ``tool`` holds the end-effector position errors (mm) of a run with tool signals,
+        over the run and before and after the first fault's onset, and the recovery
+        time into ``metrics.tool_band_mm`` (:func:`toolbox.ftc.tool_metrics`); None
+        without. ``joint_limits`` holds per joint the smallest margin to the plant's
+        position limits over the run, deg (:func:`toolbox.metrics.joint_limit_margins`);
+        None for a plant without limits.
         """
         facts = self.facts
         if faults is None:
@@ -206,7 +229,18 @@ class Result:
                 shift=facts.chi_shift,
             ),
             "ftc": ftc_metrics(self, faults, recovery_band_deg),
+            "tool": self._tool_metrics(faults),
+            "joint_limits": joint_limit_margins(self.outputs, facts.position_limits, labels),
         }
+
+    def _tool_metrics(self, faults) -> dict | None:
+        if self.tool_references is None or self.tool_positions is None:
+            return None
+        onsets = [float(f.start_time) for f in faults]
+        onset = min(onsets) if onsets else None
+        return tool_metrics(
+            self.time, self.tool_references, self.tool_positions, onset, self.facts.tool_band_mm
+        )
 
     def _dt(self) -> float:
         """Sampling period, s."""
@@ -233,6 +267,13 @@ class Result:
         """Write ``path`` (.npz arrays) and its ``.json`` sibling (metadata), atomically."""
         path = Path(path).with_suffix(".npz")
         arrays = {name: getattr(self, name) for name in _ARRAYS}
+        arrays.update(
+            {
+                name: getattr(self, name)
+                for name in _OPTIONAL_ARRAYS
+                if getattr(self, name) is not None
+            }
+        )
         arrays.update({f"stats/{k}": np.asarray(v) for k, v in self.stats.items()})
         for name, value in arrays.items():
             if value.dtype == object:
@@ -258,6 +299,7 @@ class Result:
         stats = {k.split("/", 1)[1]: v for k, v in arrays.items() if k.startswith("stats/")}
         return cls(
             **{n: arrays[n] for n in _ARRAYS},
+            **{n: arrays.get(n) for n in _OPTIONAL_ARRAYS},
             stats=stats,
             events=info["events"],
             facts=RunFacts.from_json(info["facts"]),
