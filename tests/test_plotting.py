@@ -9,7 +9,7 @@ import pytest
 from matplotlib.figure import Figure
 
 from toolbox.models import ActuatorFault
-from toolbox.plotting import plot_overlay, plot_result
+from toolbox.plotting import plot_overlay, plot_result, plot_tool
 from toolbox.result import Result, RunFacts
 
 
@@ -118,3 +118,24 @@ def test_limits_are_drawn_as_bands_on_the_angle_and_velocity_panels():
     assert top > 30.0  # the limit line is in view
     assert [ax.get_ylabel() for ax in fig.axes][2:] == ["dth1 (deg/s)", "dth2 (deg/s)"]
     assert not plot_overlay({"run": synthetic()}).axes[0].patches  # no limits, no bands
+
+
+def test_the_tool_figure_draws_the_path_in_its_widest_plane_and_the_error(tmp_path):
+    result = synthetic()
+    t = result.time
+    # a circle in the y/z plane (x nearly constant), the actual path 3 mm off along z
+    circle = np.column_stack([0.5 + 1e-4 * t, 0.1 * np.cos(t), 0.4 + 0.1 * np.sin(t)])
+    result.tool_references, result.tool_positions = circle, circle + [0.0, 0.0, 0.003]
+    fig = plot_tool(result, tmp_path / "tool.png")
+    assert (tmp_path / "tool.png").stat().st_size > 0
+    path_ax, error_ax = fig.axes
+    assert (path_ax.get_xlabel(), path_ax.get_ylabel()) == ("y (mm)", "z (mm)")
+    reference, actual = path_ax.lines[:2]
+    np.testing.assert_allclose(reference.get_ydata(), 1e3 * circle[:, 2])
+    np.testing.assert_allclose(actual.get_ydata(), 1e3 * circle[:, 2] + 3.0)
+    np.testing.assert_allclose(error_ax.lines[0].get_ydata(), 3.0)
+    # the onset at 0.3 s, and the error back in the band at once (it never leaves it)
+    assert [line.get_xdata()[0] for line in error_ax.lines[2:]] == [0.3, 0.3]
+    result.tool_positions = None
+    with pytest.raises(ValueError, match="no tool signals"):
+        plot_tool(result)

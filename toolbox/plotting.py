@@ -14,6 +14,9 @@ import matplotlib.ticker as mticker
 import numpy as np
 from matplotlib.figure import Figure
 
+from toolbox.ftc import tool_metrics
+from toolbox.references import CartesianReference
+
 OUTSIDE = {"loc": "upper left", "bbox_to_anchor": (1.01, 1.0), "borderaxespad": 0.0}
 """Legend keywords that put it beside the axes, on the right, where it covers no data."""
 
@@ -198,3 +201,77 @@ def _draw(ax, kind: str, i: int, name: str, res, color: str, labels: dict, singl
             ls=":",
             label=f"true {gain_label}" if single else f"{name} true",
         )
+
+
+def plot_tool(result, path: str | Path | None = None, title: str | None = None) -> Figure:
+    """The end-effector path and its position error of a run with tool signals.
+
+    Left: the reference and the actual path of the frame, mm, projected on the plane of
+    the two world axes along which they extend most (equal scales). Right: the
+    Euclidean position error, mm, against time, with the faults' onsets, the
+    ``metrics.tool_band_mm`` band and the time the error is back in it after the first
+    onset (:func:`toolbox.ftc.tool_metrics`). Saved to ``path`` if given.
+
+    Raises
+    ------
+    ValueError
+        If the result has no tool signals (its reference is not ``cartesian``).
+    """
+    if result.tool_references is None or result.tool_positions is None:
+        raise ValueError("the result has no tool signals (a run with a cartesian reference)")
+    reference = 1e3 * np.asarray(result.tool_references, float)
+    actual = 1e3 * np.asarray(result.tool_positions, float)
+    both = np.vstack([reference, actual])
+    a, b = sorted(np.argsort(np.ptp(both, axis=0))[-2:])
+    names = "xyz"
+    fig = Figure(figsize=(11.5, 4.4))
+    path_ax, error_ax = fig.subplots(1, 2, gridspec_kw={"width_ratios": (1, 1.6)})
+    path_ax.plot(reference[:, a], reference[:, b], "k--", lw=0.9, label="reference")
+    path_ax.plot(actual[:, a], actual[:, b], color="tab:blue", lw=1.2, label="actual")
+    path_ax.plot(*actual[0, [a, b]], "o", color="tab:blue", ms=4, label="start")
+    onsets = fault_times(result)
+    if onsets:
+        k = int(np.searchsorted(result.time, onsets[0] - 1e-9))
+        path_ax.plot(*actual[k, [a, b]], "x", color="tab:red", ms=7, mew=1.5, label="fault")
+    path_ax.set_aspect("equal", adjustable="datalim")
+    path_ax.set_xlabel(f"{names[a]} (mm)")
+    path_ax.set_ylabel(f"{names[b]} (mm)")
+    path_ax.legend(fontsize=8, loc="best")
+    path_ax.grid(alpha=0.3)
+    error = np.linalg.norm(reference - actual, axis=1)
+    error_ax.plot(result.time, error, color="tab:blue", lw=1.2, label="position error")
+    band = result.facts.tool_band_mm
+    error_ax.axhline(band, color="tab:green", lw=0.8, ls="--", label=f"band {band:g} mm")
+    for tf in onsets:
+        error_ax.axvline(tf, color="tab:red", lw=0.8, ls=":")
+        error_ax.annotate(
+            "fault",
+            (tf, 1.0),
+            xycoords=("data", "axes fraction"),
+            color="tab:red",
+            fontsize=8,
+            ha="left",
+            va="bottom",
+        )
+    if onsets:
+        recovery = tool_metrics(
+            result.time, result.tool_references, result.tool_positions, onsets[0], band
+        )["recovery_s"]
+        if recovery is not None:
+            error_ax.axvline(
+                onsets[0] + recovery, color="tab:green", lw=0.8, ls=":", label="back in the band"
+            )
+    error_ax.set_ylim(bottom=0.0)
+    error_ax.set_xlabel("time (s)")
+    error_ax.set_ylabel("tool position error (mm)")
+    error_ax.legend(fontsize=8, loc="upper right")
+    error_ax.grid(alpha=0.3)
+    reference_settings = result.facts.reference
+    if isinstance(reference_settings, CartesianReference):
+        path_ax.set_title(f"path of {reference_settings.frame}", fontsize=10)
+    fig.suptitle(title or result.facts.name)
+    fig.tight_layout()
+    if path is not None:
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(path, dpi=110)
+    return fig
