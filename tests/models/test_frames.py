@@ -28,8 +28,10 @@ def test_the_2dof_arm_frames_are_its_point_masses_in_the_x_z_plane():
     l1, l2 = arm.params.l1, arm.params.l2
     elbow = l1 * np.array([np.sin(0.3), 0.0, -np.cos(0.3)])
     tip = elbow + l2 * np.array([np.sin(-0.8), 0.0, -np.cos(-0.8)])
-    np.testing.assert_allclose(np.ravel(arm.frame_position("elbow")(q)), elbow, atol=1e-15)
-    np.testing.assert_allclose(np.ravel(arm.frame_position("tip")(q)), tip, atol=1e-15)
+    np.testing.assert_allclose(
+        np.asarray(arm.frame_position("elbow")(q)).ravel(), elbow, atol=1e-15
+    )
+    np.testing.assert_allclose(np.asarray(arm.frame_position("tip")(q)).ravel(), tip, atol=1e-15)
     # z is up against gravity: the potential energy is m g z of the two masses
     p = arm.params
     potential = p.g * (p.m1 * elbow[2] + p.m2 * tip[2])
@@ -86,7 +88,7 @@ def test_every_link_matches_pinocchio_at_random_postures(robots, name):
         pinocchio.framesForwardKinematics(model, data, full)
         for frame in arm.frames:
             expected = data.oMf[model.getFrameId(frame, pinocchio.BODY)].translation
-            worst = max(worst, np.abs(np.ravel(fk[frame](q)) - expected).max())
+            worst = max(worst, np.abs(np.asarray(fk[frame](q)).ravel() - expected).max())
     assert worst < 1e-10
 
 
@@ -99,5 +101,5 @@ def test_the_panda_tool_centre_point_is_beyond_the_last_joint(robots):
     tcp, flange = arm.frame_position("panda_hand_tcp"), arm.frame_position("panda_link7")
     for angle in (0.0, 1.0):
         q[6] = angle
-        distance = np.linalg.norm(np.ravel(tcp(q)) - np.ravel(flange(q)))
+        distance = np.linalg.norm(np.asarray(tcp(q)).ravel() - np.asarray(flange(q)).ravel())
         assert distance == pytest.approx(0.107 + 0.1034, abs=1e-12)
