@@ -252,3 +252,25 @@ def test_without_mujoco_a_mujoco_config_is_a_one_line_error(tmp_path, monkeypatc
     assert cli.main(["run", str(path), "--out", str(tmp_path / "out"), "-q"]) == 2
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and "plant: the mujoco plant needs the mujoco extra" in err
+
+
+@needs_mujoco
+def test_the_frames_are_the_nominal_links_where_mujoco_puts_its_bodies(pair):
+    import mujoco
+
+    sim, model = pair
+    assert sim.frames == model.frames
+    bodies = [
+        f for f in sim.frames if mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_BODY, f) > 0
+    ]
+    assert len(bodies) >= sim.n_joints  # every moving link is a MuJoCo body
+    rng = np.random.default_rng(1)
+    for _ in range(5):
+        q = rng.uniform(-np.pi, np.pi, sim.n_joints)
+        for joint, angle in zip(sim.joint_names, q):
+            sim.data.joint(joint).qpos = angle
+        mujoco.mj_kinematics(sim.model, sim.data)
+        for frame in bodies:
+            expected = sim.data.body(frame).xpos
+            got = np.asarray(sim.frame_position(frame)(q)).ravel()
+            np.testing.assert_allclose(got, expected, rtol=0, atol=1e-12)

@@ -75,6 +75,8 @@ class MujocoArm(Plant):
         The resolved MuJoCo model.
     nominal : UrdfArm
         The controller's model (healthy); its limits are this plant's.
+    frames : tuple of str
+        The nominal URDF's links (:meth:`frame_position` is the nominal arm's).
     damping : ndarray (n,)
         MuJoCo's joint damping, N m s/rad.
     """
@@ -129,6 +131,7 @@ class MujocoArm(Plant):
         self.input_units = self.nominal.input_units
         self.output_labels = self.nominal.output_labels
         self.output_index = tuple(range(n))
+        self.frames = self.nominal.frames
         super().__init__(dt=dt, faults=faults, n_substeps=n_substeps)
         options = self.model.opt
         options.gravity[:] = (0.0, 0.0, -self.gravity)
@@ -157,6 +160,11 @@ class MujocoArm(Plant):
     def rigid_body_terms(self):
         """The nominal :class:`UrdfArm`'s ``mass(q)`` and ``bias(x)``, not MuJoCo's."""
         return self.nominal.rigid_body_terms()
+
+    def frame_position(self, frame: str) -> ca.Function:
+        """The nominal :class:`UrdfArm`'s forward kinematics of ``frame`` (its links), as
+        :meth:`Plant.frame_position`; MuJoCo places the same bodies there."""
+        return self.nominal.frame_position(frame)
 
     def holding_torque(self, q) -> np.ndarray:
         """The nominal model's torques (N m, (n,)) that hold the arm still at angles q (rad)."""
