@@ -72,11 +72,11 @@ def test_an_onset_between_samples_counts_from_the_next_sample():
 
 
 def test_an_onset_at_a_sample_computed_with_rounding_starts_there():
-    """0.3 s is sample 3, whose time is 3 * 0.1 = 0.30000000000000004 s."""
-    error = np.where(np.arange(N + 1) >= 3, 9.0, 1.0)
-    time = np.arange(N + 1) * DT
+    """0.165 s is sample 11 at 0.015 s, whose time is 11 * 0.015 = 0.16499999999999998 s."""
+    time = np.arange(N + 1) * 0.015
+    error = np.where(np.arange(N + 1) >= 11, 9.0, 1.0)
     zeros = np.zeros((N + 1, 3))
-    tool = tool_metrics(time, zeros, np.outer(1e-3 * error, DIRECTION), 0.3, band_mm=5.0)
+    tool = tool_metrics(time, zeros, np.outer(1e-3 * error, DIRECTION), 0.165, band_mm=5.0)
     assert tool["before"] == pytest.approx({"rms_mm": 1.0, "max_mm": 1.0})
     assert tool["after"] == pytest.approx({"rms_mm": 9.0, "max_mm": 9.0})
     assert tool["recovery_s"] is None  # outside the band at the end
