@@ -32,7 +32,7 @@ from toolbox.measurement import Measurement
 from toolbox.metrics import MetricsSettings
 from toolbox.models.base import Plant
 from toolbox.models.faults import SensorFault
-from toolbox.references import segment_samples
+from toolbox.references import segment_samples, tool_signals
 from toolbox.result import Result, RunFacts
 
 
@@ -115,12 +115,23 @@ class Rig:
     def references(self, n: int) -> tuple[np.ndarray, np.ndarray]:
         """The references r(0), ..., r(n + preview), (n + preview + 1, n_y) rad, and what
         the controller previews of them: the same, with the reference velocities
-        (rad/s) as more columns when it tracks them."""
+        (rad/s) as more columns when it tracks them, or the tool's reference position
+        (m) when it tracks a frame."""
         times = np.arange(n + self.controller.preview + 1) * self.plant.dt
         refs = self.reference.sample(times)
+        if self.controller.tool_frame is not None:
+            return refs, np.hstack([refs, self.reference.tool_sample(times)])
         if not self.controller.reference_velocities:
             return refs, refs
         return refs, np.hstack([refs, self.reference.velocity(times)])
+
+    def tool_signals(self, time_s, states) -> dict[str, np.ndarray]:
+        """``tool_references`` and ``tool_positions`` (n, 3), m, at the times (n,) s of the
+        states (n, n_x) of a run with an end-effector reference; empty otherwise."""
+        references, positions = tool_signals(self.reference, self.plant, time_s, states)
+        if references is None:
+            return {}
+        return {"tool_references": references, "tool_positions": positions}
 
     def facts(self, duration: float) -> RunFacts:
         """The facts of a run of this rig that lasted ``duration`` s."""
@@ -170,6 +181,9 @@ def assemble(config: ExperimentConfig, controller: Controller | None = None) -> 
         config.reference.check(plant)
     except ConfigError as err:
         raise err.within("reference") from None
+    reference = config.reference
+    if reference.frame is not None:  # without rest_deg: rest where it starts
+        reference = reference.with_rest(x0[list(plant.output_index)])
     sensors = build_sensors(config, plant)
     build_start = time.perf_counter()
     with codegen.recording() as compiled:
@@ -180,7 +194,7 @@ def assemble(config: ExperimentConfig, controller: Controller | None = None) -> 
     scoring = config.metrics or MetricsSettings()
     try:
         return Rig(
-            plant, controller, config.reference, sensors=sensors, x0=x0, name=config.name,
+            plant, controller, reference, sensors=sensors, x0=x0, name=config.name,
             faults=config.faults, chi_shift=config.chi_shift,
             recovery_band_deg=scoring.recovery_band_deg,
             tracking_band_deg=scoring.tracking_band_deg,
@@ -333,15 +347,17 @@ def run_closed_loop(rig: Rig, duration: float, progress: bool = False) -> Result
         inputs.append(u)
         for key, value in row.items():
             records.setdefault(key, []).append(value)
+    time_s, states = np.arange(n + 1) * plant.dt, np.array(states)
     return Result(
-        time=np.arange(n + 1) * plant.dt,
-        states=np.array(states),
+        time=time_s,
+        states=states,
         inputs=np.array(inputs).reshape(n, plant.n_u),
         references=refs[: n + 1],
         actuator_gains=np.array(gains).reshape(n, plant.n_u),
         stats={k: np.array(v) for k, v in records.items()},
         events=controller.events(),
         facts=rig.facts(duration),
+        **rig.tool_signals(time_s, states),
     )
 
 
