@@ -163,3 +163,54 @@ def test_a_run_of_a_urdf_arm_gets_tool_signals_and_its_joint_limit_margins():
     expected = np.rad2deg(3.1416 - np.abs(result.outputs)).min(axis=0)
     assert margins["margin_deg"] == pytest.approx(dict(zip(plant.joint_names, expected)))
     assert margins["worst_joint"] == plant.joint_names[int(np.argmin(expected))]
+
+
+# -- circle ------------------------------------------------------------------------
+
+
+def test_a_circle_starts_where_the_frame_is_and_comes_back():
+    from toolbox.references import CircleReference
+
+    circle = CircleReference(radius_m=0.1, period_s=4.0, start_time=0.5, phase_deg=90.0)
+    placed = circle.at_start(np.zeros(2), [0.3, 0.0, -0.4])
+    np.testing.assert_allclose(placed.center_m, [0.3, -0.1, -0.4])  # phase 90: start on +y
+    np.testing.assert_allclose(placed.rest_deg, [0.0, 0.0])
+    t = np.linspace(0.0, 5.0, 501)
+    path = placed.tool_sample(t)
+    np.testing.assert_allclose(path[t <= 0.5], np.tile([0.3, 0.0, -0.4], ((t <= 0.5).sum(), 1)))
+    np.testing.assert_allclose(path[-1], [0.3, 0.0, -0.4], atol=1e-15)
+    radius = np.linalg.norm(path - np.asarray(placed.center_m), axis=1)
+    np.testing.assert_allclose(radius, 0.1, rtol=1e-12)
+    assert np.all(path[:, 2] == -0.4)  # in the xy plane
+    # halfway through the turn (min_jerk is symmetric) the frame is opposite its start
+    np.testing.assert_allclose(placed.tool_sample([2.5])[0], [0.3, -0.2, -0.4], atol=1e-12)
+
+
+@pytest.mark.parametrize("profile", ["min_jerk", "constant"])
+def test_the_circle_velocity_is_the_derivative_of_its_path(profile):
+    from toolbox.references import CircleReference
+
+    circle = CircleReference(
+        radius_m=0.1, period_s=2.0, start_time=0.2, plane="yz", phase_deg=30.0,
+        center_m=(0.1, 0.2, 0.3), rest_deg=(0.0, 0.0), profile=profile, turns=1.5,
+    )  # fmt: skip
+    t, h = np.linspace(0.25, 3.1, 40), 1e-6
+    numeric = (circle.tool_sample(t + h) - circle.tool_sample(t - h)) / (2 * h)
+    np.testing.assert_allclose(circle.tool_velocity(t), numeric, atol=1e-7)
+    ends = circle.tool_velocity([0.1, 3.3])
+    np.testing.assert_array_equal(ends, np.zeros((2, 3)))
+    speed = np.linalg.norm(circle.tool_velocity([0.2 + 1.5]), axis=1)[0]  # the middle
+    mean = 2 * np.pi * 0.1 / 2.0
+    assert speed == pytest.approx(1.875 * mean if profile == "min_jerk" else mean, rel=1e-12)
+    np.testing.assert_array_equal(circle.segment_times(10.0), [0.0, 0.2, 3.2])
+
+
+def test_circle_settings_are_checked():
+    from toolbox.references import CircleReference
+
+    for key, value in (("radius_m", 0.0), ("period_s", -1.0), ("plane", "xx"),
+                       ("center_m", (0.0, 1.0)), ("start_time", -0.1)):  # fmt: skip
+        with pytest.raises(ConfigError, match=key):
+            CircleReference(**{key: value})
+    with pytest.raises(ValueError, match="no centre yet"):
+        CircleReference(rest_deg=(0.0, 0.0)).tool_sample([0.0])

@@ -302,8 +302,13 @@ def test_every_controller_builds_from_a_default_config(name):
 def test_every_fault_and_reference_fits_the_arm_with_its_defaults(role, tmp_path):
     plant = arm()
     (tmp_path / "path.csv").write_text("t,q1,q2\n0,0,0\n1,10,-10\n")
-    # a file has no default; a cartesian reference's rest posture is the initial one
-    needs = {"csv": {"file": str(tmp_path / "path.csv")}, "cartesian": {"rest_deg": (0.0, 0.0)}}
+    # a file has no default; an end-effector reference's rest posture is the initial one,
+    # a circle's centre where the frame starts
+    needs = {
+        "csv": {"file": str(tmp_path / "path.csv")},
+        "cartesian": {"rest_deg": (0.0, 0.0)},
+        "circle": {"rest_deg": (0.0, 0.0), "center_m": (0.3, 0.0, -0.4)},
+    }
     for name in BUILT_IN[role]:
         component = registry.get(role, name)(**needs.get(name, {}))
         if role == "faults":

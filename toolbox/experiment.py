@@ -182,8 +182,10 @@ def assemble(config: ExperimentConfig, controller: Controller | None = None) -> 
     except ConfigError as err:
         raise err.within("reference") from None
     reference = config.reference
-    if reference.frame is not None:  # without rest_deg: rest where it starts
-        reference = reference.with_rest(x0[list(plant.output_index)])
+    if reference.frame is not None:  # a rest posture, a path placed where the run starts
+        q0 = x0[list(plant.output_index)]
+        position0 = np.asarray(plant.frame_position(reference.frame)(q0)).ravel()
+        reference = reference.at_start(q0, position0)
     sensors = build_sensors(config, plant)
     build_start = time.perf_counter()
     with codegen.recording() as compiled:

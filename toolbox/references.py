@@ -4,9 +4,10 @@ and end-effector paths.
 A reference (a registered ``references`` entry) is a frozen dataclass deriving from
 :class:`Reference`: angles ``sample(t)`` (rad) and their ``velocity(t)`` (rad/s) at any
 times, the ``segment_times`` its metrics are given per, and the checks against the
-plant. The NMPC previews them over its horizon. A :class:`CartesianReference` moves a
-frame of the arm through positions in space; its angles are the rest posture the
-joints are drawn to.
+plant. The NMPC previews them over its horizon. The end-effector references
+(:class:`ToolPath`: :class:`CartesianReference` through positions in space,
+:class:`CircleReference` around a circle) move a frame of the arm; their angles are
+the rest posture the joints are drawn to.
 """
 
 from __future__ import annotations
@@ -406,17 +407,88 @@ class CsvReference(Reference):
         return np.zeros(1)
 
 
+class ToolPath(Reference):
+    """Base of the end-effector references: a path of a frame, and a rest posture.
+
+    The joint-space reference, :meth:`sample`, is the rest posture ``rest_deg`` at all
+    times (its velocity zero): what the joint-space regularisation of a redundant arm
+    draws the joints to. Subclasses are frozen dataclasses with the fields ``frame``
+    (one of the plant's ``frames``) and ``rest_deg`` (deg, one per output, or None: the
+    initial posture, set by the assembly through :meth:`at_start`), and define
+    :meth:`tool_sample`, :meth:`tool_velocity` and :meth:`segment_times`.
+    """
+
+    rest_deg: tuple[float, ...] | None
+    size_key = "rest_deg"
+
+    def _check_rest(self) -> None:
+        require(bool(self.frame), "frame", "needs the name of a frame of the plant")
+        require(
+            self.rest_deg is None or (len(self.rest_deg) >= 1 and all(np.isfinite(self.rest_deg))),
+            "rest_deg",
+            f"needs one finite angle (deg) per output, got {self.rest_deg}",
+        )
+
+    def with_rest(self, q0_rad) -> ToolPath:
+        """A copy whose ``rest_deg`` is ``q0_rad`` (n_y,), rad, if it has none; itself if it
+        has one (a rest posture given in the config stays)."""
+        if self.rest_deg is not None:
+            return self
+        rest = np.rad2deg(np.asarray(q0_rad, float).ravel())
+        return dataclasses.replace(self, rest_deg=tuple(float(a) for a in rest))
+
+    def at_start(self, q0_rad, position0_m) -> ToolPath:
+        """The reference of a run that starts at the angles ``q0_rad`` (n_y,), rad, with
+        the frame at ``position0_m`` (3,), m: :meth:`with_rest`; a path placed relative
+        to its start is placed there."""
+        return self.with_rest(q0_rad)
+
+    @property
+    def n_y(self) -> int:
+        return len(self._rest())
+
+    def _rest(self) -> tuple[float, ...]:
+        if self.rest_deg is None:
+            raise ValueError(
+                f"{type(self).__name__}: no rest posture yet (rest_deg: None means the "
+                "initial posture, which with_rest(q0) sets before the run)"
+            )
+        return self.rest_deg
+
+    def sample(self, t) -> np.ndarray:
+        """The rest posture, rad, shape (T, n_y)."""
+        return np.tile(np.deg2rad(self._rest()), (_times(t).size, 1))
+
+    def velocity(self, t) -> np.ndarray:
+        """Zeros, rad/s, shape (T, n_y)."""
+        return np.zeros((_times(t).size, len(self._rest())))
+
+    @abstractmethod
+    def tool_sample(self, t) -> np.ndarray:
+        """Positions of the frame, m, at times t (T,), shape (T, 3)."""
+
+    @abstractmethod
+    def tool_velocity(self, t) -> np.ndarray:
+        """Velocities of the frame, m/s, at times t (T,), shape (T, 3)."""
+
+    def check(self, plant) -> None:
+        """ConfigError at ``frame`` unless the plant knows the frame, at ``rest_deg`` unless
+        it has one angle per plant output."""
+        plant.frame_position(self.frame)
+        if self.rest_deg is not None:
+            super().check(plant)
+
+
 @dataclass(frozen=True)
-class CartesianReference(Reference):
+class CartesianReference(ToolPath):
     """A frame of the arm moved through positions: ``positions_m[i]`` at ``times[i]``.
 
     The path between positions is that of :class:`WaypointReference` (``min_jerk`` or
     ``linear``, the first position held before ``times[0]``, the last after the last
     time): :meth:`tool_sample` and :meth:`tool_velocity`, in the world frame of the
     plant's dynamics (:meth:`toolbox.models.Plant.frame_position`). The joint-space
-    reference, :meth:`sample`, is the rest posture ``rest_deg`` at all times (its
-    velocity zero): what the joint-space regularisation of a redundant arm draws the
-    joints to. Its segments are the intervals between positions.
+    reference is the rest posture (:class:`ToolPath`). Its segments are the intervals
+    between positions.
 
     Attributes
     ----------
@@ -440,10 +512,7 @@ class CartesianReference(Reference):
     profile: Literal["min_jerk", "linear"] = "min_jerk"
     rest_deg: tuple[float, ...] | None = None
 
-    size_key = "rest_deg"
-
     def __post_init__(self):
-        require(bool(self.frame), "frame", "needs the name of a frame of the plant")
         for i, row in enumerate(self.positions_m):
             require(
                 len(row) == 3 and all(np.isfinite(row)),
@@ -456,66 +525,156 @@ class CartesianReference(Reference):
             "profile",
             f"expected min_jerk or linear, got {self.profile!r}",
         )
-        require(
-            self.rest_deg is None or (len(self.rest_deg) >= 1 and all(np.isfinite(self.rest_deg))),
-            "rest_deg",
-            f"needs one finite angle (deg) per output, got {self.rest_deg}",
-        )
-
-    def with_rest(self, q0_rad) -> CartesianReference:
-        """A copy whose ``rest_deg`` is ``q0_rad`` (n_y,), rad, if it has none; itself if it
-        has one (a rest posture given in the config stays)."""
-        if self.rest_deg is not None:
-            return self
-        rest = np.rad2deg(np.asarray(q0_rad, float).ravel())
-        return dataclasses.replace(self, rest_deg=tuple(float(a) for a in rest))
-
-    @property
-    def n_y(self) -> int:
-        return len(self._rest())
-
-    def _rest(self) -> tuple[float, ...]:
-        if self.rest_deg is None:
-            raise ValueError(
-                "cartesian reference: no rest posture yet (rest_deg: None means the initial "
-                "posture, which with_rest(q0) sets before the run)"
-            )
-        return self.rest_deg
-
-    def sample(self, t) -> np.ndarray:
-        """The rest posture, rad, shape (T, n_y)."""
-        return np.tile(np.deg2rad(self._rest()), (_times(t).size, 1))
-
-    def velocity(self, t) -> np.ndarray:
-        """Zeros, rad/s, shape (T, n_y)."""
-        return np.zeros((_times(t).size, len(self._rest())))
+        self._check_rest()
 
     def tool_sample(self, t) -> np.ndarray:
-        """Positions of the frame, m, at times t (T,), shape (T, 3)."""
         return waypoint_path(self.times, self.positions_m, self.profile, t)[0]
 
     def tool_velocity(self, t) -> np.ndarray:
-        """Velocities of the frame, m/s, at times t (T,), shape (T, 3); as
-        :meth:`WaypointReference.velocity`."""
+        """As :meth:`WaypointReference.velocity`, m/s, shape (T, 3)."""
         return waypoint_path(self.times, self.positions_m, self.profile, t)[1]
 
     def segment_times(self, duration: float) -> np.ndarray:
         """The times of the positions."""
         return np.asarray(self.times, float)
 
-    def check(self, plant) -> None:
-        """ConfigError at ``frame`` unless the plant knows the frame, at ``rest_deg`` unless
-        it has one angle per plant output."""
-        plant.frame_position(self.frame)
-        if self.rest_deg is not None:
-            super().check(plant)
+
+_PLANES = {"xy": (0, 1), "xz": (0, 2), "yz": (1, 2)}
+
+
+@dataclass(frozen=True)
+class CircleReference(ToolPath):
+    """A frame of the arm driven around a circle in a plane of the world frame.
+
+    The frame holds its start point until ``start_time``, goes ``turns`` times around
+    in ``turns * period_s`` s, and holds the start point again. Its angle on the circle
+    is ``phase_deg`` at the start and grows from the plane's first axis toward its
+    second (counter-clockwise seen from the positive third axis); with ``min_jerk`` it
+    starts and ends at rest (peak speed 1.875 times the mean), with ``constant`` it
+    moves at the mean speed throughout (a velocity step at both ends).
+
+    Attributes
+    ----------
+    frame : str
+        The frame that follows the circle, one of the plant's ``frames``.
+    radius_m : float
+        Radius, m, > 0.
+    period_s : float
+        Time of one turn, s, > 0.
+    start_time : float
+        Time the motion starts, s, >= 0.
+    turns : float
+        Turns, > 0.
+    phase_deg : float
+        Angle of the start point on the circle, deg.
+    plane : {"xy", "xz", "yz"}
+        The plane of the circle, spanned by two axes of the world frame.
+    center_m : tuple of float or None
+        Centre (x, y, z), m. None: the circle through the frame's initial position at
+        ``phase_deg`` (set by the assembly, :meth:`at_start`), so that the frame starts on it.
+    profile : {"min_jerk", "constant"}
+        How the angle grows over the turns.
+    rest_deg : tuple of float or None
+        Rest posture, deg, as :class:`CartesianReference`'s.
+    """
+
+    frame: str = "tip"
+    radius_m: float = 0.1
+    period_s: float = 4.0
+    start_time: float = 0.5
+    turns: float = 1.0
+    phase_deg: float = 0.0
+    plane: Literal["xy", "xz", "yz"] = "xy"
+    center_m: tuple[float, ...] | None = None
+    profile: Literal["min_jerk", "constant"] = "min_jerk"
+    rest_deg: tuple[float, ...] | None = None
+
+    def __post_init__(self):
+        for key in ("radius_m", "period_s", "turns"):
+            value = getattr(self, key)
+            require(np.isfinite(value) and value > 0, key, f"must be > 0, got {value}")
+        require(
+            np.isfinite(self.start_time) and self.start_time >= 0,
+            "start_time",
+            f"must be >= 0 s, got {self.start_time}",
+        )
+        require(np.isfinite(self.phase_deg), "phase_deg", f"must be finite, got {self.phase_deg}")
+        require(self.plane in _PLANES, "plane", f"expected xy, xz or yz, got {self.plane!r}")
+        require(
+            self.center_m is None or (len(self.center_m) == 3 and all(np.isfinite(self.center_m))),
+            "center_m",
+            f"needs 3 finite coordinates (x, y, z in m), got {self.center_m}",
+        )
+        require(
+            self.profile in ("min_jerk", "constant"),
+            "profile",
+            f"expected min_jerk or constant, got {self.profile!r}",
+        )
+        self._check_rest()
+
+    def at_start(self, q0_rad, position0_m) -> CircleReference:
+        """With the rest posture (:meth:`ToolPath.with_rest`) and, without ``center_m``, the
+        centre that puts ``position0_m`` (3,), m, on the circle at ``phase_deg``."""
+        reference = self.with_rest(q0_rad)
+        if self.center_m is not None:
+            return reference
+        e1, e2 = self._axes()
+        phase = np.deg2rad(self.phase_deg)
+        center = np.asarray(position0_m, float) - self.radius_m * (
+            np.cos(phase) * e1 + np.sin(phase) * e2
+        )
+        return dataclasses.replace(reference, center_m=tuple(float(c) for c in center))
+
+    def _axes(self) -> tuple[np.ndarray, np.ndarray]:
+        first, second = _PLANES[self.plane]
+        return np.eye(3)[first], np.eye(3)[second]
+
+    def _angle(self, t) -> tuple[np.ndarray, np.ndarray]:
+        """Angle on the circle, rad, and its rate, rad/s, at times t (T,)."""
+        t, duration = _times(t), self.turns * self.period_s
+        s = np.clip((t - self.start_time) / duration, 0.0, 1.0)
+        moving = (t > self.start_time) & (t < self.start_time + duration)
+        if self.profile == "min_jerk":
+            shape, rate = 10 * s**3 - 15 * s**4 + 6 * s**5, 30 * s**2 - 60 * s**3 + 30 * s**4
+        else:
+            shape, rate = s, np.ones_like(s)
+        sweep = 2 * np.pi * self.turns
+        return np.deg2rad(self.phase_deg) + sweep * shape, np.where(
+            moving, sweep * rate / duration, 0
+        )
+
+    def _center(self) -> np.ndarray:
+        if self.center_m is None:
+            raise ValueError(
+                "circle reference: no centre yet (center_m: None means the circle through "
+                "the frame's initial position, which at_start sets before the run)"
+            )
+        return np.asarray(self.center_m, float)
+
+    def tool_sample(self, t) -> np.ndarray:
+        angle, _ = self._angle(t)
+        e1, e2 = self._axes()
+        offset = np.outer(np.cos(angle), e1) + np.outer(np.sin(angle), e2)
+        return self._center() + self.radius_m * offset
+
+    def tool_velocity(self, t) -> np.ndarray:
+        angle, rate = self._angle(t)
+        e1, e2 = self._axes()
+        direction = np.outer(-np.sin(angle), e1) + np.outer(np.cos(angle), e2)
+        return self.radius_m * rate[:, None] * direction
+
+    def segment_times(self, duration: float) -> np.ndarray:
+        """Before the motion, the motion, after it (those that start within the run)."""
+        end = self.start_time + self.turns * self.period_s
+        times = [0.0] + [t for t in (self.start_time, end) if 0 < t < duration]
+        return np.asarray(sorted(set(times)), float)
 
 
 def tool_signals(
     reference, plant, time, states
 ) -> tuple[np.ndarray, np.ndarray] | tuple[None, None]:
     """The end-effector reference and position of a run, or (None, None) for a run whose
-    reference is not a :class:`CartesianReference`.
+    reference is not an end-effector one (:class:`ToolPath`).
 
     Parameters
     ----------
@@ -533,7 +692,7 @@ def tool_signals(
     tool_references, tool_positions : ndarray (n + 1, 3) or None
         The reference position and the frame's position at each sample, m.
     """
-    if not isinstance(reference, CartesianReference):
+    if not isinstance(reference, ToolPath):
         return None, None
     time = np.asarray(time, float)
     angles = np.asarray(states, float)[:, list(plant.output_index)]
