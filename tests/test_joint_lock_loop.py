@@ -83,3 +83,13 @@ def test_an_unknown_frame_names_the_key_and_the_frames():
     data["reference"]["frame"] = "hand"
     with pytest.raises(ConfigError, match=r"reference.frame.*elbow, tip"):
         run_closed_loop(assemble(ExperimentConfig.from_dict(data)), 0.1)
+
+
+def test_a_robust_wrapper_with_lock_scenarios_assembles_from_a_config():
+    data = config(False).to_dict()
+    data["controller"]["wrappers"] = [{"type": "robust", "scenarios": [[1.0, 1.0]], "locks": [1]}]
+    rig = assemble(ExperimentConfig.from_dict(data))
+    np.testing.assert_array_equal(rig.controller.scenarios, [[1, 1, 1, 1], [1, 1, 1, 0]])
+    data["controller"]["wrappers"][0]["locks"] = [1, 1]
+    with pytest.raises(ConfigError, match="locks"):
+        ExperimentConfig.from_dict(data)

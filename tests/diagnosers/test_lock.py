@@ -88,3 +88,24 @@ def test_lock_settings_are_checked():
         LockSettings(rest_speed=0.0)
     with pytest.raises(ConfigError, match="n_samples"):
         LockSettings(n_samples=0)
+
+
+def test_robust_plans_against_a_locked_joint_scenario(arm):
+    """scenarios x locks: one multiplier per scenario on [gains, free]; the lock scenario
+    holds its joint, so its plan differs from the healthy one's."""
+    from toolbox.controllers.robust import Robust
+
+    inner = nmpc(arm)
+    robust = Robust(inner, scenarios=[[1.0, 1.0]], locks=[1])
+    np.testing.assert_array_equal(robust.scenarios, [[1, 1, 1, 1], [1, 1, 1, 0]])
+    robust.reset(np.zeros(4))
+    ref = np.tile((0.6, 0.5), (robust.preview + 1, 1))
+    robust.observe(np.zeros(4))
+    solution = robust.solve(np.zeros(4), ref, robust.model_params())
+    plans = solution.extra[robust._key]["plans"]
+    assert not np.allclose(plans[0], plans[1])
+    assert len(solution.tracked_params) == 2
+    with pytest.raises(ConfigError, match="no 'free' parameters"):
+        Robust(nmpc(arm, lock_mask=False), scenarios=[[1.0, 1.0]], locks=[1])
+    with pytest.raises(ValueError, match="locks: joint 2 out of range"):
+        Robust(inner, scenarios=[[1.0, 1.0]], locks=[2])
