@@ -360,6 +360,18 @@ def test_compiles_are_recorded_and_a_large_function_gets_the_cheap_flags(
     assert seen == log and all(r["seconds"] >= 0 for r in log)
 
 
+def test_the_largest_body_of_an_mx_function_is_the_largest_sx_function_it_calls():
+    """An MX rollout that calls a large SX step N times is as large as that step for gcc."""
+    x = ca.SX.sym("x", 3)
+    step = ca.Function("step_f", [x], [ca.sin(x) * x + ca.cos(x) ** 2])
+    small = ca.Function("small_f", [x], [x * 2])
+    y = ca.MX.sym("y", 3)
+    rollout = ca.Function("rollout_f", [y], [step(small(step(y)))])
+    assert rollout.n_instructions() < step.n_instructions()
+    assert codegen.largest_body(rollout) == step.n_instructions()
+    assert codegen.largest_body(step) == step.n_instructions()
+
+
 @needs_compiler
 def test_toolbox_build_compiles_a_configs_functions_into_the_cache(compiling, tmp_path, capsys):
     import yaml

@@ -107,6 +107,14 @@ def _suffix() -> str:
     return ".dll" if sys.platform == "win32" else ".so"
 
 
+def largest_body(function: ca.Function) -> int:
+    """Instructions of the largest SX function the generated C code holds: the function
+    itself, or the largest one an MX function calls (a prediction step with its
+    Jacobians, called over the horizon), which sets how long gcc's optimizer takes."""
+    bodies = [function, *function.find_functions()] if function.is_a("MXFunction") else [function]
+    return max((f.n_instructions() for f in bodies if f.is_a("SXFunction")), default=0)
+
+
 def compile_function(
     function: ca.Function,
     flags: tuple[str, ...] = DEFAULT_FLAGS,
@@ -135,7 +143,7 @@ def compile_function(
         compiling or loading fails (a warning is logged).
     """
     start = time.perf_counter()
-    if function.is_a("SXFunction") and function.n_instructions() > LARGE_INSTRUCTIONS:
+    if largest_body(function) > LARGE_INSTRUCTIONS:
         flags = LARGE_FLAGS
     if not compilation_enabled():
         _record(function, start, "disabled")
