@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
 import casadi as ca
@@ -141,7 +140,7 @@ def figure(results, reach, path: Path, onset: float) -> None:
     plt.close(fig)
 
 
-def main(argv=None) -> int:
+def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("config", help="a config with an end-effector reference and a fault")
     parser.add_argument("--joints", type=int, nargs="+", default=[1, 3], help="0-based joints")
@@ -157,8 +156,7 @@ def main(argv=None) -> int:
         (args.out / "results.md").write_text(text + "\n")
         (args.out / "rows.json").write_text(json.dumps(rows, indent=1) + "\n")
         figure(results, reach, args.out / "joint_lock.png", config.faults[0].start_time)
-    return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    main()

@@ -91,3 +91,22 @@ def test_the_tutorial_page_shows_every_section_of_the_script_in_order():
     assert sections == re.findall(r"^# --8<-- \[end:(\w+)\]$", script, re.M)
     shown = re.findall(r'^--8<-- "examples/tutorial.py:(\w+)"$', page, re.M)
     assert shown == sections and len(sections) == 8
+
+
+def test_joint_lock_study_prints_both_controllers_and_draws(tmp_path, monkeypatch, capsys):
+    import json
+
+    monkeypatch.setenv("FTNMPC_COMPILE", "0")
+    config = str(ROOT / "examples/configs/arm2dof_circle_lock.yaml")
+    args = [config, "--joints", "1", "--duration", "1.2", "--out", str(tmp_path)]
+    out = run_script("joint_lock_study.py", args, monkeypatch, capsys)
+    assert "| 1 | nominal |" in out and "| 1 | lock_aware |" in out
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "joint_lock.png",
+        "results.md",
+        "rows.json",
+    ]
+    rows = {r["controller"]: r for r in json.loads((tmp_path / "rows.json").read_text())}
+    assert rows["lock_aware"]["detection_s"] <= 0.1 and rows["nominal"]["detection_s"] is None
+    # no controller tracks closer than the nearest reachable path
+    assert rows["lock_aware"]["after_rms_mm"] >= rows["lock_aware"]["reachable_rms_mm"] - 1.0
