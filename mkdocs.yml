@@ -66,6 +66,7 @@ nav:
       - Fault diagnosis: diagnosis.md
       - Offset-free NMPC: offset_free.md
       - Trajectories and limits: trajectories.md
+      - Joint lock: joint_lock.md
       - Fault campaigns: campaigns.md
       - Performance: performance.md
       - Results against the paper: results.md

@@ -130,8 +130,11 @@ def figure(results, reach, path: Path, onset: float) -> None:
         times, distance = reach[joint]
         ax.plot(times, 1e3 * distance, ":", color="k", label="nearest reachable")
         ax.axvline(onset, color="tab:red", lw=0.8, ls=":", label="lock")
+        label = results[(joint, "nominal")].facts.labels["outputs"][joint]
         ax.set(
-            title=f"joint {joint + 1} locks", xlabel="time (s)", ylabel="tool position error (mm)"
+            title=f"{label} locks (joint {joint})",
+            xlabel="time (s)",
+            ylabel="tool position error (mm)",
         )
         ax.grid(alpha=0.3)
         ax.legend()
