@@ -265,8 +265,10 @@ def test_a_lock_is_detected_by_a_joint_lock_event_on_its_joint():
         {"type": "fault_alarm", "actuator": 1, "time": 2.1},  # a gain alarm is not a lock's
         {"type": "joint_lock", "joint": 1, "time": 2.3},
     ]
+    result.states[:, 3] = np.linspace(0.0, 1.0, N + 1)  # th2's speed, rad/s
     m = ftc_of_faults(result, faults=[lock])
     assert m["per_fault"][0]["joint"] == 1 and m["per_fault"][0]["actuator"] is None
+    assert m["per_fault"][0]["onset_speed_rad_s"] == pytest.approx(0.2)  # at sample 20
     assert m["detection_delay_s"] == pytest.approx(0.3) and m["missed_detections"] == 0
     assert not m["isolated"] and m["false_alarms_healthy"] == 1  # the alarm on actuator 1
     result.events = result.events[1:]

@@ -60,7 +60,9 @@ def ftc_metrics(result, faults=None, recovery_band_deg: float = 1.0) -> dict:
         ``isolated``: bool, or None without an actuator fault or lock.
         ``missed_detections``: actuator faults and locks without a detection.
         ``per_fault``: one mapping per fault, in order, with ``actuator`` (None but
-        for an actuator fault), ``joint`` (a lock's joint, else None), ``onset_s``,
+        for an actuator fault), ``joint`` (a lock's joint, else None),
+        ``onset_speed_rad_s`` (a lock's joint speed at its onset, rad/s: a joint at rest
+        shows its lock only once it is asked to move; None for other faults), ``onset_s``,
         ``detected``, ``detection_delay_s`` and ``gain_settling_s``: time from the
         onset until the identified gain of its actuator stays within 0.05 of the
         true one to the end (None if it does not, or nothing is identified).
@@ -146,14 +148,16 @@ def diagnosis_metrics(result, faults) -> dict:
         settling = None
         if actuator is not None and actuator in identified:
             settling = _gain_settling(result, identified[actuator], actuator, onset)
+        joint = channel[1] if channel and channel[0] == "joint" else None
         per_fault.append(
             {
                 "actuator": actuator,
-                "joint": channel[1] if channel and channel[0] == "joint" else None,
+                "joint": joint,
                 "onset_s": onset,
                 "detected": bool(hits),
                 "detection_delay_s": hits[0] - onset if hits else None,
                 "gain_settling_s": settling,
+                "onset_speed_rad_s": None if joint is None else _speed_at(result, joint, onset),
             }
         )
     diagnosed = [p for p, f in zip(per_fault, faults) if _channel(f) is not None]
@@ -176,6 +180,16 @@ def diagnosis_metrics(result, faults) -> dict:
         "false_alarms_healthy": len(healthy),
         "per_fault": per_fault,
     }
+
+
+def _speed_at(result, joint: int, onset: float) -> float | None:
+    """|dq| of ``joint``, rad/s, at the first sample at or after ``onset``, in an arm's
+    state [q, dq] (None past the run's end or in another state)."""
+    n_q = len(result.facts.output_index)
+    k = int(np.searchsorted(result.time, onset - _EPS))
+    if k >= len(result.time) or result.states.shape[1] < 2 * n_q:
+        return None
+    return float(abs(result.states[k, n_q + joint]))
 
 
 def _gain_settling(result, gains, actuator: int, onset: float) -> float | None:
