@@ -217,3 +217,39 @@ def test_the_bootstrap_interval_widens_with_the_level(diff, levels, seed):
     lo_a, hi_a = bootstrap_median_ci(diff, n_boot=200, seed=seed, level=low)
     lo_b, hi_b = bootstrap_median_ci(diff, n_boot=200, seed=seed, level=high)
     assert lo_b <= lo_a <= hi_a <= hi_b
+
+
+def test_runs_with_a_tool_path_are_compared_on_the_tool_error_after_the_fault(records):
+    """Adaptive's tool error after the onset is lower in three scenarios of four; a lock
+    counts among the detections."""
+    for i, r in enumerate(records):
+        if r["metrics"] is None:
+            continue
+        after = 10.0 if r["variant"] == "nominal" else [2.0, 3.0, 4.0, 12.0][i // 2]
+        r["metrics"]["tool"] = {"rms_mm": 99.0, "after": {"rms_mm": after, "max_mm": after}}
+        r["metrics"]["ftc"].update(
+            isolated=r["variant"] == "adaptive",
+            false_alarms=0,
+            false_alarms_before_onset=0,
+            per_fault=[
+                {
+                    "actuator": None,
+                    "joint": 1,
+                    "detected": r["variant"] == "adaptive",
+                    "detection_delay_s": 0.07 if r["variant"] == "adaptive" else None,
+                    "gain_settling_s": None,
+                }
+            ],
+        )
+    s = summarize(records, ["nominal", "adaptive"], n_boot=500, seed=1)
+    (tool,) = s["tool_comparisons"]
+    assert (tool["a"], tool["b"], tool["n"]) == ("adaptive", "nominal", 4)
+    assert tool["win_fraction"] == 0.75
+    assert tool["median_difference"] == pytest.approx(np.median([-8.0, -7.0, -6.0, 2.0]))
+    assert s["variants"]["adaptive"]["diagnosis"]["detected"]["rate"] == 1.0
+    assert s["variants"]["nominal"]["diagnosis"]["detected"]["rate"] == 0.0
+    assert "tool's RMS position error after the first fault" in to_markdown(s)
+
+
+def test_runs_without_a_tool_path_have_no_tool_comparison(records):
+    assert "tool_comparisons" not in summarize(records, ["nominal", "adaptive"], n_boot=50)

@@ -104,12 +104,19 @@ def bootstrap_rate_ci(flags, n_boot: int = 2000, seed: int = 0, level: float = 0
 def diagnosis_rates(done: list[dict], n_boot: int = 2000, seed: int = 0) -> dict:
     """Per variant: isolation, detection, false-alarm and identification rates (bootstrap CI).
 
+    ``detected`` and ``detection_delay_s`` count the actuator faults and the locks;
     ``identified_1s``: per actuator fault, the gain stays within 0.05 of the truth
     from at most 1 s after the onset on.
     """
     ftc = [m["ftc"] for m in done if "isolated" in m.get("ftc", {})]
-    faults = [p for f in ftc for p in f["per_fault"] if p["actuator"] is not None]
-    settled = [p["gain_settling_s"] is not None and p["gain_settling_s"] <= 1.0 for p in faults]
+    faults = [
+        p
+        for f in ftc
+        for p in f["per_fault"]
+        if p["actuator"] is not None or p.get("joint") is not None
+    ]
+    gains = [p for p in faults if p["actuator"] is not None]
+    settled = [p["gain_settling_s"] is not None and p["gain_settling_s"] <= 1.0 for p in gains]
     return {
         "isolated": bootstrap_rate_ci([f["isolated"] for f in ftc], n_boot, seed),
         "detected": bootstrap_rate_ci([p["detected"] for p in faults], n_boot, seed),
@@ -131,10 +138,21 @@ def paired(records: list[dict], a: str, b: str) -> list[tuple[dict, dict]]:
     return [(m[a], m[b]) for _, m in sorted(by.items()) if a in m and b in m]
 
 
-def compare(records, a: str, b: str, n_boot: int = 2000, seed: int = 0) -> dict:
-    """How ``a`` does against ``b`` on chi sum: win fraction, median difference (a - b), CI."""
+def tool_error_after(metrics: dict) -> float:
+    """The tool's RMS position error after the first fault's onset (the whole run without
+    a fault), mm; NaN for a run without an end-effector reference."""
+    tool = metrics.get("tool")
+    if tool is None:
+        return float("nan")
+    part = tool["after"] if tool.get("after") is not None else tool
+    return float(part["rms_mm"])
+
+
+def compare(records, a: str, b: str, n_boot: int = 2000, seed: int = 0, score=chi_sum) -> dict:
+    """How ``a`` does against ``b`` on ``score(metrics)`` (default chi sum; lower is better):
+    win fraction, median difference (a - b), CI."""
     pairs = paired(records, a, b)
-    diff = np.array([chi_sum(ma) - chi_sum(mb) for ma, mb in pairs])
+    diff = np.array([score(ma) - score(mb) for ma, mb in pairs])
     return {
         "a": a,
         "b": b,
@@ -254,6 +272,11 @@ def summarize(records: list[dict], variants, n_boot: int = 2000, seed: int = 0) 
     summary["comparisons"] = [
         compare(records, a, b, n_boot, seed) for b, a in combinations(variants, 2)
     ]
+    if any(r["metrics"] is not None and r["metrics"].get("tool") for r in records):
+        summary["tool_comparisons"] = [
+            compare(records, a, b, n_boot, seed, score=tool_error_after)
+            for b, a in combinations(variants, 2)
+        ]
     ref = "nominal" if "nominal" in variants else variants[0]
     summary["win_fractions"] = {
         f"{v} vs {ref}": win_table(records, v, ref) for v in variants if v != ref
@@ -293,17 +316,22 @@ def to_markdown(summary: dict) -> str:
             if table:
                 cells = [_f(table[k][stat][i]) for i in range(len(names)) for k in table]
                 lines.append(f"| {name} | " + " | ".join(cells) + " |")
-    lines += ["", "## Paired comparisons on chi sum (a - b)", ""]
-    lines += [
-        "| a | b | pairs | a wins | median difference | 95 % CI |",
-        "|---|---|---|---|---|---|",
-    ]
-    for c in summary["comparisons"]:
-        ci = c["ci95"]
-        lines.append(
-            f"| {c['a']} | {c['b']} | {c['n']} | {_pct(c['win_fraction'])} | "
-            f"{_f(c['median_difference'])} | [{_f(ci[0])}, {_f(ci[1])}] |"
-        )
+    sections = [("chi sum (a - b)", summary["comparisons"])]
+    if "tool_comparisons" in summary:
+        title = "the tool's RMS position error after the first fault (mm, a - b)"
+        sections.append((title, summary["tool_comparisons"]))
+    for title, comparisons in sections:
+        lines += ["", f"## Paired comparisons on {title}", ""]
+        lines += [
+            "| a | b | pairs | a wins | median difference | 95 % CI |",
+            "|---|---|---|---|---|---|",
+        ]
+        for c in comparisons:
+            ci = c["ci95"]
+            lines.append(
+                f"| {c['a']} | {c['b']} | {c['n']} | {_pct(c['win_fraction'])} | "
+                f"{_f(c['median_difference'])} | [{_f(ci[0])}, {_f(ci[1])}] |"
+            )
     for pair, table in summary["win_fractions"].items():
         if table:
             lines += ["", f"## {pair}: fraction of scenarios with lower chi", ""]
