@@ -253,3 +253,14 @@ def test_runs_with_a_tool_path_are_compared_on_the_tool_error_after_the_fault(re
 
 def test_runs_without_a_tool_path_have_no_tool_comparison(records):
     assert "tool_comparisons" not in summarize(records, ["nominal", "adaptive"], n_boot=50)
+
+
+def test_runs_csv_has_the_tool_columns_only_when_a_run_has_a_tool_path(records):
+    from toolbox.campaign.table import rows
+
+    columns, _ = rows(records)
+    assert not any(c.startswith("tool.") for c in columns)
+    records[0]["metrics"]["tool"] = {"rms_mm": 3.0, "after": {"rms_mm": 4.0, "max_mm": 6.0}}
+    columns, table = rows(records)
+    assert columns[-3:] == ["tool.rms_mm", "tool.after.rms_mm", "tool.after.max_mm"]
+    assert table[0]["tool.after.rms_mm"] == 4.0 and table[1]["tool.after.rms_mm"] is None

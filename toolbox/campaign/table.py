@@ -25,6 +25,8 @@ METRIC_COLUMNS = (
     "ftc.max_deviation_deg",
     "solver_failures",
 )
+#: Metric columns added only when some run has them (a campaign on a tool path)
+OPTIONAL_COLUMNS = ("tool.rms_mm", "tool.after.rms_mm", "tool.after.max_mm")
 RUNS_CSV = "runs.csv"
 
 
@@ -62,6 +64,7 @@ def rows(records: list[dict]) -> tuple[list[str], list[dict]]:
             key=lambda k: (len(k), k),
         )
         metric_cols += keys or [col]
+    metric_cols += [c for c in OPTIONAL_COLUMNS if any(c in f for f in flats)]
     columns = ["run_id", "variant", "state", *swept, "chi_sum", *metric_cols]
     table = []
     for rec, flat in zip(records, flats):
