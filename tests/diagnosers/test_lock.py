@@ -109,3 +109,46 @@ def test_robust_plans_against_a_locked_joint_scenario(arm):
         Robust(nmpc(arm, lock_mask=False), scenarios=[[1.0, 1.0]], locks=[1])
     with pytest.raises(ValueError, match="locks: joint 2 out of range"):
         Robust(inner, scenarios=[[1.0, 1.0]], locks=[2])
+
+
+def test_adaptive_plans_with_the_biases_of_alarmed_actuators_in_a_model_with_biases(arm):
+    """A diagnoser's bias enters the plan only where it raised an alarm, and only in a
+    model with input biases; the gains multiply as before."""
+    from toolbox.diagnosers.base import Diagnoser, Diagnosis
+
+    class Fixed(Diagnoser):  # alarms on tau2 with g = 0.8 and b = 3 N m, b = 5 N m on tau1
+        n_u, n_y = 2, 2
+
+        def reset(self, x0):
+            pass
+
+        def update(self, t, y, x_hat, u_applied):
+            out = Diagnosis.healthy(2, 2)
+            out.alarm[:] = [False, True]
+            out.effectiveness[:] = [1.0, 0.8]
+            out.bias[:] = [5.0, 3.0]
+            return out
+
+        def events(self):
+            return []
+
+    f = AnalyticPredictor(arm, input_bias=True)
+    inner = NMPC(f, Sqp(SqpSettings(compile=False)), NMPCSettings(horizon=4, control_horizon=1),
+                 input_limits=arm.input_limits)  # fmt: skip
+    adaptive = Adaptive(inner, AdaptiveSettingsFor([0, 1]), diagnoser=Fixed())
+    adaptive.reset(np.zeros(4))
+    adaptive.observe(np.zeros(4))
+    np.testing.assert_array_equal(adaptive.model_params(), [1.0, 0.8, 0.0, 3.0])
+    short = NMPCSettings(horizon=4, control_horizon=1)
+    solver = Sqp(SqpSettings(compile=False))
+    plain = NMPC(AnalyticPredictor(arm), solver, short, input_limits=arm.input_limits)
+    without = Adaptive(plain, AdaptiveSettingsFor([0, 1]), diagnoser=Fixed())
+    without.reset(np.zeros(4))
+    without.observe(np.zeros(4))
+    np.testing.assert_array_equal(without.model_params(), [1.0, 0.8])
+
+
+def AdaptiveSettingsFor(actuators):
+    from toolbox.controllers.adaptive import AdaptiveSettings
+
+    return AdaptiveSettings(actuators=tuple(actuators))

@@ -95,3 +95,22 @@ def test_lock_mask_needs_a_rigid_body_model():
 
     with pytest.raises(ConfigError, match="lock_mask"):
         AnalyticSettings(lock_mask=True).build(BuildContext(plant=NoModel()))
+
+
+def test_input_bias_adds_a_torque_and_defaults_to_zero():
+    from toolbox.models.robot_arm import RobotArm2DOF
+    from toolbox.predictors.analytic import AnalyticPredictor
+
+    arm = RobotArm2DOF()
+    both = AnalyticPredictor(arm, input_bias=True, lock_mask=True)
+    assert both.parameters == {"gain": slice(0, 2), "bias": slice(2, 4), "free": slice(4, 6)}
+    np.testing.assert_array_equal(both.default_params(), [1, 1, 0, 0, 1, 1])
+    x, u = np.array([0.3, -0.5, 0.4, 0.1]), np.array([10.0, -3.0])
+    plain = AnalyticPredictor(arm)
+    np.testing.assert_array_equal(
+        AnalyticPredictor(arm, input_bias=True).step(x, u), plain.step(x, u)
+    )
+    # gain 0.5 and bias 2 N m on tau1: the torque 0.5 * 10 + 2 = 7 N m
+    np.testing.assert_allclose(
+        both.step(x, u, [0.5, 1, 2.0, 0, 1, 1]), plain.step(x, [7.0, -3.0]), rtol=1e-13
+    )

@@ -137,10 +137,11 @@ class Adaptive(Monitor):
     """Plan with the effectiveness a diagnoser identifies, and raise its alarms.
 
     The diagnoser is fed as by :class:`Monitor`; the inner controller plans with
-    its own parameters times the diagnosed effectiveness of ``actuators``
-    (hook: :meth:`model_params`). The default diagnoser is the paper's gain
-    search (:class:`~toolbox.diagnosers.search.GainSearch`) on the inner
-    controller's prediction model.
+    its own parameters times the diagnosed effectiveness of ``actuators``, plus their
+    diagnosed biases in a model with input biases, and with the joints it finds locked
+    held in a model with a lock mask (hook: :meth:`model_params`). The default
+    diagnoser is the paper's gain search (:class:`~toolbox.diagnosers.search.GainSearch`)
+    on the inner controller's prediction model.
 
     Parameters
     ----------
@@ -192,6 +193,7 @@ class Adaptive(Monitor):
         self.settings = s
         self._n_gains = n_gains
         self.gains = np.ones(len(s.actuators))
+        self.biases = np.zeros(len(s.actuators))
         self.locked = np.zeros(n_gains, bool)
 
     def build(self) -> Adaptive:
@@ -203,20 +205,27 @@ class Adaptive(Monitor):
 
     def reset(self, x0, u0=None) -> None:
         self.gains = np.ones(len(self.settings.actuators))
+        self.biases = np.zeros(len(self.settings.actuators))
         self.locked = np.zeros(self._n_gains, bool)
         super().reset(x0, u0)
 
     def diagnosed(self, diagnosis) -> None:
-        self.gains = diagnosis.effectiveness[list(self.settings.actuators)].copy()
+        actuators = list(self.settings.actuators)
+        self.gains = diagnosis.effectiveness[actuators].copy()
+        self.biases = np.where(diagnosis.alarm[actuators], diagnosis.bias[actuators], 0.0)
         if diagnosis.locked is not None:
             self.locked = np.asarray(diagnosis.locked, bool).copy()
 
     def model_params(self) -> np.ndarray:
-        """The inner parameters with the diagnosed gains of ``actuators`` and, from a
-        diagnoser that finds locks, the locked joints held (``free`` 0)."""
+        """The inner parameters with the diagnosed gains of ``actuators``, in a model with
+        input biases their estimated biases where an alarm is raised (added, N m), and,
+        from a diagnoser that finds locks, the locked joints held (``free`` 0)."""
         params = np.asarray(self.inner.model_params(), float).copy()
-        gains = params[self.inner.predictor.part("gain")]
+        parts = self.inner.predictor.parameters
+        gains = params[parts["gain"]]
         gains[list(self.settings.actuators)] *= self.gains
+        if "bias" in parts:
+            params[parts["bias"]][list(self.settings.actuators)] += self.biases
         if self.locked.any():
             params[self.inner.predictor.part("free")][self.locked] = 0.0
         return params

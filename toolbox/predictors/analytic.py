@@ -22,10 +22,15 @@ class AnalyticSettings:
         Take a mask of locked joints among the model's parameters (``free``, 1 per
         joint: 1 moves, 0 locked), so that a lock-aware controller plans with a
         locked joint in the same function (an arm with a rigid-body model only).
+    input_bias : bool
+        Take one additive torque per actuator among the parameters (``bias``, N m: the
+        model sees ``gain * u + bias``), so that a wrapper plans with the biases a
+        diagnoser estimates (``diagnoser: {type: momentum, bias: true}``).
     """
 
     n_substeps: int = 3
     lock_mask: bool = False
+    input_bias: bool = False
 
     def __post_init__(self):
         require(self.n_substeps >= 1, "n_substeps", f"must be >= 1, got {self.n_substeps}")
@@ -38,7 +43,12 @@ class AnalyticSettings:
                 f"needs an arm with a rigid-body model (M(q), n(q, dq)); "
                 f"{type(ctx.plant).__name__} has none",
             )
-        return AnalyticPredictor(ctx.plant, n_substeps=self.n_substeps, lock_mask=self.lock_mask)
+        return AnalyticPredictor(
+            ctx.plant,
+            n_substeps=self.n_substeps,
+            lock_mask=self.lock_mask,
+            input_bias=self.input_bias,
+        )
 
 
 class AnalyticPredictor(Predictor):
@@ -57,10 +67,17 @@ class AnalyticPredictor(Predictor):
         (:func:`~toolbox.models.joint_lock.constrained_rhs`; a joint's rate in the
         state it starts from is kept, its acceleration is 0). The plant needs
         :meth:`~toolbox.models.base.Plant.rigid_body_terms`.
+    input_bias : bool
+        Add the ``bias`` parameters (n_u,), N m: the model sees ``gain * u + bias``.
     """
 
     def __init__(
-        self, plant: Plant, dt: float | None = None, n_substeps: int = 3, lock_mask: bool = False
+        self,
+        plant: Plant,
+        dt: float | None = None,
+        n_substeps: int = 3,
+        lock_mask: bool = False,
+        input_bias: bool = False,
     ):
         if int(n_substeps) < 1:
             raise ValueError(f"n_substeps must be >= 1, got {n_substeps!r}")
@@ -68,6 +85,7 @@ class AnalyticPredictor(Predictor):
         self.n_substeps = int(n_substeps)
         self.state_labels = plant.state_labels
         self.input_labels = plant.input_labels
+        self.input_bias = bool(input_bias)
         self._rigid_body = plant.rigid_body_terms() if lock_mask else None
         if lock_mask and self._rigid_body is None:
             raise ValueError(f"lock_mask needs a plant with a rigid-body model, got {plant!r}")
@@ -79,15 +97,19 @@ class AnalyticPredictor(Predictor):
 
     @property
     def parameters(self) -> dict[str, slice]:
-        parts = {"gain": slice(0, self.n_u)}
+        parts, end = {"gain": slice(0, self.n_u)}, self.n_u
+        if self.input_bias:
+            parts["bias"], end = slice(end, end + self.n_u), end + self.n_u
         if self.lock_mask:
             n_q = self._rigid_body[0].size1_out(0)
-            parts["free"] = slice(self.n_u, self.n_u + n_q)
+            parts["free"] = slice(end, end + n_q)
         return parts
 
     def expression(self, x, u, p):
         parts = self.parameters
         torque = p[parts["gain"]] * u
+        if self.input_bias:
+            torque = torque + p[parts["bias"]]
         if not self.lock_mask:
             return rk4(self.plant.rhs_symbolic, x, torque, self.dt, self.n_substeps)
         mass, bias = self._rigid_body
@@ -102,5 +124,7 @@ class AnalyticPredictor(Predictor):
 
     def __repr__(self) -> str:
         plant = type(self.plant).__name__
-        lock = ", lock_mask=True" if self.lock_mask else ""
-        return f"AnalyticPredictor({plant}, dt={self.dt}, n_substeps={self.n_substeps}{lock})"
+        extra = (", input_bias=True" if self.input_bias else "") + (
+            ", lock_mask=True" if self.lock_mask else ""
+        )
+        return f"AnalyticPredictor({plant}, dt={self.dt}, n_substeps={self.n_substeps}{extra})"

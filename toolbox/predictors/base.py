@@ -14,10 +14,11 @@ class Predictor(ABC):
     """Discrete-time prediction model with run-time parameters.
 
     ``p`` is a vector of named parts (:attr:`parameters`): ``gain``, one input gain
-    per actuator (the model sees the torque ``gain * u``), and, in a model that can
-    lock joints, ``free``, one 0/1 entry per joint (0: locked). Every default is 1
-    (:meth:`default_params`). Fault-tolerant decorators change ``p``; the predictor
-    itself never changes.
+    per actuator (the model sees the torque ``gain * u``); in a model with input biases,
+    ``bias``, one additive torque per actuator, N m (the torque ``gain * u + bias``);
+    in a model that can lock joints, ``free``, one 0/1 entry per joint (0: locked).
+    The healthy values (:meth:`default_params`) are gains 1, biases 0, every joint
+    free. Fault-tolerant decorators change ``p``; the predictor itself never changes.
 
     Subclasses implement :meth:`expression`; the base class builds, once,
 
@@ -62,8 +63,9 @@ class Predictor(ABC):
 
     @property
     def parameters(self) -> dict[str, slice]:
-        """The named parts of ``p``: ``gain`` (n_u,) here, ``free`` (n_q,) in a model
-        with a lock mask; each name maps to its slice of ``p``."""
+        """The named parts of ``p``: ``gain`` (n_u,) here; ``bias`` (n_u,) in a model with
+        input biases, ``free`` (n_q,) in a model with a lock mask; each name maps to its
+        slice of ``p``."""
         return {"gain": slice(0, self.n_u)}
 
     @property
@@ -72,8 +74,11 @@ class Predictor(ABC):
         return max(part.stop for part in self.parameters.values())
 
     def default_params(self) -> np.ndarray:
-        """Healthy parameters, shape (n_p,): every gain 1, every joint free."""
-        return np.ones(self.n_p)
+        """Healthy parameters, shape (n_p,): every gain 1, every bias 0, every joint free."""
+        params = np.ones(self.n_p)
+        if "bias" in self.parameters:
+            params[self.parameters["bias"]] = 0.0
+        return params
 
     def part(self, name: str, key: str = "predictor") -> slice:
         """The slice of ``p`` named ``name``; ConfigError at ``key`` when the model has none."""
