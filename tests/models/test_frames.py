@@ -38,6 +38,17 @@ def test_the_2dof_arm_frames_are_its_point_masses_in_the_x_z_plane():
     assert arm.energy([*q, 0.0, 0.0]) == pytest.approx(potential, abs=1e-12)
 
 
+def test_the_2dof_arm_frames_point_along_their_links():
+    arm = RobotArm2DOF()
+    q = np.array([0.4, -0.9])
+    position, rotation = (np.asarray(v) for v in arm.frame_pose("tip")(q))
+    elbow = np.asarray(arm.frame_position("elbow")(q)).ravel()
+    along = (position.ravel() - elbow) / arm.params.l2
+    np.testing.assert_allclose(rotation[:, 0], along, atol=1e-15)  # x: the link
+    np.testing.assert_allclose(rotation.T @ rotation, np.eye(3), atol=1e-15)
+    assert np.linalg.det(rotation) == pytest.approx(1.0)
+
+
 def test_frame_position_is_an_sx_function_of_the_joint_angles():
     fk = RobotArm2DOF(n_substeps=1).frame_position("tip")
     assert fk.name() == "frame_position" and fk.is_a("SXFunction")
@@ -78,8 +89,9 @@ def test_every_link_matches_pinocchio_at_random_postures(robots, name):
     data = model.createData()
     assert set(arm.frames) == {f.name for f in model.frames if f.type == pinocchio.BODY}
     fk = {frame: arm.frame_position(frame) for frame in arm.frames}
+    pose = {frame: arm.frame_pose(frame) for frame in arm.frames}
     rng = np.random.default_rng(3)
-    worst = 0.0
+    worst = worst_rotation = 0.0
     for _ in range(10):
         q = rng.uniform(-np.pi, np.pi, arm.n_joints)
         full = pinocchio.neutral(model)
@@ -87,9 +99,14 @@ def test_every_link_matches_pinocchio_at_random_postures(robots, name):
             full[model.joints[model.getJointId(joint)].idx_q] = value
         pinocchio.framesForwardKinematics(model, data, full)
         for frame in arm.frames:
-            expected = data.oMf[model.getFrameId(frame, pinocchio.BODY)].translation
-            worst = max(worst, np.abs(np.asarray(fk[frame](q)).ravel() - expected).max())
-    assert worst < 1e-10
+            placement = data.oMf[model.getFrameId(frame, pinocchio.BODY)]
+            worst = max(
+                worst, np.abs(np.asarray(fk[frame](q)).ravel() - placement.translation).max()
+            )
+            position, rotation = (np.asarray(v) for v in pose[frame](q))
+            assert np.array_equal(position.ravel(), np.asarray(fk[frame](q)).ravel())
+            worst_rotation = max(worst_rotation, np.abs(rotation - placement.rotation).max())
+    assert worst < 1e-10 and worst_rotation < 1e-10
 
 
 def test_the_panda_tool_centre_point_is_beyond_the_last_joint(robots):

@@ -205,6 +205,21 @@ class Plant(ABC):
             At key ``frame``: the plant has no frames, or does not know this one (the
             message lists those it knows).
         """
+        q = ca.SX.sym("q", len(self.output_index))
+        position, _ = self._checked_pose(frame, q)
+        return ca.Function("frame_position", [q], [position], ["q"], ["p"])
+
+    def frame_pose(self, frame: str) -> ca.Function:
+        """Position and orientation of a frame: ``frame_pose(q) -> (p, R)``.
+
+        As :meth:`frame_position`, with the second output ``R`` (3, 3): the frame's axes
+        in the world frame, as columns.
+        """
+        q = ca.SX.sym("q", len(self.output_index))
+        position, rotation = self._checked_pose(frame, q)
+        return ca.Function("frame_pose", [q], [position, rotation], ["q"], ["p", "R"])
+
+    def _checked_pose(self, frame: str, q):
         if not self.frames:
             raise ConfigError("frame", f"the plant {type(self).__name__} has no frames")
         if frame not in self.frames:
@@ -212,12 +227,11 @@ class Plant(ABC):
                 "frame",
                 f"unknown frame {frame!r}; the plant's frames: {', '.join(self.frames)}",
             )
-        q = ca.SX.sym("q", len(self.output_index))
-        return ca.Function("frame_position", [q], [self._frame_expression(frame, q)], ["q"], ["p"])
+        return self._frame_pose(frame, q)
 
-    def _frame_expression(self, frame: str, q: ca.SX) -> ca.SX:
-        """Position (3,) of a known frame, m, as an expression of the joint angles q (rad);
-        plants that declare :attr:`frames` define it."""
+    def _frame_pose(self, frame: str, q: ca.SX) -> tuple[ca.SX, ca.SX]:
+        """Position (3,), m, and orientation (3, 3) of a known frame as expressions of the
+        joint angles q (rad); plants that declare :attr:`frames` define it."""
         raise NotImplementedError(f"{type(self).__name__} declares frames but no kinematics")
 
     def rhs(self, x, u) -> np.ndarray:

@@ -178,10 +178,10 @@ class MujocoArm(Plant):
         """The nominal :class:`UrdfArm`'s ``mass(q)`` and ``bias(x)``, not MuJoCo's."""
         return self.nominal.rigid_body_terms()
 
-    def frame_position(self, frame: str) -> ca.Function:
-        """The nominal :class:`UrdfArm`'s forward kinematics of ``frame`` (its links), as
-        :meth:`Plant.frame_position`; MuJoCo places the same bodies there."""
-        return self.nominal.frame_position(frame)
+    def _frame_pose(self, frame: str, q):
+        """The nominal :class:`UrdfArm`'s forward kinematics of ``frame`` (its links);
+        MuJoCo places the same bodies there."""
+        return self.nominal._frame_pose(frame, q)
 
     def holding_torque(self, q) -> np.ndarray:
         """The nominal model's torques (N m, (n,)) that hold the arm still at angles q (rad)."""

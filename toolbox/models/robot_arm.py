@@ -127,12 +127,18 @@ class RobotArm2DOF(Plant):
             ca.Function("bias", [x], [self.bias_torques(x)], ["x"], ["n"]),
         )
 
-    def _frame_expression(self, frame: str, q):
+    def _frame_pose(self, frame: str, q):
+        """A frame's axes: x along its link, y the world's y (into the plane the
+        angles turn in, so that th > 0 turns x from -z toward +x), z = x cross y."""
         p = self.params
+        angle = q[0] if frame == "elbow" else q[0] + q[1]
         elbow = p.l1 * ca.vertcat(ca.sin(q[0]), 0, -ca.cos(q[0]))
-        if frame == "elbow":
-            return elbow
-        return elbow + p.l2 * ca.vertcat(ca.sin(q[0] + q[1]), 0, -ca.cos(q[0] + q[1]))
+        position = elbow
+        if frame == "tip":
+            position = elbow + p.l2 * ca.vertcat(ca.sin(angle), 0, -ca.cos(angle))
+        c, s = ca.cos(angle), ca.sin(angle)
+        rotation = ca.vertcat(ca.horzcat(s, 0, c), ca.horzcat(0, 1, 0), ca.horzcat(-c, 0, s))
+        return position, rotation
 
     def rhs_symbolic(self, x, u):
         m = self.mass_matrix(x[1])

@@ -265,13 +265,13 @@ class UrdfArm(Plant):
         q, dq = x[:n], x[n:]
         return ca.vertcat(dq, self.forward_dynamics_function(q, dq, u))
 
-    def _frame_expression(self, frame: str, q):
+    def _frame_pose(self, frame: str, q):
         angles = dict(zip(self.joint_names, ca.vertsplit(q)))
         pose = ca.SX.eye(4)
         for joint in self.tree.joints_to(frame):
             value = angles.get(joint.name, self.chain.locked.get(joint.name, 0.0))
             pose = ca.mtimes([pose, ca.DM(joint.origin), _joint_motion(joint, value)])
-        return pose[:3, 3]
+        return pose[:3, 3], pose[:3, :3]
 
     def holding_torque(self, q) -> np.ndarray:
         """Torques (N m), shape (n,), that hold the arm still at the joint angles q (rad)."""
