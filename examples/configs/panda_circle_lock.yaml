@@ -28,7 +28,7 @@ faults:
 controller:
   predictor: analytic
   analytic: {lock_mask: true, n_substeps: 1}
-  optimizer: sqp
+  optimizer: rti                  # one Gauss-Newton QP per sample (docs/concepts/optimizer.md)
   nmpc:
     horizon: 15
     control_horizon: 3
