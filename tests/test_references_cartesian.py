@@ -214,3 +214,18 @@ def test_circle_settings_are_checked():
             CircleReference(**{key: value})
     with pytest.raises(ValueError, match="no centre yet"):
         CircleReference(rest_deg=(0.0, 0.0)).tool_sample([0.0])
+
+
+def test_the_orientation_is_roll_pitch_yaw_about_the_world_axes():
+    from scipy.spatial.transform import Rotation
+
+    from toolbox.references import CartesianReference, CircleReference
+
+    rpy = (10.0, -20.0, 130.0)
+    expected = Rotation.from_euler("xyz", rpy, degrees=True).as_matrix()  # extrinsic x, y, z
+    for cls in (CartesianReference, CircleReference):
+        reference = cls(orientation_rpy_deg=rpy)
+        np.testing.assert_allclose(reference.tool_rotation(), expected, atol=1e-15)
+        assert cls().tool_rotation() is None
+        with pytest.raises(ConfigError, match="orientation_rpy_deg"):
+            cls(orientation_rpy_deg=(1.0, 2.0))

@@ -120,18 +120,31 @@ class Rig:
         times = np.arange(n + self.controller.preview + 1) * self.plant.dt
         refs = self.reference.sample(times)
         if self.controller.tool_frame is not None:
-            return refs, np.hstack([refs, self.reference.tool_sample(times)])
+            seen = [refs, self.reference.tool_sample(times)]
+            rotation = self.reference.tool_rotation()
+            if rotation is not None:  # column by column, as the NMPC reads it
+                seen.append(np.tile(rotation.ravel(order="F"), (len(times), 1)))
+            return refs, np.hstack(seen)
         if not self.controller.reference_velocities:
             return refs, refs
         return refs, np.hstack([refs, self.reference.velocity(times)])
 
     def tool_signals(self, time_s, states) -> dict[str, np.ndarray]:
         """``tool_references`` and ``tool_positions`` (n, 3), m, at the times (n,) s of the
-        states (n, n_x) of a run with an end-effector reference; empty otherwise."""
+        states (n, n_x) of a run with an end-effector reference, and with an orientation
+        ``tool_orientation_errors`` (n,), deg; empty otherwise."""
         references, positions = tool_signals(self.reference, self.plant, time_s, states)
         if references is None:
             return {}
-        return {"tool_references": references, "tool_positions": positions}
+        out = {"tool_references": references, "tool_positions": positions}
+        target = self.reference.tool_rotation()
+        if target is not None:
+            pose = self.plant.frame_pose(self.reference.frame).map(len(states))
+            angles = np.asarray(states, float)[:, list(self.plant.output_index)]
+            rotations = np.asarray(pose(angles.T)[1]).reshape(3, len(states), 3)  # [R_0 R_1 ...]
+            cosine = (np.einsum("ij,ikj->k", target, rotations) - 1) / 2
+            out["tool_orientation_errors"] = np.rad2deg(np.arccos(np.clip(cosine, -1, 1)))
+        return out
 
     def facts(self, duration: float) -> RunFacts:
         """The facts of a run of this rig that lasted ``duration`` s."""

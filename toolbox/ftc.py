@@ -238,7 +238,9 @@ def recovery_after(time, deviation, window, onset: float, band: float):
     return float(time[a + last] - onset), peak
 
 
-def tool_metrics(time, tool_references, tool_positions, onset: float | None, band_mm: float):
+def tool_metrics(
+    time, tool_references, tool_positions, onset: float | None, band_mm: float, orientation=None
+):
     """End-effector position error of a run, mm: over the run, before and after a fault.
 
     Parameters
@@ -251,6 +253,8 @@ def tool_metrics(time, tool_references, tool_positions, onset: float | None, ban
         The first fault's start time, s (None: a run without faults).
     band_mm : float
         Error band, mm, of the recovery time.
+    orientation : ndarray (n + 1,), optional
+        The frame's orientation error, deg (a reference with an orientation).
 
     Returns
     -------
@@ -261,26 +265,39 @@ def tool_metrics(time, tool_references, tool_positions, onset: float | None, ban
         no fault, an onset at 0 or after the run). ``recovery_s``: time from the onset to
         the first sample from which the error stays within ``band_mm`` to the end (0 if
         it never leaves the band; None if it is outside at the end, or no fault acts
-        within the run). ``band_mm`` as given.
+        within the run). ``band_mm`` as given. With ``orientation``, ``orientation_rms_deg``
+        and ``orientation_max_deg`` beside each ``rms_mm`` and ``max_mm``.
     """
     time = np.asarray(time, float)
     error = 1e3 * np.linalg.norm(
         np.asarray(tool_references, float) - np.asarray(tool_positions, float), axis=1
     )
 
-    def summary(part):
-        if part.size == 0:
-            return None
-        return {"rms_mm": float(np.sqrt(np.mean(part**2))), "max_mm": float(part.max())}
+    angle = None if orientation is None else np.asarray(orientation, float)
 
-    out = {**summary(error), "onset_s": onset, "before": None, "after": None}
+    def summary(part: slice):
+        if error[part].size == 0:
+            return None
+        out = {"rms_mm": _rms(error[part]), "max_mm": float(error[part].max())}
+        if angle is not None:
+            out |= {
+                "orientation_rms_deg": _rms(angle[part]),
+                "orientation_max_deg": float(angle[part].max()),
+            }
+        return out
+
+    out = {**summary(slice(None)), "onset_s": onset, "before": None, "after": None}
     out |= {"recovery_s": None, "band_mm": float(band_mm)}
     if onset is None:
         return out
     start = int(np.searchsorted(time, onset - _EPS))
-    out["before"], out["after"] = summary(error[:start]), summary(error[start:])
+    out["before"], out["after"] = summary(slice(0, start)), summary(slice(start, None))
     out["recovery_s"] = recovery_after(time, error, (start, error.size), onset, band_mm)[0]
     return out
+
+
+def _rms(values: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(values**2)))
 
 
 def identification(result, interval: tuple[int, int]) -> dict:

@@ -419,10 +419,32 @@ class ToolPath(Reference):
     """
 
     rest_deg: tuple[float, ...] | None
+    orientation_rpy_deg: tuple[float, ...] | None
     size_key = "rest_deg"
+
+    def tool_rotation(self) -> np.ndarray | None:
+        """The frame's reference orientation, held throughout: its axes in the world frame
+        as columns, (3, 3), from ``orientation_rpy_deg`` (roll, pitch, yaw about the
+        world's x, y and z, in that order: ``R = Rz(yaw) Ry(pitch) Rx(roll)``); None
+        when the reference leaves the orientation free."""
+        if self.orientation_rpy_deg is None:
+            return None
+        (cr, cp, cy), (sr, sp, sy) = (
+            f(np.deg2rad(self.orientation_rpy_deg)) for f in (np.cos, np.sin)
+        )
+        rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
+        ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
+        rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
+        return rz @ ry @ rx
 
     def _check_rest(self) -> None:
         require(bool(self.frame), "frame", "needs the name of a frame of the plant")
+        require(
+            self.orientation_rpy_deg is None
+            or (len(self.orientation_rpy_deg) == 3 and all(np.isfinite(self.orientation_rpy_deg))),
+            "orientation_rpy_deg",
+            f"needs 3 finite angles (roll, pitch, yaw in deg), got {self.orientation_rpy_deg}",
+        )
         require(
             self.rest_deg is None or (len(self.rest_deg) >= 1 and all(np.isfinite(self.rest_deg))),
             "rest_deg",
@@ -504,6 +526,9 @@ class CartesianReference(ToolPath):
     rest_deg : tuple of float or None
         Rest posture, deg, one angle per plant output; None: the initial posture (set by
         the assembly through :meth:`with_rest`).
+    orientation_rpy_deg : tuple of float or None
+        The frame's orientation, held throughout: roll, pitch and yaw, deg, about the
+        world's x, y and z (:meth:`ToolPath.tool_rotation`); None: free.
     """
 
     frame: str = "tip"
@@ -511,6 +536,7 @@ class CartesianReference(ToolPath):
     times: tuple[float, ...] = (0.5, 2.0)
     profile: Literal["min_jerk", "linear"] = "min_jerk"
     rest_deg: tuple[float, ...] | None = None
+    orientation_rpy_deg: tuple[float, ...] | None = None
 
     def __post_init__(self):
         for i, row in enumerate(self.positions_m):
@@ -576,6 +602,8 @@ class CircleReference(ToolPath):
         How the angle grows over the turns.
     rest_deg : tuple of float or None
         Rest posture, deg, as :class:`CartesianReference`'s.
+    orientation_rpy_deg : tuple of float or None
+        The frame's orientation, held throughout, as :class:`CartesianReference`'s.
     """
 
     frame: str = "tip"
@@ -588,6 +616,7 @@ class CircleReference(ToolPath):
     center_m: tuple[float, ...] | None = None
     profile: Literal["min_jerk", "constant"] = "min_jerk"
     rest_deg: tuple[float, ...] | None = None
+    orientation_rpy_deg: tuple[float, ...] | None = None
 
     def __post_init__(self):
         for key in ("radius_m", "period_s", "turns"):

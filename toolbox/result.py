@@ -25,7 +25,7 @@ from toolbox.metrics import (
 
 _ARRAYS = ("time", "states", "inputs", "references", "actuator_gains")
 #: arrays only some runs have (None in the others; absent from older files)
-_OPTIONAL_ARRAYS = ("tool_references", "tool_positions")
+_OPTIONAL_ARRAYS = ("tool_references", "tool_positions", "tool_orientation_errors")
 _FAULT = registry.tagged("faults", default="loss")
 _REFERENCE = registry.tagged("references", default="steps")
 
@@ -148,6 +148,9 @@ class Result:
         The end-effector reference and the true position of its frame, m, in the world
         frame of the plant's dynamics, for a run with a ``cartesian`` reference
         (:func:`toolbox.references.tool_signals`); None otherwise.
+    tool_orientation_errors : ndarray (n + 1,) or None
+        For an end-effector reference that gives an orientation: the angle between the
+        frame's orientation and the reference's, deg; None otherwise.
     """
 
     time: np.ndarray
@@ -160,6 +163,7 @@ class Result:
     facts: RunFacts | None = None
     tool_references: np.ndarray | None = None
     tool_positions: np.ndarray | None = None
+    tool_orientation_errors: np.ndarray | None = None
 
     @property
     def outputs(self) -> np.ndarray:
@@ -239,7 +243,12 @@ class Result:
         onsets = [float(f.start_time) for f in faults]
         onset = min(onsets) if onsets else None
         return tool_metrics(
-            self.time, self.tool_references, self.tool_positions, onset, self.facts.tool_band_mm
+            self.time,
+            self.tool_references,
+            self.tool_positions,
+            onset,
+            self.facts.tool_band_mm,
+            self.tool_orientation_errors,
         )
 
     def _dt(self) -> float:

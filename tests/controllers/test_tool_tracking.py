@@ -96,3 +96,64 @@ def test_a_tool_that_does_not_fit_is_refused(arm):
                 tool=tip(arm))  # fmt: skip
     with pytest.raises(ValueError, match="multiple-shooting"):
         nmpc.problem({"shooting"})
+
+
+def pose(arm: RobotArm2DOF) -> ca.Function:
+    """The tip's [p, vec R] (12,), as the NMPC tracks a frame with its orientation."""
+    q = ca.SX.sym("q", 2)
+    position, rotation = arm.frame_pose("tip")(q)
+    return ca.Function("frame_pose", [q], [ca.vertcat(position, ca.vec(rotation))])
+
+
+def test_gauss_newton_rows_with_an_orientation_match_the_residual_jacobian(arm):
+    nmpc = NMPC(AnalyticPredictor(arm), Sqp(), settings(), input_limits=arm.input_limits,
+                tool=pose(arm))  # fmt: skip
+    residuals, gn = nmpc.residual_function(), nmpc.gauss_newton_function()
+    z_sym, p_sym = ca.SX.sym("z", nmpc.n_z), ca.SX.sym("P", residuals.nnz_in(1))
+    jac = ca.Function(
+        "residual_jacobian", [z_sym, p_sym], [ca.jacobian(residuals(z_sym, p_sym), z_sym)]
+    )
+    rng = np.random.default_rng(5)
+    target = np.asarray(arm.frame_pose("tip")([0.2, 0.3])[1]).ravel(order="F")
+    ref = np.hstack([rng.normal(size=(6, 2)) * 0.2, rng.normal(size=(6, 3)) * 0.3,
+                     np.tile(target, (6, 1))])  # fmt: skip
+    packed = nmpc.pack(rng.normal(size=4) * 0.3, np.zeros(2), [0.01, -0.02], ref, [1.0, 1.0])
+    z = rng.uniform(-5, 5, nmpc.n_z)
+    r, d = np.asarray(residuals(z, packed)).ravel(), np.asarray(jac(z, packed))
+    cost, g, h, _ = (np.asarray(v) for v in gn(z, packed))
+    assert cost.item() == pytest.approx(r @ r, rel=1e-12)
+    np.testing.assert_allclose(g.ravel(), d.T @ r, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(h, d.T @ d, rtol=1e-9, atol=1e-6)
+
+
+def test_an_orientation_reference_turns_the_tip_the_right_way(tmp_path):
+    """The tip's frame is turned about y by 90 deg - (th1 + th2): asked for 10 deg less
+    pitch, with no weight on its position, the arm turns th1 + th2 by +10 deg."""
+    from toolbox.config import ExperimentConfig
+    from toolbox.experiment import run_experiment
+
+    start = np.array([0.4, 0.6])
+    pitch = 90.0 - np.rad2deg(start.sum()) - 10.0
+    config = ExperimentConfig.from_dict({
+        "duration": 1.5,
+        "plant": {"initial_state": [*start, 0.0, 0.0]},
+        "reference": {"type": "cartesian", "frame": "tip", "times": [0.1, 0.6],
+                      "positions_m": [[0.3, 0.0, -0.4], [0.3, 0.0, -0.4]],
+                      "orientation_rpy_deg": [0.0, pitch, 0.0]},
+        "controller": {"optimizer": "sqp", "sqp": {"compile": False},
+                       "nmpc": {"horizon": 10, "control_horizon": 3,
+                                "prediction_start": "measured", "offset_correction": False,
+                                "tool_weights": [0.0, 0.0, 0.0],
+                                "posture_weights": [0.0, 0.0]}},
+    })  # fmt: skip
+    result = run_experiment(config)
+    turned = np.rad2deg(result.states[-1, :2].sum() - start.sum())
+    assert turned == pytest.approx(10.0, abs=0.3)
+    assert result.tool_orientation_errors[0] == pytest.approx(10.0, abs=1e-9)
+    tool = result.metrics()["tool"]
+    assert tool["orientation_max_deg"] == pytest.approx(10.0, abs=1e-9)
+    assert result.tool_orientation_errors[-1] < 0.3
+    from toolbox.result import Result
+
+    loaded = Result.load(result.save(tmp_path / "run"))
+    np.testing.assert_array_equal(loaded.tool_orientation_errors, result.tool_orientation_errors)

@@ -169,6 +169,10 @@ class NMPCSettings:
         With an end-effector reference: weight per joint on the squared distance of
         the predicted angles from the rest posture, in the ``tracking_unit`` [0.01 per
         output], small: it resolves a redundant arm's free motions.
+    orientation_weights : tuple of float or None
+        With an end-effector reference that gives an orientation: weight per axis of the
+        orientation error (the rotation vector from the reference's orientation to the
+        frame's, in the world frame), per deg^2 [1.0 per axis].
     """
 
     horizon: int = 15
@@ -191,13 +195,20 @@ class NMPCSettings:
     limit_weight: float = 1000.0
     tool_weights: tuple[float, ...] | None = None
     posture_weights: tuple[float, ...] | None = None
+    orientation_weights: tuple[float, ...] | None = None
 
     def build(self, ctx) -> NMPC:
         """Controller ``nmpc`` on ``ctx.plant`` with ``ctx.predictor`` and ``ctx.optimizer``;
         the time budget and the delay from ``ctx.config.controller``; with an end-effector
         reference, the tracked frame's position from ``ctx.plant``."""
-        c = ctx.config.controller
-        frame = ctx.config.reference.frame
+        c, reference = ctx.config.controller, ctx.config.reference
+        frame, tool = reference.frame, None
+        if frame is not None:
+            tool = ctx.plant.frame_position(frame)
+            if reference.orientation_rpy_deg is not None:  # track [p, vec R]
+                q = ca.SX.sym("q", tool.nnz_in(0))
+                position, rotation = ctx.plant.frame_pose(frame)(q)
+                tool = ca.Function("frame_pose", [q], [ca.vertcat(position, ca.vec(rotation))])
         return NMPC(
             ctx.predictor,
             ctx.optimizer,
@@ -208,7 +219,7 @@ class NMPCSettings:
             input_delay=1 if c.delay == "one_sample" else 0,
             joint_limits=ctx.plant.position_limits,
             velocity_limits=ctx.plant.velocity_limits,
-            tool=None if frame is None else ctx.plant.frame_position(frame),
+            tool=tool,
             tool_frame=frame,
         )
 
@@ -236,6 +247,7 @@ class NMPCSettings:
             "velocity_weights",
             "tool_weights",
             "posture_weights",
+            "orientation_weights",
         ):
             values = getattr(self, key)
             if values is not None:
@@ -312,6 +324,9 @@ class NMPCSettings:
             )
         weights["tool_weights"] = per_signal("tool_weights", self.tool_weights, 3, 1.0)
         weights["posture_weights"] = per_signal("posture_weights", self.posture_weights, n_y, 0.01)
+        weights["orientation_weights"] = per_signal(
+            "orientation_weights", self.orientation_weights, 3, 1.0
+        )
         return dataclasses.replace(
             self, torque_min=torque_min, torque_max=torque_max, move_max=move_max, **weights
         )
@@ -393,7 +408,9 @@ class NMPC(Controller):
     tool : ca.Function, optional
         ``q (n_y,) -> p (3,)``: the position, m, of the frame the NMPC tracks (an
         end-effector reference); ``ref`` then has the tool's reference position as 3
-        more columns, and the angles' columns are the rest posture.
+        more columns, and the angles' columns are the rest posture. ``q -> [p, vec R]``
+        (12,) tracks the frame's orientation too: ``ref`` then also has the reference
+        rotation matrix, column by column (9 more).
     tool_frame : str, optional
         The name of that frame (for the loop and the result).
 
@@ -458,10 +475,11 @@ class NMPC(Controller):
         self.settings_ = self.settings.sized(self.n_u, self.n_y, input_limits)
         self.limits_ = self.settings_.limit_bounds(self.n_y, joint_limits, velocity_limits)
         self.reference_velocities = self.settings_.velocity_weights is not None
-        if tool is not None and (tool.nnz_in(0) != self.n_y or tool.nnz_out(0) != 3):
+        if tool is not None and (tool.nnz_in(0) != self.n_y or tool.nnz_out(0) not in (3, 12)):
             raise ValueError(
-                f"tool must map the {self.n_y} controlled angles to a position (3,), takes "
-                f"{tool.nnz_in(0)} and gives {tool.nnz_out(0)}"
+                f"tool must map the {self.n_y} controlled angles to a position (3,) or a "
+                f"position and a rotation matrix (12,), takes {tool.nnz_in(0)} and gives "
+                f"{tool.nnz_out(0)}"
             )
         if tool is not None and self.reference_velocities:
             raise ConfigError(
@@ -618,7 +636,8 @@ class NMPC(Controller):
     def solve(self, x, ref, params, warm_plan=None, deadline=None) -> Solution:
         """Optimize the moves; ``ref`` has shape (preview + 1, n_y), row i = r(k + i), in rad
         (with ``reference_velocities``: (preview + 1, 2 n_y), then the velocities in rad/s;
-        with a tool: (preview + 1, n_y + 3), the rest posture then the tool's position, m).
+        with a tool: (preview + 1, n_y + 3), the rest posture then the tool's position, m,
+        and with its orientation 9 more, the reference rotation matrix column by column).
         ``deadline`` (absolute :func:`time.perf_counter` time; None: ``time_budget`` from
         now, or no limit) stops the optimizer with the best plan found so far. Changes no
         state (see :class:`~toolbox.controllers.base.Controller`)."""

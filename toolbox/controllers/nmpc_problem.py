@@ -25,9 +25,10 @@ _MM = 1000.0
 
 def n_reference(s, n_y: int, tool: ca.Function | None = None) -> int:
     """Reference values per prediction step: the angles, then their velocities with
-    ``velocity_weights`` or, with a ``tool`` frame, its position (3, m)."""
+    ``velocity_weights`` or, with a ``tool`` frame, its position (3, m) and, when it tracks
+    an orientation, the reference orientation (9: the rotation matrix, column by column)."""
     if tool is not None:
-        return n_y + 3
+        return n_y + tool.nnz_out(0)
     return 2 * n_y if s.velocity_weights is not None else n_y
 
 
@@ -94,6 +95,21 @@ def _tool_weights(s) -> np.ndarray:
     return _MM * np.sqrt(np.asarray(s.tool_weights, float))
 
 
+def _tool_rows(s, y, r):
+    """The tracked frame's rows: sqrt(tool_weights) (p - r_p), p in mm, and with an
+    orientation (``y`` = [p, vec R], ``r`` = [r_p, vec R_r], 12 each) sqrt(orientation
+    weights) times the orientation error vee(R_r' R - R' R_r) / 2 in deg (the rotation
+    vector from R_r to R for small errors)."""
+    rows = ca.DM(_tool_weights(s)) * (y[:3] - r[:3])
+    if y.shape[0] == 3:
+        return rows
+    rotation, target = ca.reshape(y[3:], 3, 3), ca.reshape(r[3:], 3, 3)
+    skew = ca.mtimes(target.T, rotation) - ca.mtimes(rotation.T, target)
+    error = 0.5 * ca.vertcat(skew[2, 1], skew[0, 2], skew[1, 0])
+    weights = (180.0 / np.pi) * np.sqrt(np.asarray(s.orientation_weights, float))
+    return ca.vertcat(rows, ca.DM(weights) * error)
+
+
 def build_residuals(
     predictor: Predictor,
     s,
@@ -107,9 +123,10 @@ def build_residuals(
     times the tracking errors and sqrt(lambda_d s_c) times the changes (and,
     with ``velocity_weights``, the weighted velocity errors of the states
     ``velocity_index``). With ``tool`` (``q -> p``, the tracked frame's position,
-    m) the angles are drawn to the reference's posture with ``posture_weights``
-    instead, and the frame's position ``tool(th + e)`` to its reference with
-    ``tool_weights`` (per mm^2).
+    m; or ``q -> [p, vec R]`` with its orientation) the angles are drawn to the
+    reference's posture with ``posture_weights`` instead, the frame's position
+    ``tool(th + e)`` to its reference with ``tool_weights`` (per mm^2), and its
+    orientation to the reference's with ``orientation_weights`` (per deg^2).
     """
     f, idx = predictor, list(output_index)
     n_u, n_y, n, m = f.n_u, len(idx), s.horizon, s.control_horizon
@@ -130,7 +147,7 @@ def build_residuals(
         new_angles = x[idx]
         rows += [w_t * (new_angles + offset - ref[:n_y, i]), w_c * (new_angles - angles)]
         if tool is not None:
-            rows.append(ca.DM(_tool_weights(s)) * (tool(new_angles + offset) - ref[n_y:, i]))
+            rows.append(_tool_rows(s, tool(new_angles + offset), ref[n_y:, i]))
         elif n_ref > n_y:
             rows.append(ca.DM(_velocity_weights(s)) * (x[list(velocity_index)] - ref[n_y:, i]))
         angles = new_angles
@@ -189,12 +206,14 @@ def build_gauss_newton(
         ca.mtimes(ca.diag(w_t), d_angles), ca.mtimes(ca.diag(w_c), d_angles - sens[idx, :])
     )
     if tool is not None:
-        q = ca.SX.sym("q", n_y)
-        with_jacobian = ca.Function("tool", [q], [tool(q), ca.jacobian(tool(q), q)])
-        w_p, (position, jacobian) = ca.DM(_tool_weights(s)), with_jacobian(angles + e)
-        rows = ca.vertcat(rows, w_p * (position - r[n_y:]))
-        d_position = ca.mtimes(jacobian, d_angles)
-        d_rows = ca.vertcat(d_rows, ca.mtimes(ca.diag(w_p), d_position))
+        q, r_tool = ca.SX.sym("q", n_y), ca.SX.sym("r_tool", n_ref - n_y)
+        tool_rows = _tool_rows(s, tool(q), r_tool)
+        with_jacobian = ca.Function(
+            "tool_rows", [q, r_tool], [tool_rows, ca.jacobian(tool_rows, q)]
+        )
+        rows_tool, jacobian = with_jacobian(angles + e, r[n_y:])
+        rows = ca.vertcat(rows, rows_tool)
+        d_rows = ca.vertcat(d_rows, ca.mtimes(jacobian, d_angles))
     elif n_ref > n_y:
         w_v, vdx = _velocity_weights(s), list(velocity_index)
         rows = ca.vertcat(rows, w_v * (x_next[vdx] - r[n_y:]))
