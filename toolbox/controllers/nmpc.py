@@ -513,16 +513,6 @@ class NMPC(Controller):
     def problem(self, parts=frozenset({"residuals", "gauss_newton"})) -> Problem:
         """The optimization problem, with the optional ``parts`` of it (see ``Optimizer.uses``)."""
         s, ms = self.settings_, "shooting" in parts
-        if ms and (
-            s.velocity_weights is not None
-            or self.tool is not None
-            or self.limits_ is not None
-            and any(np.isfinite(b).any() for b in self.limits_)
-        ):
-            raise ValueError(
-                "the multiple-shooting form (rti: multiple_shooting, fatrop) takes neither "
-                "velocity_weights, an end-effector reference nor joint or velocity limits"
-            )
         move_max = np.tile(np.asarray(s.move_max, float), s.control_horizon)
         return Problem(
             cost=self.cost_function,
@@ -531,7 +521,7 @@ class NMPC(Controller):
             residuals=self.residual_function() if "residuals" in parts else None,
             gauss_newton=self.gauss_newton_function() if "gauss_newton" in parts else None,
             inequalities=soft_limits(*self._layout, self.limits_, self.tool),
-            shooting=build_shooting(self.predictor, s, self.output_index) if ms else None,
+            shooting=build_shooting(*self._layout, self.limits_, self.tool) if ms else None,
         )
 
     def build(self) -> NMPC:

@@ -369,37 +369,62 @@ def build_limits(
     return ca.Function("nmpc_limits", [z, big_p], [ca.vertcat(*rows)], ["z", "P"], ["g"])
 
 
-def build_shooting(predictor: Predictor, s, output_index: tuple[int, ...]) -> Shooting:
+def build_shooting(
+    predictor: Predictor,
+    s,
+    output_index: tuple[int, ...],
+    velocity_index: tuple[int, ...] | None = None,
+    bounds: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+    tool: ca.Function | None = None,
+) -> Shooting:
     """The cost of :func:`build_residuals` in multiple-shooting form, one stage per sample.
 
     A stage's state is ``[x, u]`` (n_x + n_u): the model's state and the torque
     held, N m (the torque is a state so that a move is a stage's control and the
     change weights need no state from two stages). Stage k's control is the move
     ``dtau(k)``, zero from stage M on; its rows are those of prediction step k+1
-    (with the move's row), so the stages' sum of squares is ``J(z, P)``. Stage
-    parameters ``q_k = [e (n_y), r(k+1) (n_y), p (n_p)]``.
+    (with the move's row, and the velocity or tool rows of :func:`build_residuals`),
+    so the stages' sum of squares is ``J(z, P)``. Stage parameters ``q_k = [e (n_y),
+    r(k+1) (n_ref, :func:`n_reference`), p (n_p)]``.
+
+    With finite ``bounds`` (as :func:`build_limits` takes them) the stages carry
+    the limits: the rows of :func:`build_limits` at prediction step k+1 are those
+    of the state ``s_{k+1}`` that stage k reaches, with stage k's parameters (linear
+    in the state), so that they stack to ``g(z, P)`` along the forward simulation.
     """
     f, idx = predictor, list(output_index)
     n_x, n_u, n_y, n = f.n_x, f.n_u, len(idx), s.horizon
+    n_ref = _checked_reference(s, n_y, velocity_index, tool)
     lo, hi = np.asarray(s.torque_min, float), np.asarray(s.torque_max, float)
-    w_r, w_t, w_c = (ca.DM(w) for w in _row_weights(s))
+    w_r, w_t, w_c = (ca.DM(w) for w in _row_weights(s, tool))
     state, move = ca.SX.sym("s", n_x + n_u), ca.SX.sym("v", n_u)
-    q = ca.SX.sym("q", 2 * n_y + f.n_p)
+    q = ca.SX.sym("q", n_y + n_ref + f.n_p)
     x, u = state[:n_x], state[n_x:]
-    e, r, p = q[:n_y], q[n_y : 2 * n_y], q[2 * n_y :]
+    e, r, p = q[:n_y], q[n_y : n_y + n_ref], q[n_y + n_ref :]
     u_new = u + move
     x_next = f.function(x, saturate(u_new, lo, hi), p)
-    rows = ca.vertcat(w_r * move, w_t * (x_next[idx] + e - r), w_c * (x_next[idx] - x[idx]))
+    angles = x_next[idx]
+    rows = [w_r * move, w_t * (angles + e - r[:n_y]), w_c * (angles - x[idx])]
+    if tool is not None:
+        rows.append(ca.DM(_tool_weights(s)) * (tool(angles + e) - r[n_y:]))
+    elif n_ref > n_y:
+        rows.append(ca.DM(_velocity_weights(s)) * (x_next[list(velocity_index)] - r[n_y:]))
     stage = ca.Function(
-        "nmpc_stage", [state, move, q], [ca.vertcat(x_next, u_new), rows], ["s", "v", "q"],
-        ["s_next", "r"],
+        "nmpc_stage", [state, move, q], [ca.vertcat(x_next, u_new), ca.vertcat(*rows)],
+        ["s", "v", "q"], ["s_next", "r"],
     )  # fmt: skip
-    big_p = ca.SX.sym("P", n_parameters(f, n_y, n))
-    x0, u_prev, offset, ref, params = _split(big_p, f, n_y, n)
+    limits = None
+    if bounds is not None and any(np.isfinite(b).any() for b in bounds):
+        if np.isfinite(bounds[2]).any() and velocity_index is None:
+            raise ValueError("velocity limits need a state [q, dq] (velocity_index)")
+        g = _limit_rows(x, e, idx, velocity_index, bounds)
+        limits = ca.Function("nmpc_stage_limits", [state, q], [g], ["s", "q"], ["g"])
+    big_p = ca.SX.sym("P", n_parameters(f, n_y, n, n_ref))
+    x0, u_prev, offset, ref, params = _split(big_p, f, n_y, n, n_ref)
     initial = ca.Function("nmpc_initial", [big_p], [ca.vertcat(x0, u_prev)], ["P"], ["s0"])
     stage_q = ca.vertcat(ca.repmat(offset, 1, n), ref, ca.repmat(params, 1, n))
     stage_params = ca.Function("nmpc_stage_params", [big_p], [stage_q], ["P"], ["Q"])
-    return Shooting(initial, stage, stage_params, s.control_horizon)
+    return Shooting(initial, stage, stage_params, s.control_horizon, limits)
 
 
 def shifted_moves(plan, u_prev) -> np.ndarray:

@@ -94,45 +94,67 @@ class FatropSolver(Solver):
 
     Variables ``w = [s_0, v_0, s_1, v_1, ..., s_{M-1}, v_{M-1}, s_M, ..., s_N]``;
     constraints ``s_{k+1} - F(s_k, v_k) = 0`` and ``s_0 = initial(P)``. The moves
-    are the ``v_k``.
+    are the ``v_k``. With the problem's soft inequalities stage by stage
+    (``Shooting.limits``), each state ``s_k``, k >= 1, has its slacks
+    ``sigma_k >= 0`` (n_g) as controls of its stage after ``v_k``, the
+    inequality constraints ``limits(s_k) - sigma_k <= 0`` (linear in the state
+    for the NMPC's limits) and their cost ``l1 sum(sigma_k) + l2 sum(sigma_k^2)``.
     """
 
     def __init__(self, problem: Problem, settings: FatropSettings):
         self.problem, self.settings = problem, settings
-        shooting = problem.shooting
+        shooting, soft = problem.shooting, problem.inequalities
         n, m, n_s, n_v = shooting.n_stages, shooting.n_controlled, shooting.n_s, shooting.n_v
+        n_g = shooting.n_g
         p = ca.SX.sym("P", problem.n_p)
         stage_q = shooting.stage_params(p)
-        states = [ca.SX.sym(f"s{k}", n_s) for k in range(n + 1)]
-        moves = [ca.SX.sym(f"v{k}", n_v) for k in range(m)]
-        zero = ca.DM.zeros(n_v)
-        variables, gaps, cost = [], [], 0
         z = ca.SX.sym("z", problem.n_z)
-        simulated, s_sim = [], shooting.initial(p)  # the guess: the moves z simulated
+        zero = ca.DM.zeros(n_v)
+        states, s_sim = [], shooting.initial(p)  # symbols, and the guess: z simulated
+        variables, guess, sizes, n_u = [], [], [], []
         for k in range(n + 1):
-            variables.append(states[k])
-            simulated.append(s_sim)
-            if k == n:
-                break
-            move = moves[k] if k < m else zero
+            states.append(ca.SX.sym(f"s{k}", n_s))
+            stage = [states[k]]
+            guess.append(s_sim)
             if k < m:
-                variables.append(move)
-                simulated.append(z[k * n_v : (k + 1) * n_v])
-            s_next, rows = shooting.stage(states[k], move, stage_q[:, k])
-            cost += ca.sumsqr(rows)
-            gaps.append(states[k + 1] - s_next)
-            s_sim, _ = shooting.stage(
-                s_sim, z[k * n_v : (k + 1) * n_v] if k < m else zero, stage_q[:, k]
-            )
-        w = ca.vertcat(*variables)
-        # FATROP's order: per stage its dynamics (x_{k+1} - F), then its other constraints
-        g = ca.vertcat(gaps[0], states[0] - shooting.initial(p), *gaps[1:])
-        sizes = [n_s + n_v] * m + [n_s] * (n - m + 1)
+                stage.append(ca.SX.sym(f"v{k}", n_v))
+                guess.append(z[k * n_v : (k + 1) * n_v])
+            if k > 0 and n_g:
+                stage.append(ca.SX.sym(f"sigma{k}", n_g))
+                guess.append(ca.fmax(shooting.limits(s_sim, stage_q[:, k - 1]), 0))
+            variables.append(stage)
+            sizes.append(sum(v.numel() for v in stage))
+            n_u.append(sizes[-1] - n_s)
+            if k < n:
+                move_sim = z[k * n_v : (k + 1) * n_v] if k < m else zero
+                s_sim, _ = shooting.stage(s_sim, move_sim, stage_q[:, k])
+        # FATROP's order: per stage its dynamics (s_{k+1} - F), then its other constraints
+        constraints, equality, cost = [], [], 0
+        for k in range(n + 1):
+            if k < n:
+                move = variables[k][1] if k < m else zero
+                s_next, rows = shooting.stage(states[k], move, stage_q[:, k])
+                cost += ca.sumsqr(rows)
+                constraints.append(states[k + 1] - s_next)
+                equality += [True] * n_s
+            if k == 0:
+                constraints.append(states[0] - shooting.initial(p))
+                equality += [True] * n_s
+            elif n_g:
+                slack = variables[k][-1]
+                constraints.append(shooting.limits(states[k], stage_q[:, k - 1]) - slack)
+                equality += [False] * n_g
+                cost += soft.slack_cost(slack)
+        w = ca.vertcat(*[v for stage in variables for v in stage])
+        g = ca.vertcat(*constraints)
         offsets = np.cumsum([0, *sizes])
         self._move_index = np.concatenate(
             [np.arange(offsets[k] + n_s, offsets[k] + n_s + n_v) for k in range(m)]
         )
-        self._guess = ca.Function("fatrop_guess", [z, p], [ca.vertcat(*simulated)])
+        slack_index = np.concatenate(
+            [np.arange(offsets[k + 1] - n_g, offsets[k + 1]) for k in range(1, n + 1)]
+        ).astype(int)
+        self._guess = ca.Function("fatrop_guess", [z, p], [ca.vertcat(*guess)])
         s = settings
         fatrop = {"print_level": 0, "max_iter": s.max_iter, "tol": s.tol}
         if s.warm_start:
@@ -144,16 +166,9 @@ class FatropSolver(Solver):
             "fatrop": fatrop,
         }
         if s.structure_detection == "auto":
-            options["equality"] = [True] * g.numel()  # all constraints are the dynamics'
+            options["equality"] = equality
         else:
-            options.update(
-                {
-                    "N": n,
-                    "nx": [n_s] * (n + 1),
-                    "nu": [n_v] * m + [0] * (n - m + 1),
-                    "ng": [n_s] + [0] * n,
-                }
-            )
+            options.update({"N": n, "nx": [n_s] * (n + 1), "nu": n_u, "ng": [n_s] + [n_g] * n})
         self._solver = ca.nlpsol(
             "nmpc_fatrop", "fatrop", {"x": w, "p": p, "f": cost, "g": g}, options
         )
@@ -161,6 +176,8 @@ class FatropSolver(Solver):
         self._lbw, self._ubw = np.full(n_w, -np.inf), np.full(n_w, np.inf)
         self._lbw[self._move_index] = problem.lower
         self._ubw[self._move_index] = problem.upper
+        self._lbw[slack_index] = 0.0
+        self._lbg = np.where(equality, 0.0, -np.inf)
 
     def solve(
         self, params: np.ndarray, z0: np.ndarray, deadline: float | None = None, carry=None
@@ -178,7 +195,7 @@ class FatropSolver(Solver):
             return OptimizerResult(z0, cost, False, "deadline_reached", 0, 0.0, True)
         w0 = self._guess(z0, params)
         try:
-            sol = self._solver(x0=w0, p=params, lbx=self._lbw, ubx=self._ubw, lbg=0, ubg=0)
+            sol = self._solver(x0=w0, p=params, lbx=self._lbw, ubx=self._ubw, lbg=self._lbg, ubg=0)
         except RuntimeError as err:
             log.debug("FATROP failed: %s", err)
             return OptimizerResult(

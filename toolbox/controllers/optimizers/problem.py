@@ -31,6 +31,12 @@ class Shooting:
     are zero. ``J(z, P)`` of the problem is this cost along the forward simulation
     from ``s_0 = initial(P)``.
 
+    With ``limits``, the problem's soft inequalities (:attr:`Problem.inequalities`)
+    stage by stage: stage k's rows are ``limits(s_{k+1}, q_k) <= 0``, of the state
+    it reaches, each with a slack and the penalty weights of the problem's
+    inequalities; along the forward simulation the stages' rows, stacked, are
+    ``g(z, P)``.
+
     Attributes
     ----------
     initial : casadi.Function
@@ -41,12 +47,16 @@ class Shooting:
         ``P -> Q`` (n_q, N): column k is stage k's ``q``.
     n_controlled : int
         Stages whose control is a decision variable, 1 <= M <= N.
+    limits : casadi.Function or None
+        ``(s[n_s], q[n_q]) -> g[n_g]``: the soft inequality rows of a stage's next
+        state ``s`` with the stage's parameters ``q``.
     """
 
     initial: ca.Function
     stage: ca.Function
     stage_params: ca.Function
     n_controlled: int
+    limits: ca.Function | None = None
 
     @property
     def n_stages(self) -> int:
@@ -62,6 +72,11 @@ class Shooting:
     def n_v(self) -> int:
         """Size of a controlled stage's control."""
         return self.stage.nnz_in(1)
+
+    @property
+    def n_g(self) -> int:
+        """Soft inequality rows (and slacks) per stage, 0 without ``limits``."""
+        return 0 if self.limits is None else self.limits.nnz_out(0)
 
 
 @dataclass(frozen=True)
@@ -202,6 +217,14 @@ class Problem:
                 f"inequalities must take (z[{self.n_z}], P[{self.n_p}]), got "
                 f"({soft.function.nnz_in(0)}, {soft.function.nnz_in(1)})"
             )
+        if shooting is not None:
+            n_g = 0 if soft is None else soft.n_g
+            if shooting.n_stages * shooting.n_g != n_g:
+                raise ValueError(
+                    f"shooting must carry the {n_g} inequality rows stage by stage "
+                    f"(Shooting.limits); got {shooting.n_g} per stage over "
+                    f"{shooting.n_stages} stages"
+                )
 
     @cached_property
     def objective(self) -> ca.Function:

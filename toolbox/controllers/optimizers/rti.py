@@ -20,6 +20,12 @@ Two forms of the QP:
   recursion (its work grows linearly with the horizon instead of cubically
   with the moves). From a simulated guess the stage-wise QP has the condensed
   QP's solution, so both forms take the same step.
+
+Soft inequalities (the NMPC's joint limits): the condensed form runs the
+iterations of the SQP with limits (a QP in the moves and the slacks on a dense
+plugin that takes general inequalities); the multiple-shooting form adds each
+stage's slacks to its controls and its linearized rows to HPIPM's stage-wise
+inequalities, and iterates on the exact-penalty objective.
 """
 
 from __future__ import annotations
@@ -136,9 +142,10 @@ class Rti(Optimizer):
         return frozenset({"residuals", "gauss_newton"})
 
     def setup(self, problem: Problem) -> Solver:
-        if problem.inequalities is not None:  # soft limits: the iterations of the soft SQP
+        condensed = self.settings.formulation == "condensed"
+        if problem.inequalities is not None and condensed:  # the iterations of the soft SQP
             return SoftRtiSolver(problem, self.settings)
-        if self.settings.formulation == "multiple_shooting":
+        if not condensed:
             if problem.shooting is None:
                 raise ValueError(
                     "rti with formulation: multiple_shooting needs the problem's "
@@ -160,30 +167,32 @@ class RtiSolver(Solver):
     iteration_ : casadi.Function
         ``(z, P) -> (z_new, d, [J, J_new, predicted, max |d|])``: one
         Gauss-Newton iteration from ``z``: the new point, the QP's step, the
-        cost before and after the step, the decrease the Gauss-Newton model
-        predicts and the step's largest move.
+        objective (the cost, plus the penalty of soft inequalities in the
+        multiple-shooting form) before and after the step, the decrease the
+        Gauss-Newton model predicts and the step's largest move.
     cost_function_ : casadi.Function
-        The cost as evaluated (compiled, or on the VM).
+        The objective as evaluated (compiled, or on the VM).
     """
 
     def __init__(self, problem: Problem, settings: RtiSettings):
         self.problem, self.settings = problem, settings
         n_z, n_p = problem.n_z, problem.n_p
-        self.cost_function_ = compile_function(problem.cost) if settings.compile else problem.cost
+        objective = problem.objective  # the cost itself without inequalities
+        self.cost_function_ = compile_function(objective) if settings.compile else objective
         # HPIPM crashes when called from an MX graph (casadi 3.8), not from an SX graph
         sym = ca.MX if settings.formulation == "condensed" else ca.SX
         z, p = sym.sym("z", n_z), sym.sym("P", n_p)
         lb, ub = ca.DM(problem.lower), ca.DM(problem.upper)
         if settings.formulation == "condensed":
-            cost, step, model = self._condensed_qp(z, p)
+            cost, step, predicted = self._condensed_qp(z, p)
         else:
-            cost, step, model = self._shooting_qp(z, p)
+            cost, step, predicted = self._shooting_qp(z, p)
         z_new = ca.fmin(ca.fmax(z + step, lb), ub)
         new_cost = self.cost_function_.call([z_new, p], False, True)[0]
         self.iteration_ = ca.Function(
             "rti_iteration",
             [z, p],
-            [z_new, step, ca.vertcat(cost, new_cost, -2 * model, ca.mmax(ca.fabs(step)))],
+            [z_new, step, ca.vertcat(cost, new_cost, predicted, ca.mmax(ca.fabs(step)))],
             ["z", "P"],
             ["z_new", "d", "info"],
         )
@@ -201,7 +210,8 @@ class RtiSolver(Solver):
         self._cost_buffer.set_res(0, memoryview(self._trial_cost))
 
     def _condensed_qp(self, z: ca.MX, p: ca.MX) -> tuple[ca.MX, ca.MX, ca.MX]:
-        """Cost, step and QP objective of the dense Gauss-Newton QP over the moves."""
+        """Cost, step and the decrease the model predicts, of the dense Gauss-Newton QP over
+        the moves."""
         problem, s = self.problem, self.settings
         gn = problem.gauss_newton
         if gn is None:
@@ -218,58 +228,87 @@ class RtiSolver(Solver):
         )
         lb, ub = ca.DM(problem.lower), ca.DM(problem.upper)
         solution = qp(h=half_hess, g=half_grad, lbx=lb - z, ubx=ub - z)
-        return cost, solution["x"], solution["cost"]
+        return cost, solution["x"], -2 * solution["cost"]
 
     def _shooting_qp(self, z: ca.SX, p: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
-        """Cost, step and QP objective of the stage-wise Gauss-Newton QP, solved by HPIPM.
+        """Objective, step and predicted decrease of the stage-wise Gauss-Newton QP (HPIPM).
 
-        Variables ``[ds_0, dv_0, ds_1, dv_1, ..., ds_N]`` (no ``dv`` from stage M
-        on), ``ds_0 = 0``; equality rows ``A_k ds_k + B_k dv_k - ds_{k+1} = 0``.
-        The Hessian blocks ``C_k'C_k`` and gradients ``C_k'r_k`` come from the
+        Variables ``[ds_0, u_0, ds_1, u_1, ..., ds_N]`` with ``u_k = dv_k`` (none
+        from stage M on), ``ds_0 = 0``; equality rows ``A_k ds_k + B_k dv_k - ds_{k+1}
+        = 0``. The Hessian blocks ``C_k'C_k`` and gradients ``C_k'r_k`` come from the
         stage residuals' Jacobian ``C_k`` along the simulated guess.
+
+        With soft inequalities stage by stage (``Shooting.limits``), ``u_k`` also holds
+        stage k's slacks ``sigma_k >= 0`` and, after its equality rows, the stage has
+        the linearized rows ``c_k + L_k (A_k ds_k + B_k dv_k) - sigma_k <= 0`` (``c_k``,
+        ``L_k``: the rows and their Jacobian at the simulated ``s_{k+1}``), with the
+        slack cost ``l1 sum(sigma) + l2 sum(sigma^2)`` (half of it in HPIPM's
+        objective, as the rest). The objective is the cost plus the penalty of the
+        simulated rows.
         """
         problem, s = self.problem, self.settings
-        shooting = problem.shooting
+        shooting, soft = problem.shooting, problem.inequalities
         n, m, n_s, n_v = shooting.n_stages, shooting.n_controlled, shooting.n_s, shooting.n_v
+        n_g = shooting.n_g
         state, move = ca.SX.sym("s", n_s), ca.SX.sym("v", n_v)
         q = ca.SX.sym("q", shooting.stage.nnz_in(2))
         s_next, rows = shooting.stage(state, move, q)
         sv = ca.vertcat(state, move)
         jac_s = ca.jacobian(s_next, sv)
         jac_r = ca.jacobian(rows, sv)
-        linear = ca.Function(
-            "rti_stage",
-            [state, move, q],
-            [s_next, rows, ca.densify(jac_s), ca.mtimes(jac_r.T, jac_r), ca.mtimes(jac_r.T, rows)],
-        )
+        outputs = [
+            s_next,
+            rows,
+            ca.densify(jac_s),
+            ca.mtimes(jac_r.T, jac_r),
+            ca.mtimes(jac_r.T, rows),
+        ]
+        if n_g:
+            limits = shooting.limits(s_next, q)
+            outputs += [limits, ca.densify(ca.jacobian(limits, sv))]
+        linear = ca.Function("rti_stage", [state, move, q], outputs)
         if s.compile:
             linear = compile_function(linear, flags=FAST_FLAGS)
         stage_q = shooting.stage_params(p)
         x = shooting.initial(p)
         moves = ca.reshape(z, n_v, m)
         zero = ca.DM.zeros(n_v)
-        cost, hessians, gradients, jacobians = 0, [], [], []
+        cost, hessians, gradients, blocks, values = 0, [], [], [], []
         for k in range(n):
             move_k = moves[:, k] if k < m else zero
             # a call node, not N inlined copies of the stage (fast to build for many joints)
-            x, rows_k, jac_k, hess_k, grad_k = linear.call([x, move_k, stage_q[:, k]], False, True)
+            x, rows_k, jac_k, hess_k, grad_k, *lim_k = linear.call(
+                [x, move_k, stage_q[:, k]], False, True
+            )
             cost += ca.sumsqr(rows_k)
-            w = n_s + n_v if k < m else n_s  # the stage's variables
-            hessians.append(hess_k[:w, :w])
-            gradients.append(grad_k[:w])
-            jacobians.append(jac_k[:, :w])
+            w = n_s + n_v if k < m else n_s  # the stage's states and moves
+            hessians += [hess_k[:w, :w], soft.l2 * ca.DM.eye(n_g)] if n_g else [hess_k[:w, :w]]
+            gradients += [grad_k[:w], 0.5 * soft.l1 * ca.DM.ones(n_g)] if n_g else [grad_k[:w]]
+            slack_columns = -ca.DM.eye(n_g)
+            block = [(jac_k[:, :w], ca.DM(n_s, n_g))]  # equality rows: [A_k B_k], no slack
+            if n_g:
+                values.append(lim_k[0])
+                block.append((lim_k[1][:, :w], slack_columns))
+            blocks.append(block)
         hessians.append(ca.SX(n_s, n_s))
         gradients.append(ca.SX.zeros(n_s))
-        sizes = [n_s + n_v] * m + [n_s] * (n - m + 1)
+        n_u = [n_v + n_g] * m + [n_g] * (n - m)
+        sizes = [n_s + u for u in n_u] + [n_s]
         offsets = np.cumsum([0, *sizes]).tolist()
         n_w = offsets[-1]
         eye = -ca.DM.eye(n_s)
-        rows_a = []
-        for k, jac in enumerate(jacobians):
-            w = sizes[k]
-            rows_a.append(
-                ca.horzcat(ca.SX(n_s, offsets[k]), jac, eye, ca.SX(n_s, n_w - offsets[k] - w - n_s))
-            )
+        rows_a, lba, uba = [], [], []
+        for k, ((jac, no_slack), *limit) in enumerate(blocks):
+            left, right = ca.SX(n_s, offsets[k]), ca.SX(n_s, n_w - offsets[k] - sizes[k] - n_s)
+            rows_a.append(ca.horzcat(left, jac, no_slack, eye, right))
+            lba.append(ca.DM.zeros(n_s))
+            uba.append(ca.DM.zeros(n_s))
+            if limit:
+                lin, slack = limit[0]
+                rest = ca.SX(n_g, n_w - offsets[k] - sizes[k])
+                rows_a.append(ca.horzcat(ca.SX(n_g, offsets[k]), lin, slack, rest))
+                lba.append(-ca.inf * ca.DM.ones(n_g))
+                uba.append(-values[k])
         a = ca.vertcat(*rows_a)
         h = ca.diagcat(*hessians)
         ridge = 1e-10 * ca.DM.eye(n_w)  # the last stage's state block is otherwise zero
@@ -284,6 +323,9 @@ class RtiSolver(Solver):
             if k < m:
                 lbw.append(ca.DM(lower[k]) - moves[:, k])
                 ubw.append(ca.DM(upper[k]) - moves[:, k])
+            if k < n and n_g:
+                lbw.append(ca.DM.zeros(n_g))
+                ubw.append(inf * ca.DM.ones(n_g))
         qp = ca.conic(
             "rti_hpipm",
             "hpipm",
@@ -291,16 +333,21 @@ class RtiSolver(Solver):
             {
                 **_QP_OPTIONS["hpipm"],
                 "error_on_fail": False,
+                "N": n,
+                "nx": [n_s] * (n + 1),
+                "nu": [*n_u, 0],
+                "ng": [n_g] * n + [0],
             },
         )
         solution = qp(
-            h=h, g=ca.vertcat(*gradients), a=a, lba=0, uba=0,
+            h=h, g=ca.vertcat(*gradients), a=a, lba=ca.vertcat(*lba), uba=ca.vertcat(*uba),
             lbx=ca.vertcat(*lbw), ubx=ca.vertcat(*ubw), x0=ca.DM.zeros(n_w),
             lam_x0=ca.DM.zeros(n_w), lam_a0=ca.DM.zeros(a.size1()),
         )  # fmt: skip
         w = solution["x"]
         step = ca.vertcat(*[w[offsets[k] + n_s : offsets[k] + n_s + n_v] for k in range(m)])
-        return cost, step, solution["cost"]
+        merit = cost + (soft.penalty(ca.vertcat(*values)) if n_g else 0)
+        return merit, step, merit - cost - 2 * solution["cost"]
 
     def _cost(self, z) -> float:
         self._trial[:] = z
@@ -378,18 +425,14 @@ class SoftRtiSolver(Solver):
     ``max_iter`` iterations of the Gauss-Newton SQP with a QP in the moves and the
     slacks per iteration (:class:`~toolbox.controllers.optimizers.sqp.SoftSqpSolver`,
     the condensed form); as in :class:`RtiSolver`, iterations that lower the exact
-    penalty objective count as success (status ``improved``). Multiple shooting
-    does not take soft inequalities yet.
+    penalty objective count as success (status ``improved``). The multiple-shooting
+    form takes the inequalities in its own QP (:class:`RtiSolver`).
     """
 
     def __init__(self, problem: Problem, settings: RtiSettings):
         from toolbox.controllers.optimizers.slack_qp import QP_SOLVERS
         from toolbox.controllers.optimizers.sqp import SoftSqpSolver, SqpSettings
 
-        if settings.formulation == "multiple_shooting":
-            raise ValueError(
-                "rti's multiple_shooting form does not take soft limits; use condensed"
-            )
         if settings.qp_solver not in QP_SOLVERS:
             raise ValueError(
                 f"rti with soft limits needs a QP with general inequalities, one of "
