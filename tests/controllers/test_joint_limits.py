@@ -1,5 +1,6 @@
 """Soft joint limits and velocity tracking in the NMPC, with every optimizer and the wrappers."""
 
+import dataclasses
 from pathlib import Path
 
 import casadi as ca
@@ -13,6 +14,8 @@ from toolbox.controllers.adaptive import AdaptiveSettings
 from toolbox.controllers.nmpc import NMPCSettings, PositionLimits, VelocityLimits
 from toolbox.controllers.optimizers import (
     BobyqaSettings,
+    Fatrop,
+    FatropSettings,
     IpoptSettings,
     SoftInequalities,
     SqpSettings,
@@ -32,6 +35,8 @@ OPTIMIZERS = {
     "sqp": Sqp(SqpSettings(compile=False)),
     "bobyqa": Bobyqa(BobyqaSettings(compile=False)),
     "rti": Rti(RtiSettings(compile=False)),
+    "fatrop": Fatrop(FatropSettings()),
+    "rti_multiple_shooting": Rti(RtiSettings("multiple_shooting", compile=False)),
 }
 
 
@@ -68,10 +73,11 @@ def test_the_arm_stays_within_a_limit_the_reference_passes(name):
     assert np.rad2deg(unlimited.outputs[:, 0]).max() > 30.0  # without the limit it goes past
 
 
-def test_velocity_limits_hold_with_the_sqp():
+@pytest.mark.parametrize("name", ["sqp", "rti_multiple_shooting"])
+def test_velocity_limits_hold(name):
     plant = RobotArm2DOF()
     s = settings(velocity_limits=VelocityLimits(max_deg_s=(30.0, 30.0)))
-    controller = nmpc(plant, Sqp(SqpSettings(compile=False)), s)
+    controller = nmpc(plant, OPTIMIZERS[name], s)
     result = run_closed_loop(Rig(plant, controller, PAST_THE_LIMIT), 2.0)
     speeds = np.rad2deg(result.states[:, 2:])
     assert np.abs(speeds).max() <= 30.0 + 1.0
@@ -242,12 +248,107 @@ def test_limits_under_a_time_budget(name):
     assert not timed.stats["deadline_missed"].any()
 
 
-def test_rti_takes_limits_only_in_its_condensed_form_with_a_general_qp():
+def test_rti_with_limits_needs_a_general_qp_in_its_condensed_form():
     plant = RobotArm2DOF()
     limited = settings(joint_limits=LIMITS)
-    for rti, message in (
-        (RtiSettings(formulation="multiple_shooting", compile=False), "multiple_shooting"),
-        (RtiSettings(qp_solver="osqp", compile=False), "general inequalities"),
-    ):
-        with pytest.raises(ValueError, match=message):
-            nmpc(plant, Rti(rti), limited).build()
+    with pytest.raises(ValueError, match="general inequalities"):
+        nmpc(plant, Rti(RtiSettings(qp_solver="osqp", compile=False)), limited).build()
+    nmpc(plant, Rti(RtiSettings("multiple_shooting", compile=False)), limited).build()
+
+
+def stage_sums(shooting, z, packed):
+    """Sum of squares of the stages' rows and their limit rows, stacked, along the
+    forward simulation of the moves z."""
+    state, q, total, rows_g = shooting.initial(packed), shooting.stage_params(packed), 0.0, []
+    n_v = shooting.n_v
+    for k in range(shooting.n_stages):
+        move = z[k * n_v : (k + 1) * n_v] if k < shooting.n_controlled else np.zeros(n_v)
+        state, rows = shooting.stage(state, move, q[:, k])
+        total += float(np.sum(np.asarray(rows) ** 2))
+        if shooting.limits is not None:
+            rows_g.append(np.asarray(shooting.limits(state, q[:, k])).ravel())
+    return total, np.concatenate(rows_g) if rows_g else np.zeros(0)
+
+
+def test_the_stages_sum_to_the_objective_with_velocity_weights_and_limits(rng):
+    """The multiple-shooting form is J(z, P) and g(z, P) stage by stage, so its
+    objective (with the slacks at max(g, 0)) is the single-shooting one."""
+    plant = RobotArm2DOF()
+    s = settings(
+        velocity_weights=(0.01, 0.02),
+        joint_limits=LIMITS,
+        velocity_limits=VelocityLimits(max_deg_s=(30.0, 60.0)),
+    )
+    controller = nmpc(plant, Bobyqa(), s)
+    problem = controller.problem(frozenset({"shooting"}))
+    shooting, soft = problem.shooting, problem.inequalities
+    assert shooting.n_g == 2 * 2 + 2 * 2  # two position bounds and two speed rows per joint
+    assert shooting.stage.nnz_in(2) == 2 + 4 + 2  # e, [r(k+1), dr(k+1)], p
+    for _ in range(3):
+        z = rng.uniform(-15, 15, controller.n_z)
+        packed = controller.pack(
+            [0.5, 0.0, 1.0, -0.5], rng.normal(size=2) * 10, [0.01, -0.02],
+            rng.normal(size=(10, 4)), [1.0, 0.7],
+        )  # fmt: skip
+        total, g = stage_sums(shooting, z, packed)
+        assert total == pytest.approx(float(problem.cost(z, packed)), rel=1e-12)
+        np.testing.assert_allclose(g, np.asarray(soft.function(z, packed)).ravel(), atol=1e-9)
+        assert np.max(g) > 0  # past the 20 deg limit at first (0.5 rad), and too fast
+        penalty = float(soft.penalty(g))
+        objective = float(problem.objective(z, packed))
+        assert total + penalty == pytest.approx(objective, rel=1e-12)
+
+
+def test_without_limits_the_shooting_form_has_none(rng):
+    plant = RobotArm2DOF()
+    problem = nmpc(plant, Bobyqa(), settings()).problem(frozenset({"shooting"}))
+    assert problem.shooting.limits is None and problem.shooting.n_g == 0
+
+
+@pytest.fixture(scope="module")
+def limited_optimum():
+    """An NMPC step from rest with the limit binding, and IPOPT's optimum of it."""
+    plant = RobotArm2DOF()
+    controller = nmpc(plant, Ipopt(IpoptSettings(tol=1e-12, compile=False)),
+                      settings(joint_limits=LIMITS))  # fmt: skip
+    x = np.array([0.3, -0.2, 0.0, 0.0])
+    u0 = plant.holding_torque(0.3, -0.2)
+    controller.reset(x, u0=u0)
+    packed = controller.pack(x, u0, np.zeros(2), np.tile(np.deg2rad([40.0, -20.0]), (10, 1)),
+                             [1.0, 1.0])  # fmt: skip
+    result = controller.solver_.solve(packed, np.zeros(controller.n_z))
+    assert result.success
+    return x, u0, packed, result
+
+
+@pytest.mark.parametrize(
+    "optimizer",
+    [
+        Fatrop(FatropSettings()),
+        Rti(RtiSettings("multiple_shooting", max_iter=30, xtol=1e-8, compile=False)),
+    ],
+    ids=["fatrop", "rti_multiple_shooting"],
+)
+def test_the_multiple_shooting_optimizers_reach_the_ipopt_optimum_with_limits(
+    limited_optimum, optimizer
+):
+    x, u0, packed, optimum = limited_optimum
+    plant = RobotArm2DOF()
+    controller = nmpc(plant, optimizer, settings(joint_limits=LIMITS))
+    controller.reset(x, u0=u0)
+    result = controller.solver_.solve(packed, np.zeros(controller.n_z))
+    assert result.success, result.status
+    assert result.cost == pytest.approx(optimum.cost, rel=1e-6)
+    np.testing.assert_allclose(result.z, optimum.z, atol=1e-3)
+
+
+def test_a_shooting_form_without_the_problems_limits_is_refused():
+    """A structured optimizer must not drop the limits: a Problem whose shooting form
+    does not carry its inequalities stage by stage is refused."""
+    plant = RobotArm2DOF()
+    with_limits = nmpc(plant, Bobyqa(), settings(joint_limits=LIMITS)).problem(
+        frozenset({"shooting"})
+    )
+    without = nmpc(plant, Bobyqa(), settings()).problem(frozenset({"shooting"}))
+    with pytest.raises(ValueError, match="inequality rows stage by stage"):
+        dataclasses.replace(with_limits, shooting=without.shooting)

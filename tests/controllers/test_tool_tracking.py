@@ -7,6 +7,7 @@ import pytest
 from toolbox.config_loader import ConfigError
 from toolbox.controllers.nmpc import NMPC, NMPCSettings
 from toolbox.controllers.optimizers import Sqp, SqpSettings
+from toolbox.controllers.optimizers.rti import Rti, RtiSettings
 from toolbox.models.robot_arm import RobotArm2DOF
 from toolbox.predictors.analytic import AnalyticPredictor
 
@@ -92,7 +93,41 @@ def test_a_tool_that_does_not_fit_is_refused(arm):
     with pytest.raises(ConfigError, match="velocity_weights"):
         NMPC(AnalyticPredictor(arm), Sqp(), settings(velocity_weights=(1.0, 1.0)),
              input_limits=arm.input_limits, tool=tip(arm))  # fmt: skip
+
+
+def test_the_stages_with_a_tool_sum_to_the_cost(arm):
+    """The multiple-shooting form has the tool rows: its stages sum to J(z, P)."""
     nmpc = NMPC(AnalyticPredictor(arm), Sqp(), settings(), input_limits=arm.input_limits,
                 tool=tip(arm))  # fmt: skip
-    with pytest.raises(ValueError, match="multiple-shooting"):
-        nmpc.problem({"shooting"})
+    problem = nmpc.problem(frozenset({"shooting"}))
+    shooting = problem.shooting
+    assert shooting.stage.nnz_in(2) == 2 + 2 + 3 + 2  # e, rest posture, tool position, p
+    rng = np.random.default_rng(5)
+    for _ in range(3):
+        ref = np.hstack([rng.normal(size=(6, 2)) * 0.2, rng.normal(size=(6, 3)) * 0.3])
+        packed = nmpc.pack(rng.normal(size=4) * 0.3, rng.normal(size=2) * 10,
+                           [0.01, -0.02], ref, [1.0, 1.0])  # fmt: skip
+        z = rng.uniform(-5, 5, nmpc.n_z)
+        state, q, total = shooting.initial(packed), shooting.stage_params(packed), 0.0
+        for k in range(shooting.n_stages):
+            move = z[2 * k : 2 * k + 2] if k < shooting.n_controlled else np.zeros(2)
+            state, rows = shooting.stage(state, move, q[:, k])
+            total += float(np.sum(np.asarray(rows) ** 2))
+        assert total == pytest.approx(float(problem.cost(z, packed)), rel=1e-12)
+
+
+def test_tool_tracking_with_the_multiple_shooting_rti(arm):
+    """The multiple-shooting RTI brings the tip to the point 5 cm away as the SQP does."""
+    f = AnalyticPredictor(arm)
+    rti = Rti(RtiSettings("multiple_shooting", compile=False))
+    nmpc = NMPC(f, rti, settings(), input_limits=arm.input_limits, tool=tip(arm))
+    x0 = np.array([0.4, 0.6, 0.0, 0.0])
+    arm.reset(x0)
+    nmpc.reset(x0, u0=arm.holding_torque(0.4, 0.6))
+    target = np.asarray(tip(arm)(x0[:2])).ravel() + np.array([0.05, 0.0, 0.03])
+    ref = np.hstack([np.tile(x0[:2], (7, 1)), np.tile(target, (7, 1))])
+    x = x0
+    for _ in range(120):
+        u, _ = nmpc.step(x, ref)
+        x = arm.step(u)
+    assert np.linalg.norm(np.asarray(tip(arm)(x[:2])).ravel() - target) < 1e-3
