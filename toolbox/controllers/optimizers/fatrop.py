@@ -25,6 +25,10 @@ from toolbox.controllers.optimizers.problem import Problem
 
 log = logging.getLogger(__name__)
 
+#: The objective is scaled so that its largest gradient entry at the guess is at most this
+#: (IPOPT's gradient-based scaling, ``nlp_scaling_max_gradient``).
+_MAX_GRADIENT = 100.0
+
 
 @dataclass(frozen=True)
 class FatropSettings:
@@ -99,6 +103,11 @@ class FatropSolver(Solver):
     ``sigma_k >= 0`` (n_g) as controls of its stage after ``v_k``, the
     inequality constraints ``limits(s_k) - sigma_k <= 0`` (linear in the state
     for the NMPC's limits) and their cost ``l1 sum(sigma_k) + l2 sum(sigma_k^2)``.
+
+    FATROP does not scale the problem; each solve scales the objective as IPOPT
+    does by default, so that its largest gradient entry at the guess is at most
+    100 (with limits the slacks' cost alone has a gradient of ``l1``, 1000 per deg
+    by default, which otherwise keeps FATROP's dual infeasibility above ``tol``).
     """
 
     def __init__(self, problem: Problem, settings: FatropSettings):
@@ -169,9 +178,13 @@ class FatropSolver(Solver):
             options["equality"] = equality
         else:
             options.update({"N": n, "nx": [n_s] * (n + 1), "nu": n_u, "ng": [n_s] + [n_g] * n})
-        self._solver = ca.nlpsol(
-            "nmpc_fatrop", "fatrop", {"x": w, "p": p, "f": cost, "g": g}, options
+        # the objective's scale, as IPOPT's gradient-based scaling (FATROP has none)
+        scale = ca.SX.sym("scale")
+        self._gradient = ca.Function(
+            "fatrop_gradient_norm", [w, p], [ca.norm_inf(ca.gradient(cost, w))]
         )
+        nlp = {"x": w, "p": ca.vertcat(p, scale), "f": scale * cost, "g": g}
+        self._solver = ca.nlpsol("nmpc_fatrop", "fatrop", nlp, options)
         n_w = w.numel()
         self._lbw, self._ubw = np.full(n_w, -np.inf), np.full(n_w, np.inf)
         self._lbw[self._move_index] = problem.lower
@@ -195,7 +208,11 @@ class FatropSolver(Solver):
             return OptimizerResult(z0, cost, False, "deadline_reached", 0, 0.0, True)
         w0 = self._guess(z0, params)
         try:
-            sol = self._solver(x0=w0, p=params, lbx=self._lbw, ubx=self._ubw, lbg=self._lbg, ubg=0)
+            scale = _MAX_GRADIENT / max(float(self._gradient(w0, params)), _MAX_GRADIENT)
+            sol = self._solver(
+                x0=w0, p=np.append(params, scale), lbx=self._lbw, ubx=self._ubw,
+                lbg=self._lbg, ubg=0,
+            )  # fmt: skip
         except RuntimeError as err:
             log.debug("FATROP failed: %s", err)
             return OptimizerResult(
