@@ -151,16 +151,15 @@ def test_gauss_newton_with_velocity_weights_matches_the_residual_jacobian(rng):
     np.testing.assert_allclose(h, d.T @ d, rtol=1e-9, atol=1e-9)
 
 
-def test_velocity_tracking_follows_a_ramp_more_closely():
+@pytest.mark.parametrize("name", ["sqp", "rti_multiple_shooting"])
+def test_velocity_tracking_follows_a_ramp_more_closely(name):
     plant = RobotArm2DOF()
     ramp = WaypointReference(
         times=(0.0, 1.5), angles_deg=((0.0, 0.0), (30.0, -30.0)), profile="linear"
     )
     errors = {}
     for weights in (None, (0.05, 0.05)):
-        controller = nmpc(
-            plant, Sqp(SqpSettings(compile=False)), settings(velocity_weights=weights)
-        )
+        controller = nmpc(plant, OPTIMIZERS[name], settings(velocity_weights=weights))
         result = run_closed_loop(Rig(plant, controller, ramp), 1.5)
         middle = slice(30, 90)  # 0.45 s to 1.35 s, on the ramp
         speed_error = result.states[middle, 2:] - ramp.velocity(result.time[middle])
