@@ -84,9 +84,10 @@ def test_velocity_limits_hold(name):
     assert np.rad2deg(result.outputs[-1, 1]) < -10.0  # it still moves toward the reference
 
 
-def test_robust_and_adaptive_wrappers_keep_the_limits():
+@pytest.mark.parametrize("name", ["sqp", "rti_multiple_shooting"])
+def test_robust_and_adaptive_wrappers_keep_the_limits(name):
     plant = RobotArm2DOF()
-    inner = nmpc(plant, Sqp(SqpSettings(compile=False)), settings(joint_limits=LIMITS))
+    inner = nmpc(plant, OPTIMIZERS[name], settings(joint_limits=LIMITS))
     stack = Adaptive(Robust(inner, [(1.0, 1.0), (0.8, 1.0)]), AdaptiveSettings(actuators=(0,)))
     result = run_closed_loop(Rig(plant, stack, PAST_THE_LIMIT), 1.5)
     assert np.rad2deg(result.outputs[:, 0]).max() <= 20.5
