@@ -352,3 +352,19 @@ def test_a_shooting_form_without_the_problems_limits_is_refused():
     without = nmpc(plant, Bobyqa(), settings()).problem(frozenset({"shooting"}))
     with pytest.raises(ValueError, match="inequality rows stage by stage"):
         dataclasses.replace(with_limits, shooting=without.shooting)
+
+
+@pytest.mark.parametrize(
+    "optimizer",
+    [{"optimizer": "fatrop"},
+     {"optimizer": "rti", "rti": {"formulation": "multiple_shooting", "compile": False}}],
+    ids=["fatrop", "rti_multiple_shooting"],
+)  # fmt: skip
+def test_the_multiple_shooting_optimizers_take_velocity_weights_and_limits_from_yaml(optimizer):
+    block = {"horizon": 5, "control_horizon": 2, "velocity_weights": [0.01, 0.01],
+             "joint_limits": {"lower_deg": [-90, -90], "upper_deg": [20, 90]},
+             "velocity_limits": {"max_deg_s": [90, 90]}}  # fmt: skip
+    config = ExperimentConfig.from_dict({"controller": {**optimizer, "nmpc": block}})
+    controller = build_stack(config, build_plant(config)).unwrapped.build()
+    shooting = controller.solver_.problem.shooting
+    assert shooting.n_g == 2 * 2 + 2 * 2 and shooting.stage.nnz_in(2) == 2 + 4 + 2
