@@ -33,10 +33,11 @@ from toolbox.config import ExperimentConfig  # noqa: E402
 from toolbox.experiment import assemble, run_closed_loop  # noqa: E402
 
 
-def variants(config: ExperimentConfig, joint: int) -> dict[str, ExperimentConfig]:
-    """The config with its first fault a lock of ``joint``: nominal and as given."""
+def variants(config: ExperimentConfig, joint: int, onset=None) -> dict[str, ExperimentConfig]:
+    """The config with its first fault a lock of ``joint`` (at ``onset``, s, default the
+    fault's own): nominal and as given."""
     data = config.to_dict()
-    onset = data["faults"][0]["start_time"]
+    onset = data["faults"][0]["start_time"] if onset is None else onset
     data["faults"][0] = {"type": "lock", "joint": joint, "start_time": onset}
     nominal = {**data, "controller": {**data["controller"], "wrappers": []}}
     return {
@@ -68,11 +69,12 @@ def nearest_reachable(plant, frame: str, joint: int, angle: float, q0, targets) 
     return np.array(distances)
 
 
-def study(config: ExperimentConfig, joints, duration: float | None):
-    """Run every (joint, variant); return the table rows and the results."""
+def study(config: ExperimentConfig, joints, duration: float | None, onset=None):
+    """Run every (joint, variant); return the table rows, the results and the nearest
+    reachable distances."""
     rows, results, reach = [], {}, {}
     for joint in joints:
-        for name, variant in variants(config, joint).items():
+        for name, variant in variants(config, joint, onset).items():
             rig = assemble(variant)
             result = run_closed_loop(rig, duration or variant.duration)
             results[(joint, name)] = result
@@ -99,6 +101,7 @@ def study(config: ExperimentConfig, joints, duration: float | None):
                     "after_max_mm": (tool["after"] or {}).get("max_mm"),
                     "recovery_s": tool["recovery_s"],
                     "detection_s": ftc["detection_delay_s"],
+                    "onset_speed_rad_s": ftc["onset_speed_rad_s"],
                     "reachable_rms_mm": 1e3 * float(np.sqrt(np.mean(reachable**2))),
                     "reachable_max_mm": 1e3 * float(reachable.max()),
                     "worst_margin_deg": (metrics["joint_limits"] or {}).get("worst_margin_deg"),
@@ -148,17 +151,19 @@ def main(argv=None) -> None:
     parser.add_argument("config", help="a config with an end-effector reference and a fault")
     parser.add_argument("--joints", type=int, nargs="+", default=[1, 3], help="0-based joints")
     parser.add_argument("--duration", type=float, help="s (default: the config's)")
+    parser.add_argument("--onset", type=float, help="the lock's onset, s (default: the config's)")
     parser.add_argument("--out", type=Path, help="folder for results.md, rows.json, the figure")
     args = parser.parse_args(argv)
     config = ExperimentConfig.from_yaml(args.config)
-    rows, results, reach = study(config, args.joints, args.duration)
+    rows, results, reach = study(config, args.joints, args.duration, args.onset)
     text = table(rows)
     print(text)
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
         (args.out / "results.md").write_text(text + "\n")
         (args.out / "rows.json").write_text(json.dumps(rows, indent=1) + "\n")
-        figure(results, reach, args.out / "joint_lock.png", config.faults[0].start_time)
+        onset = config.faults[0].start_time if args.onset is None else args.onset
+        figure(results, reach, args.out / "joint_lock.png", onset)
 
 
 if __name__ == "__main__":

@@ -293,6 +293,17 @@ def to_markdown(summary: dict) -> str:
         "",
         f"Runs: {r['total']} total, {r['done']} done, {r['failed']} failed.",
         "",
+    ]
+    if "tool_comparisons" in summary:  # an end-effector path: its error is the measure
+        title = "the tool's RMS position error after the first fault (mm, a - b)"
+        lines += _comparison_lines(title, summary["tool_comparisons"])[1:]
+        lines += [
+            "",
+            "The runs follow an end-effector path: their joint-space reference is the rest",
+            "posture, so chi below measures the joints' distance from it, not tracking.",
+            "",
+        ]
+    lines += [
         "## chi summed over intervals and outputs (rad^2)",
         "",
         "| variant | runs | mean | median | p95 |",
@@ -316,22 +327,7 @@ def to_markdown(summary: dict) -> str:
             if table:
                 cells = [_f(table[k][stat][i]) for i in range(len(names)) for k in table]
                 lines.append(f"| {name} | " + " | ".join(cells) + " |")
-    sections = [("chi sum (a - b)", summary["comparisons"])]
-    if "tool_comparisons" in summary:
-        title = "the tool's RMS position error after the first fault (mm, a - b)"
-        sections.append((title, summary["tool_comparisons"]))
-    for title, comparisons in sections:
-        lines += ["", f"## Paired comparisons on {title}", ""]
-        lines += [
-            "| a | b | pairs | a wins | median difference | 95 % CI |",
-            "|---|---|---|---|---|---|",
-        ]
-        for c in comparisons:
-            ci = c["ci95"]
-            lines.append(
-                f"| {c['a']} | {c['b']} | {c['n']} | {_pct(c['win_fraction'])} | "
-                f"{_f(c['median_difference'])} | [{_f(ci[0])}, {_f(ci[1])}] |"
-            )
+    lines += _comparison_lines("chi sum (a - b)", summary["comparisons"])
     for pair, table in summary["win_fractions"].items():
         if table:
             lines += ["", f"## {pair}: fraction of scenarios with lower chi", ""]
@@ -357,6 +353,21 @@ def to_markdown(summary: dict) -> str:
         cells = [_metric_cell(summary["variants"][v].get("metrics", {}).get(k)) for v in variants]
         lines.append(f"| {k} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
+
+
+def _comparison_lines(title: str, comparisons: list[dict]) -> list[str]:
+    lines = ["", f"## Paired comparisons on {title}", ""]
+    lines += [
+        "| a | b | pairs | a wins | median difference | 95 % CI |",
+        "|---|---|---|---|---|---|",
+    ]
+    for c in comparisons:
+        ci = c["ci95"]
+        lines.append(
+            f"| {c['a']} | {c['b']} | {c['n']} | {_pct(c['win_fraction'])} | "
+            f"{_f(c['median_difference'])} | [{_f(ci[0])}, {_f(ci[1])}] |"
+        )
+    return lines
 
 
 def _metric_cell(s: dict | None) -> str:
