@@ -152,3 +152,23 @@ def AdaptiveSettingsFor(actuators):
     from toolbox.controllers.adaptive import AdaptiveSettings
 
     return AdaptiveSettings(actuators=tuple(actuators))
+
+
+def test_the_mass_matrix_isolates_a_lock_the_coupling_spreads(arm):
+    """Both joints at rest; the shoulder is locked and the torque would move it. Through
+    the inertia coupling (|m12| > m22 at th2 = 0.3) the model's elbow speed is off by more
+    than its shoulder's: the velocity residual alone names the elbow, the torque that
+    explains it (M e / dt) the shoulder."""
+    x = np.array([0.2, 0.3, 0.0, 0.0])
+    mass, bias = arm.rigid_body_terms()
+    m = np.asarray(mass(x[:2]))
+    assert abs(m[0, 1]) > m[1, 1]
+    u = np.asarray(bias(x)).ravel() + [5.0, 0.0]  # the elbow held, 5 N m more on the shoulder
+    found = {}
+    for name, matrix in (("velocity", None), ("torque", mass)):
+        diagnoser = LockDiagnoser(nmpc(arm), mass=matrix)
+        diagnoser.reset(x)
+        for k in range(LockSettings().n_samples + 1):
+            diagnosis = diagnoser.update(k * DT, x[:2], x, None if k == 0 else u)
+        found[name] = np.flatnonzero(diagnosis.locked).tolist()
+    assert found == {"velocity": [1], "torque": [0]}

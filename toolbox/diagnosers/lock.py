@@ -9,11 +9,16 @@ parameters, when it has them):
 
 the velocity residual per joint, rad/s. A joint that locks decelerates and then
 stays at rest whatever the torque: its residual is large while its speed is
-about 0. A joint is found locked when, for ``n_samples`` samples in a row, its
-speed is at most ``rest_speed`` and its residual at least ``residual``. A joint
-that merely reverses (speed 0 for a sample, as the model predicts) has a small
-residual; a torque loss leaves the joint moving. A joint that locks at rest
-under a torque that holds it shows nothing until it is asked to move.
+about 0. The lock's reaction is a torque on its own joint only, but through the
+arm's inertia coupling it changes every joint's speed; the torque that explains
+the residual, ``tau_d = M(q) e_k / dt`` (N m, with the arm's mass matrix when the
+plant has a rigid-body model), has it on the locked joint alone, so the candidate
+each sample is the joint with the largest ``|tau_d|``. It is found locked when, for
+``n_samples`` samples in a row, it stays the candidate, its speed is at most
+``rest_speed`` and its residual at least ``residual``. A joint that merely
+reverses (speed 0 for a sample, as the model predicts) has a small residual; a
+torque loss leaves the joint moving. A joint that locks at rest under a torque
+that holds it shows nothing until it is asked to move.
 
 The lock is kept to the end of the run: the diagnosis' ``locked`` mask, which a
 lock-aware controller plans with (:class:`~toolbox.controllers.adaptive.Adaptive`
@@ -56,10 +61,12 @@ class LockSettings:
         require(self.n_samples >= 1, "n_samples", f"must be >= 1, got {self.n_samples}")
 
     def build(self, ctx) -> LockDiagnoser:
-        """Diagnoser ``lock`` on the prediction model of ``ctx.inner``."""
+        """Diagnoser ``lock`` on the prediction model of ``ctx.inner``, with the mass
+        matrix of ``ctx.plant``'s rigid-body model where it has one."""
         if ctx.inner is None or ctx.inner.predictor is None:
             raise ConfigError("type", "the lock diagnoser needs the controller's prediction model")
-        return LockDiagnoser(ctx.inner, self)
+        terms = None if ctx.plant is None else ctx.plant.rigid_body_terms()
+        return LockDiagnoser(ctx.inner, self, mass=None if terms is None else terms[0])
 
 
 class LockDiagnoser(Diagnoser):
@@ -71,6 +78,10 @@ class LockDiagnoser(Diagnoser):
         Gives ``predictor`` (state ``[q, dq, ...]``, one actuator per joint) and
         ``output_index`` (the joint angles) and ``dt``.
     settings : LockSettings, optional
+    mass : ca.Function, optional
+        ``mass(q) -> M`` (n, n), kg m^2, the arm's mass matrix, which isolates the
+        locked joint among those the lock's reaction moves; without it the candidate
+        is the joint with the largest velocity residual.
 
     Attributes
     ----------
@@ -80,7 +91,7 @@ class LockDiagnoser(Diagnoser):
 
     finds_locks = True
 
-    def __init__(self, controller, settings: LockSettings | None = None):
+    def __init__(self, controller, settings: LockSettings | None = None, mass=None):
         f = controller.predictor
         self.settings = LockSettings() if settings is None else settings
         self.n_u = f.n_u
@@ -95,6 +106,7 @@ class LockDiagnoser(Diagnoser):
         self._free = f.parameters.get("free")
         self._dt = f.dt if controller.dt is None else controller.dt
         self._velocities = slice(f.n_u, 2 * f.n_u)
+        self._mass = mass
         self.reset(None)
 
     def reset(self, x0) -> None:
@@ -102,6 +114,7 @@ class LockDiagnoser(Diagnoser):
         self._count = np.zeros(self.n_u, int)
         self._previous = None
         self._residual = np.full(self.n_u, np.nan)
+        self._torque = np.full(self.n_u, np.nan)
         self._events: list[dict] = []
 
     def _params(self) -> np.ndarray:
@@ -116,15 +129,22 @@ class LockDiagnoser(Diagnoser):
             predicted = self.predictor.step(self._previous, u_applied, self._params())
             speed = x[self._velocities]
             self._residual = speed - predicted[self._velocities]
-            refused = (np.abs(speed) <= self.settings.rest_speed) & (
-                np.abs(self._residual) >= self.settings.residual
+            self._torque = self._residual
+            if self._mass is not None:  # the torque that explains it: on the locked joint
+                mass = np.asarray(self._mass(self._previous[: self.n_u]))
+                self._torque = mass @ self._residual / self._dt
+            candidate = int(np.argmax(np.where(self.locked, -np.inf, np.abs(self._torque))))
+            refused = (
+                abs(speed[candidate]) <= self.settings.rest_speed
+                and abs(self._residual[candidate]) >= self.settings.residual
             )
-            self._count = np.where(refused & ~self.locked, self._count + 1, 0)
-            for joint in np.flatnonzero(self._count >= self.settings.n_samples):
-                self.locked[joint] = True
-                self._events.append(
-                    {"type": "joint_lock", "joint": int(joint), "time": round(t, 9)}
-                )
+            count = self._count[candidate] + 1 if refused else 0
+            self._count[:] = 0
+            self._count[candidate] = count
+            if count >= self.settings.n_samples:
+                self.locked[candidate] = True
+                self._count[candidate] = 0
+                self._events.append({"type": "joint_lock", "joint": candidate, "time": round(t, 9)})
         self._previous = x.copy()
         out = Diagnosis.healthy(self.n_u, self.n_y)
         out.residual = np.abs(self._residual)
@@ -136,5 +156,7 @@ class LockDiagnoser(Diagnoser):
         return list(self._events)
 
     def diagnostics(self) -> dict[str, np.ndarray]:
-        """``lock_residual`` (n_u,): the velocity residual of this sample, rad/s."""
-        return {"lock_residual": self._residual.copy()}
+        """``lock_residual`` (n_u,): the velocity residual of this sample, rad/s, and
+        ``lock_torque`` (n_u,): the torque that explains it, N m (rad/s without a mass
+        matrix)."""
+        return {"lock_residual": self._residual.copy(), "lock_torque": self._torque.copy()}
