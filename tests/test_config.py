@@ -139,8 +139,10 @@ def test_every_example_experiment_keeps_its_meaning(path):
         assert {k: dumped[k] for k in data["controller"]["estimator"]} == data["controller"][
             "estimator"
         ]
-    faults = data.get("faults", [])
-    assert [FAULT.dump(f) for f in config.faults] == [{"type": "loss", **f} for f in faults]
+    faults = [{"type": "loss", **f} for f in data.get("faults", [])]
+    dumped = [FAULT.dump(f) for f in config.faults]  # with the keys left at their defaults
+    assert [{k: d[k] for k in f} for d, f in zip(dumped, faults)] == faults
+    assert len(dumped) == len(faults)
     reference, dumped = {"type": "steps", **data["reference"]}, REFERENCE.dump(config.reference)
     assert {k: dumped[k] for k in reference} == reference
     assert ExperimentConfig.from_yaml(path) == ExperimentConfig.from_dict(config.to_dict())
