@@ -17,15 +17,16 @@ from __future__ import annotations
 
 import argparse
 import copy
+import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from toolbox.campaign import run_configs
 from toolbox.config import ExperimentConfig
 from toolbox.config_loader import load_yaml
 from toolbox.plotting import plot_overlay
 from toolbox.result import Result
-from toolbox.runs import run_all
 
 OFFSETS = ("parallel_model", "disturbance_observer")
 WINDOW_S = 0.5
@@ -83,7 +84,8 @@ def main(argv=None) -> None:
     for path in args.configs:
         studied.update(variants(path, args.duration))
     configs = {name: config for name, (config, _, _) in studied.items()}
-    runs = run_all(configs, jobs=args.jobs)
+    with tempfile.TemporaryDirectory() as scratch:  # the runs' folders; results kept here
+        runs = run_configs(configs, scratch, workers=args.jobs, progress=False)
     if args.figures is not None:
         figures: dict[str, dict] = {}
         for name, (_, figure, offset) in studied.items():

@@ -133,3 +133,60 @@ def test_non_finite_and_absurd_values_exit_2_before_anything_is_built(
     assert main(["run", path, "--out", str(tmp_path / "o")]) == 2
     assert key in one_error_line(capsys)
     assert not (tmp_path / "o").exists()
+
+
+def broken_config(folder, name):
+    """Valid as a config; fails when run (the FCC model file does not exist)."""
+    controller = {**THREE_STEPS["controller"], "predictor": "fcc", "fcc": {"model": "none.json"}}
+    return write_config(folder, name, controller=controller, duration=0.2)
+
+
+def test_compare_on_workers_reports_a_failing_run_by_name_quietly(tmp_path, capfd):
+    paths = [write_config(tmp_path, "ok", duration=0.2), broken_config(tmp_path, "broken")]
+    out = tmp_path / "cmp"
+    assert main(["compare", *paths, "--out", str(out), "--jobs", "2", "-q"]) == 1
+    captured = capfd.readouterr()  # the worker processes' output too
+    lines = [line for line in captured.err.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith("toolbox: run broken failed: ConfigError: ")
+    assert "none.json" in lines[0]
+    assert "distributed" not in captured.out + captured.err and "INFO" not in captured.err
+    report = json.loads((out / "compare.json").read_text())
+    assert list(report["runs"]) == ["ok"] and list(report["failures"]) == ["broken"]
+    assert "- broken: ConfigError: controller.fcc.model" in (out / "compare.md").read_text()
+    assert (out / "runs" / "ok" / "trajectories.png").is_file()
+
+
+@pytest.mark.parametrize("jobs", ["1", "2"])
+def test_an_interrupted_compare_prints_one_line(tmp_path, monkeypatch, capfd, jobs):
+    """Ctrl-C after the first run (in this process, or in the client loop on Dask)."""
+    import dask.distributed
+
+    import toolbox.campaign.engine as engine
+
+    if jobs == "1":
+        execute, calls = engine.execute, []
+
+        def first_then_interrupt(task):
+            calls.append(task)
+            if len(calls) > 1:
+                raise KeyboardInterrupt
+            return execute(task)
+
+        monkeypatch.setattr(engine, "execute", first_then_interrupt)
+    else:
+        real = dask.distributed.as_completed
+
+        def first_then_interrupt(futures):
+            for future in real(futures):
+                yield future
+                raise KeyboardInterrupt
+
+        monkeypatch.setattr(dask.distributed, "as_completed", first_then_interrupt)
+    paths = [write_config(tmp_path, name, duration=0.2) for name in ("a", "b", "c")]
+    out = tmp_path / "cmp"
+    assert main(["compare", *paths, "--out", str(out), "--jobs", jobs, "-q"]) == 130
+    err = capfd.readouterr().err
+    assert [line for line in err.splitlines() if line.strip()] == ["toolbox: interrupted"]
+    done = [p.parent.name for p in (out / "runs").glob("*/metrics.json")]
+    assert 1 <= len(done) and (len(done) == 1 or jobs == "2")  # the workers may have gone on
+    assert not (out / "compare.md").exists()

@@ -47,8 +47,23 @@ def test_claims_are_checked_on_the_numbers():
     assert holds == [True, False, False, True, True, False]
 
 
+@pytest.fixture
+def engine_tasks(monkeypatch):
+    """The tasks the campaign engine executes (in this process: ``--jobs 1``)."""
+    import toolbox.campaign.engine as engine
+
+    tasks, execute = [], engine.execute
+
+    def recording(task):
+        tasks.append(task)
+        return execute(task)
+
+    monkeypatch.setattr(engine, "execute", recording)
+    return tasks
+
+
 @pytest.mark.parametrize("optimizer", ["bobyqa"])
-def test_paper_command_writes_tables_and_figures(tmp_path, optimizer, capsys):
+def test_paper_command_writes_tables_and_figures(tmp_path, optimizer, capsys, engine_tasks):
     out = tmp_path / "paper"
     code = main(
         [
@@ -98,9 +113,13 @@ def test_paper_command_writes_tables_and_figures(tmp_path, optimizer, capsys):
     assert config["controller"]["nmpc"]["change_weights"] == [9000.0, 9000.0]
     runs = sorted((out / "runs").iterdir())
     assert runs and all((run / "trajectories.png").stat().st_size > 10_000 for run in runs)
+    # every run went through the campaign engine, into the folder it is listed under
+    assert sorted(t["run_id"] for t in engine_tasks) == [run.name for run in runs]
+    assert len(runs) == 9 and all(t["out"] == str(out) for t in engine_tasks)
+    assert all(json.loads((run / "run.json").read_text())["run_id"] == run.name for run in runs)
 
 
-def test_compare_command_runs_configs_and_rejects_duplicates(tmp_path, capsys):
+def test_compare_command_runs_configs_and_rejects_duplicates(tmp_path, capsys, engine_tasks):
     import yaml
 
     paths = []
@@ -116,6 +135,7 @@ def test_compare_command_runs_configs_and_rejects_duplicates(tmp_path, capsys):
     assert set(entries) == {"a_bobyqa", "b_ipopt"}
     assert (out / "compare.png").is_file() and (out / "runs" / "a_bobyqa" / "result.npz").is_file()
     assert "a_bobyqa" in (out / "compare.md").read_text()
+    assert sorted(t["run_id"] for t in engine_tasks) == ["a_bobyqa", "b_ipopt"]  # the engine's
     assert main(["compare", paths[0], paths[0], "--out", str(out)]) == 2
     assert "names must be unique" in capsys.readouterr().err
 

@@ -9,7 +9,7 @@ import pytest
 from matplotlib.figure import Figure
 
 from toolbox.models import ActuatorFault
-from toolbox.plotting import plot_overlay, plot_result, plot_tool
+from toolbox.plotting import plot_overlay, plot_result, plot_tool, save_figure
 from toolbox.result import Result, RunFacts
 
 
@@ -139,3 +139,12 @@ def test_the_tool_figure_draws_the_path_in_its_widest_plane_and_the_error(tmp_pa
     result.tool_positions = None
     with pytest.raises(ValueError, match="no tool signals"):
         plot_tool(result)
+
+
+def test_save_figure_writes_the_suffix_format_whole(tmp_path):
+    fig = Figure()
+    fig.add_subplot().plot([0, 1], [1, 0])
+    png = save_figure(fig, tmp_path / "new" / "a.png")
+    svg = save_figure(fig, tmp_path / "new" / "a.svg")
+    assert png.read_bytes().startswith(b"\x89PNG") and b"<svg" in svg.read_bytes()
+    assert sorted(p.name for p in (tmp_path / "new").iterdir()) == ["a.png", "a.svg"]  # no .tmp

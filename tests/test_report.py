@@ -8,6 +8,7 @@ from toolbox.report import (
     format_failures,
     format_metrics,
     interval_letters,
+    one_line,
     side_by_side_table,
 )
 
@@ -76,3 +77,10 @@ def test_entry_and_failures():
         "toolbox: run a failed: ValueError: x",
         "toolbox: run b failed: KeyError",
     ]
+
+
+def test_one_line_keeps_the_type_and_the_whole_message_on_one_line():
+    assert one_line(ValueError("bad\n  more detail")) == "ValueError: bad more detail"
+    assert one_line(KeyError()) == "KeyError"
+    assert one_line(ValueError("a\nb"), with_type=False) == "a b"
+    assert one_line("No space left\non device") == "No space left on device"

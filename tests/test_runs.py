@@ -1,13 +1,18 @@
-"""Running a set of configs (a failing run loses no other) and writing one run's files."""
+"""Running a set of named configs on the campaign engine (a failing run loses no other),
+``--jobs``, and writing one run's files."""
 
+import argparse
 import json
 import os
 import stat
 
+import numpy as np
 import pytest
 
+from toolbox.campaign import Runs, RunStore, run_configs
 from toolbox.config import ExperimentConfig
-from toolbox.runs import Runs, default_jobs, one_line, prepare_folder, run_all, write_run
+from toolbox.experiment import run_experiment
+from toolbox.runs import add_jobs_option, prepare_folder, write_run
 
 FAST = {
     "duration": 0.15,
@@ -30,39 +35,66 @@ def failing(name):
     return config(name, predictor="fcc", fcc={"model": "/nonexistent/fcc_model.json"})
 
 
-@pytest.mark.parametrize("jobs", [1, 2])
-def test_a_failing_run_is_reported_and_the_others_are_handed_over(tmp_path, jobs):
+@pytest.mark.parametrize("workers", [1, 2])
+def test_a_failing_run_is_reported_by_name_and_the_others_are_stored(tmp_path, workers):
     configs = {"first": config("first"), "broken": failing("broken"), "last": config("last")}
-    written = []
-
-    def write(name, result):
-        write_run(tmp_path / name, configs[name], result, figure=False)
-        written.append(name)
-
-    runs = run_all(configs, jobs=jobs, on_result=write, quiet=True)
+    runs = run_configs(configs, tmp_path, workers=workers, progress=False)
     assert isinstance(runs, Runs)
-    assert list(runs.results) == ["first", "last"] and sorted(written) == ["first", "last"]
+    assert list(runs.results) == list(runs.metrics) == ["first", "last"]
     (error,) = runs.failures.values()
     assert list(runs.failures) == ["broken"]
     assert error.startswith("ConfigError: controller.fcc.model") and "\n" not in error
+    store = RunStore(tmp_path)
     for name in ("first", "last"):
-        metrics = json.loads((tmp_path / name / "metrics.json").read_text())
-        assert len(metrics["chi"]["th1"]) == 4
-    assert not (tmp_path / "broken").exists()
+        folder = store.path(name)
+        names = sorted(p.name for p in folder.iterdir())
+        assert names == [
+            "config.yaml",
+            "metrics.json",
+            "result.json",
+            "result.npz",
+            "run.json",
+            "trajectories.png",
+        ]
+        metrics = json.loads((folder / "metrics.json").read_text())
+        assert len(metrics["chi"]["th1"]) == 4  # the intervals after 0.15 s are NaN
+        np.testing.assert_equal(metrics["chi"], runs.metrics[name]["chi"])
+        np.testing.assert_equal(runs.results[name].metrics()["chi"], metrics["chi"])  # read back
+        assert ExperimentConfig.from_yaml(folder / "config.yaml") == configs[name]
+    assert store.state("broken") == "failed"
+    assert "Traceback" in store.error("broken")["traceback"]
 
 
-def test_one_line_keeps_the_type_and_first_line():
-    assert one_line(ValueError("bad\nmore detail")) == "ValueError: bad"
-    assert one_line(KeyError()) == "KeyError"
+def test_a_run_of_an_existing_name_runs_again(tmp_path):
+    first = run_configs({"one": config("one")}, tmp_path, workers=1, progress=False)
+    again = run_configs({"one": failing("one")}, tmp_path, workers=1, progress=False)
+    assert list(first.results) == ["one"] and list(again.failures) == ["one"]
+    folder = RunStore(tmp_path).path("one")
+    assert sorted(p.name for p in folder.iterdir()) == ["config.yaml", "error.json", "run.json"]
 
 
-def test_default_jobs():
-    assert default_jobs(3) == 3 and 1 <= default_jobs() <= 2
+@pytest.mark.parametrize("name", ["a/b", "..", ""])
+def test_a_run_name_must_be_a_folder_name(tmp_path, name):
+    with pytest.raises(ValueError, match="must be a plain folder name"):
+        run_configs({name: config("x")}, tmp_path, workers=1, progress=False)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_jobs_option_maps_to_workers(capsys):
+    parser = argparse.ArgumentParser()
+    add_jobs_option(parser)
+    assert parser.parse_args([]).jobs is None
+    assert parser.parse_args(["--jobs", "0"]).jobs is None
+    assert parser.parse_args(["--jobs", "3"]).jobs == 3
+    for bad in ("-1", "two"):
+        with pytest.raises(SystemExit):
+            parser.parse_args(["--jobs", bad])
+        assert "expected an integer >= 0" in capsys.readouterr().err
 
 
 def test_write_run_writes_all_files_or_none(tmp_path):
     cfg = config("one")
-    result = run_all({"one": cfg}, quiet=True).results["one"]
+    result = run_experiment(cfg)
     out = tmp_path / "run"
     write_run(out, cfg, result)
     names = sorted(p.name for p in out.iterdir())

@@ -12,7 +12,9 @@ import logging
 import sys
 from pathlib import Path
 
+from toolbox.campaign.engine import quiet_dask
 from toolbox.config_loader import ConfigError
+from toolbox.report import one_line
 
 log = logging.getLogger("toolbox")
 
@@ -62,25 +64,21 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _one_line(text: str) -> str:
-    return " ".join(str(text).split())
-
-
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING)
-    for name in ("distributed", "dask", "bokeh", "tornado"):  # as the sweep's workers
-        logging.getLogger(name).setLevel(logging.INFO if args.verbose else logging.WARNING)
+    quiet_dask(args.verbose)  # here and in the campaign engine's worker processes
     try:
         return args.func(args)
     except ConfigError as err:
-        print(f"toolbox: invalid config: {_one_line(err)}", file=sys.stderr)
+        print(f"toolbox: invalid config: {one_line(err, with_type=False)}", file=sys.stderr)
     except (FileNotFoundError, ValueError) as err:
-        print(f"toolbox: {_one_line(err)}", file=sys.stderr)
+        print(f"toolbox: {one_line(err, with_type=False)}", file=sys.stderr)
     except OSError as err:  # an output that cannot be written after all (disk full, ...)
         where = f" {err.filename}" if err.filename else ""
-        print(f"toolbox: cannot write{where}: {_one_line(err.strerror or err)}", file=sys.stderr)
+        reason = one_line(err.strerror or err, with_type=False)
+        print(f"toolbox: cannot write{where}: {reason}", file=sys.stderr)
     except KeyboardInterrupt:
         print("toolbox: interrupted", file=sys.stderr)
         return 130

@@ -9,7 +9,7 @@ from toolbox.config import ExperimentConfig
 from toolbox.config_loader import ConfigError
 from toolbox.io import write_json, write_text
 from toolbox.report import chi_table, entry, format_failures
-from toolbox.runs import default_jobs, prepare_folder, run_all, write_run
+from toolbox.runs import add_jobs_option, prepare_folder
 
 
 def load_configs(paths: list[str], duration: float | None = None) -> dict[str, ExperimentConfig]:
@@ -37,10 +37,14 @@ def run_compare(
     paths: list[str],
     out: Path,
     duration: float | None = None,
-    jobs: int = 1,
+    jobs: int | None = 1,
     quiet: bool = False,
 ) -> tuple[dict, dict[str, str]]:
     """Run each config file; write ``compare.md``, ``compare.json``, overlay figures and runs.
+
+    The runs go on the campaign engine (:func:`toolbox.campaign.run_configs`), in
+    ``jobs`` worker processes (None: one per core; 1: in this process), each into
+    ``out/runs/<name>/``.
 
     Returns
     -------
@@ -49,18 +53,15 @@ def run_compare(
     failures : dict of str to str
         Run name -> one-line error of the runs that failed (also in ``compare.json``).
     """
+    from toolbox.campaign import run_configs
     from toolbox.plotting import plot_overlay
 
     configs = load_configs(paths, duration)
     out = prepare_folder(out)
-    metrics = {}
-
-    def write(name: str, result) -> None:
-        metrics[name] = write_run(out / "runs" / name, configs[name], result)
-
-    runs = run_all(configs, jobs=jobs, on_result=write, quiet=quiet)
+    runs = run_configs(configs, out, jobs, progress=not quiet)
     entries = {
-        name: entry(metrics[name], result.facts.controller) for name, result in runs.results.items()
+        name: entry(runs.metrics[name], result.facts.controller)
+        for name, result in runs.results.items()
     }
     write_json(out / "compare.json", {"runs": entries, "failures": runs.failures})
     text = "## Comparison\n\nchi (rad^2) per interval.\n\n" + chi_table(entries)
@@ -83,7 +84,7 @@ def _command(args) -> int:
         args.configs,
         Path(args.out),
         duration=args.duration,
-        jobs=default_jobs(args.jobs),
+        jobs=args.jobs,
         quiet=args.quiet,
     )
     print((Path(args.out) / "compare.md").read_text())
@@ -99,6 +100,6 @@ def add_subcommands(subparsers) -> None:
     p.add_argument("configs", nargs="+", help="experiment YAML files")
     p.add_argument("--out", default="runs/compare", help="output folder (default runs/compare)")
     p.add_argument("--duration", type=float, help="override every config's simulated time, s")
-    p.add_argument("--jobs", type=int, default=0, help="processes (default: up to 2)")
+    add_jobs_option(p)
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_command)

@@ -8,6 +8,7 @@ and then with the other one, and writes the tables, the figures and each run.
 from __future__ import annotations
 
 import logging
+import os
 import sys
 import time
 from pathlib import Path
@@ -17,7 +18,7 @@ import numpy as np
 from toolbox.io import write_json, write_text
 from toolbox.presets import PAPER_FAULT, PAPER_TABLE3, PRESETS, baseline_config, paper_configs
 from toolbox.report import chi_table, format_failures, interval_letters, side_by_side_table
-from toolbox.runs import default_jobs, prepare_folder, run_all, write_run
+from toolbox.runs import add_jobs_option, prepare_folder
 
 log = logging.getLogger(__name__)
 
@@ -220,15 +221,20 @@ def run_paper(
     optimizer: str = "bobyqa",
     compare: bool = True,
     duration: float = 40.0,
-    jobs: int = 1,
+    jobs: int | None = 1,
     preset: str = "tuned",
     quiet: bool = False,
 ) -> dict:
     """Run the paper's experiment and write tables, figures and runs into ``out``.
 
-    Returns the content of ``table.json``; failed runs are listed under
-    ``failures`` (name -> one-line error) and left out of the tables.
+    The runs go on the campaign engine (:func:`toolbox.campaign.run_configs`),
+    in ``jobs`` worker processes (None: one per core; 1: in this process),
+    each into ``out/runs/<optimizer>_<controller>/`` (``baseline_lqr`` for the
+    LQR baseline). Returns the content of ``table.json``; failed runs are
+    listed under ``failures`` (name -> one-line error) and left out of the tables.
     """
+    from toolbox.campaign import run_configs
+
     out = prepare_folder(out)
     optimizers = [optimizer] + ([o for o in OPTIMIZERS if o != optimizer] if compare else [])
     configs = {
@@ -237,21 +243,19 @@ def run_paper(
         for name, c in paper_configs(predictor, o, duration, preset).items()
     }
     configs["baseline/lqr"] = baseline_config(duration)
-    entries = {}
-
-    def write(key: str, result) -> None:
-        # figures 5 to 8 overlay these runs; each run's folder has its own trajectories.png
-        metrics = write_run(out / "runs" / key.replace("/", "_"), configs[key], result)
-        entries[key] = summarize(result, metrics)
+    folders = {key.replace("/", "_"): key for key in configs}  # the runs' folder names
 
     start = time.perf_counter()
-    runs = run_all(configs, jobs=jobs, on_result=write, quiet=quiet)
+    runs = run_configs(
+        {folder: configs[key] for folder, key in folders.items()}, out, jobs, progress=not quiet
+    )
     wall = time.perf_counter() - start
+    results = {folders[folder]: result for folder, result in runs.results.items()}
+    failures = {folders[folder]: error for folder, error in runs.failures.items()}
     tables: dict[str, dict] = {o: {} for o in [*optimizers, "baseline"]}
-    for key in configs:
-        if key in entries:
-            o, name = key.split("/")
-            tables[o][name] = entries[key]
+    for key, result in results.items():
+        o, name = key.split("/")
+        tables[o][name] = summarize(result, runs.metrics[key.replace("/", "_")])
     baseline = tables.pop("baseline")
     primary = tables[optimizer]
     summary = {
@@ -266,8 +270,8 @@ def run_paper(
         "optimizers": tables,
         "baseline": baseline,
     }
-    if runs.failures:
-        summary["failures"] = runs.failures
+    if failures:
+        summary["failures"] = failures
     write_json(out / "table.json", summary)
     text = markdown_table(
         {**primary, **baseline},
@@ -280,15 +284,16 @@ def run_paper(
     for claim in summary["claims"]:
         why = " (why: see docs/results.md)" if claim["holds"] is False else ""
         text += f"- {verdicts[claim['holds']]}: {claim['claim']}{why}\n"
-    if runs.failures:
+    if failures:
         text += "\n## Failed runs\n\n"
-        text += "".join(f"- {name}: {error}\n" for name, error in runs.failures.items())
-    text += f"\nWall time of all runs: {wall:.1f} s ({jobs} process(es)).\n"
+        text += "".join(f"- {name}: {error}\n" for name, error in failures.items())
+    processes = jobs or os.cpu_count() or 1
+    text += f"\nWall time of all runs: {wall:.1f} s ({processes} process(es)).\n"
     write_text(out / "table.md", text)
     if len(tables) > 1:
         write_text(out / "optimizers.md", markdown_optimizers(tables))
     prefix = f"{optimizer}/"
-    primary_results = {k[len(prefix) :]: r for k, r in runs.results.items() if k.startswith(prefix)}
+    primary_results = {k[len(prefix) :]: r for k, r in results.items() if k.startswith(prefix)}
     draw_figures(primary_results, out)
     return summary
 
@@ -312,7 +317,7 @@ def _command(args) -> int:
         optimizer=args.optimizer,
         compare=not args.no_compare,
         duration=args.duration,
-        jobs=default_jobs(args.jobs),
+        jobs=args.jobs,
         preset=args.preset,
         quiet=args.quiet,
     )
@@ -355,7 +360,7 @@ def add_subcommands(subparsers) -> None:
         help="NMPC weights: Table 2 as printed, or tuned (no overshoot)",
     )
     p.add_argument("--duration", type=float, default=40.0, help="simulated time, s")
-    p.add_argument("--jobs", type=int, default=0, help="processes (default: up to 2)")
+    add_jobs_option(p)
     p.add_argument("--no-compare", action="store_true", help="skip the other optimizer")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_command)

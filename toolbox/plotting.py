@@ -15,10 +15,20 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from toolbox.ftc import tool_metrics
+from toolbox.io import atomic_write
 from toolbox.references import CartesianReference
 
 OUTSIDE = {"loc": "upper left", "bbox_to_anchor": (1.01, 1.0), "borderaxespad": 0.0}
 """Legend keywords that put it beside the axes, on the right, where it covers no data."""
+
+
+def save_figure(fig: Figure, path: str | Path) -> Path:
+    """Save ``fig`` at 110 dpi, atomically (its folder created if missing); the format is
+    the file's suffix (``.png``, ``.svg``, ...)."""
+    path = Path(path)
+    fmt = path.suffix.lstrip(".") or "png"
+    atomic_write(path, lambda f: fig.savefig(f, format=fmt, dpi=110))
+    return path
 
 
 class PlainLogFormatter(mticker.LogFormatter):
@@ -137,8 +147,7 @@ def plot_overlay(
         fig.suptitle(title)
     fig.tight_layout(rect=(0, 0.06 if len(results) > 3 else 0, 1, 1))
     if path is not None:
-        Path(path).parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(path, dpi=110)
+        save_figure(fig, path)
     return fig
 
 
@@ -272,6 +281,5 @@ def plot_tool(result, path: str | Path | None = None, title: str | None = None) 
     fig.suptitle(title or result.facts.name)
     fig.tight_layout()
     if path is not None:
-        Path(path).parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(path, dpi=110)
+        save_figure(fig, path)
     return fig

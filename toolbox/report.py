@@ -152,3 +152,21 @@ def side_by_side_table(tables: dict[str, dict[str, dict]], row_label: str = "run
 def format_failures(failures: dict[str, str]) -> str:
     """One line per failed run: ``toolbox: run NAME failed: ERROR``."""
     return "\n".join(f"toolbox: run {name} failed: {error}" for name, error in failures.items())
+
+
+def one_line(error: BaseException | str, with_type: bool = True) -> str:
+    """An error as one line: ``TypeName: message``, every run of whitespace in the
+    message (newlines too) turned into one space.
+
+    Parameters
+    ----------
+    error : exception or str
+        The error, or a message (which has no type to name).
+    with_type : bool
+        Start with the exception's type name (``KeyError`` alone for an empty message).
+    """
+    message = " ".join(str(error).split())
+    if not with_type or isinstance(error, str):
+        return message
+    name = type(error).__name__
+    return f"{name}: {message}" if message else name

@@ -17,9 +17,8 @@ SUBCOMMANDS = ("show", "rerun")
 
 def _command(args) -> int:
     from toolbox.campaign import dry_run, load_sweep, run_sweep
-    from toolbox.campaign.engine import check_scheduler, quiet_dask
+    from toolbox.campaign.engine import check_scheduler
 
-    quiet_dask(getattr(args, "verbose", False))
     if args.scheduler:
         check_scheduler(args.scheduler, insecure=args.insecure)
     sweep = load_sweep(args.sweep)  # every run validated before anything runs or is written

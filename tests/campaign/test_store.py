@@ -1,4 +1,5 @@
 import json
+from pathlib import Path
 
 from toolbox.campaign.store import DONE, FAILED, TODO, RunStore, write_bytes, write_text
 
@@ -38,6 +39,32 @@ def test_metrics_are_written_after_the_result(tmp_path, monkeypatch):
 
     store.finish("abc", {"chi": {}}, FakeResult())
     assert order == [("result", TODO)] and store.state("abc") == DONE
+
+
+def test_the_figure_is_drawn_before_the_metrics_and_reset_makes_a_run_todo(tmp_path):
+    store = RunStore(tmp_path)
+    order = []
+
+    class FakeResult:
+        def save(self, path):
+            Path(path).write_bytes(b"npz")
+            Path(path).with_suffix(".json").write_text("{}")
+
+        def plot(self, path, title):
+            order.append((title, store.state("abc")))
+            Path(path).write_bytes(b"png")
+
+    store.begin("abc", {"name": "x"}, {"variant": None, "scenario": None})
+    store.finish("abc", {"chi": {}}, FakeResult(), figure="x: NMPC")
+    assert order == [("x: NMPC", TODO)] and store.state("abc") == DONE
+    (store.path("abc") / "notes.txt").write_text("mine")
+    store.reset("abc")
+    assert store.state("abc") == TODO
+    left = sorted(p.name for p in store.path("abc").iterdir())
+    assert left == ["config.yaml", "notes.txt", "run.json"]  # the outcome's files are gone
+    store.fail("abc", "ValueError: x")
+    store.reset("abc")
+    assert store.state("abc") == TODO
 
 
 def test_the_layout_is_runs_then_the_run_id(tmp_path):

@@ -1,4 +1,5 @@
-"""A whole campaign: validate the sweep, run what is pending, keep the summary up to date."""
+"""A whole campaign: validate the sweep, run what is pending, keep the summary up to date;
+and a set of named runs (``toolbox paper``, ``toolbox compare``) on the same engine."""
 
 from __future__ import annotations
 
@@ -7,9 +8,10 @@ import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
-from toolbox.campaign.engine import controller_shape, pending, run_campaign
+from toolbox.campaign.engine import controller_shape, pending, run_campaign, run_tasks
 from toolbox.campaign.figures import campaign_figures, save_figures
 from toolbox.campaign.spec import Sweep, load_sweep
 from toolbox.campaign.store import DONE, FAILED, TODO, RunStore, write_json, write_text
@@ -116,6 +118,94 @@ def run_sweep(
         raise
     summary = write_summary(out, sweep, recs, figures=True)
     return {"counts": counts, "summary": summary}
+
+
+@dataclass
+class Runs:
+    """Outcome of :func:`run_configs`.
+
+    Attributes
+    ----------
+    results : dict of str to Result
+        The runs that finished, in the order of the configs (read back from their folders).
+    metrics : dict of str to dict
+        Their metrics (:meth:`Result.metrics`, as in their ``metrics.json``).
+    failures : dict of str to str
+        The runs that raised, in the order of the configs: name -> one-line error
+        (``TypeName: message``); the traceback is in the run's ``error.json``.
+    """
+
+    results: dict = field(default_factory=dict)
+    metrics: dict[str, dict] = field(default_factory=dict)
+    failures: dict[str, str] = field(default_factory=dict)
+
+
+def run_configs(
+    configs: dict, out: str | Path, workers: int | None = None, progress: bool = True, client=None
+) -> Runs:
+    """Run named configs on the campaign engine, each into ``out/runs/<name>/``.
+
+    Each run's folder gets what a sweep's run with ``save: full`` gets
+    (``config.yaml``, ``run.json``, ``result.npz``/``.json``, ``metrics.json``;
+    ``error.json`` if it raised) and ``trajectories.png``. A run that raises
+    stops no other. What an earlier run of the same name left is replaced: the
+    runs always run.
+
+    Parameters
+    ----------
+    configs : dict of str to ExperimentConfig
+        Name (a plain folder name) -> config.
+    out : path
+        Output folder.
+    workers : int, optional
+        Worker processes of a local Dask cluster (default: one per core); 1: the
+        runs go one after the other in this process.
+    progress, client :
+        As for :func:`toolbox.campaign.engine.run_tasks`.
+
+    Raises
+    ------
+    ValueError
+        For a name that is not a plain folder name (``a/b``, ``..``).
+    """
+    from toolbox.result import Result
+
+    for name in configs:
+        if not name or Path(name).name != name or name in (".", ".."):
+            raise ValueError(f"run name {name!r}: must be a plain folder name")
+    store = RunStore(out)
+    store.clean()
+    tasks = []
+    for name, config in configs.items():
+        store.reset(name)
+        tasks.append(
+            {
+                "run_id": name,
+                "config": config.to_dict(),
+                "base_dir": config.base_dir,
+                "out": str(out),
+                "save": "full",
+                "figure": True,
+                "variant": None,
+                "scenario": None,
+            }
+        )
+    outcomes = {}
+
+    def keep(outcome: dict) -> None:
+        outcomes[outcome["run_id"]] = outcome
+
+    in_process = workers == 1 and client is None
+    run_tasks(tasks, workers, None, progress, keep, client, in_process=in_process)
+    runs = Runs()
+    for name in configs:
+        outcome = outcomes[name]
+        if outcome["state"] == DONE:
+            runs.results[name] = Result.load(store.path(name) / "result.npz")
+            runs.metrics[name] = outcome["metrics"]
+        else:
+            runs.failures[name] = outcome["error"]
+    return runs
 
 
 def dry_run(sweep: Sweep, out: str | Path, workers: int | None = None, probe_s: float = 5.0):

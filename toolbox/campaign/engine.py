@@ -1,7 +1,11 @@
-"""Run a sweep's runs on Dask: workers build, run and store; the client tracks and summarizes.
+"""Run a set of runs on Dask: workers build, run and store; the client tracks and summarizes.
 
-Tasks carry plain data only (the resolved config dict, the run id, the output
-folder), so nothing from CasADi or NLopt is pickled. A worker keeps the
+The runs of a sweep and the named runs of ``toolbox paper`` and ``toolbox
+compare`` go through :func:`run_tasks`: on a local cluster of worker
+processes, on an existing scheduler, or one after the other here in this
+process (``toolbox paper --jobs 1``). Tasks carry plain data only (the
+resolved config dict, the run id, the output folder), so nothing from CasADi
+or NLopt is pickled. A worker keeps the
 controllers it built in a small per-thread LRU cache keyed by the controller
 *shape* (the config's ``controller`` and ``plant`` sections: everything the
 controller is built from; faults, reference, duration and name are not
@@ -30,6 +34,7 @@ from collections.abc import Callable
 
 from toolbox.campaign.spec import Run, Sweep, canonical_json
 from toolbox.campaign.store import DONE, FAILED, TODO, RunStore
+from toolbox.report import one_line
 
 log = logging.getLogger(__name__)
 
@@ -75,9 +80,12 @@ def execute(task: dict) -> dict:
     Parameters
     ----------
     task : dict
-        ``run_id``, ``config`` (resolved config dict), ``base_dir`` (the folder its
-        relative paths resolve against, or None), ``out`` (campaign folder),
-        ``save`` (``metrics`` or ``full``), ``variant`` and ``scenario``.
+        ``run_id`` (also the run's folder name), ``config`` (resolved config dict),
+        ``base_dir`` (the folder its relative paths resolve against, or None),
+        ``out`` (campaign folder), ``save`` (``metrics`` or ``full``), ``variant``
+        and ``scenario`` (None for a run that is not part of a sweep); optionally
+        ``figure``: also draw ``trajectories.png`` (:meth:`Result.plot`) before
+        ``metrics.json``.
 
     Returns
     -------
@@ -106,10 +114,11 @@ def execute(task: dict) -> dict:
         result = run_closed_loop(rig, config.duration)
         loop_s = time.perf_counter() - loop_start
         metrics = result.metrics()
-        store.finish(run_id, metrics, result if task["save"] == "full" else None)
+        figure = f"{config.name}: {result.facts.controller}" if task.get("figure") else None
+        store.finish(run_id, metrics, result if task["save"] == "full" else None, figure)
     except Exception as err:
         _forget(shape)  # a controller that raised mid-run is not reused
-        line = f"{type(err).__name__}: {err}".splitlines()[0]
+        line = one_line(err)
         store.fail(run_id, line, traceback.format_exc())
         return {"run_id": run_id, "state": FAILED, "error": line}
     elapsed = time.perf_counter() - start
@@ -239,17 +248,59 @@ def run_campaign(
         The loaded sweep.
     out : path
         Campaign folder; runs go to ``out/runs/<run id>/``.
-    workers, scheduler :
-        Local worker processes (default: one per core), or the address of an
-        existing Dask scheduler instead.
     retry_failed : bool
         Rerun failed runs too (done runs are never rerun).
+    workers, scheduler, progress, on_result, client :
+        As for :func:`run_tasks`.
+
+    Returns
+    -------
+    dict
+        The counts of :func:`run_tasks`.
+    """
+    store = RunStore(out)
+    store.clean()
+    runs = pending(sweep, store, retry_failed)
+    tasks = [task_of(run, out, sweep.save, sweep.base_dir) for run in runs]
+    return run_tasks(tasks, workers, scheduler, progress, on_result, client, desc="sweep")
+
+
+def run_tasks(
+    tasks: list[dict],
+    workers: int | None = None,
+    scheduler: str | None = None,
+    progress: bool = True,
+    on_result: Callable[[dict], None] | None = None,
+    client=None,
+    desc: str = "runs",
+    in_process: bool = False,
+) -> dict:
+    """Run tasks (see :func:`execute`) and return the counts; a failing run stops no other.
+
+    The tasks are submitted ordered by controller shape, so that a worker's
+    cached controller serves the runs that follow.
+
+    Parameters
+    ----------
+    tasks : list of dict
+        The runs, as plain data (:func:`task_of`); each stores itself under
+        ``task["out"]``.
+    workers : int, optional
+        Local worker processes (default: one per core).
+    scheduler : str, optional
+        Address of an existing Dask scheduler instead of a local cluster.
     progress : bool
-        Show a progress bar with the ETA.
+        Show a progress bar with the ETA (labelled ``desc``).
     on_result : callable, optional
-        Called on the client with each task's outcome (see :func:`execute`), as runs end.
+        Called here with each task's outcome (see :func:`execute`), as runs end.
     client : dask.distributed.Client, optional
         Use this client (and leave it open) instead of opening one.
+    desc : str
+        Label of the progress bar.
+    in_process : bool
+        Run the tasks one after the other in this process, without Dask
+        (``workers``, ``scheduler`` and ``client`` are then not used); an
+        interrupt stops them at once.
 
     Returns
     -------
@@ -258,42 +309,28 @@ def run_campaign(
         ``run_s`` (sum of the runs' times on the workers, storage included) and
         ``loop_s`` (sum of their closed-loop simulation times).
     """
-    from dask.distributed import as_completed
-
-    store = RunStore(out)
-    store.clean()
-    runs = sorted(pending(sweep, store, retry_failed), key=lambda r: controller_shape(r.config))
-    counts = {"submitted": len(runs), "done": 0, "failed": 0, "wall_s": 0.0}
+    tasks = sorted(tasks, key=lambda t: controller_shape(t["config"], t.get("base_dir")))
+    counts = {"submitted": len(tasks), "done": 0, "failed": 0, "wall_s": 0.0}
     counts.update(run_s=0.0, loop_s=0.0)
-    if not runs:
+    if not tasks:
         return counts
-    own = client is None
+    own = client is None and not in_process
     cluster = None
     if own:
         client, cluster = open_client(workers, scheduler)
     start = time.perf_counter()
     bar = None
     try:
-        if progress and importlib.util.find_spec("bokeh") is not None:
-            link = getattr(client, "dashboard_link", None)
-            print(f"dask dashboard: {link}  ({len(client.scheduler_info()['workers'])} workers)")
-        futures = [
-            client.submit(
-                execute, task_of(run, out, sweep.save, sweep.base_dir), key=f"run-{run.run_id}"
-            )
-            for run in runs
-        ]
-        bar = _bar(len(runs), progress)
-        for future in as_completed(futures):
-            try:
-                outcome = future.result()
-            except Exception as err:  # the worker died (KilledWorker) or the task was lost
-                line = f"{type(err).__name__}: {err}".splitlines()[0]
-                run_id = future.key.removeprefix("run-")
-                if store.state(run_id) != DONE:
-                    store.fail(run_id, line, traceback.format_exc())
-                outcome = {"run_id": run_id, "state": store.state(run_id), "error": line}
-            future.release()
+        if in_process:
+            outcomes = (execute(task) for task in tasks)
+        else:
+            if progress and importlib.util.find_spec("bokeh") is not None:
+                link = getattr(client, "dashboard_link", None)
+                n_workers = len(client.scheduler_info()["workers"])
+                print(f"dask dashboard: {link}  ({n_workers} workers)")
+            outcomes = _on_dask(client, tasks)
+        bar = _bar(len(tasks), progress, desc)
+        for outcome in outcomes:
             counts[outcome["state"]] = counts.get(outcome["state"], 0) + 1
             counts["run_s"] += outcome.get("elapsed_s", 0.0)
             counts["loop_s"] += outcome.get("loop_s", 0.0)
@@ -306,6 +343,8 @@ def run_campaign(
         if bar is not None:  # also on an interrupt: the next line starts on its own
             bar.close()
         counts["wall_s"] = time.perf_counter() - start
+        if in_process:
+            _local.controllers = None  # as a closed worker: no controller outlives the runs
         if own:
             client.close()
             if cluster is not None:
@@ -313,9 +352,29 @@ def run_campaign(
     return counts
 
 
-def _bar(total: int, enabled: bool):
+def _on_dask(client, tasks: list[dict]):
+    """The tasks' outcomes on Dask, as they end; a lost task is stored as failed."""
+    from dask.distributed import as_completed
+
+    futures = [client.submit(execute, task, key=f"run-{task['run_id']}") for task in tasks]
+    outs = {task["run_id"]: task["out"] for task in tasks}
+    for future in as_completed(futures):
+        try:
+            outcome = future.result()
+        except Exception as err:  # the worker died (KilledWorker) or the task was lost
+            line = one_line(err)
+            run_id = future.key.removeprefix("run-")
+            store = RunStore(outs[run_id])
+            if store.state(run_id) != DONE:
+                store.fail(run_id, line, traceback.format_exc())
+            outcome = {"run_id": run_id, "state": store.state(run_id), "error": line}
+        future.release()
+        yield outcome
+
+
+def _bar(total: int, enabled: bool, desc: str):
     if not enabled:
         return None
     from tqdm import tqdm
 
-    return tqdm(total=total, unit="run", desc="sweep", smoothing=0.1)
+    return tqdm(total=total, unit="run", desc=desc, smoothing=0.1)

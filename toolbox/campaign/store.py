@@ -2,7 +2,8 @@
 
 A run's folder holds ``config.yaml`` and ``run.json`` (variant, scenario)
 from its start, ``result.npz``/``result.json`` when the sweep saves full
-results, then ``metrics.json``, written last: a run is *done* exactly when
+results (and ``trajectories.png`` for the named runs of ``toolbox paper`` and
+``toolbox compare``), then ``metrics.json``, written last: a run is *done* exactly when
 ``metrics.json`` exists. Every file goes through a temporary file and a
 rename, so a process killed at any moment leaves either the whole file or
 none (at most a hidden ``.*.tmp`` file, removed by :meth:`RunStore.clean`).
@@ -19,6 +20,8 @@ from toolbox.config_loader import config_yaml
 from toolbox.io import atomic_write, write_json
 
 DONE, FAILED, TODO = "done", "failed", "todo"
+#: The files of a run's outcome (:meth:`RunStore.reset` removes them)
+OUTCOME_FILES = ("metrics.json", "error.json", "result.npz", "result.json", "trajectories.png")
 __all__ = ["DONE", "FAILED", "TODO", "RunStore", "write_bytes", "write_json", "write_text"]
 
 
@@ -71,17 +74,26 @@ class RunStore:
         atomic_write(folder / "config.yaml", lambda f: f.write(text.encode()))
         write_json(folder / "run.json", {"run_id": run_id, **info})
 
-    def finish(self, run_id: str, metrics: dict, result=None) -> None:
-        """Record a finished run: the result files (if given), then ``metrics.json`` last."""
+    def finish(self, run_id: str, metrics: dict, result=None, figure: str | None = None) -> None:
+        """Record a finished run: the result files (if given) and, with a ``figure`` title,
+        ``trajectories.png`` (:meth:`Result.plot`), then ``metrics.json`` last."""
         folder = self.path(run_id)
         if result is not None:
             result.save(folder / "result.npz")
+        if figure is not None:
+            result.plot(folder / "trajectories.png", title=figure)
         write_json(folder / "metrics.json", metrics)
         (folder / "error.json").unlink(missing_ok=True)
 
     def fail(self, run_id: str, error: str, traceback: str = "") -> None:
         """Record a run that raised: ``error.json`` with the one-line error and the traceback."""
         write_json(self.path(run_id) / "error.json", {"error": error, "traceback": traceback})
+
+    def reset(self, run_id: str) -> None:
+        """Remove what a run's earlier outcome left (its state becomes *todo*), so that it
+        runs again; other files in its folder are left alone."""
+        for name in OUTCOME_FILES:
+            (self.path(run_id) / name).unlink(missing_ok=True)
 
     def metrics(self, run_id: str) -> dict | None:
         """The metrics of a done run, None otherwise."""

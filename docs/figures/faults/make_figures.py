@@ -13,16 +13,17 @@ from __future__ import annotations
 
 import argparse
 import math
+import tempfile
 from dataclasses import replace
 from pathlib import Path
 
+from toolbox.campaign import run_configs
 from toolbox.config import ExperimentConfig
 from toolbox.controllers.adaptive import AdaptiveSettings
 from toolbox.controllers.robust import RobustSettings
 from toolbox.io import write_json, write_text
 from toolbox.models.faults import delivered_torques
 from toolbox.plotting import plot_overlay
-from toolbox.runs import run_all
 
 HERE = Path(__file__).resolve().parent
 EXAMPLES = HERE.parents[2] / "examples" / "configs" / "faults"
@@ -91,7 +92,8 @@ def main() -> None:
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--duration", type=float, default=40.0)
     args = p.parse_args()
-    runs = run_all(configs(args.duration), jobs=args.jobs)
+    with tempfile.TemporaryDirectory() as scratch:  # the runs' folders; results kept here
+        runs = run_configs(configs(args.duration), scratch, workers=args.jobs)
     if runs.failures:
         raise SystemExit(f"failed runs: {runs.failures}")
     for kind in TYPES:
