@@ -253,9 +253,9 @@ def run_paper(
     results = {folders[folder]: result for folder, result in runs.results.items()}
     failures = {folders[folder]: error for folder, error in runs.failures.items()}
     tables: dict[str, dict] = {o: {} for o in [*optimizers, "baseline"]}
-    for key, result in results.items():
-        o, name = key.split("/")
-        tables[o][name] = summarize(result, runs.metrics[key.replace("/", "_")])
+    for folder, result in runs.results.items():
+        o, name = folders[folder].split("/")
+        tables[o][name] = summarize(result, runs.metrics[folder])
     baseline = tables.pop("baseline")
     primary = tables[optimizer]
     summary = {
