@@ -260,7 +260,7 @@ def run_campaign(
     """
     store = RunStore(out)
     store.clean()
-    runs = pending(sweep, store, retry_failed)
+    runs = sorted(pending(sweep, store, retry_failed), key=lambda r: controller_shape(r.config))
     tasks = [task_of(run, out, sweep.save, sweep.base_dir) for run in runs]
     return run_tasks(tasks, workers, scheduler, progress, on_result, client, desc="sweep")
 
@@ -277,8 +277,8 @@ def run_tasks(
 ) -> dict:
     """Run tasks (see :func:`execute`) and return the counts; a failing run stops no other.
 
-    The tasks are submitted ordered by controller shape, so that a worker's
-    cached controller serves the runs that follow.
+    The tasks are submitted in their order (a sweep's are ordered by controller
+    shape, so that a worker's cached controller serves the runs that follow).
 
     Parameters
     ----------
@@ -309,7 +309,6 @@ def run_tasks(
         ``run_s`` (sum of the runs' times on the workers, storage included) and
         ``loop_s`` (sum of their closed-loop simulation times).
     """
-    tasks = sorted(tasks, key=lambda t: controller_shape(t["config"], t.get("base_dir")))
     counts = {"submitted": len(tasks), "done": 0, "failed": 0, "wall_s": 0.0}
     counts.update(run_s=0.0, loop_s=0.0)
     if not tasks:
