@@ -25,6 +25,7 @@ import numpy as np
 
 from toolbox.models import rigid_body
 from toolbox.models.urdf_arm import ROBOTS, UrdfArm, robot_urdf
+from toolbox.report import one_line
 
 ROOT = Path(__file__).resolve().parents[1]
 ARMS = {
@@ -52,7 +53,7 @@ def adam_forward_dynamics(arm: UrdfArm):
         mass = kin_dyn.mass_matrix(ca.SX.eye(4), q)[6:, 6:]
         bias = kin_dyn.bias_force(ca.SX.eye(4), q, ca.SX.zeros(6), dq)[6:]
     except Exception as error:  # noqa: BLE001 - reported, not hidden
-        return None, f"{type(error).__name__}: {str(error).splitlines()[0][:80]}"
+        return None, one_line(error)[:100]
     ddq = ca.solve(mass, tau - bias - ca.DM(arm.damping) * dq)
     return ca.Function("adam_fd", [q, dq, tau], [ddq]), ""
 
