@@ -93,3 +93,16 @@ def test_a_robust_wrapper_with_lock_scenarios_assembles_from_a_config():
     data["controller"]["wrappers"][0]["locks"] = [1, 1]
     with pytest.raises(ConfigError, match="locks"):
         ExperimentConfig.from_dict(data)
+
+
+def test_a_run_folder_of_a_tool_path_has_the_tool_figure(runs, tmp_path):
+    from toolbox.runs import write_run
+
+    write_run(tmp_path / "run", config(True), runs[True])
+    assert {"trajectories.png", "tool.png", "metrics.json"} <= {
+        p.name for p in (tmp_path / "run").iterdir()
+    }
+    write_run(tmp_path / "steps", ExperimentConfig(), runs[True].__class__.load(
+        runs[True].save(tmp_path / "copy")
+    ))  # fmt: skip
+    assert (tmp_path / "steps" / "tool.png").exists()  # the figures follow the result

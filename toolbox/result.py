@@ -320,3 +320,19 @@ class Result:
         from toolbox.plotting import plot_result
 
         return plot_result(self, path=path, title=title)
+
+    def draw(self, folder: str | Path, title: str | None = None) -> list[Path]:
+        """A run folder's figures: ``trajectories.png`` (:meth:`plot`) and, for a run with an
+        end-effector reference, ``tool.png`` (:func:`toolbox.plotting.plot_tool`); returns
+        their paths."""
+        import matplotlib.pyplot as plt
+
+        from toolbox.plotting import plot_tool
+
+        folder = Path(folder)
+        paths = [folder / "trajectories.png"]
+        plt.close(self.plot(paths[0], title=title))
+        if self.tool_positions is not None:
+            paths.append(folder / "tool.png")
+            plt.close(plot_tool(self, paths[1], title=title))
+        return paths

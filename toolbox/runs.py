@@ -67,7 +67,8 @@ def prepare_folder(folder: str | Path) -> Path:
 def write_run(
     out: str | Path, config: ExperimentConfig, result: Result, figure: bool = True
 ) -> dict:
-    """Write ``result.npz``/``.json``, ``config.yaml``, ``metrics.json`` and a PNG into ``out``.
+    """Write ``result.npz``/``.json``, ``config.yaml``, ``metrics.json`` and the figures
+    (:meth:`Result.draw`) into ``out``.
 
     The files are written into a staging folder inside ``out`` and moved into
     place only when all of them are complete, so a failure leaves no partial
@@ -81,8 +82,7 @@ def write_run(
         metrics = result.metrics()
         write_json(staging / "metrics.json", metrics)
         if figure:
-            title = f"{config.name}: {result.facts.controller}"
-            result.plot(staging / "trajectories.png", title=title)
+            result.draw(staging, title=f"{config.name}: {result.facts.controller}")
         for path in sorted(staging.iterdir()):
             os.replace(path, out / path.name)
     finally:

@@ -50,9 +50,9 @@ def test_the_figure_is_drawn_before_the_metrics_and_reset_makes_a_run_todo(tmp_p
             Path(path).write_bytes(b"npz")
             Path(path).with_suffix(".json").write_text("{}")
 
-        def plot(self, path, title):
+        def draw(self, folder, title):
             order.append((title, store.state("abc")))
-            Path(path).write_bytes(b"png")
+            (Path(folder) / "trajectories.png").write_bytes(b"png")
 
     store.begin("abc", {"name": "x"}, {"variant": None, "scenario": None})
     store.finish("abc", {"chi": {}}, FakeResult(), figure="x: NMPC")

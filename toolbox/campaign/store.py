@@ -76,12 +76,12 @@ class RunStore:
 
     def finish(self, run_id: str, metrics: dict, result=None, figure: str | None = None) -> None:
         """Record a finished run: the result files (if given) and, with a ``figure`` title,
-        ``trajectories.png`` (:meth:`Result.plot`), then ``metrics.json`` last."""
+        its figures (``trajectories.png``, :meth:`Result.draw`), then ``metrics.json`` last."""
         folder = self.path(run_id)
         if result is not None:
             result.save(folder / "result.npz")
         if figure is not None:
-            result.plot(folder / "trajectories.png", title=figure)
+            result.draw(folder, title=figure)
         write_json(folder / "metrics.json", metrics)
         (folder / "error.json").unlink(missing_ok=True)
 
