@@ -4,7 +4,20 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from toolbox.campaign.figures import campaign_figures
-from toolbox.campaign.summary import bootstrap_median_ci, chi_sum, summarize, to_markdown
+from toolbox.campaign.summary import (
+    beats_later,
+    bootstrap_median_ci,
+    bootstrap_rate_ci,
+    chi_sum,
+    claims,
+    compare,
+    diagnosis_rates,
+    paired,
+    stats,
+    summarize,
+    to_markdown,
+    win_table,
+)
 
 
 def metrics(th1, th2, step_ms=1.0, before=1.0):
@@ -216,3 +229,285 @@ def test_the_bootstrap_interval_widens_with_the_level(diff, levels, seed):
     lo_a, hi_a = bootstrap_median_ci(diff, n_boot=200, seed=seed, level=low)
     lo_b, hi_b = bootstrap_median_ci(diff, n_boot=200, seed=seed, level=high)
     assert lo_b <= lo_a <= hi_a <= hi_b
+
+
+def test_stats_p95_is_the_95th_percentile_and_none_is_counted_apart():
+    s = stats([*range(101), None, float("nan")])
+    assert s == {"n": 101, "n_none": 1, "mean": 50.0, "median": 50.0, "p95": 95.0}
+
+
+def spread_records(n=14):
+    """n scenarios where adaptive - nominal chi sums spread (the interval depends on the seed)."""
+    rng = np.random.default_rng(3)
+    recs = []
+    for i in range(n):
+        recs.append(record("nominal", 0.3, float(i), metrics([1, 4, 4], [1, 2, 2])))
+        th1 = [1, 2, float(rng.uniform(0, 8))]
+        recs.append(record("adaptive", 0.3, float(i), metrics(th1, [1, 1, 1])))
+    return recs
+
+
+def test_the_default_summary_is_2000_resamples_seeded_0():
+    """docs/campaigns.md: the intervals are from 2000 resamples, seeded; a summary
+    recomputed from the stored runs is the same summary (on these data the intervals
+    depend on the seed)."""
+    recs = spread_records()
+    default = summarize(recs, ["nominal", "adaptive"])
+    assert default == summarize(recs, ["nominal", "adaptive"], n_boot=2000, seed=0)
+    assert compare(recs, "adaptive", "nominal") == default["comparisons"][0]
+    d = np.random.default_rng(0).normal(size=40)
+    assert bootstrap_median_ci(d) == bootstrap_median_ci(d, n_boot=2000, seed=0)
+    flags = [True] * 7 + [False] * 143
+    assert bootstrap_rate_ci(flags) == bootstrap_rate_ci(flags, n_boot=2000, seed=0)
+    runs = DIAGNOSED * 10
+    assert diagnosis_rates(runs) == diagnosis_rates(runs, n_boot=2000, seed=0)
+
+
+def test_the_comparison_interval_uses_the_summary_seed():
+    recs = spread_records()
+    a = summarize(recs, ["nominal", "adaptive"], n_boot=300, seed=3)["comparisons"][0]
+    assert a == compare(recs, "adaptive", "nominal", n_boot=300, seed=3)
+    diff = [chi_sum(ma) - chi_sum(mb) for ma, mb in paired(recs, "adaptive", "nominal")]
+    assert a["ci95"] == bootstrap_median_ci(diff, n_boot=300, seed=3)
+    other = compare(recs, "adaptive", "nominal", n_boot=300, seed=4)
+    assert other["ci95"] != a["ci95"]  # the seed matters on these data
+
+
+def test_a_scenario_missing_one_variant_is_left_out_of_the_pairs(records):
+    """A failed adaptive run (no metrics) and a scenario only nominal ran: not paired."""
+    recs = [*records, record("nominal", 0.9, 15.0, metrics([1, 1, 1], [1, 1, 1]))]
+    recs.append(record("adaptive", 0.9, 15.0, None, state="failed"))
+    recs.append(record("robust", 0.3, 5.0, metrics([0, 0, 0], [0, 0, 0])))  # not compared
+    pairs = paired(recs, "adaptive", "nominal")
+    assert len(pairs) == 4 and all(ma["chi"]["th2"] == [1, 1, 1] for ma, _ in pairs)
+    c = compare(recs, "adaptive", "nominal", n_boot=50)
+    assert (c["n"], c["win_fraction"]) == (4, 0.75)
+
+
+def test_a_comparison_without_pairs_has_no_fraction_difference_or_interval(records):
+    c = compare(records, "adaptive", "robust", n_boot=50)
+    assert c == {
+        "a": "adaptive", "b": "robust", "n": 0,
+        "win_fraction": None, "median_difference": None, "ci95": [None, None],
+    }  # fmt: skip
+
+
+def test_an_interval_one_variant_did_not_reach_is_not_counted():
+    """Per interval, only the scenarios where both chi values are finite count."""
+    nan = float("nan")
+    recs = [record("nominal", 0.3, 5.0, metrics([1, 2, 3], [1, 2, 3]))]
+    recs.append(record("adaptive", 0.3, 5.0, metrics([1, 1, nan], [1, 1, 1])))
+    recs.append(record("nominal", 0.6, 5.0, metrics([1, 2, nan], [1, 2, 3])))
+    recs.append(record("adaptive", 0.6, 5.0, metrics([1, 3, 1], [1, 1, 1])))
+    wins = win_table(recs, "adaptive", "nominal")
+    assert wins == {"th1": [0.0, 0.5, None], "th2": [0.0, 1.0, 1.0]}
+
+
+def test_beating_means_lower_chi_in_each_later_interval_of_each_output():
+    a = metrics([1, 3, 1], [1, 1, 3])  # a's b vs b's b, a's c vs b's c, never across
+    b = metrics([1, 5, 2], [1, 2, 4])
+    assert beats_later(a, b)
+    assert not beats_later(a, metrics([1, 5, 1], [1, 2, 4]))  # a tie is not a win
+    assert not beats_later(a, metrics([0, 5, 2], [0, 2, 2.5]))  # c of th2 is lost
+
+
+def test_claims_name_nominal_as_reference_wherever_it_is_listed(records):
+    claims = [c["claim"] for c in summarize(records, ["adaptive", "nominal"], n_boot=20)["claims"]]
+    assert claims == ["adaptive beats nominal in intervals b, c for every output"]
+    s = summarize(records, ["adaptive", "nominal"], n_boot=20)
+    assert list(s["win_fractions"]) == ["adaptive vs nominal"]
+
+
+def test_without_nominal_the_first_variant_is_the_reference(records):
+    """Exactly adaptive and robust: the reference is the first listed, and both of the
+    adaptive-robust claims are made; a claim no scenario tests has no fraction."""
+    recs = [{**r, "variant": "robust"} if r["variant"] == "nominal" else r for r in records]
+    s = summarize(recs, ["robust", "adaptive"], n_boot=20)
+    assert list(s["win_fractions"]) == ["adaptive vs robust"]
+    claims = {c["claim"]: (c["n"], c["fraction"]) for c in s["claims"]}
+    assert claims == {
+        "adaptive beats robust in intervals b, c for every output": (4, 0.75),
+        "adaptive is best overall (lowest chi sum of all variants)": (4, 0.75),
+        "adaptive costs less computation than robust (median step time)": (4, 0.0),
+    }
+    none = claims_of(records, ["nominal", "robust"])
+    assert none["robust is worse than nominal before the fault (chi before the onset)"] == (0, None)
+
+
+def claims_of(records, variants):
+    return {c["claim"]: (c["n"], c["fraction"]) for c in claims(records, variants)}
+
+
+def test_ties_in_step_time_or_chi_before_the_fault_are_not_claimed(records):
+    """Equal median step times: adaptive does not cost less; equal chi before the onset:
+    robust is not worse."""
+    extra = []
+    for r in records:
+        if r["variant"] == "nominal":
+            robust = metrics([1, 3, 3], [1, 1.5, 1.5], step_ms=2.0, before=1.0)
+            extra.append({**r, "variant": "robust", "metrics": robust, "run_id": r["run_id"] + "r"})
+    got = claims_of(records + extra, ["nominal", "robust", "adaptive"])
+    assert got["adaptive costs less computation than robust (median step time)"] == (4, 0.0)
+    assert got["robust is worse than nominal before the fault (chi before the onset)"] == (4, 0.0)
+
+
+def test_intervals_past_the_alphabet_are_numbered():
+    recs = [record("nominal", 0.3, 5.0, metrics(range(28), range(28)))]
+    names = summarize(recs, ["nominal"], n_boot=20)["intervals"]
+    assert names[:2] == ["a", "b"] and names[25:] == ["z", "26", "27"]
+
+
+def ftc_of(isolated, false_alarms, before, *faults):
+    """An ftc metrics entry of a run with a diagnoser; faults: (actuator, detected,
+    detection delay s, gain settling s)."""
+    keys = ("actuator", "detected", "detection_delay_s", "gain_settling_s")
+    return {
+        "isolated": isolated,
+        "false_alarms": false_alarms,
+        "false_alarms_before_onset": before,
+        "per_fault": [dict(zip(keys, f)) for f in faults],
+    }
+
+
+DIAGNOSED = [
+    {"ftc": ftc_of(True, 0, 0, (0, True, 0.4, 0.8), (None, False, None, None))},
+    {"ftc": ftc_of(False, 2, 1, (1, True, 0.6, 1.0))},  # settles at exactly 1 s: in time
+    {"ftc": ftc_of(None, 1, 0, (None, True, 0.1, None))},  # a sensor fault only
+    {"ftc": ftc_of(False, 0, 0, (0, False, None, None), (1, True, 0.2, 1.5))},
+    {"ftc": {"chi_before_fault": {}}},  # a run without a diagnoser: not counted
+]
+
+
+def test_diagnosis_rates_count_runs_and_actuator_faults():
+    rates = diagnosis_rates(DIAGNOSED, n_boot=100, seed=1)
+    got = {k: (v["n"], v["rate"]) for k, v in rates.items() if k != "detection_delay_s"}
+    assert got == {
+        "isolated": (3, 1 / 3),  # None (no actuator fault) is not counted
+        "detected": (4, 0.75),  # the sensor faults are not counted
+        "false_alarm_runs": (4, 0.5),
+        "alarm_before_onset_runs": (4, 0.25),
+        "identified_1s": (4, 0.5),
+    }
+    delay = rates["detection_delay_s"]
+    assert (delay["n"], delay["n_none"], delay["median"]) == (3, 1, 0.4)
+
+
+def test_diagnosis_intervals_are_the_seeded_bootstrap_of_each_rate():
+    runs = DIAGNOSED * 10  # 40 runs: the intervals depend on the seed
+    rates = diagnosis_rates(runs, n_boot=200, seed=7)
+    assert rates == diagnosis_rates(runs, n_boot=200, seed=7)
+    flags = {
+        "isolated": [True, False, None, False],
+        "detected": [True, True, False, True],
+        "false_alarm_runs": [False, True, True, False],
+        "alarm_before_onset_runs": [False, True, False, False],
+        "identified_1s": [True, True, False, False],
+    }
+    for key, f in flags.items():
+        assert rates[key] == bootstrap_rate_ci(f * 10, n_boot=200, seed=7), key
+    records = [
+        record("adaptive", 0.3, float(i), {**metrics([1], [1]), **m}) for i, m in enumerate(runs)
+    ]
+    s = summarize(records, ["adaptive"], n_boot=200, seed=7)
+    assert s["variants"]["adaptive"]["diagnosis"] == rates
+
+
+def test_the_rate_interval_is_the_95_percent_percentile_bootstrap():
+    """Reference numbers, computed once: 13 of 60 (0.217, binomial standard error 0.053),
+    the 2.5th and 97.5th percentiles of 400 resampled rates, linearly interpolated."""
+    flags = [True] * 13 + [False] * 47 + [None] * 3
+    ci = bootstrap_rate_ci(flags, n_boot=400, seed=4)
+    assert (ci["n"], ci["rate"]) == (60, 13 / 60)
+    assert ci["ci95"] == pytest.approx([0.132917, 0.317083], abs=1e-5)
+    lo, hi = bootstrap_rate_ci(flags, n_boot=400, seed=4, level=0.9)["ci95"]
+    assert ci["ci95"][0] < lo < hi < ci["ci95"][1]
+    assert bootstrap_rate_ci([None, None]) == {"n": 0, "rate": None, "ci95": [None, None]}
+    assert bootstrap_rate_ci([True] * 5)["ci95"] == [1.0, 1.0]
+
+
+def test_summary_md_of_a_small_campaign():
+    """The whole summary.md of two scenarios: a variant whose runs all failed (listed
+    first, without chi tables, empty metric cells, comparisons and claims without
+    pairs), large numbers in exponent form and None counts."""
+    recs = []
+    for i, g in enumerate([0.3, 0.6]):
+        n = metrics([1, 4, 4], [1, 2, 2])
+        n["solver_failures"] = 10000 if i == 0 else 12345
+        n["step_time_ms"]["max"] = 1e4
+        recs.append(record("nominal", g, 5.0, n))
+        a = metrics([1, 2, 3 + i], [1, 1, 1], step_ms=2.0)
+        a["ftc"]["recovery_time_s"] = [0.5 + i, None]
+        recs.append(record("adaptive", g, 5.0, a))
+        recs.append(record("robust", g, 5.0, None, state="failed"))
+    s = summarize(recs, ["robust", "nominal", "adaptive"], n_boot=100, seed=2)
+    assert to_markdown(s) == SMALL_SUMMARY_MD
+
+
+SMALL_SUMMARY_MD = """\
+# Campaign summary
+
+Runs: 6 total, 4 done, 2 failed.
+
+## chi summed over intervals and outputs (rad^2)
+
+| variant | runs | mean | median | p95 |
+|---|---|---|---|---|
+| robust | 0 | - | - | - |
+| nominal | 2 | 14 | 14 | 14 |
+| adaptive | 2 | 9.5 | 9.5 | 9.95 |
+
+## chi per interval, mean over scenarios (rad^2)
+
+| variant | th1 (a) | th2 (a) | th1 (b) | th2 (b) | th1 (c) | th2 (c) |
+|---|---|---|---|---|---|---|
+| nominal | 1 | 1 | 4 | 2 | 4 | 2 |
+| adaptive | 1 | 1 | 2 | 1 | 3.5 | 1 |
+
+## chi per interval, median over scenarios (rad^2)
+
+| variant | th1 (a) | th2 (a) | th1 (b) | th2 (b) | th1 (c) | th2 (c) |
+|---|---|---|---|---|---|---|
+| nominal | 1 | 1 | 4 | 2 | 4 | 2 |
+| adaptive | 1 | 1 | 2 | 1 | 3.5 | 1 |
+
+## Paired comparisons on chi sum (a - b)
+
+| a | b | pairs | a wins | median difference | 95 % CI |
+|---|---|---|---|---|---|
+| nominal | robust | 0 | - | - | [-, -] |
+| adaptive | robust | 0 | - | - | [-, -] |
+| adaptive | nominal | 2 | 100 % | -4.5 | [-5, -4] |
+
+## adaptive vs nominal: fraction of scenarios with lower chi
+
+| output | a | b | c |
+|---|---|---|---|
+| th1 | 0 % | 100 % | 50 % |
+| th2 | 0 % | 100 % | 100 % |
+
+## The paper's claims, as fractions of scenarios
+
+- robust beats nominal in intervals b, c for every output: - of 0 scenarios
+- adaptive beats nominal in intervals b, c for every output: 50 % of 2 scenarios
+- adaptive is best overall (lowest chi sum of all variants): - of 0 scenarios
+- adaptive costs less computation than robust (median step time): - of 0 scenarios
+- robust is worse than nominal before the fault (chi before the onset): - of 0 scenarios
+
+## Other metrics (median over runs)
+
+(k None): in k runs the metric is None (no alarm, never recovered). A list's items
+are per fault (`ftc.recovery_time_s.0`: faults.0), a mapping's per its key
+(`ftc.identification_error.0`: actuator 0).
+
+| metric | robust | nominal | adaptive |
+|---|---|---|---|
+| ftc.chi_before_fault.th1 |  | 1 | 1 |
+| ftc.chi_before_fault.th2 |  | 0 | 0 |
+| ftc.detection_delay_s |  | - (2 None) | - (2 None) |
+| ftc.recovery_time_s.0 |  |  | 1 |
+| ftc.recovery_time_s.1 |  |  | - (2 None) |
+| solver_failures |  | 1.117e+04 | 0 |
+| step_time_ms.max |  | 1.000e+04 | 2 |
+| step_time_ms.median |  | 1 | 2 |
+| step_time_ms.p90 |  | 1 | 2 |
+"""
