@@ -138,3 +138,41 @@ def test_config_without_sensors_dumps_as_before():
     loaded = ExperimentConfig.from_dict(data)
     assert ExperimentConfig.from_dict(loaded.to_dict()) == loaded
     assert loaded.to_dict()["controller"]["estimator"]["type"] == "ekf"
+
+
+def test_negative_quantization_and_noise_name_the_key_and_the_value():
+    with pytest.raises(ConfigError, match=r"^quantization: must be >= 0 rad, got -0.1$"):
+        MeasurementSettings(quantization=-0.1)
+    with pytest.raises(ConfigError, match=r"^noise_std: must be >= 0, got \[0.1, -1.0\]$"):
+        MeasurementSettings(noise_std=(0.1, -1.0))
+
+
+@pytest.mark.parametrize("fault", [SensorBias, SensorDrift])
+def test_a_sensor_fault_needs_an_index_and_an_onset_not_below_0(fault):
+    with pytest.raises(ConfigError, match=r"^sensor: must be an integer >= 0, got -1$"):
+        fault(sensor=-1)
+    with pytest.raises(ConfigError, match=r"^sensor: must be an integer >= 0, got 1.0$"):
+        fault(sensor=1.0)
+    with pytest.raises(ConfigError, match=r"^start_time: must be >= 0 s, got -2.0$"):
+        fault(sensor=0, start_time=-2.0)
+
+
+def test_the_noise_length_error_lists_the_measured_outputs(arm):
+    settings = MeasurementSettings(outputs="angles", noise_std=(1e-3,))
+    with pytest.raises(
+        ConfigError, match=r"expected 2 values, one per measured output \(th1, th2\)"
+    ):
+        Measurement(arm, settings)
+
+
+def test_faults_on_one_sensor_add_up(arm):
+    faults = [SensorBias(sensor=0, offset=0.01), SensorBias(sensor=0, offset=0.02)]
+    faults.append(SensorDrift(sensor=0, rate=0.1, start_time=1.0))
+    m = Measurement(arm, MeasurementSettings(outputs="angles"), faults)
+    np.testing.assert_allclose(m.fault_errors(3.0), [0.01 + 0.02 + 0.2, 0.0])
+
+
+def test_repr_names_the_outputs_noise_quantization_and_faults(arm):
+    settings = MeasurementSettings(outputs="angles", noise_std=(1e-3, 2e-3), quantization=0.01)
+    m = Measurement(arm, settings, [SensorBias(sensor=1, offset=0.1)])
+    assert repr(m) == "Measurement(angles, noise_std=[0.001, 0.002], quantization=0.01, faults=1)"
