@@ -64,7 +64,8 @@ MODULES = {
     "nmpc": "toolbox/controllers/nmpc.py",
 }
 
-KILLED = {1, 3, 36, 24, -24, 152, 255}  # a failing test, pytest's internal error, a timeout
+KILLED = {1, 3, 36, 24, -24, 152, 255, -11, -9}  # a failing test, pytest's internal
+# error, a timeout, a crash of the test process (SIGSEGV; SIGKILL after a timeout)
 SURVIVED, NO_TESTS = {0}, {5, 33}
 
 

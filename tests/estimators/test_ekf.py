@@ -168,3 +168,140 @@ def test_disturbance_states_converge_to_an_unmodelled_torque_bias(arm, predictor
     diag = ekf.diagnostics()
     assert diag["estimate"].shape == (4,) and diag["disturbance"].shape == (2,)
     assert np.all(diag["disturbance_std"] > 0)
+
+
+def test_the_default_noise_levels_and_priors_are_the_documented_ones(arm, predictor):
+    """Process noise 1e-5 rad on the angles, 2e-3 rad/s on the velocities; prior 1e-3 rad
+    and 1e-2 rad/s; a gain: random walk 2e-3, prior 0.1 around 1; the readings' variance
+    from the measurement model."""
+    m = Measurement(arm, angles())
+    ekf = make_ekf(predictor, m, gains=(1,))
+    np.testing.assert_array_equal(np.diag(ekf.Q), np.square([1e-5, 1e-5, 2e-3, 2e-3, 2e-3]))
+    np.testing.assert_array_equal(np.diag(ekf.P0), np.square([1e-3, 1e-3, 1e-2, 1e-2, 0.1]))
+    np.testing.assert_array_equal(ekf.R, np.diag([ANGLE_STD**2, ANGLE_STD**2]))
+    np.testing.assert_array_equal(ekf.H, [[1, 0, 0, 0, 0], [0, 1, 0, 0, 0]])
+    ekf.reset(X0)
+    np.testing.assert_array_equal(ekf.z, [*X0, 1.0])
+    np.testing.assert_array_equal(ekf.P, ekf.P0)
+
+
+def test_given_noise_levels_replace_the_defaults(arm, predictor):
+    m = Measurement(arm)  # noiseless full state
+    ekf = make_ekf(
+        predictor, m, process_noise_std=(1, 2, 3, 4), initial_std=(5, 6, 7, 8),
+        gains=(0,), gain_noise_std=0.3, initial_gain_std=0.4,
+    )  # fmt: skip
+    np.testing.assert_array_equal(np.diag(ekf.Q), np.square([1, 2, 3, 4, 0.3]))
+    np.testing.assert_array_equal(np.diag(ekf.P0), np.square([5, 6, 7, 8, 0.4]))
+    np.testing.assert_array_equal(np.diag(ekf.R), [1e-14] * 4)  # a noiseless sensor's floor
+    given = make_ekf(predictor, m, measurement_noise_std=(0.1, 0.2, 0.3, 0.4))
+    np.testing.assert_allclose(np.diag(given.R), [0.01, 0.04, 0.09, 0.16])
+
+
+def test_the_disturbance_states_get_their_own_noise_and_prior(arm, predictor):
+    from toolbox.controllers.offset_free import InputDisturbanceModel
+
+    m = Measurement(arm, angles())
+    ekf = make_ekf(InputDisturbanceModel(predictor), m, initial_std=(1, 2, 3, 4))
+    np.testing.assert_array_equal(np.diag(ekf.Q)[4:], [0.05**2] * 2)
+    np.testing.assert_array_equal(np.diag(ekf.P0), [1, 4, 9, 16, 1, 1])
+    other = make_ekf(
+        InputDisturbanceModel(predictor), m, disturbance_noise_std=0.5, initial_disturbance_std=3
+    )
+    np.testing.assert_array_equal(np.diag(other.Q)[4:], [0.25, 0.25])
+    np.testing.assert_array_equal(np.diag(other.P0)[4:], [9, 9])
+    with pytest.raises(ConfigError, match=r"expected 4 values \(th1, th2, dth1, dth2\), got 6"):
+        make_ekf(InputDisturbanceModel(predictor), m, initial_std=(1,) * 6)
+
+
+def test_the_first_update_only_corrects_the_prior(arm, predictor):
+    """Without an input yet there is no prediction: one Kalman correction of the prior."""
+    m = Measurement(arm, angles())
+    ekf = make_ekf(predictor, m, gains=(0,))
+    ekf.reset(X0)
+    y = X0[:2] + [2e-3, -1e-3]
+    x_hat = ekf.update(y, None, np.ones(2))
+    P, H, R = ekf.P0, ekf.H, ekf.R
+    K = P @ H.T @ np.linalg.inv(H @ P @ H.T + R)
+    z = np.array([*X0, 1.0]) + K @ (y - X0[:2])
+    A = np.eye(5) - K @ H
+    np.testing.assert_allclose(x_hat, z[:4], rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(ekf.P, A @ P @ A.T + K @ R @ K.T, rtol=1e-10, atol=1e-20)
+    np.testing.assert_allclose(ekf.gain_estimates(), [1.0])  # no coupling yet
+
+
+@pytest.mark.parametrize(
+    "settings, message",
+    [
+        ({"velocity_noise_std": -1.0}, "velocity_noise_std: must be >= 0, got -1.0"),
+        ({"initial_std": (1.0, -1.0)}, r"initial_std: must be >= 0, got \(1.0, -1.0\)"),
+        ({"gains": (0, 0)}, r"gains: must be distinct actuator indices >= 0, got \[0, 0\]"),
+        ({"gains": (-1,)}, r"gains: must be distinct actuator indices >= 0, got \[-1\]"),
+    ],
+)
+def test_bad_settings_name_the_key_and_the_value(settings, message):
+    with pytest.raises(ConfigError, match=f"^{message}$"):
+        EKFSettings(**settings)
+
+
+def test_shapes_of_the_prior_and_the_readings_are_checked(arm, predictor):
+    m = Measurement(arm, angles())
+    ekf = make_ekf(predictor, m)
+    with pytest.raises(ValueError, match=r"x0 must have shape \(4,\), got \(2,\)"):
+        ekf.reset(X0[:2])
+    with pytest.raises(ValueError, match=r"readings must have shape \(2,\), got \(4,\)"):
+        ekf.update(X0, None, np.ones(2))
+    with pytest.raises(ConfigError, match=r"^gains: the model has 2 actuators, got \[0, 2\]$"):
+        make_ekf(predictor, m, gains=(0, 2))
+
+
+def test_without_gains_the_controller_plans_with_its_own_parameters(arm, predictor):
+    m = Measurement(arm, angles())
+    plain = make_ekf(predictor, m)
+    assert plain.plan_params(np.ones(2)) is None
+    assert set(plain.diagnostics()) == {"estimate", "estimate_cov"}
+    assert plain.diagnostics()["estimate_cov"].shape == (4, 4)
+    watching = make_ekf(predictor, m, gains=(1,), plan_with_gains=False)
+    assert watching.plan_params(np.ones(2)) is None
+    planning = make_ekf(predictor, m, gains=(1,))
+    planning.z[-1] = 0.6
+    np.testing.assert_array_equal(planning.plan_params([0.9, 0.8]), [0.9, 0.6])
+    np.testing.assert_array_equal(planning.plan_params([1, 1]), [1.0, 0.6])  # integer params
+    assert repr(planning) == f"EKF({predictor!r}, measured=[0, 1], gains=[1])"
+
+
+def test_each_estimated_gain_drives_its_own_actuator_in_the_prediction(arm, predictor):
+    """Two estimated gains: the prediction is the model's with params [g0, g1]. The
+    readings equal the predicted angles, so the correction leaves the prediction as is."""
+    m = Measurement(arm, angles())
+    ekf = make_ekf(predictor, m, gains=(0, 1))
+    x0, u = np.array([0.2, -0.1, 0.3, 0.0]), np.array([5.0, -3.0])
+    x_next = np.array(predictor.function(x0, u, np.array([0.7, 0.4]))).ravel()
+    ekf.reset(x0)
+    ekf.z[4:] = [0.7, 0.4]
+    np.testing.assert_allclose(ekf.update(x_next[:2], u, np.ones(2)), x_next, rtol=1e-12)
+    np.testing.assert_allclose(ekf.gain_estimates(), [0.7, 0.4], rtol=1e-12)
+
+
+def test_zero_noise_levels_are_allowed_and_settings_default(arm, predictor):
+    zero = EKFSettings(
+        process_noise_std=(0.0,) * 4, angle_noise_std=0.0, velocity_noise_std=0.0,
+        gain_noise_std=0.0, initial_gain_std=0.0, disturbance_noise_std=0.0,
+        initial_disturbance_std=0.0, compile=False,
+    )  # fmt: skip
+    m = Measurement(arm, angles())
+    assert EKF(predictor, m.index, m.angle_index, m.variance, zero).Q.sum() == 0.0
+    default = EKF(predictor, m.index, m.angle_index, m.variance)  # tests do not compile
+    assert default.settings == EKFSettings()
+
+
+def test_the_step_function_is_the_filters_step(arm, predictor):
+    """``step_function`` (z, P, u, p, y, predict) -> (z, P) is what update evaluates."""
+    m = Measurement(arm, angles())
+    ekf = make_ekf(predictor, m)
+    ekf.reset(X0)
+    y = X0[:2] + [1e-3, 0.0]
+    z, P = ekf.step_function(X0, ekf.P0, np.zeros(2), np.ones(2), y, 0)
+    ekf.update(y, None, np.ones(2))
+    np.testing.assert_allclose(np.array(z).ravel(), ekf.z, rtol=1e-14)
+    np.testing.assert_allclose(np.array(P), ekf.P, rtol=1e-14)
