@@ -53,6 +53,8 @@ MODULES = {
     "diagnosers.cusum": "toolbox/diagnosers/cusum.py",
     "diagnosers.search": "toolbox/diagnosers/search.py",
     "diagnosers.momentum": "toolbox/diagnosers/momentum.py",
+    "diagnosers.lock": "toolbox/diagnosers/lock.py",
+    "joint_lock": "toolbox/models/joint_lock.py",
     "nmpc_problem": "toolbox/controllers/nmpc_problem.py",
     "optimizers.problem": "toolbox/controllers/optimizers/problem.py",
     "optimizers.base": "toolbox/controllers/optimizers/base.py",
