@@ -257,3 +257,20 @@ def test_lqr_holds_a_plant_without_holding_torque_at_rest():
 def test_optimizer_is_an_abstract_interface():
     with pytest.raises(TypeError):
         Optimizer()
+
+
+def test_the_non_finite_log_records_the_first_step_of_each_run_per_kind():
+    from toolbox.controllers.base import NonFiniteLog
+
+    events = [{"type": "fault_alarm", "time": 0.0}]
+    log = NonFiniteLog(events)
+    for step, kinds in enumerate([["cost"], ["cost", "model"], ["cost"], [], ["cost"]]):
+        log.new_step()
+        for kind in kinds:
+            log.flag(kind, step, step * 0.1, count=2, where=step)
+        assert log.count == 2 * len(kinds)
+    assert events[1:] == [
+        {"type": "non_finite", "what": "cost", "time": 0.0, "where": 0},
+        {"type": "non_finite", "what": "model", "time": 0.1, "where": 1},
+        {"type": "non_finite", "what": "cost", "time": 0.4, "where": 4},  # after a clean step
+    ]

@@ -7,9 +7,8 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from toolbox.campaign.spec import canonical_json
 from toolbox.campaign.store import write_bytes
-from toolbox.campaign.summary import chi_sum
+from toolbox.campaign.summary import chi_sum, scenario_key
 from toolbox.plotting import plain_log_axis
 
 MAX_LEVELS = 12
@@ -58,14 +57,14 @@ def heat_maps(records, variants, x: str, y: str) -> Figure:
     rows = 2 if others else 1
     fig = Figure(figsize=(0.9 + 3.3 * len(variants), 0.6 + 3.0 * rows), layout="constrained")
     axes = fig.subplots(rows, len(variants), squeeze=False)
-    ref_by = {_scenario_key(r): chi_sum(r["metrics"]) for r in done if r["variant"] == ref}
+    ref_by = {scenario_key(r): chi_sum(r["metrics"]) for r in done if r["variant"] == ref}
     means = {
         v: _cell_means([r for r in done if r["variant"] == v], x, y, xs, ys, chi_sum_of)
         for v in variants
     }
 
     def diff(r):
-        base = ref_by.get(_scenario_key(r))
+        base = ref_by.get(scenario_key(r))
         return None if base is None else chi_sum(r["metrics"]) - base
 
     diffs = {
@@ -184,10 +183,6 @@ def save_figures(figures: dict[str, Figure], folder: str | Path) -> list[Path]:
         write_bytes(path, lambda f, fig=fig: fig.savefig(f, format="png", dpi=110))
         paths.append(path)
     return paths
-
-
-def _scenario_key(r) -> str:
-    return canonical_json(r["scenario"])  # the same scenario, paired across variants
 
 
 def _cell_means(runs, x, y, xs, ys, value) -> np.ndarray:

@@ -129,12 +129,17 @@ def diagnosis_rates(done: list[dict], n_boot: int = 2000, seed: int = 0) -> dict
     }
 
 
+def scenario_key(record: dict) -> str:
+    """What pairs a run with the other variants' runs of the same scenario."""
+    return canonical_json(record["scenario"])
+
+
 def paired(records: list[dict], a: str, b: str) -> list[tuple[dict, dict]]:
     """Done runs of variants ``a`` and ``b`` on the same scenario, as (metrics a, metrics b)."""
     by = {}
     for r in records:
         if r["metrics"] is not None and r["variant"] in (a, b):
-            by.setdefault(canonical_json(r["scenario"]), {})[r["variant"]] = r["metrics"]
+            by.setdefault(scenario_key(r), {})[r["variant"]] = r["metrics"]
     return [(m[a], m[b]) for _, m in sorted(by.items()) if a in m and b in m]
 
 
@@ -389,7 +394,7 @@ def _by_scenario(records, variants) -> list[dict]:
     groups = {}
     for r in records:
         if r["metrics"] is not None:
-            groups.setdefault(canonical_json(r["scenario"]), {})[r["variant"]] = r["metrics"]
+            groups.setdefault(scenario_key(r), {})[r["variant"]] = r["metrics"]
     return [g for _, g in sorted(groups.items()) if set(variants) <= set(g)]
 
 

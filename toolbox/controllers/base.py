@@ -295,3 +295,35 @@ def layers(controller: Controller) -> list[Controller]:
     while isinstance(stack[-1], ControllerWrapper):
         stack.append(stack[-1].inner)
     return stack
+
+
+class NonFiniteLog:
+    """Non-finite numbers a component meets: counted per step, one event per run of steps.
+
+    :meth:`flag` adds to the current step's :attr:`count` and, unless the same kind was
+    flagged at the step before, appends ``{"type": "non_finite", "what": what, "time": s,
+    **info}`` to ``events`` (the owner's list, so that its events stay in time order).
+
+    Parameters
+    ----------
+    events : list of dict
+        Where the events go.
+    """
+
+    def __init__(self, events: list[dict]):
+        self.events = events
+        self.count = 0
+        self._last: dict[str, int] = {}  # kind -> last step it was flagged at
+
+    def new_step(self) -> None:
+        """Start a step: its count is 0."""
+        self.count = 0
+
+    def flag(self, what: str, step: int, time_s: float, count: int = 1, **info) -> None:
+        """Count ``count`` non-finite events of kind ``what`` at ``step`` (time ``time_s``,
+        s); record the first step of a run of them."""
+        self.count += count
+        if self._last.get(what, -2) < step - 1:
+            event = {"type": "non_finite", "what": what, "time": round(time_s, 9), **info}
+            self.events.append(event)
+        self._last[what] = step

@@ -30,7 +30,7 @@ import casadi as ca
 import numpy as np
 
 from toolbox.config_loader import UNBOUNDED, ConfigError, require
-from toolbox.controllers.base import Controller, Solution
+from toolbox.controllers.base import Controller, NonFiniteLog, Solution
 from toolbox.controllers.nmpc_problem import (
     best_candidate,
     build_cost,
@@ -570,8 +570,7 @@ class NMPC(Controller):
         self._started = False
         self._k = -1  # index of the current step (observe advances it)
         self._events: list[dict] = []
-        self._non_finite = 0  # non-finite events of the current step
-        self._flagged: dict[str, int] = {}  # kind -> last step with such an event
+        self._non_finite = NonFiniteLog(self._events)
         self._timed_out = False
         # params -> what the optimizer handed on from its last committed solve with them
         self._carried: dict[bytes, object] = {}
@@ -585,7 +584,7 @@ class NMPC(Controller):
         self._check_reset()
         self._x = self._checked_state(x)
         self._k += 1
-        self._non_finite = 0
+        self._non_finite.new_step()
         if self._started and not self.disturbance_observer:
             self._models = [(p, self.predictor.step(s, self._applied, p)) for p, s in self._models]
             bad = [p for p, state in self._models if not np.all(np.isfinite(state))]
@@ -710,7 +709,7 @@ class NMPC(Controller):
         budget, ``deadline_missed`` (the applied plan's solve was stopped at it)."""
         if self._models is None:
             return {}
-        values = {"offset": self._offset.copy(), "non_finite": self._non_finite}
+        values = {"offset": self._offset.copy(), "non_finite": self._non_finite.count}
         if self.time_budget is not None:
             values["deadline_missed"] = self._timed_out
         return values
@@ -720,11 +719,7 @@ class NMPC(Controller):
 
     def _flag(self, what: str, count: int, **info) -> None:
         """Count ``count`` non-finite events of kind ``what``; record the first of a run."""
-        self._non_finite += count
-        if self._flagged.get(what, -2) < self._k - 1:
-            time_s = round(self._k * self.dt, 9)
-            self._events.append({"type": "non_finite", "what": what, "time": time_s, **info})
-        self._flagged[what] = self._k
+        self._non_finite.flag(what, self._k, self._k * self.dt, count, **info)
 
     def _initial_guess(self, plan: np.ndarray) -> np.ndarray:
         """Moves following an earlier plan's torques one step on (zeros without warm start); in

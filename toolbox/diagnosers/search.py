@@ -18,6 +18,7 @@ import casadi as ca
 import numpy as np
 
 from toolbox.config_loader import ConfigError, require
+from toolbox.controllers.base import NonFiniteLog
 from toolbox.controllers.codegen import FAST_FLAGS, compile_function
 from toolbox.diagnosers.base import Diagnoser, Diagnosis
 from toolbox.registry import Entry
@@ -193,8 +194,7 @@ class GainSearch(Diagnoser):
         self._alarmed = np.zeros(len(s.actuators), bool)
         self._events: list[dict] = []
         self._k = 0
-        self._non_finite = 0  # non-finite replays in the current step
-        self._last_non_finite = -2  # step of the last one
+        self._non_finite = NonFiniteLog(self._events)  # non-finite replays
 
     def candidates(self, base) -> np.ndarray:
         """Parameter vectors to compare, shape (n_p, 1 + 2 n_a): g0, then g0 -/+ dg per actuator."""
@@ -225,7 +225,7 @@ class GainSearch(Diagnoser):
             self._u_hist[:-1] = self._u_hist[1:]
             self._u_hist[-1] = u_applied
             self._n_inputs = min(self._n_inputs + 1, self.settings.n_samples)
-        self._non_finite = 0
+        self._non_finite.new_step()
         self._x_hist[:-1] = self._x_hist[1:]
         self._x_hist[-1] = x_hat
         if self._n_inputs == self.settings.n_samples:
@@ -248,7 +248,7 @@ class GainSearch(Diagnoser):
 
     def diagnostics(self) -> dict:
         """``non_finite``: this step's non-finite replays (0 or 1)."""
-        return {"non_finite": self._non_finite}
+        return {"non_finite": self._non_finite.count}
 
     # -- search ------------------------------------------------------------------
     def _update_search(self) -> None:
@@ -281,17 +281,8 @@ class GainSearch(Diagnoser):
 
     def _flag_non_finite(self, sse: np.ndarray) -> None:
         """Count a replay with non-finite errors; record the first of a run of them."""
-        self._non_finite += 1
-        if self._last_non_finite < self._k - 1:
-            self._events.append(
-                {
-                    "type": "non_finite",
-                    "what": "gain_search",
-                    "time": round(self._k * self._dt, 9),
-                    "candidates": [int(j) for j in np.flatnonzero(~np.isfinite(sse))],
-                }
-            )
-        self._last_non_finite = self._k
+        candidates = [int(j) for j in np.flatnonzero(~np.isfinite(sse))]
+        self._non_finite.flag("gain_search", self._k, self._k * self._dt, candidates=candidates)
 
     def _replay(self, base) -> np.ndarray:
         """SSE per candidate (columns of :meth:`candidates`) over the held history."""
