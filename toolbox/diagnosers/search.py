@@ -143,7 +143,7 @@ class GainSearch(Diagnoser):
         measured = ca.SX.sym("Y", len(idx), n)
         p = ca.SX.sym("p", f.n_p)
         x, sse = x0, 0
-        if hasattr(f, "disturbance_index"):  # offset: disturbance_observer
+        if f.disturbance_index:  # offset: disturbance_observer
             # replay with d = 0, as the paper's search on the plant's model: a d estimated
             # after the fault would explain the fault away and hide it from the search
             x = ca.vertcat(*[0 if i in f.disturbance_index else x0[i] for i in range(f.n_x)])

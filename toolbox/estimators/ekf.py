@@ -14,7 +14,7 @@ entries of ``gains`` replaced by g, and ``H`` selects the measured outputs.
 Predict and correct form one CasADi function, compiled through
 :func:`toolbox.controllers.codegen.compile_function` when ``compile`` is set.
 
-A predictor with ``disturbance_index`` (the NMPC's offset-free model,
+A predictor with disturbance states, ``disturbance_index`` (the NMPC's offset-free model,
 :class:`toolbox.controllers.offset_free.InputDisturbanceModel`, state
 ``[x, d]``) has its disturbance states estimated with the rest as random walks
 (``disturbance_noise_std``, prior mean 0, ``initial_disturbance_std``);
@@ -139,7 +139,7 @@ class EKF(Estimator):
         if any(a >= n_u for a in self.gains):
             raise ConfigError("gains", f"the model has {n_u} actuators, got {list(self.gains)}")
         self.n_z = self.n_x + len(self.gains)
-        self.disturbance_index = tuple(getattr(predictor, "disturbance_index", ()))
+        self.disturbance_index = tuple(predictor.disturbance_index)
         n_d = len(self.disturbance_index)
         n_plant, plant_labels = self.n_x - n_d, predictor.state_labels[: self.n_x - n_d]
         is_angle = np.isin(np.arange(n_plant), list(angle_index))

@@ -36,6 +36,9 @@ class Predictor(ABC):
 
     state_labels: tuple[str, ...] = ()
     input_labels: tuple[str, ...] = ()
+    #: Indices of constant input-disturbance states in the model's state (an offset-free
+    #: model's, :class:`~toolbox.controllers.offset_free.InputDisturbanceModel`); none here.
+    disturbance_index: tuple[int, ...] = ()
 
     def __init__(self, dt: float):
         if not dt > 0:
