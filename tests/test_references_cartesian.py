@@ -109,7 +109,9 @@ def test_tool_signals_are_the_reference_and_the_frame_of_the_states(arm):
     time = np.arange(4) * 0.5
     angles = np.array([[0.0, 0.0], [0.5, -0.2], [1.0, 0.4], [-0.3, 1.2]])
     states = np.hstack([angles, np.ones_like(angles)])
-    references, positions = tool_signals(PATH, arm, time, states)
+    signals = tool_signals(PATH, arm, time, states)
+    references, positions = signals["tool_references"], signals["tool_positions"]
+    assert "tool_orientation_errors" not in signals  # the path leaves the orientation free
     np.testing.assert_allclose(references, PATH.tool_sample(time))
     l1, l2 = arm.params.l1, arm.params.l2
     s1, s12 = angles[:, 0], angles.sum(axis=1)
@@ -122,7 +124,7 @@ def test_tool_signals_are_the_reference_and_the_frame_of_the_states(arm):
     )
     np.testing.assert_allclose(positions, expected, atol=1e-15)
     assert references.shape == positions.shape == (4, 3)
-    assert tool_signals(WaypointReference(), arm, time, states) == (None, None)
+    assert tool_signals(WaypointReference(), arm, time, states) == {}
 
 
 class Hold(Controller):
@@ -149,9 +151,9 @@ def test_a_run_of_a_urdf_arm_gets_tool_signals_and_its_joint_limit_margins():
     ref = CartesianReference("link2", ((0.2, 0.0, -0.2),), (0.0,), rest_deg=(30.0, -20.0))
     x0 = np.array([0.5, -0.3, 0.0, 0.0])
     result = run_closed_loop(Rig(plant, Hold(), ref, x0=x0), 0.15)
-    result.tool_references, result.tool_positions = tool_signals(
-        ref, plant, result.time, result.states
-    )
+    signals = tool_signals(ref, plant, result.time, result.states)
+    np.testing.assert_array_equal(result.tool_references, signals["tool_references"])
+    np.testing.assert_array_equal(result.tool_positions, signals["tool_positions"])
     np.testing.assert_allclose(result.references, np.deg2rad([[30.0, -20.0]] * 11))
     assert result.tool_positions.shape == (11, 3)
     # link2 is at the elbow: link1's length from the shoulder whatever the posture

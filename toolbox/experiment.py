@@ -129,23 +129,6 @@ class Rig:
             return refs, refs
         return refs, np.hstack([refs, self.reference.velocity(times)])
 
-    def tool_signals(self, time_s, states) -> dict[str, np.ndarray]:
-        """``tool_references`` and ``tool_positions`` (n, 3), m, at the times (n,) s of the
-        states (n, n_x) of a run with an end-effector reference, and with an orientation
-        ``tool_orientation_errors`` (n,), deg; empty otherwise."""
-        references, positions = tool_signals(self.reference, self.plant, time_s, states)
-        if references is None:
-            return {}
-        out = {"tool_references": references, "tool_positions": positions}
-        target = self.reference.tool_rotation()
-        if target is not None:
-            pose = self.plant.frame_pose(self.reference.frame).map(len(states))
-            angles = np.asarray(states, float)[:, list(self.plant.output_index)]
-            rotations = np.asarray(pose(angles.T)[1]).reshape(3, len(states), 3)  # [R_0 R_1 ...]
-            cosine = (np.einsum("ij,ikj->k", target, rotations) - 1) / 2
-            out["tool_orientation_errors"] = np.rad2deg(np.arccos(np.clip(cosine, -1, 1)))
-        return out
-
     def facts(self, duration: float) -> RunFacts:
         """The facts of a run of this rig that lasted ``duration`` s."""
         plant, controller = self.plant, self.controller
@@ -372,7 +355,7 @@ def run_closed_loop(rig: Rig, duration: float, progress: bool = False) -> Result
         stats={k: np.array(v) for k, v in records.items()},
         events=controller.events(),
         facts=rig.facts(duration),
-        **rig.tool_signals(time_s, states),
+        **tool_signals(rig.reference, plant, time_s, states),
     )
 
 

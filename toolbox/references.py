@@ -699,11 +699,9 @@ class CircleReference(ToolPath):
         return np.asarray(sorted(set(times)), float)
 
 
-def tool_signals(
-    reference, plant, time, states
-) -> tuple[np.ndarray, np.ndarray] | tuple[None, None]:
-    """The end-effector reference and position of a run, or (None, None) for a run whose
-    reference is not an end-effector one (:class:`ToolPath`).
+def tool_signals(reference, plant, time, states) -> dict[str, np.ndarray]:
+    """The end-effector signals of a run, as the :class:`~toolbox.result.Result` keeps
+    them; empty for a run whose reference is not an end-effector one (:class:`ToolPath`).
 
     Parameters
     ----------
@@ -718,12 +716,24 @@ def tool_signals(
 
     Returns
     -------
-    tool_references, tool_positions : ndarray (n + 1, 3) or None
-        The reference position and the frame's position at each sample, m.
+    dict
+        ``tool_references`` and ``tool_positions`` (n + 1, 3): the reference position and
+        the frame's position at each sample, m; with a reference orientation also
+        ``tool_orientation_errors`` (n + 1,): the angle between the frame's orientation
+        and the reference's, deg.
     """
     if not isinstance(reference, ToolPath):
-        return None, None
-    time = np.asarray(time, float)
+        return {}
+    n = len(states)
     angles = np.asarray(states, float)[:, list(plant.output_index)]
-    position = plant.frame_position(reference.frame).map(len(angles))
-    return reference.tool_sample(time), np.asarray(position(angles.T)).T
+    positions, rotations = plant.frame_pose(reference.frame).map(n)(angles.T)
+    out = {
+        "tool_references": reference.tool_sample(np.asarray(time, float)),
+        "tool_positions": np.asarray(positions).T,
+    }
+    target = reference.tool_rotation()
+    if target is not None:
+        rotations = np.asarray(rotations).reshape(3, n, 3)  # [R_0 R_1 ...], R_k[i, j]
+        cosine = (np.einsum("ij,ikj->k", target, rotations) - 1) / 2
+        out["tool_orientation_errors"] = np.rad2deg(np.arccos(np.clip(cosine, -1, 1)))
+    return out

@@ -146,7 +146,7 @@ class Result:
         What the run was: labels, faults, reference, scenario, build info.
     tool_references, tool_positions : ndarray (n + 1, 3) or None
         The end-effector reference and the true position of its frame, m, in the world
-        frame of the plant's dynamics, for a run with a ``cartesian`` reference
+        frame of the plant's dynamics, for a run with an end-effector reference
         (:func:`toolbox.references.tool_signals`); None otherwise.
     tool_orientation_errors : ndarray (n + 1,) or None
         For an end-effector reference that gives an orientation: the angle between the
