@@ -187,7 +187,7 @@ class Adaptive(Monitor):
             raise ConfigError(
                 "diagnoser", f"diagnoses {diagnoser.n_u} actuators, the model has {n_gains}"
             )
-        if getattr(diagnoser, "finds_locks", False):
+        if diagnoser.finds_locks:
             inner.predictor.part("free", key="diagnoser")  # a model that can lock joints
         super().__init__(inner, diagnoser)
         self.settings = s
@@ -237,7 +237,7 @@ class Adaptive(Monitor):
         gain_hat = np.full(self._n_gains, np.nan)
         gain_hat[list(self.settings.actuators)] = self.gains
         out = {**super().diagnostics(), "gain_hat": gain_hat}
-        if getattr(self.diagnoser, "finds_locks", False):
+        if self.diagnoser.finds_locks:
             out["lock_hat"] = self.locked.astype(float)
         return out
 

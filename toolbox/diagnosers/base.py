@@ -87,10 +87,14 @@ class Diagnoser(ABC):
         Actuators it diagnoses.
     n_y : int
         Measured outputs it diagnoses.
+    finds_locks : bool
+        Whether its diagnoses carry the ``locked`` mask (a controller that plans with
+        them then needs a model with a lock mask).
     """
 
     n_u: int = 0
     n_y: int = 0
+    finds_locks: bool = False
 
     @abstractmethod
     def reset(self, x0) -> None:

@@ -85,8 +85,8 @@ class LockDiagnoser(Diagnoser):
 
     Attributes
     ----------
-    finds_locks : bool
-        True: its diagnoses carry the ``locked`` mask.
+    locked : ndarray (n_u,) of bool
+        The joints found locked so far.
     """
 
     finds_locks = True
@@ -111,7 +111,7 @@ class LockDiagnoser(Diagnoser):
 
     def reset(self, x0) -> None:
         self.locked = np.zeros(self.n_u, bool)
-        self._count = np.zeros(self.n_u, int)
+        self._streak = (-1, 0)  # (candidate joint, samples in a row it refused to move)
         self._previous = None
         self._residual = np.full(self.n_u, np.nan)
         self._torque = np.full(self.n_u, np.nan)
@@ -138,12 +138,12 @@ class LockDiagnoser(Diagnoser):
                 abs(speed[candidate]) <= self.settings.rest_speed
                 and abs(self._residual[candidate]) >= self.settings.residual
             )
-            count = self._count[candidate] + 1 if refused else 0
-            self._count[:] = 0
-            self._count[candidate] = count
+            joint, count = self._streak
+            count = (count + 1 if joint == candidate else 1) if refused else 0
+            self._streak = (candidate, count)
             if count >= self.settings.n_samples:
                 self.locked[candidate] = True
-                self._count[candidate] = 0
+                self._streak = (-1, 0)
                 self._events.append({"type": "joint_lock", "joint": candidate, "time": round(t, 9)})
         self._previous = x.copy()
         out = Diagnosis.healthy(self.n_u, self.n_y)
