@@ -51,6 +51,19 @@ def fault_times(result) -> list[float]:
     return sorted({float(f.start_time) for f in result.facts.faults if f.start_time <= end})
 
 
+def _label_fault(ax, tf: float) -> None:
+    """Write "fault" at the top of ``ax`` at time ``tf`` (s), beside its fault line."""
+    ax.annotate(
+        "fault",
+        (tf, 1.0),
+        xycoords=("data", "axes fraction"),
+        color="tab:red",
+        fontsize=8,
+        ha="left",
+        va="bottom",
+    )
+
+
 def plot_result(result, path: str | Path | None = None, title: str | None = None) -> Figure:
     """Three panels: angles and references (deg), torques (N m), step time (ms)."""
     return plot_overlay({title or result.facts.name: result}, path=path, title=title)
@@ -133,15 +146,7 @@ def plot_overlay(
         if kind == "gain":  # each gain panel names its own true gain
             ax.legend(**OUTSIDE, fontsize=8)
     for tf in faults:
-        axes[0].annotate(
-            "fault",
-            (tf, 1.0),
-            xycoords=("data", "axes fraction"),
-            color="tab:red",
-            fontsize=8,
-            ha="left",
-            va="bottom",
-        )
+        _label_fault(axes[0], tf)
     axes[-1].set_xlabel("time (s)")
     if title:
         fig.suptitle(title)
@@ -253,15 +258,7 @@ def plot_tool(result, path: str | Path | None = None, title: str | None = None) 
     error_ax.axhline(band, color="tab:green", lw=0.8, ls="--", label=f"band {band:g} mm")
     for tf in onsets:
         error_ax.axvline(tf, color="tab:red", lw=0.8, ls=":")
-        error_ax.annotate(
-            "fault",
-            (tf, 1.0),
-            xycoords=("data", "axes fraction"),
-            color="tab:red",
-            fontsize=8,
-            ha="left",
-            va="bottom",
-        )
+        _label_fault(error_ax, tf)
     if onsets:
         recovery = tool_metrics(
             result.time, result.tool_references, result.tool_positions, onsets[0], band
