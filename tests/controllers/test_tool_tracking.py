@@ -29,25 +29,64 @@ def settings(**extra) -> NMPCSettings:
     return NMPCSettings(horizon=6, control_horizon=2, move_max=(20.0, 10.0), **extra)
 
 
-def test_gauss_newton_rows_with_a_tool_match_the_residual_jacobian(arm):
+def pose(arm: RobotArm2DOF) -> ca.Function:
+    """The tip's [p, vec R] (12,), as the NMPC tracks a frame with its orientation."""
+    q = ca.SX.sym("q", 2)
+    position, rotation = arm.frame_pose("tip")(q)
+    return ca.Function("frame_pose", [q], [ca.vertcat(position, ca.vec(rotation))])
+
+
+#: The tracked frame: its function, and the reference columns per step beside the posture
+TOOLS = {"position": (tip, 3), "orientation": (pose, 12)}
+
+
+def random_problem(arm, tool, rng):
+    """(P, z) of a 6-step problem at random: state, torque, offset, reference, moves."""
     nmpc = NMPC(AnalyticPredictor(arm), Sqp(), settings(), input_limits=arm.input_limits,
-                tool=tip(arm))  # fmt: skip
-    residuals, gn = nmpc.residual_function(), nmpc.gauss_newton_function()
-    z_sym, p_sym = ca.SX.sym("z", nmpc.n_z), ca.SX.sym("P", residuals.nnz_in(1))
-    jac = ca.Function(
-        "residual_jacobian", [z_sym, p_sym], [ca.jacobian(residuals(z_sym, p_sym), z_sym)]
-    )
+                tool=tool(arm))  # fmt: skip
+    ref = [rng.normal(size=(6, 2)) * 0.2, rng.normal(size=(6, 3)) * 0.3]
+    if tool is pose:  # a reference orientation, column by column
+        target = np.asarray(arm.frame_pose("tip")(rng.normal(size=2))[1]).ravel(order="F")
+        ref.append(np.tile(target, (6, 1)))
+    packed = nmpc.pack(rng.normal(size=4) * 0.3, rng.normal(size=2) * 10,
+                       [0.01, -0.02], np.hstack(ref), [1.0, 1.0])  # fmt: skip
+    return nmpc, packed, rng.uniform(-5, 5, nmpc.n_z)
+
+
+@pytest.mark.parametrize("kind", TOOLS)
+def test_gauss_newton_rows_with_a_tool_match_the_residual_jacobian(arm, kind):
+    tool, _ = TOOLS[kind]
     rng = np.random.default_rng(3)
     for _ in range(3):
-        ref = np.hstack([rng.normal(size=(6, 2)) * 0.2, rng.normal(size=(6, 3)) * 0.3])
-        packed = nmpc.pack(rng.normal(size=4) * 0.3, rng.normal(size=2) * 10,
-                           [0.01, -0.02], ref, [1.0, 1.0])  # fmt: skip
-        z = rng.uniform(-5, 5, nmpc.n_z)
+        nmpc, packed, z = random_problem(arm, tool, rng)
+        residuals, gn = nmpc.residual_function(), nmpc.gauss_newton_function()
+        z_sym, p_sym = ca.SX.sym("z", nmpc.n_z), ca.SX.sym("P", residuals.nnz_in(1))
+        jac = ca.Function(
+            "residual_jacobian", [z_sym, p_sym], [ca.jacobian(residuals(z_sym, p_sym), z_sym)]
+        )
         r, d = np.asarray(residuals(z, packed)).ravel(), np.asarray(jac(z, packed))
         cost, g, h, _ = (np.asarray(v) for v in gn(z, packed))
         assert cost.item() == pytest.approx(r @ r, rel=1e-12)
         np.testing.assert_allclose(g.ravel(), d.T @ r, rtol=1e-9, atol=1e-9)
         np.testing.assert_allclose(h, d.T @ d, rtol=1e-9, atol=1e-6)
+
+
+@pytest.mark.parametrize("kind", TOOLS)
+def test_the_stages_with_a_tool_sum_to_the_cost(arm, kind):
+    """The multiple-shooting form has the tool rows: its stages sum to J(z, P)."""
+    tool, n_tool = TOOLS[kind]
+    rng = np.random.default_rng(5)
+    for _ in range(3):
+        nmpc, packed, z = random_problem(arm, tool, rng)
+        problem = nmpc.problem(frozenset({"shooting"}))
+        shooting = problem.shooting
+        assert shooting.stage.nnz_in(2) == 2 + 2 + n_tool + 2  # e, rest posture, tool, p
+        state, q, total = shooting.initial(packed), shooting.stage_params(packed), 0.0
+        for k in range(shooting.n_stages):
+            move = z[2 * k : 2 * k + 2] if k < shooting.n_controlled else np.zeros(2)
+            state, rows = shooting.stage(state, move, q[:, k])
+            total += float(np.sum(np.asarray(rows) ** 2))
+        assert total == pytest.approx(float(problem.cost(z, packed)), rel=1e-12)
 
 
 def test_the_tool_rows_are_the_position_error_in_mm(arm):
@@ -65,10 +104,16 @@ def test_the_tool_rows_are_the_position_error_in_mm(arm):
     np.testing.assert_allclose(rows[4 + 4 : 4 + 7], expected, rtol=1e-12)
 
 
-def test_tool_tracking_closes_the_loop_on_the_tip(arm):
-    """From rest, the tip goes to a point 5 cm away and holds it within 1 mm."""
+@pytest.mark.parametrize(
+    "optimizer",
+    [Sqp(SqpSettings(compile=False)), Rti(RtiSettings("multiple_shooting", compile=False))],
+    ids=["sqp", "rti_multiple_shooting"],
+)
+def test_tool_tracking_closes_the_loop_on_the_tip(arm, optimizer):
+    """From rest, the tip goes to a point 5 cm away and holds it within 1 mm (the
+    single-shooting SQP and the multiple-shooting RTI)."""
     f = AnalyticPredictor(arm)
-    nmpc = NMPC(f, Sqp(SqpSettings(compile=False)), settings(), input_limits=arm.input_limits,
+    nmpc = NMPC(f, optimizer, settings(), input_limits=arm.input_limits,
                 tool=tip(arm), tool_frame="tip")  # fmt: skip
     x0 = np.array([0.4, 0.6, 0.0, 0.0])
     arm.reset(x0)
@@ -93,72 +138,6 @@ def test_a_tool_that_does_not_fit_is_refused(arm):
     with pytest.raises(ConfigError, match="velocity_weights"):
         NMPC(AnalyticPredictor(arm), Sqp(), settings(velocity_weights=(1.0, 1.0)),
              input_limits=arm.input_limits, tool=tip(arm))  # fmt: skip
-
-
-def test_the_stages_with_a_tool_sum_to_the_cost(arm):
-    """The multiple-shooting form has the tool rows: its stages sum to J(z, P)."""
-    nmpc = NMPC(AnalyticPredictor(arm), Sqp(), settings(), input_limits=arm.input_limits,
-                tool=tip(arm))  # fmt: skip
-    problem = nmpc.problem(frozenset({"shooting"}))
-    shooting = problem.shooting
-    assert shooting.stage.nnz_in(2) == 2 + 2 + 3 + 2  # e, rest posture, tool position, p
-    rng = np.random.default_rng(5)
-    for _ in range(3):
-        ref = np.hstack([rng.normal(size=(6, 2)) * 0.2, rng.normal(size=(6, 3)) * 0.3])
-        packed = nmpc.pack(rng.normal(size=4) * 0.3, rng.normal(size=2) * 10,
-                           [0.01, -0.02], ref, [1.0, 1.0])  # fmt: skip
-        z = rng.uniform(-5, 5, nmpc.n_z)
-        state, q, total = shooting.initial(packed), shooting.stage_params(packed), 0.0
-        for k in range(shooting.n_stages):
-            move = z[2 * k : 2 * k + 2] if k < shooting.n_controlled else np.zeros(2)
-            state, rows = shooting.stage(state, move, q[:, k])
-            total += float(np.sum(np.asarray(rows) ** 2))
-        assert total == pytest.approx(float(problem.cost(z, packed)), rel=1e-12)
-
-
-def test_tool_tracking_with_the_multiple_shooting_rti(arm):
-    """The multiple-shooting RTI brings the tip to the point 5 cm away as the SQP does."""
-    f = AnalyticPredictor(arm)
-    rti = Rti(RtiSettings("multiple_shooting", compile=False))
-    nmpc = NMPC(f, rti, settings(), input_limits=arm.input_limits, tool=tip(arm))
-    x0 = np.array([0.4, 0.6, 0.0, 0.0])
-    arm.reset(x0)
-    nmpc.reset(x0, u0=arm.holding_torque(0.4, 0.6))
-    target = np.asarray(tip(arm)(x0[:2])).ravel() + np.array([0.05, 0.0, 0.03])
-    ref = np.hstack([np.tile(x0[:2], (7, 1)), np.tile(target, (7, 1))])
-    x = x0
-    for _ in range(120):
-        u, _ = nmpc.step(x, ref)
-        x = arm.step(u)
-    assert np.linalg.norm(np.asarray(tip(arm)(x[:2])).ravel() - target) < 1e-3
-
-
-def pose(arm: RobotArm2DOF) -> ca.Function:
-    """The tip's [p, vec R] (12,), as the NMPC tracks a frame with its orientation."""
-    q = ca.SX.sym("q", 2)
-    position, rotation = arm.frame_pose("tip")(q)
-    return ca.Function("frame_pose", [q], [ca.vertcat(position, ca.vec(rotation))])
-
-
-def test_gauss_newton_rows_with_an_orientation_match_the_residual_jacobian(arm):
-    nmpc = NMPC(AnalyticPredictor(arm), Sqp(), settings(), input_limits=arm.input_limits,
-                tool=pose(arm))  # fmt: skip
-    residuals, gn = nmpc.residual_function(), nmpc.gauss_newton_function()
-    z_sym, p_sym = ca.SX.sym("z", nmpc.n_z), ca.SX.sym("P", residuals.nnz_in(1))
-    jac = ca.Function(
-        "residual_jacobian", [z_sym, p_sym], [ca.jacobian(residuals(z_sym, p_sym), z_sym)]
-    )
-    rng = np.random.default_rng(5)
-    target = np.asarray(arm.frame_pose("tip")([0.2, 0.3])[1]).ravel(order="F")
-    ref = np.hstack([rng.normal(size=(6, 2)) * 0.2, rng.normal(size=(6, 3)) * 0.3,
-                     np.tile(target, (6, 1))])  # fmt: skip
-    packed = nmpc.pack(rng.normal(size=4) * 0.3, np.zeros(2), [0.01, -0.02], ref, [1.0, 1.0])
-    z = rng.uniform(-5, 5, nmpc.n_z)
-    r, d = np.asarray(residuals(z, packed)).ravel(), np.asarray(jac(z, packed))
-    cost, g, h, _ = (np.asarray(v) for v in gn(z, packed))
-    assert cost.item() == pytest.approx(r @ r, rel=1e-12)
-    np.testing.assert_allclose(g.ravel(), d.T @ r, rtol=1e-9, atol=1e-9)
-    np.testing.assert_allclose(h, d.T @ d, rtol=1e-9, atol=1e-6)
 
 
 def test_an_orientation_reference_turns_the_tip_the_right_way(tmp_path):
@@ -192,23 +171,3 @@ def test_an_orientation_reference_turns_the_tip_the_right_way(tmp_path):
 
     loaded = Result.load(result.save(tmp_path / "run"))
     np.testing.assert_array_equal(loaded.tool_orientation_errors, result.tool_orientation_errors)
-
-
-def test_the_stages_with_an_orientation_sum_to_the_cost(arm):
-    nmpc = NMPC(AnalyticPredictor(arm), Sqp(), settings(), input_limits=arm.input_limits,
-                tool=pose(arm))  # fmt: skip
-    problem = nmpc.problem(frozenset({"shooting"}))
-    shooting = problem.shooting
-    assert shooting.stage.nnz_in(2) == 2 + 2 + 12 + 2  # e, rest, tool position and R, p
-    rng = np.random.default_rng(7)
-    target = np.asarray(arm.frame_pose("tip")([0.2, 0.3])[1]).ravel(order="F")
-    ref = np.hstack([rng.normal(size=(6, 2)) * 0.2, rng.normal(size=(6, 3)) * 0.3,
-                     np.tile(target, (6, 1))])  # fmt: skip
-    packed = nmpc.pack(rng.normal(size=4) * 0.3, np.zeros(2), [0.01, -0.02], ref, [1.0, 1.0])
-    z = rng.uniform(-5, 5, nmpc.n_z)
-    state, q, total = shooting.initial(packed), shooting.stage_params(packed), 0.0
-    for k in range(shooting.n_stages):
-        move = z[2 * k : 2 * k + 2] if k < shooting.n_controlled else np.zeros(2)
-        state, rows = shooting.stage(state, move, q[:, k])
-        total += float(np.sum(np.asarray(rows) ** 2))
-    assert total == pytest.approx(float(problem.cost(z, packed)), rel=1e-12)
