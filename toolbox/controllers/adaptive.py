@@ -227,7 +227,7 @@ class Adaptive(Monitor):
         if "bias" in parts:
             params[parts["bias"]][list(self.settings.actuators)] += self.biases
         if self.locked.any():
-            params[self.inner.predictor.part("free")][self.locked] = 0.0
+            params[parts["free"]][self.locked] = 0.0
         return params
 
     def diagnostics(self) -> dict:
