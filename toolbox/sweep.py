@@ -34,7 +34,12 @@ def _command(args) -> int:
                 f"  {variant}: build {probe['build_s']:.1f} s, "
                 f"{probe['s_per_sim_s']:.3f} s per simulated s, {probe['per_run_s']:.2f} s per run"
             )
-        print(f"  a worker process starts in {info['startup_s']:.1f} s")
+        print(f"  start (the command, then the cluster): {info['startup_s']:.1f} s")
+        print(
+            f"  {info['parallel']:.1f} cores' worth of work for the runs "
+            f"({info['other_load']:.1f} cores busy besides)"
+        )
+        print(f"  the summary and its figures: {info['summary_s']:.1f} s")
         estimate = info["estimate_s"]
         when = f"{estimate / 60:.1f} min" if estimate >= 60 else f"{estimate:.0f} s"
         print(f"estimate: {when} on {info['workers']} workers")

@@ -1,5 +1,6 @@
 """The campaign on a real two-worker LocalCluster, and the worker's controller cache."""
 
+import collections
 import json
 import os
 import signal
@@ -197,6 +198,55 @@ def test_dry_run_probes_each_variant_in_its_own_loop_and_writes_nothing(tiny_swe
     assert set(found["probe"]) == {"nominal", "observer"}
     assert found["estimate_s"] > 0
     assert not out.exists()
+
+
+def test_the_dry_run_counts_the_start_the_other_load_and_the_summary(tiny_sweep, tmp_path):
+    """The estimate is start + builds + the runs' compute over the cores the workers
+    get + the final summary, each part reported."""
+    from toolbox.campaign.driver import dry_run
+
+    sweep = load_sweep(tiny_sweep({"grid": {"faults.0.gain": [0.3, 0.7]}}))
+    found = dry_run(sweep, tmp_path / "never", workers=2, probe_s=0.06)
+    (probe,) = found["probe"].values()  # one variant
+    compute = 2 * (probe["s_per_sim_s"] * sweep.runs[0].config["duration"] + probe["per_run_s"])
+    parts = found["startup_s"] + probe["build_s"] + compute / found["parallel"]
+    assert found["estimate_s"] == pytest.approx(parts + found["summary_s"])
+    assert found["summary_s"] > 0 and found["startup_s"] > 0 and found["other_load"] >= 0
+    assert not (tmp_path / "never").exists()
+
+
+def test_workers_share_the_cores_with_the_other_load():
+    """Each worker gets at most a core; the cores are shared evenly among all that run."""
+    from toolbox.campaign.driver import parallel_cores
+
+    assert parallel_cores(2, 2, 0.0) == 2.0
+    assert parallel_cores(4, 2, 0.0) == 2.0  # more workers than cores: still two cores
+    assert parallel_cores(2, 2, 2.0) == 1.0  # two busy cores besides: half a core each
+    assert parallel_cores(1, 4, 1.0) == 1.0  # room to spare: the one worker's core
+    assert parallel_cores(2, 2, 1.0) == pytest.approx(4 / 3)
+
+
+def test_busy_cores_leave_out_this_process(monkeypatch):
+    """Busy time of all cores less this process's own CPU time, per second of wall time."""
+    import psutil
+
+    from toolbox.campaign import driver
+
+    times = collections.namedtuple("times", "user system idle iowait")
+    samples = iter(
+        [(times(8.0, 2.0, 50.0, 1.0), 0.0, 1.0), (times(11.0, 3.0, 50.0, 1.0), 2.0, 2.0)]
+    )
+    state = {}
+
+    def next_sample():
+        state["s"] = next(samples)
+        return state["s"][0]
+
+    monkeypatch.setattr(psutil, "cpu_times", next_sample)
+    monkeypatch.setattr(driver.time, "perf_counter", lambda: state["s"][1])
+    monkeypatch.setattr(driver.time, "process_time", lambda: state["s"][2])
+    # 4 s of busy cores in 2 s of wall time, 1 s of it this process's: 1.5 cores
+    assert driver.BusyCores().others() == pytest.approx(1.5)
 
 
 def test_a_cached_controller_is_not_reused_for_another_base_folder(tmp_path):

@@ -211,15 +211,30 @@ def run_configs(
 def dry_run(sweep: Sweep, out: str | Path, workers: int | None = None, probe_s: float = 5.0):
     """Counts of done, failed and pending runs and a time estimate; writes nothing.
 
-    The estimate comes from one short timed run (``probe_s`` simulated seconds)
-    per variant that has pending runs, here in this process: the controller's
-    build time and its first step (which compiles and warms up; counted once per
-    distinct controller shape), the time per simulated second of the steps after
-    the first, scaled to the pending runs' durations, and what a worker does
-    around each run (assembling its rig with the cached controller, scoring and
-    storing it); the runs are divided over the workers, at most one per core.
-    Starting the local cluster is added as the time a fresh process takes to
-    import what a worker imports (measured once; the processes start together).
+    The estimate is the sum of what the command does, each part measured here:
+
+    - its start: a fresh process importing what the client imports, then the
+      local cluster's start, the same import in the worker processes (they start
+      together);
+    - per variant with pending runs, one short timed run (``probe_s`` simulated
+      seconds) in this process: the controller's build and its first step (which
+      compiles and warms up) count once per distinct controller shape; the time
+      per simulated second of the steps after the first is scaled to the pending
+      runs' durations; a worker's work around each run (assembling its rig with
+      the cached controller, scoring and storing it) is added per run;
+    - the runs divided over the workers, at most one per core, each worker's
+      share of a core lowered by what else the machine ran during the probes
+      (the cores' busy time less this process's own);
+    - the final summary with its figures, drawn from the probes' metrics for
+      every run into a scratch folder.
+
+    Returns
+    -------
+    dict
+        ``runs``, ``done``, ``failed``, ``todo``, ``workers``, ``probe`` (per
+        variant ``build_s``, ``s_per_sim_s``, ``per_run_s``), ``startup_s``,
+        ``other_load`` (busy cores besides this sweep), ``parallel`` (cores'
+        worth of work the workers get), ``summary_s`` and ``estimate_s``.
     """
     from toolbox.config import ExperimentConfig
     from toolbox.experiment import assemble, run_closed_loop
@@ -229,7 +244,8 @@ def dry_run(sweep: Sweep, out: str | Path, workers: int | None = None, probe_s: 
     todo = pending(sweep, store)
     counts = {s: list(states.values()).count(s) for s in (DONE, FAILED, TODO)}
     workers = workers or os.cpu_count() or 1
-    per_variant = {}
+    per_variant, metrics = {}, {}
+    machine = BusyCores()
     for run in todo:
         if run.variant in per_variant:
             continue
@@ -245,10 +261,11 @@ def dry_run(sweep: Sweep, out: str | Path, workers: int | None = None, probe_s: 
         warm = (wall - steps[0]) / (len(steps) - 1) if len(steps) > 1 else wall
         around = time.perf_counter()  # a worker's own work around each run
         assemble(config, controller=rig.controller)
+        metrics[run.variant] = result.metrics()
         with tempfile.TemporaryDirectory() as scratch:  # storing it, as a worker does
             probe_store = RunStore(scratch)
             probe_store.begin(run.run_id, run.config, {"variant": run.variant}, sweep.base_dir)
-            probe_store.finish(run.run_id, result.metrics(), None)
+            probe_store.finish(run.run_id, metrics[run.variant], None)
         per_variant[run.variant] = {
             "build_s": built - start + float(steps[0]),
             "s_per_sim_s": warm / config.plant.dt,
@@ -261,16 +278,66 @@ def dry_run(sweep: Sweep, out: str | Path, workers: int | None = None, probe_s: 
         + per_variant[r.variant]["per_run_s"]
         for r in todo
     )
-    startup = worker_start_s() if todo else 0.0
-    estimate = startup + build + compute / min(workers, os.cpu_count() or 1)
+    cores = os.cpu_count() or 1
+    other = machine.others()
+    parallel = parallel_cores(workers, cores, other)
+    startup = 2 * worker_start_s() if todo else 0.0
+    summary_s = summary_time(sweep, store, todo, metrics) if todo else 0.0
+    estimate = startup + build + compute / parallel + summary_s
     return {
         "runs": len(sweep.runs),
         **counts,
         "workers": workers,
         "probe": per_variant,
         "startup_s": startup,
+        "other_load": other,
+        "parallel": parallel,
+        "summary_s": summary_s,
         "estimate_s": estimate,
     }
+
+
+class BusyCores:
+    """The machine's busy cores besides this process, from its creation to a call of
+    :meth:`others` (CPU times of all cores, :func:`psutil.cpu_times`, less this
+    process's own)."""
+
+    def __init__(self):
+        import psutil
+
+        self._psutil = psutil
+        self._start = self._sample()
+
+    def _sample(self) -> tuple[float, float, float]:
+        times = self._psutil.cpu_times()
+        idle = times.idle + getattr(times, "iowait", 0.0)
+        return time.perf_counter(), sum(times) - idle, time.process_time()
+
+    def others(self) -> float:
+        """Mean busy cores of other processes since creation (>= 0)."""
+        (t0, busy0, own0), (t1, busy1, own1) = self._start, self._sample()
+        if t1 - t0 <= 0:
+            return 0.0
+        return max(0.0, ((busy1 - busy0) - (own1 - own0)) / (t1 - t0))
+
+
+def parallel_cores(workers: int, cores: int, other: float) -> float:
+    """Cores' worth of work ``workers`` single-threaded processes get beside ``other``
+    busy cores: each at most one core, the cores shared evenly among all that run."""
+    share = min(1.0, cores / (other + workers))
+    return max(workers * share, 1e-3)
+
+
+def summary_time(sweep: Sweep, store: RunStore, todo: list, metrics: dict) -> float:
+    """Wall time, s, of the final summary and its figures for the whole sweep, drawn
+    in a scratch folder with each pending run given its variant's probe metrics."""
+    recs = records(sweep, store)
+    for run in todo:
+        recs[run.run_id].update(state=DONE, metrics=metrics[run.variant])
+    with tempfile.TemporaryDirectory() as scratch:
+        start = time.perf_counter()
+        write_summary(scratch, sweep, recs, figures=True)
+        return time.perf_counter() - start
 
 
 def worker_start_s() -> float:
