@@ -73,6 +73,43 @@ def test_diagnosis_table_scores_saved_runs(tmp_path, monkeypatch, capsys):
     assert "| momentum | 1 |" in out and "| nominal | 1 |" in out
 
 
+def test_adaptive_params_table_reads_the_summary(tmp_path, monkeypatch, capsys):
+    """Rates with their intervals, the delay, and the paired chi difference from the first
+    variant (none for the first itself)."""
+    import json
+
+    def rates(value, low, high):
+        return {"n": 16, "rate": value, "ci95": [low, high]}
+
+    def variant(delay, chi):
+        return {
+            "chi_sum": {"median": chi},
+            "diagnosis": {
+                "isolated": rates(0.5625, 0.3125, 0.8125),
+                "detected": rates(0.875, 0.6875, 1.0),
+                "identified_1s": rates(0.3125, 0.125, 0.5625),
+                "false_alarm_runs": rates(0.0, 0.0, 0.0),
+                "detection_delay_s": {"n": 14, "n_none": 2, "median": delay},
+            },
+        }
+
+    summary = {
+        "variants": {"paper": variant(1.117, 7.998), "dg0.05": variant(None, 8.083)},
+        "comparisons": [
+            {"a": "dg0.05", "b": "paper", "median_difference": -0.00516, "ci95": [-0.0252, 0.0045]}
+        ],
+    }
+    (tmp_path / "summary.json").write_text(json.dumps(summary))
+    out = run_script("adaptive_params_table.py", [str(tmp_path)], monkeypatch, capsys)
+    lines = out.splitlines()
+    assert lines[0].endswith("| chi - paper: median [95 % CI] |")
+    assert lines[2] == (
+        "| paper | 56% [31, 81] | 88% [69, 100] | 31% [12, 56] | 0% [0, 0] | 1.12 (2 undetected)"
+        " | 7.998 | - |"
+    )
+    assert lines[3].endswith("| - (2 undetected) | 8.083 | -0.0052 [-0.0252, +0.0045] |")
+
+
 def test_tutorial_goes_from_the_urdf_to_a_campaign_summary(tmp_path, monkeypatch, capsys):
     out = run_script("tutorial.py", ["--quick", "--out", str(tmp_path)], monkeypatch, capsys)
     assert "by hand: [44.145 14.715]" in out  # the URDF's holding torque, by hand

@@ -164,6 +164,32 @@ def test_heat_maps_share_one_scale_and_name_the_axes_and_what_was_averaged(recor
     assert len(colorbars) == 2  # one per row, not one per panel
 
 
+def test_identified_gains_one_panel_per_adaptive_variant_one_colour_per_actuator():
+    """Five adaptive variants: two rows of panels (four in a row), the unused one hidden,
+    the actuators told apart by colour in one figure legend."""
+    recs = []
+    for k in range(5):
+        for gain in (0.4, 0.8):
+            m = metrics([1, 1, 1], [1, 1, 1])
+            m["ftc"].update(identified_gain={"0": gain + 0.01 * k, "1": 1.0},
+                            true_gain={"0": gain, "1": 1.0})  # fmt: skip
+            recs.append(record(f"setting{k}", gain, 5.0, m))
+    recs.append(record("nominal", 0.4, 5.0, metrics([1, 1, 1], [1, 1, 1])))  # no gains
+    fig = campaign_figures(recs, ["nominal", *(f"setting{k}" for k in range(5))])["identified_gain"]
+    shown = [ax for ax in fig.axes if ax.get_visible()]
+    assert [ax.get_title() for ax in shown] == [f"setting{k}" for k in range(5)]
+    assert len(fig.axes) == 8  # 2 x 4, three hidden
+    offsets = shown[4].collections[0].get_offsets()  # setting4, tau1: (true, identified)
+    assert np.allclose(offsets, [[0.4, 0.44], [0.8, 0.84]])
+    colours = {tuple(c.get_facecolor()[0]) for ax in shown for c in ax.collections}
+    assert len(colours) == 2  # tau1 and tau2, the same in every panel
+    (legend,) = fig.legends
+    assert [t.get_text() for t in legend.get_texts()] == ["tau1", "tau2"]
+    # each column's lowest panel names the x axis: setting4 (row 2), settings 1-3 (row 1)
+    label = "true gain at the end"
+    assert [ax.get_xlabel() for ax in shown] == ["", label, label, label, label]
+
+
 def test_axis_labels_are_readable_with_units():
     from toolbox.campaign.figures import axis_label, tick_labels
 

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
 
 from toolbox.campaign.store import write_bytes
 from toolbox.campaign.summary import chi_sum, scenario_key
@@ -139,24 +140,43 @@ def chi_sum_of(record) -> float:
 
 
 def gain_plot(records, variants) -> Figure | None:
-    """Identified against true actuator gain at the end of each run (adaptive variants)."""
+    """Identified against true actuator gain at the end of each run: one panel per
+    adaptive variant (at most four in a row, shared axes), one colour per actuator."""
     points = {}
     for r in records:
         ftc = (r["metrics"] or {}).get("ftc") or {}
         for a, g in (ftc.get("identified_gain") or {}).items():
-            points.setdefault((r["variant"], a), []).append((ftc["true_gain"][a], g))
+            points.setdefault(r["variant"], {}).setdefault(int(a), []).append(
+                (ftc["true_gain"][a], g)
+            )
     if not points:
         return None
-    fig = Figure(figsize=(4.5, 4.2), layout="constrained")
-    ax = fig.add_subplot()
-    for (variant, actuator), xy in sorted(points.items()):
-        xy = np.array(xy)
-        ax.scatter(xy[:, 0], xy[:, 1], s=14, alpha=0.7, label=f"{variant}, tau{int(actuator) + 1}")
-    ax.plot([0, 1.1], [0, 1.1], color="0.5", lw=0.8, ls="--")
-    ax.set_xlabel("true gain at the end")
-    ax.set_ylabel("identified gain at the end")
-    ax.legend(fontsize="small", loc="upper left")  # the diagonal runs from lower left
-    ax.grid(True, alpha=0.3)
+    shown = [v for v in variants if v in points]
+    cols = min(4, len(shown))
+    rows = -(-len(shown) // cols)
+    fig = Figure(figsize=(0.4 + 2.9 * cols, 0.6 + 2.7 * rows), layout="constrained")
+    axes = fig.subplots(rows, cols, sharex=True, sharey=True, squeeze=False)
+    actuators = sorted({a for per in points.values() for a in per})
+    colours = {a: f"C{k}" for k, a in enumerate(actuators)}
+    for ax, variant in zip(axes.flat, shown, strict=False):
+        for actuator, xy in sorted(points[variant].items()):
+            xy = np.array(xy)
+            ax.scatter(xy[:, 0], xy[:, 1], s=14, alpha=0.7, color=colours[actuator])
+        ax.plot([0, 1.1], [0, 1.1], color="0.5", lw=0.8, ls="--")
+        ax.set_title(variant, fontsize="medium")
+        ax.grid(True, alpha=0.3)
+    for ax in axes.flat[len(shown) :]:
+        ax.set_visible(False)
+    for col in range(cols):  # the lowest panel of each column carries the x axis
+        lowest = axes[(len(shown) - 1 - col) // cols, col]
+        lowest.xaxis.set_tick_params(labelbottom=True)
+        lowest.set_xlabel("true gain at the end")
+    for ax in axes[:, 0]:
+        ax.set_ylabel("identified gain at the end")
+    handles = [
+        Line2D([], [], ls="", marker="o", color=colours[a], label=f"tau{a + 1}") for a in actuators
+    ]
+    fig.legend(handles=handles, loc="outside upper center", ncols=len(actuators))
     return fig
 
 
