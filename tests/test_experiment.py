@@ -150,10 +150,10 @@ def test_fcc_model_path_is_relative_to_the_config_file(tmp_path, monkeypatch):
     )
     monkeypatch.chdir(tmp_path)  # not the config's folder
     config = ExperimentConfig.from_yaml(path)
-    controller = build_stack(config, build_plant(config))
+    controller = build_stack(config, build_plant(config.plant, config.faults, config.base_dir))
     assert isinstance(controller.predictor, FCCPredictor)
     path.write_text("controller:\n  predictor: fcc\n  fcc: {model: models/missing.json}\n")
     config = ExperimentConfig.from_yaml(path)
     missing = folder / "models" / "missing.json"
     with pytest.raises(ConfigError, match=f"controller.fcc.model: .*not found: {missing}"):
-        build_stack(config, build_plant(config))
+        build_stack(config, build_plant(config.plant, config.faults, config.base_dir))

@@ -113,7 +113,7 @@ def test_sensor_fault_index_is_checked_against_the_measured_outputs():
     assert err.value.path == "faults[1].sensor"
     data["plant"] = {}  # full state: 4 outputs, sensor 2 is dth1
     config_ = ExperimentConfig.from_dict(data)
-    m = build_sensors(config_, build_plant(config_))
+    m = build_sensors(config_, build_plant(config_.plant, config_.faults, config_.base_dir))
     assert m.labels[2] == "dth1" and len(m.faults) == 1
 
 

@@ -189,7 +189,7 @@ def test_plugin_plant_errors_name_the_key(plugin_dir):
         ConfigError, match=r"controller.fcc.model: no shipped FCC network for a plant "
     ):
         fcc = ExperimentConfig.from_dict(pendulum_config(plugin_dir, predictor="fcc"))
-        build_stack(fcc, build_plant(fcc))
+        build_stack(fcc, build_plant(fcc.plant, fcc.faults, fcc.base_dir))
 
 
 def test_a_module_plugin_is_imported_by_name(tmp_path, monkeypatch):
@@ -294,7 +294,7 @@ def test_every_wrapper_builds_with_its_defaults_and_steps(name):
 def test_every_controller_builds_from_a_default_config(name):
     nmpc = NMPCSettings(horizon=4, control_horizon=2)
     config = ExperimentConfig(controller=ControllerConfig(type=name, optimizer="sqp", nmpc=nmpc))
-    plant = build_plant(config)
+    plant = build_plant(config.plant, config.faults, config.base_dir)
     check_controller(build_stack(config, plant), plant)
 
 

@@ -37,9 +37,7 @@ from toolbox.config_blocks import (
     block_names,
     block_role,
     is_default,
-    load_plant_block,
     lookup,
-    plant_params,
 )
 from toolbox.config_loader import (
     OMIT_DEFAULT,
@@ -54,60 +52,14 @@ from toolbox.config_loader import (
     to_dict,
 )
 from toolbox.diagnosers.base import DIAGNOSER
-from toolbox.measurement import MeasurementSettings
 from toolbox.metrics import MetricsSettings
+from toolbox.plant_config import PlantConfig
 from toolbox.references import StepReference
 
 _TYPE = type
 
 #: Most samples of one run (46 h at 15 ms): a run's arrays are held in memory.
 MAX_SAMPLES = 10_000_000
-
-
-@dataclass(frozen=True)
-class PlantConfig:
-    """The simulated plant.
-
-    Attributes
-    ----------
-    type : str
-        Registered plant name (``robot_arm``).
-    dt : float
-        Sampling period, s.
-    n_substeps : int
-        RK4 sub-steps per sample of the plant simulation.
-    params : settings dataclass of the plant type
-        Physical parameters (for ``robot_arm``: ArmParams); the type's defaults
-        if not given.
-    initial_state : tuple of float or None
-        State at t = 0 (plant units); zeros if None. Its length is checked
-        against the plant when it is built.
-    measurement : MeasurementSettings or None
-        The sensors (:mod:`toolbox.measurement`); None: the controller gets the
-        exact full state (not written to the dumped config).
-    """
-
-    type: str = "robot_arm"
-    dt: float = 0.015
-    n_substeps: int = 20
-    params: Any = None
-    initial_state: tuple[float, ...] | None = None
-    measurement: MeasurementSettings | None = None
-
-    def __post_init__(self):
-        require(self.dt > 0, "dt", f"must be > 0 s, got {self.dt}")
-        require(self.n_substeps >= 1, "n_substeps", f"must be >= 1, got {self.n_substeps}")
-        object.__setattr__(self, "params", plant_params(self.type, self.params))
-
-    @classmethod
-    def __config_load__(cls, data: Any, path: str) -> PlantConfig:
-        return load_plant_block(cls, data, path)
-
-    def __config_dump__(self) -> dict:
-        data = {name: to_dict(getattr(self, name)) for name in config_fields(PlantConfig)}
-        if self.measurement is None:  # configs without sensors dump as they always did
-            del data["measurement"]
-        return data
 
 
 @dataclass(frozen=True, init=False)

@@ -32,6 +32,7 @@ from toolbox.measurement import Measurement
 from toolbox.metrics import MetricsSettings
 from toolbox.models.base import Plant
 from toolbox.models.faults import SensorFault
+from toolbox.plant_config import build_plant
 from toolbox.references import segment_samples, tool_signals
 from toolbox.result import Result, RunFacts
 
@@ -171,7 +172,7 @@ def assemble(config: ExperimentConfig, controller: Controller | None = None) -> 
     ``plant`` and ``controller`` sections (a campaign reuses it between runs;
     each run resets it).
     """
-    plant = build_plant(config)
+    plant = build_plant(config.plant, config.faults, config.base_dir)
     x0 = initial_state(config, plant)
     try:
         config.reference.check(plant)
@@ -201,20 +202,6 @@ def assemble(config: ExperimentConfig, controller: Controller | None = None) -> 
         )  # fmt: skip
     except ValueError as err:
         raise ConfigError("controller", str(err)) from None
-
-
-def build_plant(config: ExperimentConfig) -> Plant:
-    """The plant of ``config.plant`` with the config's actuator faults (ConfigError at a key)."""
-    p = config.plant
-    ctx = registry.BuildContext(
-        base_dir=_folder(config), dt=p.dt, faults=config.faults, n_substeps=p.n_substeps
-    )
-    try:
-        return registry.build("plants", p.params, ctx)
-    except ConfigError:
-        raise
-    except ValueError as err:
-        raise ConfigError("plant", str(err)) from None
 
 
 def build_sensors(config: ExperimentConfig, plant: Plant) -> Measurement | None:

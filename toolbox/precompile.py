@@ -14,10 +14,11 @@ import time
 def _command(args) -> int:
     from toolbox.config import ExperimentConfig
     from toolbox.controllers import codegen
-    from toolbox.experiment import build_plant, build_sensors, build_stack
+    from toolbox.experiment import build_sensors, build_stack
+    from toolbox.plant_config import build_plant
 
     config = ExperimentConfig.from_yaml(args.config)
-    plant = build_plant(config)
+    plant = build_plant(config.plant, config.faults, config.base_dir)
     controller = build_stack(config, plant, build_sensors(config, plant))
     print(f"{config.name}: {controller!r}")
     start = time.perf_counter()

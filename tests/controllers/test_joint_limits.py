@@ -187,7 +187,7 @@ def config_with(nmpc_block):
 def test_bad_limits_name_the_key(block, message):
     config = config_with(block)
     with pytest.raises(ConfigError, match=message):
-        build_stack(config, build_plant(config))
+        build_stack(config, build_plant(config.plant, config.faults, config.base_dir))
 
 
 @pytest.mark.parametrize(
@@ -227,7 +227,7 @@ def test_urdf_limits_come_from_the_plant():
             },
         }
     )  # fmt: skip
-    plant = build_plant(config)
+    plant = build_plant(config.plant, config.faults, config.base_dir)
     lower, upper, speed = build_stack(config, plant).unwrapped.limits_
     np.testing.assert_allclose(lower, plant.position_limits[0])
     np.testing.assert_allclose(upper, plant.position_limits[1])
@@ -365,6 +365,6 @@ def test_the_multiple_shooting_optimizers_take_velocity_weights_and_limits_from_
              "joint_limits": {"lower_deg": [-90, -90], "upper_deg": [20, 90]},
              "velocity_limits": {"max_deg_s": [90, 90]}}  # fmt: skip
     config = ExperimentConfig.from_dict({"controller": {**optimizer, "nmpc": block}})
-    controller = build_stack(config, build_plant(config)).unwrapped.build()
+    controller = build_stack(config, build_plant(config.plant, config.faults)).unwrapped.build()
     shooting = controller.solver_.problem.shooting
     assert shooting.n_g == 2 * 2 + 2 * 2 and shooting.stage.nnz_in(2) == 2 + 4 + 2

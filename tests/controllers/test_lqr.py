@@ -126,7 +126,7 @@ def test_example_config_builds_an_lqr_and_round_trips():
     config = ExperimentConfig.from_yaml(EXAMPLE)
     assert ExperimentConfig.from_dict(config.to_dict()) == config
     assert config.chi_shift == 15 and config.faults[0].gain == 0.5
-    controller = build_stack(config, build_plant(config))
+    controller = build_stack(config, build_plant(config.plant, config.faults, config.base_dir))
     assert isinstance(controller, LQR) and controller.preview == 0
     assert controller.settings == config.controller.lqr
 
@@ -164,7 +164,7 @@ def test_wrong_sizes_name_the_key_at_build_time():
         {"controller": {"type": "lqr", "lqr": {"state_weights": [1.0, 1.0]}}}
     )
     with pytest.raises(ConfigError, match=r"controller.lqr.state_weights: expected 4 values"):
-        build_stack(config, build_plant(config))
+        build_stack(config, build_plant(config.plant, config.faults, config.base_dir))
 
 
 def test_unknown_controller_type_is_rejected():

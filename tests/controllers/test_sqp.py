@@ -265,7 +265,7 @@ def test_config_selects_sqp():
     config = ExperimentConfig.from_dict(
         {"controller": {"optimizer": "sqp", "sqp": {"max_iter": 7, "compile": False}}}
     )
-    optimizer = build_stack(config, build_plant(config)).optimizer
+    optimizer = build_stack(config, build_plant(config.plant, config.faults)).optimizer
     assert isinstance(optimizer, Sqp) and optimizer.name == "sqp"
     assert optimizer.settings == SqpSettings(max_iter=7, compile=False)
     assert ExperimentConfig().controller.sqp == SqpSettings()

@@ -163,7 +163,7 @@ def test_stacks_from_config_run_and_print(wrappers, expected):
             },
         }
     )
-    plant = build_plant(config)
+    plant = build_plant(config.plant, config.faults, config.base_dir)
     controller = build_stack(config, plant)
     assert repr(controller) == expected
     assert isinstance(controller.unwrapped, NMPC)
@@ -211,7 +211,7 @@ def test_wrapper_config_errors_name_the_entry():
     with pytest.raises(
         ConfigError, match=r"controller.wrappers\[0\]: actuators \[3\] out of range"
     ):
-        build_stack(config, build_plant(config))
+        build_stack(config, build_plant(config.plant, config.faults, config.base_dir))
 
 
 def test_robust_warm_starts_each_scenario_from_its_own_plan():

@@ -55,4 +55,4 @@ def test_the_search_alone_reports_its_alarms():
     ]
     with pytest.raises(ConfigError, match=r"wrappers\[0\]\.diagnoser: the search's keys"):
         config = ExperimentConfig.from_dict(data)
-        build_stack(config, build_plant(config))
+        build_stack(config, build_plant(config.plant, config.faults, config.base_dir))

@@ -50,15 +50,15 @@ def test_a_diagnoser_alone_reports_and_leaves_the_plans_alone():
     alarms = [e for e in watched.events if e["type"] == "fault_alarm"]
     assert [e["actuator"] for e in alarms] == [1] and 0.5 <= alarms[0]["time"] < 0.8
     assert "residual" in watched.stats and "gain_hat" not in watched.stats
-    assert "Monitor<NMPC" in repr(
-        build_stack(short_config(diagnoser="momentum"), build_plant(short_config()))
-    )
+    config = short_config()
+    plant = build_plant(config.plant, config.faults, config.base_dir)
+    assert "Monitor<NMPC" in repr(build_stack(short_config(diagnoser="momentum"), plant))
 
 
 def test_a_diagnoser_beside_an_adaptive_wrapper_is_an_error():
     config = short_config(diagnoser="momentum", wrappers=[{"type": "adaptive"}])
     with pytest.raises(ConfigError, match=r"^controller\.diagnoser: controller\.wrappers\[0\] has"):
-        build_stack(config, build_plant(config))
+        build_stack(config, build_plant(config.plant, config.faults, config.base_dir))
 
 
 def test_momentum_on_a_plant_without_a_rigid_body_model_is_an_error():
@@ -66,4 +66,4 @@ def test_momentum_on_a_plant_without_a_rigid_body_model_is_an_error():
     data["controller"]["diagnoser"] = "momentum"
     config = ExperimentConfig.from_dict(data)
     with pytest.raises(ConfigError, match=r"^controller\.diagnoser: the momentum observer needs"):
-        build_stack(config, build_plant(config))
+        build_stack(config, build_plant(config.plant, config.faults, config.base_dir))

@@ -177,7 +177,7 @@ def test_config_loads_each_type_and_round_trips(entry, cls):
     dumped = config.to_dict()["faults"][0]
     assert dumped == {"type": entry.get("type", "loss"), "actuator": 1, **entry}
     assert ExperimentConfig.from_dict(config.to_dict()) == config
-    assert build_plant(config).actuator_gains(0.0).tolist() == [1.0, 1.0]
+    assert build_plant(config.plant, config.faults).actuator_gains(0.0).tolist() == [1.0, 1.0]
 
 
 def test_config_errors_name_the_key():
@@ -196,7 +196,7 @@ def test_config_errors_name_the_key():
     for kind in ("loss", "drift", "stuck", "float", "bias"):
         config = ExperimentConfig.from_dict({"faults": [{}, {"type": kind, "actuator": 2}]})
         with pytest.raises(ConfigError, match=r"faults\[1\].actuator: the plant has 2 inputs"):
-            build_plant(config)
+            build_plant(config.plant, config.faults, config.base_dir)
 
 
 def test_cli_exits_2_on_a_bad_fault_index(tmp_path, capsys):
@@ -289,7 +289,7 @@ def test_an_example_config_per_actuator_fault_type():
         config = ExperimentConfig.from_yaml(path)
         (fault,) = config.faults
         assert config.to_dict()["faults"][0]["type"] == path.stem
-        assert build_plant(config).n_u > fault.actuator
+        assert build_plant(config.plant, config.faults, config.base_dir).n_u > fault.actuator
 
 
 # -- properties over random faults and times (hypothesis) --

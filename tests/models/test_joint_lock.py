@@ -287,7 +287,8 @@ def test_bad_locks_are_named():
         _Pendulum(dt=0.01, faults=[StuckFault(actuator=0), LockFault(joint=0)])
     for fault, key in (({"joint": 3}, "joint"), ({"joint": 0, "brake_time": -1}, "brake_time")):
         with pytest.raises(ConfigError, match=rf"^faults\[0\]\.{key}: "):
-            build_plant(ExperimentConfig.from_dict({"faults": [{"type": "lock", **fault}]}))
+            config = ExperimentConfig.from_dict({"faults": [{"type": "lock", **fault}]})
+            build_plant(config.plant, config.faults)
 
 
 def test_a_config_with_a_lock_loads_dumps_and_runs_through_the_lock(tmp_path):

@@ -10,14 +10,13 @@ import pytest
 
 from toolbox import cli
 from toolbox.config import ExperimentConfig
-from toolbox.experiment import build_plant, build_sensors
+from toolbox.experiment import build_sensors
 from toolbox.models import ActuatorFault, StuckFault
 from toolbox.models.mujoco_arm import MujocoArm, MujocoArmSettings, mujoco_arm
 from toolbox.models.urdf_arm import UrdfArm
+from toolbox.plant_config import PlantBlock, build_plant
 from toolbox.training.config import TrainConfig
 from toolbox.training.data import generate, simulate
-from toolbox.training.plant import PlantSpec
-from toolbox.training.plant import build_plant as build_training_plant
 
 #: every test but the last needs the extra (pip install -e ".[mujoco]"; CI installs it)
 needs_mujoco = pytest.mark.skipif(
@@ -207,7 +206,7 @@ def test_config_takes_the_model_relative_to_the_config_file(tmp_path, monkeypatc
     monkeypatch.chdir(tmp_path)  # not the config's folder
     config = ExperimentConfig.from_yaml(path)
     assert config.plant.params == MujocoArmSettings(model="../robots/arm.urdf")
-    plant = build_plant(config)
+    plant = build_plant(config.plant, config.faults, config.base_dir)
     assert isinstance(plant, MujocoArm)
     assert plant.model_file == (tmp_path / "robots" / "arm.urdf").resolve()
     assert plant.actuator_gains().tolist() == [0.5, 1.0] and len(plant.faults) == 1
@@ -218,9 +217,9 @@ def test_config_takes_the_model_relative_to_the_config_file(tmp_path, monkeypatc
 
 @needs_mujoco
 def test_training_builds_the_mujoco_plant_of_its_plant_block(tmp_path):
-    spec = PlantSpec(type="mujoco", params=MujocoArmSettings(model="robots/arm.urdf"))
+    block = PlantBlock(type="mujoco", params=MujocoArmSettings(model="robots/arm.urdf"))
     write_config(tmp_path)
-    plant = build_training_plant(spec, n_substeps=5, base_dir=str(tmp_path))
+    plant = build_plant(block, base_dir=str(tmp_path), n_substeps=5)
     assert isinstance(plant, MujocoArm) and plant.n_substeps == 5
 
 
@@ -232,7 +231,7 @@ def test_fcc_training_data_come_from_mujoco():
     for name in ("train_fcc_arm3dof_mujoco.yaml", "train_fcc_arm3dof.yaml"):
         config = TrainConfig.load(CONFIGS / name)
         data = dataclasses.replace(config.data, n_train=2, n_val=1, n_test=1, duration=1.0)
-        plant = build_training_plant(config.plant, data.n_substeps, config.base_dir)
+        plant = build_plant(config.plant, base_dir=config.base_dir, n_substeps=data.n_substeps)
         sets.append((plant, generate(data, plant)))
     (sim, mujoco_data), (model, urdf_data) = sets
     assert isinstance(sim, MujocoArm) and isinstance(model, UrdfArm)

@@ -283,7 +283,7 @@ def test_fcc_mismatch_names_controller_fcc_model():
     from toolbox.experiment import build_plant, build_stack
 
     config = urdf_experiment("arm2dof.urdf", "pretrained:arm")
-    plant = build_plant(config)
+    plant = build_plant(config.plant, config.faults, config.base_dir)
     with pytest.raises(ConfigError, match=r"^controller.fcc.model: the network's states"):
         build_stack(config, plant)
     config = urdf_experiment("arm2dof.urdf", "pretrained")
@@ -295,7 +295,7 @@ def test_shipped_3dof_network_is_picked_for_the_3dof_arm():
     from toolbox.experiment import build_plant, build_stack
 
     config = urdf_experiment("arm3dof.urdf", "pretrained")
-    plant = build_plant(config)
+    plant = build_plant(config.plant, config.faults, config.base_dir)
     net = build_stack(config, plant).predictor
     assert net.to_dict() == FCCPredictor.pretrained("arm3dof").to_dict()
     assert (net.state_labels, net.input_labels) == (plant.state_labels, plant.input_labels)

@@ -9,10 +9,11 @@ import yaml
 
 from toolbox.config_loader import ConfigError
 from toolbox.models import RobotArm2DOF
+from toolbox.plant_config import PlantBlock, build_plant
 from toolbox.training.cli import add_subcommands
 from toolbox.training.config import DataConfig, TrainConfig
 from toolbox.training.data import generate, generate_test
-from toolbox.training.plant import ArmStatics, PlantSpec, build_plant
+from toolbox.training.plant import ArmStatics
 
 ROOT = Path(__file__).resolve().parents[2]
 ROBOTS = ROOT / "examples" / "robots"
@@ -39,7 +40,7 @@ def urdf_spec(name="arm3dof.urdf"):
 
 @pytest.fixture(scope="module")
 def arm3():
-    return build_plant(PlantSpec.__config_load__(urdf_spec(), "plant"))
+    return build_plant(PlantBlock.__config_load__(urdf_spec(), "plant"))
 
 
 @pytest.fixture(scope="module")
@@ -84,7 +85,7 @@ def test_statics_from_the_rhs_equal_the_closed_forms():
 def test_open_loop_design_on_the_urdf_copy_of_the_paper_arm():
     # the generic path (ArmStatics) on arm2dof.urdf gives the paper arm's data to 1e-9
     config = DataConfig(n_train=2, n_val=1, n_test=1, duration=2.0)
-    urdf = build_plant(PlantSpec.__config_load__(urdf_spec("arm2dof.urdf"), "plant"))
+    urdf = build_plant(PlantBlock.__config_load__(urdf_spec("arm2dof.urdf"), "plant"))
     a, b = generate(config), generate(config, urdf)
     np.testing.assert_allclose(b.train.inputs, a.train.inputs, atol=1e-9)
     np.testing.assert_allclose(b.train.states, a.train.states, atol=1e-9)
@@ -107,7 +108,7 @@ def test_plant_block_of_the_training_config(tmp_path):
     config = TrainConfig.load(EXAMPLE)
     assert config.plant.type == "urdf" and config.base_dir == str(EXAMPLE.parent)
     assert TrainConfig.from_dict(config.to_dict()) == config
-    assert TrainConfig().plant == PlantSpec()  # the paper's arm by default
+    assert TrainConfig().plant == PlantBlock()  # the paper's arm by default
     with pytest.raises(ConfigError, match=r"^plant.type: unknown plant 'nope'"):
         TrainConfig.from_dict({"plant": {"type": "nope"}})
     with pytest.raises(ConfigError, match=r"^plant.params.mass: unknown key"):

@@ -139,15 +139,18 @@ def run_train(args: argparse.Namespace) -> int:
 
 def _validation_setup(args, predictor):
     """The training config and the healthy plant that make the test set."""
+    from toolbox.plant_config import build_plant
     from toolbox.training.config import TrainConfig
-    from toolbox.training.plant import build_plant
+    from toolbox.training.plant import check_arm
 
     if args.config is not None:
         config = TrainConfig.load(args.config)
     else:
         stored = predictor.metadata.get("config") or {}
         config = TrainConfig.from_dict(stored, base_dir=predictor.metadata.get("config_dir"))
-    return config, build_plant(config.plant, config.data.n_substeps, config.base_dir)
+    plant = build_plant(config.plant, base_dir=config.base_dir, n_substeps=config.data.n_substeps)
+    check_arm(plant)
+    return config, plant
 
 
 def run_validate(args: argparse.Namespace) -> int:

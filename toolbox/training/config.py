@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Literal
 
 from toolbox.config_loader import load_fields, load_yaml, require, to_dict
-from toolbox.training.plant import PlantSpec
+from toolbox.plant_config import PlantBlock
 
 #: Per-joint lists of DataConfig: one entry per joint of the plant (None: the default).
 PER_JOINT = (
@@ -316,8 +316,10 @@ class TrainConfig:
 
     Attributes
     ----------
-    plant : PlantSpec
-        The plant (the paper's arm by default).
+    plant : PlantBlock
+        The plant that makes the data (the paper's arm by default): an
+        experiment's ``plant`` block without the run's keys (``n_substeps``,
+        ``initial_state``, ``measurement``; the sub-steps are ``data.n_substeps``).
     data : DataConfig
     network : NetworkConfig
     training : OptimConfig
@@ -327,7 +329,7 @@ class TrainConfig:
         not a config key, not compared.
     """
 
-    plant: PlantSpec = field(default_factory=PlantSpec)
+    plant: PlantBlock = field(default_factory=PlantBlock)
     data: DataConfig = field(default_factory=DataConfig)
     network: NetworkConfig = field(default_factory=NetworkConfig)
     training: OptimConfig = field(default_factory=OptimConfig)

@@ -1,70 +1,29 @@
-"""The plant of a training config: its ``plant`` block, the plant, and its statics.
+"""What training needs of its plant: states ``[q, dq]``, joint names, and the statics.
 
 Training works on any registered plant with mechanical states ``x = [q (n), dq (n)]``,
 torque inputs ``u (n,)`` and dynamics affine in ``u`` (every arm: ``M ddq + h = u``).
+The training config's ``plant`` block is a :class:`toolbox.plant_config.PlantBlock`
+and :func:`toolbox.plant_config.build_plant` builds it, as for an experiment.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from pathlib import Path
-from typing import Any
-
 import casadi as ca
 import numpy as np
 
-from toolbox import registry
-from toolbox.config_blocks import load_plant_block, plant_params
-from toolbox.config_loader import ConfigError, require
+from toolbox.config_loader import require
 from toolbox.models.base import Plant
 
 
-@dataclass(frozen=True)
-class PlantSpec:
-    """The plant that makes the data, as in the experiment config's ``plant`` block.
-
-    Attributes
-    ----------
-    type : str
-        Registered plant name (``robot_arm``, ``urdf``, ...).
-    dt : float
-        Sampling period, s (the network's).
-    params : settings dataclass of the plant type
-        The type's defaults if not given; for ``urdf`` a relative ``urdf`` file
-        is taken from the training config file's folder.
-    """
-
-    type: str = "robot_arm"
-    dt: float = 0.015
-    params: Any = None
-
-    def __post_init__(self):
-        require(self.dt > 0, "dt", f"must be > 0 s, got {self.dt}")
-        object.__setattr__(self, "params", plant_params(self.type, self.params))
-
-    @classmethod
-    def __config_load__(cls, data: Any, path: str) -> PlantSpec:
-        return load_plant_block(cls, data, path)
-
-
-def build_plant(spec: PlantSpec, n_substeps: int = 20, base_dir: str | None = None) -> Plant:
-    """The healthy plant of ``spec``; ConfigError ``plant...`` if it cannot be built or
-    its states are not ``[q, dq]`` with one torque per joint."""
-    folder = Path(base_dir) if base_dir else None
-    ctx = registry.BuildContext(base_dir=folder, dt=spec.dt, n_substeps=n_substeps)
-    try:
-        plant = registry.build("plants", spec.params, ctx)
-    except ConfigError as err:
-        raise err.within("plant") from None
-    except ValueError as err:
-        raise ConfigError("plant", str(err)) from None
+def check_arm(plant: Plant) -> None:
+    """ConfigError ``plant`` unless the states of ``plant`` are ``[q, dq]`` with one
+    torque per joint (n_x = 2 n_u), as training needs."""
     require(
         plant.n_x == 2 * plant.n_u,
         "plant",
-        f"training needs states [q, dq] and one torque per joint; {spec.type!r} has "
+        f"training needs states [q, dq] and one torque per joint; {type(plant).__name__} has "
         f"{plant.n_x} states and {plant.n_u} inputs",
     )
-    return plant
 
 
 def joint_names(plant: Plant) -> tuple[str, ...]:

@@ -19,11 +19,12 @@ from tqdm import tqdm
 
 from toolbox.config_loader import to_dict
 from toolbox.models.base import Plant
+from toolbox.plant_config import build_plant
 from toolbox.predictors.fcc import FCCPredictor
 from toolbox.training.config import TrainConfig
 from toolbox.training.data import Dataset, Trajectories, generate
 from toolbox.training.fcc_torch import FCCNet
-from toolbox.training.plant import build_plant
+from toolbox.training.plant import check_arm
 
 logger = logging.getLogger(__name__)
 
@@ -141,7 +142,8 @@ def train(
     ``config.plant``. Raises ConfigError (key path) if the plant cannot be built
     or a per-joint list of ``config.data`` does not fit it.
     """
-    plant = build_plant(config.plant, config.data.n_substeps, config.base_dir)
+    plant = build_plant(config.plant, base_dir=config.base_dir, n_substeps=config.data.n_substeps)
+    check_arm(plant)
     if dataset is None:
         dataset = generate(config.data, plant)
     threads = torch.get_num_threads()
