@@ -169,21 +169,26 @@ def to_dict(obj: Any) -> Any:
     if hasattr(obj, "__config_dump__") and not isinstance(obj, type):
         return obj.__config_dump__()
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        hints = typing.get_type_hints(type(obj), include_extras=True)
-        fields = {f.name: f for f in dataclasses.fields(obj)}
-        return {
-            name: _dump(hints[name], getattr(obj, name))
-            for name in config_fields(type(obj))
-            if not (
-                fields[name].metadata.get(OMIT_DEFAULT)
-                and getattr(obj, name) == fields[name].default
-            )
-        }
+        return dump_fields(obj)
     if isinstance(obj, (list, tuple)):
         return [to_dict(v) for v in obj]
     if isinstance(obj, dict):
         return {k: to_dict(v) for k, v in obj.items()}
     return obj
+
+
+def dump_fields(obj: Any) -> dict:
+    """The generic body of :func:`to_dict` for a config dataclass (for a
+    ``__config_dump__`` that changes only part of it): its config keys in field order."""
+    hints = typing.get_type_hints(type(obj), include_extras=True)
+    fields = {f.name: f for f in dataclasses.fields(obj)}
+    return {
+        name: _dump(hints[name], getattr(obj, name))
+        for name in config_fields(type(obj))
+        if not (
+            fields[name].metadata.get(OMIT_DEFAULT) and getattr(obj, name) == fields[name].default
+        )
+    }
 
 
 def _dump(hint: Any, value: Any) -> Any:

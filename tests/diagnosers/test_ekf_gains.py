@@ -7,7 +7,7 @@ from toolbox.config import ExperimentConfig
 from toolbox.config_loader import ConfigError
 from toolbox.diagnosers import EkfGains, EkfGainsSettings
 from toolbox.estimators.ekf import EKF, EKFSettings
-from toolbox.experiment import assemble, build_plant, build_stack, run_experiment
+from toolbox.experiment import assemble, run_experiment
 from toolbox.models import RobotArm2DOF
 from toolbox.predictors import AnalyticPredictor
 
@@ -53,6 +53,6 @@ def test_the_search_alone_reports_its_alarms():
     data["controller"]["wrappers"] = [
         {"type": "adaptive", "diagnoser": {"type": "search", "n_samples": 5}}
     ]
-    with pytest.raises(ConfigError, match=r"wrappers\[0\]\.diagnoser: the search's keys"):
-        config = ExperimentConfig.from_dict(data)
-        build_stack(config, build_plant(config.plant, config.faults, config.base_dir))
+    # the wrapper's search takes its keys from the wrapper: refused at load, naming the key
+    with pytest.raises(ConfigError, match=r"wrappers\[0\]\.diagnoser\.n_samples: the adaptive"):
+        ExperimentConfig.from_dict(data)

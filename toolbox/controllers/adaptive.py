@@ -11,11 +11,11 @@ from toolbox.config_loader import ConfigError, require
 from toolbox.controllers.base import Controller, ControllerWrapper, Solution, layers
 from toolbox.diagnosers.base import DIAGNOSER, Diagnoser, build_diagnoser
 from toolbox.diagnosers.ekf import EkfGains
-from toolbox.diagnosers.search import GainSearch, SearchSettings, check_search_parameters
+from toolbox.diagnosers.search import SEARCH_KEYS, GainSearch, SearchParameters, SearchSettings
 
 
 @dataclass(frozen=True)
-class AdaptiveSettings:
+class AdaptiveSettings(SearchParameters):
     """The diagnoser whose gains the controller plans with; the gain search's parameters.
 
     Attributes
@@ -24,39 +24,19 @@ class AdaptiveSettings:
         Wrapper kind (for the ``wrappers`` list of the controller config).
     actuators : tuple of int
         Actuators whose gain is identified (0 is tau1).
-    n_samples : int
-        n_s: past samples replayed through the candidate models.
-    n_consecutive : int
-        n_c: samples a candidate must stay best before the search acts.
-    step_init : float
-        dg_init: initial (and reset) search step of the gain.
-    gain_min, gain_max : float
-        Bounds of the identified gain.
-    alarm_threshold : float
-        A fault alarm is raised when |gain - 1| exceeds this ...
-    alarm_samples : int
-        ... for this many consecutive samples.
+    n_samples, n_consecutive, step_init, gain_min, gain_max, alarm_threshold, alarm_samples, compile
+        The gain search's parameters (:class:`~toolbox.diagnosers.search.SearchParameters`),
+        given beside ``type: adaptive``; they apply to the ``search`` diagnoser only.
     diagnoser : diagnoser settings
-        ``search`` (the paper's gain search with the parameters below, the
+        ``search`` (the paper's gain search with the parameters above, the
         default), ``momentum`` or ``{type: momentum, ...}`` (the generalized-momentum
         observer, :mod:`toolbox.diagnosers.momentum`), or another registered
-        diagnoser. The search's keys below apply to ``search`` only.
-    compile : bool
-        Evaluate the replay of the candidate models through C code compiled with
-        the system's compiler (cached on disk, see :mod:`toolbox.controllers.codegen`);
-        CasADi's virtual machine, with a warning, when no compiler works.
+        diagnoser. A ``search`` here takes no keys of its own: its parameters and
+        actuators are the wrapper's.
     """
 
     type: Literal["adaptive"] = "adaptive"
     actuators: tuple[int, ...] = (0,)
-    n_samples: int = 20
-    n_consecutive: int = 5
-    step_init: float = 0.02
-    gain_min: float = 0.05
-    gain_max: float = 2.0
-    alarm_threshold: float = 0.2
-    alarm_samples: int = 20
-    compile: bool = True
     diagnoser: Annotated[Any, DIAGNOSER] = SearchSettings()
 
     def build(self, ctx) -> Adaptive:
@@ -64,13 +44,32 @@ class AdaptiveSettings:
         return Adaptive(ctx.inner, self, plant=ctx.plant)
 
     def __post_init__(self):
+        super().__post_init__()
         require(len(self.actuators) >= 1, "actuators", "needs at least one actuator")
         require(
             all(a >= 0 for a in self.actuators) and len(set(self.actuators)) == len(self.actuators),
             "actuators",
             f"must be distinct indices >= 0, got {list(self.actuators)}",
         )
-        check_search_parameters(self)
+        if isinstance(self.diagnoser, SearchSettings):
+            _check_own_search(self)
+
+
+def _check_own_search(s: AdaptiveSettings) -> None:
+    """ConfigError ``diagnoser.<key>`` if the search of ``s`` sets a key of its own: its
+    parameters and actuators are the wrapper's (given once, beside ``type: adaptive``)."""
+    default = SearchSettings()
+    for key in ("actuators", *SEARCH_KEYS):
+        if getattr(s.diagnoser, key) == getattr(default, key):
+            continue
+        if key != "actuators" and getattr(s, key) != getattr(default, key):
+            message = f"given both as {key} and as diagnoser.{key}; give it once, as {key}"
+        else:
+            message = (
+                f"the adaptive wrapper's search takes its {key} from the wrapper: give {key} "
+                "beside type: adaptive, not under diagnoser"
+            )
+        raise ConfigError(f"diagnoser.{key}", message)
 
 
 class Monitor(ControllerWrapper):
@@ -173,13 +172,7 @@ class Adaptive(Monitor):
                 f"actuators {list(s.actuators)} out of range for {n_gains} model gains"
             )
         if diagnoser is None:
-            if isinstance(s.diagnoser, SearchSettings):
-                if s.diagnoser != SearchSettings():
-                    raise ConfigError(
-                        "diagnoser",
-                        "the search's keys are the adaptive wrapper's own: set them beside "
-                        "type: adaptive",
-                    )
+            if isinstance(s.diagnoser, SearchSettings):  # its parameters are the wrapper's
                 diagnoser = GainSearch(inner, s)
             else:
                 diagnoser = build_diagnoser(s.diagnoser, plant, inner)

@@ -6,18 +6,19 @@ gains g0, and for each identified actuator g0 -/+ dg on that actuator
 alone. The sum of squared angle errors picks a candidate; when one stays
 best for ``n_consecutive`` samples, the search halves dg (g0 best) or
 moves g0 there and resets dg. A fault alarm is raised when |g0 - 1| exceeds
-``alarm_threshold`` for ``alarm_samples`` consecutive samples. Its settings are
-the adaptive wrapper's (:class:`~toolbox.controllers.adaptive.AdaptiveSettings`).
+``alarm_threshold`` for ``alarm_samples`` consecutive samples. These parameters
+are declared once (:class:`SearchParameters`): the search's own settings and the
+adaptive wrapper's (:class:`~toolbox.controllers.adaptive.AdaptiveSettings`) extend them.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, replace
 
 import casadi as ca
 import numpy as np
 
-from toolbox.config_loader import ConfigError, require
+from toolbox.config_loader import ConfigError, dump_fields, require
 from toolbox.controllers.base import NonFiniteLog
 from toolbox.controllers.codegen import FAST_FLAGS, compile_function
 from toolbox.diagnosers.base import Diagnoser, Diagnosis
@@ -25,23 +26,31 @@ from toolbox.registry import Entry
 
 
 @dataclass(frozen=True)
-class SearchSettings:
-    """``controller.diagnoser: {type: search, ...}``: the gain search, reporting only.
-
-    Inside an ``adaptive`` wrapper (``diagnoser: search``, its default) the
-    search's parameters are the wrapper's own keys, of the same names and
-    defaults (:class:`~toolbox.controllers.adaptive.AdaptiveSettings`), and
-    these must stay at their defaults.
+class SearchParameters:
+    """The gain search's parameters, declared once: the search's own settings
+    (:class:`SearchSettings`) and the adaptive wrapper's
+    (:class:`~toolbox.controllers.adaptive.AdaptiveSettings`) extend this class.
 
     Attributes
     ----------
-    actuators : tuple of int or None
-        Actuators whose gain is searched; None: all of the model's.
-    n_samples, n_consecutive, step_init, gain_min, gain_max, alarm_threshold, alarm_samples, compile
-        As in :class:`~toolbox.controllers.adaptive.AdaptiveSettings`.
+    n_samples : int
+        n_s: past samples replayed through the candidate models.
+    n_consecutive : int
+        n_c: samples a candidate must stay best before the search acts.
+    step_init : float
+        dg_init: initial (and reset) search step of the gain.
+    gain_min, gain_max : float
+        Bounds of the identified gain.
+    alarm_threshold : float
+        A fault alarm is raised when |gain - 1| exceeds this ...
+    alarm_samples : int
+        ... for this many consecutive samples.
+    compile : bool
+        Evaluate the replay of the candidate models through C code compiled with
+        the system's compiler (cached on disk, see :mod:`toolbox.controllers.codegen`);
+        CasADi's virtual machine, with a warning, when no compiler works.
     """
 
-    actuators: tuple[int, ...] | None = None
     n_samples: int = 20
     n_consecutive: int = 5
     step_init: float = 0.02
@@ -52,22 +61,48 @@ class SearchSettings:
     compile: bool = True
 
     def __post_init__(self):
-        check_search_parameters(self)
+        require(self.n_samples >= 1, "n_samples", f"must be >= 1, got {self.n_samples}")
+        require(self.n_consecutive >= 1, "n_consecutive", f"must be >= 1, got {self.n_consecutive}")
+        require(self.step_init > 0, "step_init", f"must be > 0, got {self.step_init}")
+        require(
+            0 < self.gain_min < 1 < self.gain_max,
+            "gain_min",
+            f"need 0 < gain_min < 1 < gain_max, got {self.gain_min} and {self.gain_max}",
+        )
+        require(self.alarm_threshold > 0, "alarm_threshold", "must be > 0")
+        require(self.alarm_samples >= 1, "alarm_samples", "must be >= 1")
+
+    def __config_dump__(self) -> dict:
+        # a subclass's keys first (type, actuators), then the search's, then the rest
+        # (the adaptive wrapper's diagnoser), as the settings are written in a config
+        data = dump_fields(self)
+        first = [k for k in ("type", "actuators") if k in data]
+        rest = [k for k in data if k not in first and k not in SEARCH_KEYS]
+        return {k: data[k] for k in (*first, *SEARCH_KEYS, *rest)}
 
 
-def check_search_parameters(s) -> None:
-    """ConfigError naming the key of a bad search parameter of ``s`` (the search's own
-    settings, or the adaptive wrapper's, which carry the same keys)."""
-    require(s.n_samples >= 1, "n_samples", f"must be >= 1, got {s.n_samples}")
-    require(s.n_consecutive >= 1, "n_consecutive", f"must be >= 1, got {s.n_consecutive}")
-    require(s.step_init > 0, "step_init", f"must be > 0, got {s.step_init}")
-    require(
-        0 < s.gain_min < 1 < s.gain_max,
-        "gain_min",
-        f"need 0 < gain_min < 1 < gain_max, got {s.gain_min} and {s.gain_max}",
-    )
-    require(s.alarm_threshold > 0, "alarm_threshold", "must be > 0")
-    require(s.alarm_samples >= 1, "alarm_samples", "must be >= 1")
+#: The names of the search's parameters (the keys of :class:`SearchParameters`).
+SEARCH_KEYS = tuple(f.name for f in fields(SearchParameters))
+
+
+@dataclass(frozen=True)
+class SearchSettings(SearchParameters):
+    """``controller.diagnoser: {type: search, ...}``: the gain search, reporting only.
+
+    Inside an ``adaptive`` wrapper (``diagnoser: search``, its default) the
+    search's parameters are the wrapper's own keys (the wrapper's settings extend
+    :class:`SearchParameters` too); there the search's settings stay at their
+    defaults.
+
+    Attributes
+    ----------
+    actuators : tuple of int or None
+        Actuators whose gain is searched; None: all of the model's.
+    n_samples, n_consecutive, step_init, gain_min, gain_max, alarm_threshold, alarm_samples, compile
+        The search's parameters (:class:`SearchParameters`).
+    """
+
+    actuators: tuple[int, ...] | None = None
 
 
 class GainSearch(Diagnoser):
@@ -78,8 +113,9 @@ class GainSearch(Diagnoser):
     controller : Controller
         Gives ``predictor``, ``output_index``, ``dt`` and ``model_params()`` (the
         base parameters the gains multiply).
-    settings : AdaptiveSettings or SearchSettings
-        The search's parameters (``actuators`` given).
+    settings : SearchParameters with ``actuators``
+        The search's parameters and the actuators searched (given): a
+        :class:`SearchSettings` or the adaptive wrapper's settings.
     """
 
     def __init__(self, controller, settings):
