@@ -35,6 +35,11 @@ def _run(args) -> int:
     config = ExperimentConfig.from_yaml(args.config)
     if args.duration is not None:
         config = config.replace(duration=args.duration)
+    if config.controller.default_estimator:
+        log.info(
+            "controller.estimator: the EKF with its defaults ({type: ekf}), the estimator "
+            "that nmpc.offset: disturbance_observer gets when none is given"
+        )
     run_into(Path(args.out) if args.out else Path("runs") / config.name, config, not args.quiet)
     return 0
 

@@ -89,7 +89,8 @@ class ControllerConfig:
         Registered state estimator (``{type: ekf, ...}``, :mod:`toolbox.estimators`):
         the controller gets its estimate in place of the state. Required when
         ``plant.measurement.outputs`` is ``angles``; with ``nmpc.offset:
-        disturbance_observer`` and none given, ``{type: ekf}`` with its defaults.
+        disturbance_observer`` and none given, ``{type: ekf}`` with its defaults
+        (:attr:`default_estimator`; a run's facts record it as ``build.default_estimator``).
     delay : {"none", "one_sample"}
         ``one_sample``: each computed input is applied one sample late (the
         solve runs during the sample, as on hardware); the controller is not told.
@@ -128,13 +129,8 @@ class ControllerConfig:
             if not is_dataclass(value) or isinstance(value, _TYPE):
                 raise TypeError(f"controller block {name!r} must be a settings dataclass")
         kept = sorted((n, b) for n, b in blocks.items() if not is_default(b))
-        nmpc = blocks.get("nmpc")
-        if (
-            estimator is None
-            and type == "nmpc"
-            and getattr(nmpc, "offset", None) == "disturbance_observer"
-        ):  # the disturbance observer is an estimator: the EKF with its defaults
-            estimator = registry.get("estimators", "ekf")()
+        if estimator is None and _observes_disturbances(type, blocks.get("nmpc")):
+            estimator = _observer_estimator()  # the disturbance observer is an estimator
         require(
             delay in ("none", "one_sample"),
             "delay",
@@ -156,6 +152,17 @@ class ControllerConfig:
             time_budget is None or time_budget > 0,
             "time_budget",
             f"must be > 0 s, got {time_budget}",
+        )
+
+    @property
+    def default_estimator(self) -> bool:
+        """Whether the estimator is the one ``nmpc.offset: disturbance_observer`` gets
+        when none is given: the EKF with its defaults. A config that writes
+        ``estimator: {type: ekf}`` out is the same config (equal, the same run id), so
+        this reads the estimator, not how the file spelled it."""
+        return (
+            _observes_disturbances(self.type, self.block("nmpc"))
+            and self.estimator == _observer_estimator()
         )
 
     def block(self, name: str) -> Any:
@@ -360,6 +367,17 @@ def _plugin_path(plugin: str, base_dir: str | None) -> str:
 
 def _rebuild(data: dict, base_dir: str | None) -> ExperimentConfig:
     return ExperimentConfig.load(data, base_dir=base_dir)
+
+
+def _observes_disturbances(controller: str, nmpc: Any) -> bool:
+    """Whether controller ``controller`` with NMPC settings ``nmpc`` (None: the defaults)
+    estimates input disturbances (``offset: disturbance_observer``)."""
+    return controller == "nmpc" and getattr(nmpc, "offset", None) == "disturbance_observer"
+
+
+def _observer_estimator() -> Any:
+    """The estimator of a disturbance observer when the config gives none: the EKF's defaults."""
+    return registry.get("estimators", "ekf")()
 
 
 #: ControllerConfig keys of the closed loop (not options blocks).

@@ -69,7 +69,7 @@ class Rig:
     config : dict or None
         The resolved config the rig was assembled from.
     build : dict
-        Build record (``build_s``, ``compiled``), for the facts.
+        Build record (``build_s``, ``compiled``, ``default_estimator``), for the facts.
 
     Raises
     ------
@@ -190,6 +190,8 @@ def assemble(config: ExperimentConfig, controller: Controller | None = None) -> 
             controller = build_stack(config, plant, sensors)
         controller.build()
     build = {"build_s": time.perf_counter() - build_start, "compiled": compiled}
+    if config.controller.default_estimator:  # not silent: the facts say it was a default
+        build["default_estimator"] = "ekf"
     scoring = config.metrics or MetricsSettings()
     try:
         return Rig(

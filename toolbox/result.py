@@ -58,8 +58,10 @@ class RunFacts:
     scenario : dict or None
         The campaign scenario of the run (dotted key -> value), if any.
     build : dict
-        How the controller was built: ``build_s`` (s) and the compiled
-        functions' record (compile time, any fall back to CasADi's virtual machine).
+        How the controller was built: ``build_s`` (s), the compiled functions'
+        record (compile time, any fall back to CasADi's virtual machine), and
+        ``default_estimator: ekf`` when the estimator is the EKF with its defaults
+        that ``nmpc.offset: disturbance_observer`` gets without ``controller.estimator``.
     versions : dict of str to str
         Python and package versions.
     recovery_band_deg : float

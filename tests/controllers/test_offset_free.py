@@ -1,8 +1,13 @@
 """Offset-free NMPC with a disturbance observer (`offset: disturbance_observer`)."""
 
+import logging
+
 import numpy as np
 import pytest
+import yaml
 
+from toolbox.campaign import run_id
+from toolbox.cli import main
 from toolbox.config import ExperimentConfig
 from toolbox.config_loader import ConfigError
 from toolbox.controllers import NMPC, NMPCSettings, Sqp, SqpSettings
@@ -11,6 +16,7 @@ from toolbox.estimators.ekf import EKFSettings
 from toolbox.experiment import assemble, run_experiment
 from toolbox.models import RobotArm2DOF
 from toolbox.predictors import AnalyticPredictor
+from toolbox.result import Result
 
 STD = float(np.deg2rad(0.05))
 BIAS = (15.0, -5.0)  # N m on tau1 and tau2 from 0.5 s: unmodelled by the controller
@@ -107,6 +113,33 @@ def test_default_estimator_is_the_ekf_and_the_paper_form_stays_the_default():
     c = config()
     assert isinstance(c.controller.estimator, EKFSettings)
     assert ExperimentConfig.from_dict(c.to_dict()) == c  # the default EKF is dumped
+
+
+def test_the_default_ekf_is_a_build_fact_and_one_info_line_of_toolbox_run(tmp_path, caplog):
+    short = config(duration=0.06)
+    assert short.controller.default_estimator
+    written_out = config(duration=0.06, estimator={"type": "ekf"})  # the same config
+    assert written_out == short and run_id(written_out.to_dict()) == run_id(short.to_dict())
+    tuned = config(estimator={"type": "ekf", "disturbance_noise_std": 0.1})
+    assert not tuned.controller.default_estimator
+    assert not config("parallel_model").controller.default_estimator
+    result = run_experiment(short)
+    assert result.facts.build["default_estimator"] == "ekf"
+    assert Result.load(result.save(tmp_path / "r.npz")).facts.build["default_estimator"] == "ekf"
+    plain = run_experiment(config("parallel_model", duration=0.06))
+    assert "default_estimator" not in plain.facts.build
+    # toolbox run on a file without controller.estimator: one INFO line says so
+    data = short.to_dict()
+    del data["controller"]["estimator"]
+    path = tmp_path / "observer.yaml"
+    path.write_text(yaml.safe_dump(data))
+    with caplog.at_level(logging.INFO, logger="toolbox"):
+        assert main(["run", str(path), "--out", str(tmp_path / "run"), "-q"]) == 0
+    said = [r for r in caplog.records if "disturbance_observer" in r.getMessage()]
+    assert len(said) == 1 and said[0].levelno == logging.INFO
+    assert "the EKF with its defaults" in said[0].getMessage()
+    saved = Result.load(tmp_path / "run" / "result.npz")
+    assert saved.facts.build["default_estimator"] == "ekf"
 
 
 def test_bad_offset_settings_name_the_key():
