@@ -11,9 +11,7 @@ from __future__ import annotations
 from typing import Any
 
 from toolbox import registry
-from toolbox.config_loader import (
-    ConfigError,
-)
+from toolbox.config_loader import ConfigError
 
 #: Roles whose names key an options block of the controller config.
 BLOCK_ROLES = ("controllers", "predictors", "optimizers")
