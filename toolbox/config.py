@@ -37,9 +37,7 @@ from toolbox.config_blocks import (
     block_names,
     block_role,
     is_default,
-    load_plant_block,
     lookup,
-    plant_params,
 )
 from toolbox.config_loader import (
     OMIT_DEFAULT,
@@ -54,60 +52,14 @@ from toolbox.config_loader import (
     to_dict,
 )
 from toolbox.diagnosers.base import DIAGNOSER
-from toolbox.measurement import MeasurementSettings
 from toolbox.metrics import MetricsSettings
+from toolbox.plant_config import PlantConfig
 from toolbox.references import StepReference
 
 _TYPE = type
 
 #: Most samples of one run (46 h at 15 ms): a run's arrays are held in memory.
 MAX_SAMPLES = 10_000_000
-
-
-@dataclass(frozen=True)
-class PlantConfig:
-    """The simulated plant.
-
-    Attributes
-    ----------
-    type : str
-        Registered plant name (``robot_arm``).
-    dt : float
-        Sampling period, s.
-    n_substeps : int
-        RK4 sub-steps per sample of the plant simulation.
-    params : settings dataclass of the plant type
-        Physical parameters (for ``robot_arm``: ArmParams); the type's defaults
-        if not given.
-    initial_state : tuple of float or None
-        State at t = 0 (plant units); zeros if None. Its length is checked
-        against the plant when it is built.
-    measurement : MeasurementSettings or None
-        The sensors (:mod:`toolbox.measurement`); None: the controller gets the
-        exact full state (not written to the dumped config).
-    """
-
-    type: str = "robot_arm"
-    dt: float = 0.015
-    n_substeps: int = 20
-    params: Any = None
-    initial_state: tuple[float, ...] | None = None
-    measurement: MeasurementSettings | None = None
-
-    def __post_init__(self):
-        require(self.dt > 0, "dt", f"must be > 0 s, got {self.dt}")
-        require(self.n_substeps >= 1, "n_substeps", f"must be >= 1, got {self.n_substeps}")
-        object.__setattr__(self, "params", plant_params(self.type, self.params))
-
-    @classmethod
-    def __config_load__(cls, data: Any, path: str) -> PlantConfig:
-        return load_plant_block(cls, data, path)
-
-    def __config_dump__(self) -> dict:
-        data = {name: to_dict(getattr(self, name)) for name in config_fields(PlantConfig)}
-        if self.measurement is None:  # configs without sensors dump as they always did
-            del data["measurement"]
-        return data
 
 
 @dataclass(frozen=True, init=False)
@@ -137,7 +89,8 @@ class ControllerConfig:
         Registered state estimator (``{type: ekf, ...}``, :mod:`toolbox.estimators`):
         the controller gets its estimate in place of the state. Required when
         ``plant.measurement.outputs`` is ``angles``; with ``nmpc.offset:
-        disturbance_observer`` and none given, ``{type: ekf}`` with its defaults.
+        disturbance_observer`` and none given, ``{type: ekf}`` with its defaults
+        (:attr:`default_estimator`; a run's facts record it as ``build.default_estimator``).
     delay : {"none", "one_sample"}
         ``one_sample``: each computed input is applied one sample late (the
         solve runs during the sample, as on hardware); the controller is not told.
@@ -176,13 +129,8 @@ class ControllerConfig:
             if not is_dataclass(value) or isinstance(value, _TYPE):
                 raise TypeError(f"controller block {name!r} must be a settings dataclass")
         kept = sorted((n, b) for n, b in blocks.items() if not is_default(b))
-        nmpc = blocks.get("nmpc")
-        if (
-            estimator is None
-            and type == "nmpc"
-            and getattr(nmpc, "offset", None) == "disturbance_observer"
-        ):  # the disturbance observer is an estimator: the EKF with its defaults
-            estimator = registry.get("estimators", "ekf")()
+        if estimator is None and _observes_disturbances(type, blocks.get("nmpc")):
+            estimator = _observer_estimator()  # the disturbance observer is an estimator
         require(
             delay in ("none", "one_sample"),
             "delay",
@@ -204,6 +152,17 @@ class ControllerConfig:
             time_budget is None or time_budget > 0,
             "time_budget",
             f"must be > 0 s, got {time_budget}",
+        )
+
+    @property
+    def default_estimator(self) -> bool:
+        """Whether the estimator is the one ``nmpc.offset: disturbance_observer`` gets
+        when none is given: the EKF with its defaults. A config that writes
+        ``estimator: {type: ekf}`` out is the same config (equal, the same run id), so
+        this reads the estimator, not how the file spelled it."""
+        return (
+            _observes_disturbances(self.type, self.block("nmpc"))
+            and self.estimator == _observer_estimator()
         )
 
     def block(self, name: str) -> Any:
@@ -408,6 +367,17 @@ def _plugin_path(plugin: str, base_dir: str | None) -> str:
 
 def _rebuild(data: dict, base_dir: str | None) -> ExperimentConfig:
     return ExperimentConfig.load(data, base_dir=base_dir)
+
+
+def _observes_disturbances(controller: str, nmpc: Any) -> bool:
+    """Whether controller ``controller`` with NMPC settings ``nmpc`` (None: the defaults)
+    estimates input disturbances (``offset: disturbance_observer``)."""
+    return controller == "nmpc" and getattr(nmpc, "offset", None) == "disturbance_observer"
+
+
+def _observer_estimator() -> Any:
+    """The estimator of a disturbance observer when the config gives none: the EKF's defaults."""
+    return registry.get("estimators", "ekf")()
 
 
 #: ControllerConfig keys of the closed loop (not options blocks).
