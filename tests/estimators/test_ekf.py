@@ -296,12 +296,36 @@ def test_zero_noise_levels_are_allowed_and_settings_default(arm, predictor):
 
 
 def test_the_step_function_is_the_filters_step(arm, predictor):
-    """``step_function`` (z, P, u, p, y, predict) -> (z, P) is what update evaluates."""
+    """``step_function`` (z, P, u, p, y, predict) -> (z, P, ...) is what update evaluates."""
     m = Measurement(arm, angles())
     ekf = make_ekf(predictor, m)
     ekf.reset(X0)
     y = X0[:2] + [1e-3, 0.0]
-    z, P = ekf.step_function(X0, ekf.P0, np.zeros(2), np.ones(2), y, 0)
+    z, P, *_ = ekf.step_function(X0, ekf.P0, np.zeros(2), np.ones(2), y, 0)
     ekf.update(y, None, np.ones(2))
     np.testing.assert_allclose(np.array(z).ravel(), ekf.z, rtol=1e-14)
     np.testing.assert_allclose(np.array(P), ekf.P, rtol=1e-14)
+
+
+def test_last_step_holds_the_innovation_its_covariance_gain_and_jacobians(arm, predictor):
+    """After a predicting update: innovation = y - H z-, z = z- + K nu, S = H P- H' + R,
+    K = P- H' S^-1, and F, F_u are the prediction's Jacobians (finite differences)."""
+    m = Measurement(arm, angles())
+    ekf = make_ekf(predictor, m)
+    ekf.reset(X0)
+    P0, u, params = ekf.P.copy(), np.array([3.0, -1.0]), predictor.default_params()
+    y = X0[:2] + [1e-3, -2e-3]
+    ekf.update(y, u, params)
+    step = ekf.last_step
+    z_pred = predictor.step(X0, u, params)
+    np.testing.assert_allclose(step["innovation"], y - z_pred[:2], atol=1e-12)
+    np.testing.assert_allclose(ekf.z, z_pred + step["K"] @ step["innovation"], atol=1e-12)
+    P_pred = step["F"] @ P0 @ step["F"].T + ekf.Q
+    np.testing.assert_allclose(step["S"], ekf.H @ P_pred @ ekf.H.T + ekf.R, rtol=1e-9)
+    np.testing.assert_allclose(step["K"], P_pred @ ekf.H.T @ np.linalg.inv(step["S"]), rtol=1e-7)
+    h = 1e-6
+    du = (predictor.step(X0, u + [h, 0.0], params) - z_pred) / h
+    dx = (predictor.step(X0 + [0.0, 0.0, h, 0.0], u, params) - z_pred) / h
+    np.testing.assert_allclose(step["F_u"][:, 0], du, rtol=1e-4, atol=1e-9)
+    np.testing.assert_allclose(step["F"][:, 2], dx, rtol=1e-4, atol=1e-9)
+    assert step["predicted"]

@@ -13,6 +13,9 @@ its exact CasADi Jacobian, ``p'`` the controller's model parameters with the
 entries of ``gains`` replaced by g, and ``H`` selects the measured outputs.
 Predict and correct form one CasADi function, compiled through
 :func:`toolbox.controllers.codegen.compile_function` when ``compile`` is set.
+After each update the filter keeps what a residual test on it needs (:attr:`EKF.last_step`):
+the innovation ``y - H z-`` and its covariance ``S = H P- H' + R``, the gain K,
+and the Jacobians ``F = df/dz`` and ``df/du`` of the prediction it made.
 
 A predictor with disturbance states, ``disturbance_index`` (the NMPC's offset-free model,
 :class:`toolbox.controllers.offset_free.InputDisturbanceModel`, state
@@ -128,6 +131,14 @@ class EKF(Estimator):
     ConfigError
         Key ``process_noise_std``, ``initial_std``, ``measurement_noise_std``
         or ``gains`` when a size or an index does not fit the model.
+
+    Attributes
+    ----------
+    last_step : dict or None
+        Of the last :meth:`update` (None after :meth:`reset`): ``innovation`` (n_y,),
+        y - H z-; ``S`` (n_y, n_y), its covariance; ``K`` (n_z, n_y), the gain;
+        ``F`` (n_z, n_z) and ``F_u`` (n_z, n_u), the prediction's Jacobians in z and u;
+        ``predicted``: whether it predicted (False at the first sample: no input yet).
     """
 
     def __init__(self, predictor, index, angle_index, measurement_variance, settings=None):
@@ -167,7 +178,9 @@ class EKF(Estimator):
         # row-major layout is CasADi's column-major one)
         self._args = [np.zeros(n) for n in (self.n_z, self.n_z**2, n_u, predictor.n_p)]
         self._args += [np.zeros(len(self.index)), np.zeros(1)]
-        self._out = [np.zeros(self.n_z), np.zeros(self.n_z**2)]
+        n_y = len(self.index)
+        self._out = [np.zeros(self.n_z), np.zeros(self.n_z**2), np.zeros(n_y)]
+        self._out += [np.zeros(n) for n in (n_y * n_y, self.n_z * n_y, self.n_z**2, self.n_z * n_u)]
         self._buffer, self._evaluate = step.buffer()
         for i, arg in enumerate(self._args):
             self._buffer.set_arg(i, memoryview(arg))
@@ -195,13 +208,18 @@ class EKF(Estimator):
         H, R = ca.DM(self.H), ca.DM(self.R)
         S = H @ P_pred @ H.T + R
         K = ca.solve(S, H @ P_pred).T
-        z_new = z_pred + K @ (y - H @ z_pred)
+        innovation = y - H @ z_pred
+        z_new = z_pred + K @ innovation
         A = ca.DM.eye(n_z) - K @ H
         P_new = A @ P_pred @ A.T + K @ R @ K.T
         P_new = (P_new + P_new.T) / 2
+        F_u = ca.jacobian(z_pred, u)
+        # the residual terms row-major (transposed), as the buffers read them back
+        outputs = [z_new, P_new, innovation, S.T, K.T, F.T, F_u.T]
         return ca.Function(
-            "ekf_step", [z, P, u, p, y, predict], [z_new, P_new],
-            ["z", "P", "u", "p", "y", "predict"], ["z_next", "P_next"],
+            "ekf_step", [z, P, u, p, y, predict], outputs,
+            ["z", "P", "u", "p", "y", "predict"],
+            ["z_next", "P_next", "innovation", "S", "K", "F", "F_u"],
         )  # fmt: skip
 
     def reset(self, x0) -> None:
@@ -214,6 +232,7 @@ class EKF(Estimator):
             raise ValueError(f"x0 must have shape ({self.n_x},), got {x0.shape}")
         self.z = np.concatenate([x0, np.ones(len(self.gains))])
         self.P = self.P0.copy()
+        self.last_step = None
 
     def update(self, y, u, params) -> np.ndarray:
         y = np.asarray(y, float)
@@ -229,6 +248,11 @@ class EKF(Estimator):
         self._evaluate()
         self.z = self._out[0].copy()
         self.P = self._out[1].reshape(self.n_z, self.n_z).copy()
+        n_y, n_z = len(self.index), self.n_z
+        shapes = {"S": (n_y, n_y), "K": (n_z, n_y), "F": (n_z, n_z), "F_u": (n_z, -1)}
+        self.last_step = {"innovation": self._out[2].copy(), "predicted": u is not None}
+        for (key, shape), out in zip(shapes.items(), self._out[3:]):
+            self.last_step[key] = out.reshape(shape).copy()
         return self.z[: self.n_x].copy()
 
     def gain_estimates(self) -> np.ndarray:
