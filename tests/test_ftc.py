@@ -276,3 +276,32 @@ def test_a_lock_is_detected_by_a_joint_lock_event_on_its_joint():
     result.events = [{"type": "joint_lock", "joint": 0, "time": 2.3}]
     wrong = ftc_of_faults(result, faults=[lock])
     assert wrong["missed_detections"] == 1 and wrong["false_alarms_healthy"] == 1
+
+
+def test_a_sensor_fault_is_detected_by_a_sensor_alarm_on_its_sensor():
+    bias = [{"type": "sensor_bias", "sensor": 1, "offset": 0.01, "start_time": 2.0}]
+    result = make_result(deviation(), bias)
+    result.events = [{"type": "sensor_alarm", "sensor": 1, "time": 2.2}]
+    m = ftc_metrics(result)
+    assert m["per_fault"][0]["sensor"] == 1 and m["per_fault"][0]["actuator"] is None
+    assert m["detection_delay_s"] == pytest.approx(0.2) and m["isolated"]
+    assert m["false_alarms"] == 0 and m["false_sensor_alarms"] == 0
+    # taken for an actuator's: a false alarm on a healthy channel, not isolated
+    result.events = [{"type": "fault_alarm", "actuator": 1, "time": 2.1}] + result.events
+    m = ftc_metrics(result)
+    assert not m["isolated"] and m["false_alarms_healthy"] == 1 and m["false_sensor_alarms"] == 0
+    result.events = [{"type": "sensor_alarm", "sensor": 0, "time": 2.2}]
+    m = ftc_metrics(result)
+    assert m["missed_detections"] == 1 and m["false_sensor_alarms"] == 1 and not m["isolated"]
+
+
+def test_a_sensor_alarm_on_an_actuator_fault_run_is_a_false_sensor_alarm():
+    result = make_result(deviation(), [{"actuator": 0, "gain": 0.5, "start_time": 2.0}], [2.1])
+    result.events.append({"type": "sensor_alarm", "sensor": 0, "time": 3.0})
+    m = ftc_metrics(result)
+    assert m["per_fault"][0]["sensor"] is None and m["per_fault"][0]["detected"]
+    assert m["false_sensor_alarms"] == 1 and m["false_alarms_healthy"] == 1
+    assert not m["isolated"]
+    quiet = make_result(deviation(), [])
+    quiet.events = [{"type": "sensor_alarm", "sensor": 1, "time": 1.0}]
+    assert ftc_metrics(quiet)["false_sensor_alarms"] == 1

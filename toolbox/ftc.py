@@ -3,17 +3,20 @@
 One implementation for ``metrics.json`` (``Result.metrics()["ftc"]``) and the
 campaigns. The faults are the run's own (``Result.facts.faults``) or the typed fault
 objects passed in (each with a ``start_time`` in s; an actuator fault also has
-``actuator``, a locked joint ``joint``); the fault alarms are the run's events
-(``{"type": "fault_alarm", "actuator": i, "time": s}``, and for a lock
-``{"type": "joint_lock", "joint": i, "time": s}``); identified gains from
-``Result.identified_gains()``.
+``actuator``, a locked joint ``joint``, a sensor fault ``sensor``); the alarms are
+the run's events (``{"type": "fault_alarm", "actuator": i, "time": s}``, for a lock
+``{"type": "joint_lock", "joint": i, "time": s}``, for a sensor
+``{"type": "sensor_alarm", "sensor": j, "time": s}``); identified gains from
+``Result.identified_gains()``. An alarm names a *channel*: an actuator, a joint or
+a sensor; a channel no fault acts on is healthy.
 
-Diagnosis, per actuator fault (or lock): it is *detected* by the first alarm on its
-actuator (joint) at or after its onset (the *detection delay* is that alarm's time minus the onset);
-a run is *isolated* when its first alarm at or after the first onset names a
-faulty actuator, every fault is detected, and no alarm names a healthy actuator
-(one no fault acts on) before the run ends. *False alarms* are the alarms before the
-first onset and those on healthy actuators. The *window* of a fault is the part of the
+Diagnosis, per actuator fault (or lock, or sensor fault): it is *detected* by the
+first alarm on its actuator (joint, sensor) at or after its onset (the *detection
+delay* is that alarm's time minus the onset); a run is *isolated* when its first
+alarm at or after the first onset names a faulty channel, every fault is detected,
+and no alarm names a healthy channel before the run ends (so a sensor fault taken
+for an actuator's is not isolated). *False alarms* are the alarms before the first
+onset and those on healthy channels. The *window* of a fault is the part of the
 scoring interval (:func:`toolbox.metrics.interval_bounds`, the chi intervals)
 that contains its onset, from the first sample at or after the onset to the
 end of that interval: the time in which the controller has to recover before
@@ -54,13 +57,15 @@ def ftc_metrics(result, faults=None, recovery_band_deg: float = 1.0) -> dict:
         ``fault_time_s``: first onset (None without faults).
         ``detection_delay_s``: first fault alarm at or after that onset minus
         the onset (None without a fault or an alarm).
-        ``false_alarms``: alarms before the first onset or on a healthy actuator
+        ``false_alarms``: alarms before the first onset or on a healthy channel
         (all of them without a fault); ``false_alarms_before_onset`` and
-        ``false_alarms_healthy`` the two kinds (an alarm may be both).
-        ``isolated``: bool, or None without an actuator fault or lock.
-        ``missed_detections``: actuator faults and locks without a detection.
+        ``false_alarms_healthy`` the two kinds (an alarm may be both);
+        ``false_sensor_alarms`` the sensor alarms among them.
+        ``isolated``: bool, or None without a fault a diagnoser can name.
+        ``missed_detections``: faults without a detection.
         ``per_fault``: one mapping per fault, in order, with ``actuator`` (None but
-        for an actuator fault), ``joint`` (a lock's joint, else None),
+        for an actuator fault), ``joint`` (a lock's joint, else None), ``sensor``
+        (a sensor fault's measured output, else None),
         ``onset_speed_rad_s`` (a lock's joint speed at its onset, rad/s: a joint at rest
         shows its lock only once it is asked to move; None for other faults), ``onset_s``,
         ``detected``, ``detection_delay_s`` and ``gain_settling_s``: time from the
@@ -106,22 +111,23 @@ def ftc_metrics(result, faults=None, recovery_band_deg: float = 1.0) -> dict:
 
 def _channel(fault) -> tuple[str, int] | None:
     """What a fault acts on, as its alarms name it: ``("actuator", i)`` for an actuator
-    fault, ``("joint", i)`` for a locked joint, None for a sensor fault."""
-    for kind in ("actuator", "joint"):
+    fault, ``("joint", i)`` for a locked joint, ``("sensor", j)`` for a sensor fault."""
+    for kind in ("actuator", "joint", "sensor"):
         if hasattr(fault, kind):
             return kind, int(getattr(fault, kind))
     return None
 
 
 #: The alarms a diagnoser raises, and the field of each that names its channel.
-_ALARMS = {"fault_alarm": "actuator", "joint_lock": "joint"}
+_ALARMS = {"fault_alarm": "actuator", "joint_lock": "joint", "sensor_alarm": "sensor"}
 
 
 def diagnosis_metrics(result, faults) -> dict:
     """The detection, isolation and false-alarm entries of :func:`ftc_metrics`.
 
     An actuator fault is detected by a ``fault_alarm`` on its actuator, a ``lock``
-    fault by a ``joint_lock`` event on its joint; each alarm names one such channel.
+    fault by a ``joint_lock`` event on its joint, a sensor fault by a ``sensor_alarm``
+    on its sensor; each alarm names one such channel.
     """
     alarms = sorted(
         (
@@ -153,6 +159,7 @@ def diagnosis_metrics(result, faults) -> dict:
             {
                 "actuator": actuator,
                 "joint": joint,
+                "sensor": channel[1] if channel and channel[0] == "sensor" else None,
                 "onset_s": onset,
                 "detected": bool(hits),
                 "detection_delay_s": hits[0] - onset if hits else None,
@@ -178,6 +185,7 @@ def diagnosis_metrics(result, faults) -> dict:
         "false_alarms": len(false),
         "false_alarms_before_onset": len(before),
         "false_alarms_healthy": len(healthy),
+        "false_sensor_alarms": sum(a[1][0] == "sensor" for a in false.values()),
         "per_fault": per_fault,
     }
 

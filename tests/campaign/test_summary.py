@@ -428,16 +428,43 @@ DIAGNOSED = [
 
 def test_diagnosis_rates_count_runs_and_actuator_faults():
     rates = diagnosis_rates(DIAGNOSED, n_boot=100, seed=1)
-    got = {k: (v["n"], v["rate"]) for k, v in rates.items() if k != "detection_delay_s"}
+    delays = ("detection_delay_s", "sensor_detection_delay_s")
+    got = {k: (v["n"], v["rate"]) for k, v in rates.items() if k not in delays}
     assert got == {
         "isolated": (3, 1 / 3),  # None (no actuator fault) is not counted
         "detected": (4, 0.75),  # the sensor faults are not counted
         "false_alarm_runs": (4, 0.5),
         "alarm_before_onset_runs": (4, 0.25),
         "identified_1s": (4, 0.5),
+        "sensor_detected": (0, None),  # no fault names a sensor
+        "false_sensor_alarm_runs": (0, None),
     }
     delay = rates["detection_delay_s"]
     assert (delay["n"], delay["n_none"], delay["median"]) == (3, 1, 0.4)
+
+
+def test_diagnosis_rates_of_sensor_faults():
+    runs = [
+        {"ftc": {**ftc_of(True, 0, 0), "false_sensor_alarms": 0}},
+        {"ftc": {**ftc_of(False, 1, 0), "false_sensor_alarms": 1}},
+        {"ftc": {**ftc_of(False, 0, 0), "false_sensor_alarms": 0}},
+    ]
+    runs[0]["ftc"]["per_fault"] = [
+        {"sensor": 1, "actuator": None, "detected": True, "detection_delay_s": 0.2}
+    ]
+    runs[1]["ftc"]["per_fault"] = [
+        {"sensor": None, "actuator": 0, "detected": True, "detection_delay_s": 0.1,
+         "gain_settling_s": None}
+    ]  # fmt: skip
+    runs[2]["ftc"]["per_fault"] = [
+        {"sensor": 0, "actuator": None, "detected": False, "detection_delay_s": None}
+    ]
+    rates = diagnosis_rates(runs, n_boot=50, seed=0)
+    assert (rates["sensor_detected"]["n"], rates["sensor_detected"]["rate"]) == (2, 0.5)
+    delay = rates["sensor_detection_delay_s"]
+    assert (delay["n"], delay["n_none"], delay["median"]) == (1, 1, 0.2)
+    assert rates["false_sensor_alarm_runs"]["rate"] == pytest.approx(1 / 3)
+    assert rates["detected"]["n"] == 1  # the actuator fault only
 
 
 def test_diagnosis_intervals_are_the_seeded_bootstrap_of_each_rate():

@@ -106,7 +106,10 @@ def diagnosis_rates(done: list[dict], n_boot: int = 2000, seed: int = 0) -> dict
 
     ``detected`` and ``detection_delay_s`` count the actuator faults and the locks;
     ``identified_1s``: per actuator fault, the gain stays within 0.05 of the truth
-    from at most 1 s after the onset on.
+    from at most 1 s after the onset on; ``sensor_detected`` and
+    ``sensor_detection_delay_s`` count the sensor faults (a sensor alarm on their
+    sensor); ``false_sensor_alarm_runs``: runs with a sensor alarm on a healthy sensor
+    or before the onset.
     """
     ftc = [m["ftc"] for m in done if "isolated" in m.get("ftc", {})]
     faults = [
@@ -116,6 +119,7 @@ def diagnosis_rates(done: list[dict], n_boot: int = 2000, seed: int = 0) -> dict
         if p["actuator"] is not None or p.get("joint") is not None
     ]
     gains = [p for p in faults if p["actuator"] is not None]
+    sensors = [p for f in ftc for p in f["per_fault"] if p.get("sensor") is not None]
     settled = [p["gain_settling_s"] is not None and p["gain_settling_s"] <= 1.0 for p in gains]
     return {
         "isolated": bootstrap_rate_ci([f["isolated"] for f in ftc], n_boot, seed),
@@ -126,6 +130,11 @@ def diagnosis_rates(done: list[dict], n_boot: int = 2000, seed: int = 0) -> dict
         ),
         "identified_1s": bootstrap_rate_ci(settled, n_boot, seed),
         "detection_delay_s": stats(p["detection_delay_s"] for p in faults),
+        "sensor_detected": bootstrap_rate_ci([p["detected"] for p in sensors], n_boot, seed),
+        "sensor_detection_delay_s": stats(p["detection_delay_s"] for p in sensors),
+        "false_sensor_alarm_runs": bootstrap_rate_ci(
+            [f["false_sensor_alarms"] > 0 for f in ftc if "false_sensor_alarms" in f], n_boot, seed
+        ),
     }
 
 

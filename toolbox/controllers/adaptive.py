@@ -243,10 +243,12 @@ class Adaptive(Monitor):
 
 
 def bind_diagnosers(controller: Controller, estimator) -> None:
-    """Give the loop's estimator to the diagnosers that read it (``diagnoser: ekf``).
+    """Give the loop's estimator to the diagnosers that read it (``diagnoser: ekf``, ``sensor``).
 
-    ConfigError when such a diagnoser finds no EKF with gain states.
+    ConfigError when such a diagnoser finds no EKF (with gain states, for ``ekf``).
     """
+    from toolbox.diagnosers.sensor import Sensor  # it imports the controllers' codegen
+
     for layer in layers(controller):
-        if isinstance(layer, Monitor) and isinstance(layer.diagnoser, EkfGains):
+        if isinstance(layer, Monitor) and isinstance(layer.diagnoser, (EkfGains, Sensor)):
             layer.diagnoser.bind(estimator)

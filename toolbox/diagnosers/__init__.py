@@ -6,6 +6,7 @@ from toolbox.diagnosers.ekf import EkfGains, EkfGainsSettings
 from toolbox.diagnosers.lock import LockDiagnoser, LockSettings
 from toolbox.diagnosers.momentum import Momentum, MomentumSettings
 from toolbox.diagnosers.search import GainSearch, SearchSettings
+from toolbox.diagnosers.sensor import Sensor, SensorSettings
 
 __all__ = [
     "DIAGNOSER",
@@ -19,6 +20,8 @@ __all__ = [
     "Momentum",
     "MomentumSettings",
     "SearchSettings",
+    "Sensor",
+    "SensorSettings",
     "build_diagnoser",
     "cusum_threshold",
 ]

@@ -345,6 +345,23 @@ class Momentum(Diagnoser):
                 }
             )
 
+    def withdraw(self, i: int) -> None:
+        """Take back the alarm on joint i: another cause explains its residual (a sensor).
+
+        The joint is healthy again (g 1, b 0, its CUSUM restarted), its last alarm
+        event is dropped and the other joints' tests are no longer held.
+        """
+        n_theta = self._theta.shape[1]
+        self.alarmed[i] = False
+        self._cusum[i] = 0.0
+        self._since[i] = 0
+        self._theta[i] = np.array([1.0, 0.0][:n_theta])
+        self._cov[i] = np.eye(n_theta) * 1e2
+        self._hold_until = -np.inf
+        mine = [k for k, e in enumerate(self._events) if e["actuator"] == i]
+        if mine:
+            del self._events[mine[-1]]
+
     # -- report ------------------------------------------------------------------
     def _diagnosis(self) -> Diagnosis:
         n, s = self.n_u, self.settings
