@@ -200,3 +200,14 @@ def test_as_a_monitor_it_needs_the_ekf():
     config = ExperimentConfig.from_dict(data)
     with pytest.raises(ConfigError, match=r"^controller\.estimator: the sensor diagnoser"):
         build_stack(config, build_plant(config))
+
+
+def test_in_the_loop_a_loss_on_tau2_raises_its_alarm_and_no_sensor_alarm():
+    """The EKF's innovations stay biased while the identified gain converges (tau2 at
+    rest, a third of its torque left): after the actuator alarm the sensor tests stop."""
+    loss = {"type": "loss", "actuator": 1, "gain": 0.33, "start_time": 1.0}
+    wrappers = [{"type": "adaptive", "actuators": [0, 1], "diagnoser": SENSOR}]
+    result = run_experiment(short_config([loss], wrappers=wrappers))
+    assert [(e["type"], e.get("actuator")) for e in result.events] == [("fault_alarm", 1)]
+    ftc = result.metrics()["ftc"]
+    assert ftc["isolated"] and ftc["false_sensor_alarms"] == 0

@@ -41,10 +41,13 @@ Decisions, each sample:
 * **actuator alarm**: the momentum observer's, passed on unless a sensor
   hypothesis is preferred (by the same odds) when it fires, or a sensor alarm was
   raised before: then it is withdrawn (:meth:`Momentum.withdraw`), not an event,
-  and the gain stays 1. A passed actuator alarm restarts the bank after ``settle``
-  s (the model then plans with the identified gain). After a sensor alarm the
-  actuator channel stays held for the rest of the run: the state estimate of the
-  model is off by the encoder's error, and every residual built on it too.
+  and the gain stays 1.
+
+One fault at a time: after a sensor alarm the actuator channel stays held for the
+rest of the run (the state estimate is off by the encoder's error, and every
+residual built on it too), and after an actuator alarm the sensor tests stop (the
+innovations stay biased until the identified gain has converged, and the model
+that the signatures assume is changing under them).
 
 What the encoders cannot separate is in ``docs/diagnosis.md`` (Sensor faults).
 """
@@ -99,10 +102,6 @@ class SensorSettings:
         s, see ``long_window``.
     warmup : float
         s after the start before the tests start (the EKF settles from its prior).
-    settle : float
-        s after an actuator alarm before the tests start again, from no onset tried:
-        the model changes to the identified gain and the state estimate, biased
-        while the fault was not modelled, relaxes; that transient is no new fault.
     sensors : tuple of int or None
         Measured outputs tested; None: all.
     """
@@ -114,7 +113,6 @@ class SensorSettings:
     long_window: float = 20.0
     spacing: float = 0.25
     warmup: float = 1.0
-    settle: float = 1.0
     sensors: tuple[int, ...] | None = None
 
     def __post_init__(self):
@@ -130,7 +128,6 @@ class SensorSettings:
         )
         require(self.spacing > 0, "spacing", f"must be > 0 s, got {self.spacing}")
         require(self.warmup >= 0, "warmup", f"must be >= 0 s, got {self.warmup}")
-        require(self.settle >= 0, "settle", f"must be >= 0 s, got {self.settle}")
         if self.sensors is not None:
             require(
                 len(self.sensors) >= 1
@@ -214,13 +211,13 @@ class Sensor(Diagnoser):
             self.momentum.reset(x0)
         n_z = 0 if self.ekf is None else self.ekf.n_z
         self._k = 0
-        self._start = self.settings.warmup  # s: no test before (warmup, settle)
         self._family = np.zeros(0, int)  # per candidate: index into families
         self._onset = np.zeros(0, int)  # its onset sample
         self._a = np.zeros((0, n_z))  # its state-error signature
         self._d = np.zeros(0)  # sum s' S^-1 nu
         self._c = np.zeros(0)  # sum s' S^-1 s
         self.sensor_alarmed = np.zeros(self.n_y, bool)
+        self._actuator_found = False  # an actuator alarm was passed on
         self._withdrawn = np.zeros(self.n_u, bool)
         self._events: list[dict] = []
         self._seen = 0  # momentum events already looked at
@@ -237,7 +234,8 @@ class Sensor(Diagnoser):
             self._glr(t, np.asarray(u_applied, float), step)
         diagnosis = self.momentum.update(t, y, x_hat, u_applied)
         prefer_sensor = self._prefers_sensor()
-        if t >= self._start - 1e-9 and prefer_sensor:
+        testing = t >= self.settings.warmup - 1e-9 and not self._actuator_found
+        if testing and prefer_sensor:
             lik, family, cand = self._best["sensor"]
             j = self.families[family][1]
             if lik >= self.threshold and not self.sensor_alarmed[j]:
@@ -250,7 +248,7 @@ class Sensor(Diagnoser):
                 self.vetoed += 1
             else:
                 self._events.append(event)
-                self._restart(t + self.settings.settle)
+                self._actuator_found = True
         self._seen = len(self.momentum.events())
         if self.sensor_alarmed.any():  # no adaptation on a sensor's fault
             for i in np.flatnonzero(self.momentum.alarmed):
@@ -260,11 +258,11 @@ class Sensor(Diagnoser):
 
     # -- the GLR bank ------------------------------------------------------------
     def _glr(self, t: float, u: np.ndarray, step: dict) -> None:
-        k, dt = self._k, self.dt
+        s, k, dt = self.settings, self._k, self.dt
         self._k += 1
         nu, S, K, F, F_u = (step[key] for key in ("innovation", "S", "K", "F", "F_u"))
         self._z = nu / np.sqrt(np.diag(S))
-        if t < self._start - 1e-9:
+        if t < s.warmup - 1e-9 or self._actuator_found:
             return
         n_new = len(self.families)
         self._family = np.concatenate([self._family, np.arange(n_new)])
@@ -288,15 +286,6 @@ class Sensor(Diagnoser):
         self._c += np.einsum("ni,ni->n", weighted, sig)
         self._prune(k)
         self._rank(act[self._keep])
-
-    def _restart(self, start: float) -> None:
-        """Drop every onset tried so far; try new ones from ``start`` s on."""
-        self._start = start
-        keep = np.zeros(len(self._family), bool)
-        self._family, self._onset = self._family[keep], self._onset[keep]
-        self._a, self._d, self._c = self._a[keep], self._d[keep], self._c[keep]
-        self._lik, self._theta = np.zeros(0), np.zeros(0)
-        self._best = {"sensor": (0.0, -1, -1), "actuator": (0.0, -1, -1)}
 
     def _prune(self, k: int) -> None:
         """Keep the onsets of the last ``window`` s, and every ``spacing`` s before."""
