@@ -73,6 +73,34 @@ def test_diagnosis_table_scores_saved_runs(tmp_path, monkeypatch, capsys):
     assert "| momentum | 1 |" in out and "| nominal | 1 |" in out
 
 
+def test_sensor_fault_table_scores_the_campaign_metrics(tmp_path, monkeypatch, capsys):
+    import json
+
+    def ftc(sensor, detected, delay, isolated, false_alarms, false_sensor):
+        fault = {"sensor": sensor, "actuator": None, "detected": detected}
+        fault["detection_delay_s"] = delay
+        return {
+            "per_fault": [fault],
+            "isolated": isolated,
+            "false_alarms": false_alarms,
+            "false_sensor_alarms": false_sensor,
+        }
+
+    runs = {
+        "a": ("sensor", ftc(0, True, 0.2, True, 0, 0)),
+        "b": ("sensor", ftc(1, False, None, False, 1, 1)),
+        "c": ("momentum", ftc(1, False, None, False, 2, 0)),
+    }
+    for name, (variant, metrics) in runs.items():
+        run = tmp_path / "bias" / "runs" / name
+        run.mkdir(parents=True)
+        (run / "run.json").write_text(json.dumps({"variant": variant}))
+        (run / "metrics.json").write_text(json.dumps({"ftc": metrics}))
+    out = run_script("sensor_fault_table.py", [str(tmp_path / "bias")], monkeypatch, capsys)
+    assert "| bias | sensor | 2 | 1/2 [" in out and "| 0.200 (0.200 to 0.200) |" in out
+    assert "| bias | momentum | 1 | 0/1 [0%, 0%] | - | 0/1 [0%, 0%] | 1/1 [100%, 100%] |" in out
+
+
 def test_tutorial_goes_from_the_urdf_to_a_campaign_summary(tmp_path, monkeypatch, capsys):
     out = run_script("tutorial.py", ["--quick", "--out", str(tmp_path)], monkeypatch, capsys)
     assert "by hand: [44.145 14.715]" in out  # the URDF's holding torque, by hand
