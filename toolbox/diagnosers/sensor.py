@@ -218,7 +218,6 @@ class Sensor(Diagnoser):
         self._c = np.zeros(0)  # sum s' S^-1 s
         self.sensor_alarmed = np.zeros(self.n_y, bool)
         self._actuator_found = False  # an actuator alarm was passed on
-        self._withdrawn = np.zeros(self.n_u, bool)
         self._events: list[dict] = []
         self._seen = 0  # momentum events already looked at
         self._best = {"sensor": (0.0, -1, -1), "actuator": (0.0, -1, -1)}  # (l, family, cand.)
@@ -233,9 +232,8 @@ class Sensor(Diagnoser):
         if u_applied is not None and step is not None and step["predicted"]:
             self._glr(t, np.asarray(u_applied, float), step)
         diagnosis = self.momentum.update(t, y, x_hat, u_applied)
-        prefer_sensor = self._prefers_sensor()
-        testing = t >= self.settings.warmup - 1e-9 and not self._actuator_found
-        if testing and prefer_sensor:
+        prefer_sensor = not self._actuator_found and self._prefers_sensor()
+        if t >= self.settings.warmup - 1e-9 and prefer_sensor:
             lik, family, cand = self._best["sensor"]
             j = self.families[family][1]
             if lik >= self.threshold and not self.sensor_alarmed[j]:
