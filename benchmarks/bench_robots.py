@@ -1,0 +1,424 @@
+"""Benchmark: fault-tolerant NMPC on real robot arms in real time, in one process.
+
+Three arms: the paper's 2-DOF arm, the UR5 (``robot: ur5``, 6 joints) and the
+Franka Panda (``robot: panda``, 7 joints, from its ``home`` posture). Each runs
+the same experiment: a sine reference on every joint, a 50 % actuator loss on
+one joint, the adaptive NMPC over every actuator with the ``rti`` optimizer,
+compiled. The adaptive wrapper's diagnoser is the paper's gain search on the 2-DOF
+arm and the momentum observer on the URDF arms (the other one is a variant row).
+The URDF arms' predictor takes one RK4 step per sample (``--substeps``), their
+plant four (the momentum observer's model is the plant's sampled model). Per arm:
+
+- the compile time of the first build (a fresh compile cache, unless
+  ``--reuse-cache``) and of a second build from that cache, per function;
+- the wall time of a control step (median, p99, max, ms) against the sample time;
+- chi (sum over the sine's periods and the joints, rad^2) and solver failures;
+- which identified gains moved (|g - 1| > ``MOVED``): only the faulted joint's?
+- the SX instruction counts of the dynamics, of one prediction step and of one RTI
+  iteration, and the CPU time of each compiled part per call: where the time goes;
+- variant rows in the same run: the dense ``sqp`` (compiled, same cache) and the
+  other diagnoser for the whole run, and ``rti`` on CasADi's virtual machine
+  (compile off) for the first ``--vm-steps`` steps, with their ratios to the
+  compiled ``rti`` (over the same steps for the VM).
+
+Usage::
+
+    PYTHONPATH=. nice -n 10 python benchmarks/bench_robots.py [--duration 6]
+        [--arms arm2dof ur5 panda] [--reuse-cache] [--out benchmarks/bench_robots.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from bench_nmpc import stats_ms  # noqa: E402
+
+from toolbox.config import ExperimentConfig  # noqa: E402
+from toolbox.controllers.base import layers  # noqa: E402
+from toolbox.experiment import assemble, run_closed_loop, versions  # noqa: E402
+from toolbox.io import write_json  # noqa: E402
+
+MOVED = 0.1
+"""An identified gain "moved" when |g - 1| exceeds this at the end of the run."""
+
+UR5_HOME = [0.0, -90.0, 90.0, -90.0, -90.0, 0.0]  # deg, the UR "home" posture
+PANDA_HOME = [0.0, -45.0, 0.0, -135.0, 0.0, 90.0, 45.0]  # deg, UrdfArm.from_robot("panda").home
+
+URDF_NMPC = {
+    "horizon": 15,
+    "control_horizon": 6,
+    "tracking_unit": "deg",
+    "change_unit": "rad",
+    "offset": "disturbance_observer",
+}
+
+
+def _sine(home_deg, amplitude_deg):
+    n = len(home_deg)
+    return {
+        "type": "sine",
+        "amplitude_deg": [amplitude_deg] * n,
+        "frequency_hz": [0.2] * n,
+        "offset_deg": list(home_deg),
+        "phase_deg": [360.0 * i / n for i in range(n)],
+    }
+
+
+ARMS = {
+    "arm2dof": {
+        "plant": None,  # the paper's arm
+        "reference": _sine([0.0, 0.0], 20.0),
+        "fault": 0,  # tau1
+        "nmpc": None,  # the paper's Table 2 NMPC
+        "diagnoser": "search",  # the paper's gain search
+    },
+    "ur5": {
+        "plant": {"type": "urdf", "params": {"robot": "ur5"}, "n_substeps": 4},
+        "home": UR5_HOME,
+        "reference": _sine(UR5_HOME, 10.0),
+        "fault": 2,  # the elbow
+        "nmpc": URDF_NMPC,
+        "diagnoser": "momentum",
+    },
+    "panda": {
+        "plant": {"type": "urdf", "params": {"robot": "panda"}, "n_substeps": 4},
+        "home": PANDA_HOME,
+        "reference": _sine(PANDA_HOME, 10.0),
+        "fault": 3,  # joint 4
+        "nmpc": URDF_NMPC,
+        "diagnoser": "momentum",
+    },
+}
+
+
+def make_config(
+    arm: str, duration: float, optimizer: str = "rti", compile_: bool = True, options=None
+):
+    """The arm's experiment: sine on every joint, 50 % loss on one joint at duration / 4,
+    adaptive NMPC over every actuator. ``options``: ``substeps`` (the URDF arms'
+    predictor's RK4 sub-steps per sample), ``diagnoser`` (the adaptive wrapper's)."""
+    options = options or {}
+    spec = ARMS[arm]
+    n = len(spec["reference"]["offset_deg"])
+    data = {
+        "name": f"bench_robots_{arm}_{optimizer}",
+        "duration": duration,
+        "reference": spec["reference"],
+        "faults": [{"actuator": spec["fault"], "gain": 0.5, "start_time": duration / 4}],
+        "controller": {
+            "predictor": "analytic",
+            "optimizer": optimizer,
+            optimizer: {"compile": compile_},
+            "wrappers": [{"type": "adaptive", "actuators": list(range(n)), "compile": compile_}],
+        },
+    }
+    diagnoser = options.get("diagnoser") or spec["diagnoser"]
+    if diagnoser != "search":
+        data["controller"]["wrappers"][0]["diagnoser"] = {"type": diagnoser, "compile": compile_}
+    if spec["plant"] is not None:
+        home = np.deg2rad(spec["home"]).tolist()
+        data["plant"] = {**spec["plant"], "initial_state": home + [0.0] * n}
+        data["controller"]["nmpc"] = spec["nmpc"]
+        data["controller"]["estimator"] = {"type": "ekf", "compile": compile_}
+        data["controller"]["analytic"] = {"n_substeps": options.get("substeps", 1)}
+    return ExperimentConfig.from_dict(data)
+
+
+def compile_records(rig) -> dict:
+    """The build's compile record: total seconds, and per function outcome, flags, seconds."""
+    records = rig.build["compiled"]
+    return {
+        "build_s": rig.build["build_s"],
+        "compile_s": sum(r["seconds"] for r in records if r["outcome"] == "compiled"),
+        "functions": records,
+    }
+
+
+def sx_counts(rig) -> dict:
+    """SX instructions: the plant's dynamics, the NMPC's prediction step, the per-stage
+    function of one RTI iteration (prediction step, Jacobians, residual rows) and the whole
+    iteration (N stages and the cost at the new point), the EKF step, the gain search's replay."""
+    nmpc = rig.controller.unwrapped
+    problem = nmpc.problem(nmpc.optimizer.uses)
+    stages = [f for f in problem.gauss_newton.find_functions() if f.is_a("SXFunction")]
+    stage = max(f.n_instructions() for f in stages)
+    horizon = nmpc.settings_.horizon
+    counts = {
+        "dynamics": int(rig.plant.rhs_function.n_instructions()),
+        "prediction_step": int(nmpc.predictor.function.n_instructions()),
+        "rti_stage": int(stage),
+        "cost": int(problem.cost.n_instructions()),
+        "horizon": horizon,
+    }
+    counts["rti_iteration"] = horizon * counts["rti_stage"] + counts["cost"]
+    for layer in layers(rig.controller):
+        estimator = getattr(layer, "estimator", None)
+        if estimator is not None and hasattr(estimator, "_build_step"):
+            counts["ekf_step"] = int(estimator._build_step().n_instructions())
+        diagnoser = getattr(layer, "diagnoser", None)
+        if diagnoser is not None and hasattr(diagnoser, "_build_replay"):
+            replay = diagnoser._build_replay()
+            counts["replay"] = max(
+                int(f.n_instructions())
+                for f in [replay, *replay.find_functions()]
+                if f.is_a("SXFunction")
+            )
+        if diagnoser is not None and hasattr(diagnoser, "_build_sample"):
+            sample = diagnoser._build_sample(rig.plant.n_substeps)
+            counts["momentum_sample"] = int(sample.n_instructions())
+    return counts
+
+
+def _cpu_us(call, repeats: int = 5, calls: int = 20) -> float:
+    """CPU time of ``call()``, us: the fastest of ``repeats`` means over ``calls`` calls."""
+    best = np.inf
+    for _ in range(repeats):
+        start = time.thread_time()
+        for _ in range(calls):
+            call()
+        best = min(best, (time.thread_time() - start) / calls)
+    return float(best * 1e6)
+
+
+def part_times(rig) -> dict:
+    """CPU time per call, us, of the compiled parts of one control step, on the arguments
+    of the run's last step (each part's own buffered call): the RTI iteration (one CasADi
+    call: linearization, QP, cost at the step), the cost alone, the EKF step and the gain
+    search's replay of its candidates."""
+    out = {}
+    for layer in layers(rig.controller):
+        solver = getattr(layer, "solver_", None)
+        if solver is not None and hasattr(solver, "iteration_"):
+            out["rti_iteration"] = _cpu_us(solver._eval)
+            out["cost"] = _cpu_us(solver._cost_eval)
+        estimator = getattr(layer, "estimator", None)
+        if estimator is not None and hasattr(estimator, "_evaluate"):
+            out["ekf_step"] = _cpu_us(estimator._evaluate)
+        diagnoser = getattr(layer, "diagnoser", None)
+        if diagnoser is not None and getattr(diagnoser, "replay_function_", None) is not None:
+            out["replay"] = _cpu_us(diagnoser._replay_eval)
+        for name in ("sample_function", "momentum_function"):  # the momentum observer's
+            function = getattr(diagnoser, name, None)
+            if function is not None:
+                args = [np.zeros(function.nnz_in(i)) for i in range(function.n_in())]
+                out[f"momentum_{name.split('_')[0]}"] = _cpu_us(lambda f=function, a=args: f(*a))
+    return out
+
+
+def identification(result, faulted: int, dt: float) -> dict:
+    """The gains the adaptive decorator planned with: final (mean of the last second), the
+    largest |g - 1| over the run per joint, the joints that moved, the alarms."""
+    gains = result.identified_gains()
+    last = max(1, int(round(1.0 / dt)))
+    final = {a: float(np.mean(g[-last:])) for a, g in gains.items()}
+    moved = sorted(a for a, g in final.items() if abs(g - 1) > MOVED)
+    alarms = [e for e in result.events if e.get("type") == "fault_alarm"]
+    return {
+        "final_gains": [round(final[a], 4) for a in sorted(final)],
+        "largest_deviation": [round(float(np.max(np.abs(gains[a] - 1))), 4) for a in sorted(gains)],
+        "moved": moved,
+        "faulted": faulted,
+        "only_faulted": moved == [faulted],
+        "alarms": [(int(e["actuator"]), float(e["time"])) for e in alarms],
+    }
+
+
+def run(rig, duration: float) -> tuple[dict, object]:
+    """Run the rig; the step's wall time (``step_ms``) and its CPU time (``cpu_ms``: this
+    thread's, :func:`time.thread_time`, which does not count the time other processes
+    hold the core: what the step costs on a core of its own)."""
+    step, cpu = rig.controller.step, []
+
+    def timed(*args, **kwargs):
+        start = time.thread_time()
+        out = step(*args, **kwargs)
+        cpu.append(time.thread_time() - start)
+        return out
+
+    rig.controller.step = timed  # this rig only, for this run
+    try:
+        result = run_closed_loop(rig, duration)
+    finally:
+        del rig.controller.step
+    steps = np.asarray(result.stats["step_time"], float)
+    chi = float(np.nansum([np.nansum(v) for v in result.metrics()["chi"].values()]))
+    row = {
+        "steps": int(steps.size),
+        "step_ms": stats_ms(steps),
+        "cpu_ms": stats_ms(np.asarray(cpu)),
+        "over_dt": int(np.sum(steps > rig.plant.dt)),  # steps longer than the sample
+        "cpu_over_dt": int(np.sum(np.asarray(cpu) > rig.plant.dt)),
+        "failures": int(np.sum(~np.asarray(result.stats["success"], bool))),
+        "chi": chi,
+        "final_error_deg": float(
+            np.rad2deg(np.abs(result.references[-1] - result.outputs[-1])).max()
+        ),
+    }
+    return row, result
+
+
+def bench_arm(
+    arm: str, duration: float, vm_steps: int, cache: Path, options: dict, variants: bool = True
+) -> dict:
+    os.environ["FTNMPC_CACHE"] = str(cache)
+    config = make_config(arm, duration, options=options)
+    start = time.perf_counter()
+    first = assemble(config)  # a fresh cache: every function compiled
+    row = {"first_build": compile_records(first)}
+    row["first_build"]["wall_s"] = time.perf_counter() - start
+    del first
+    rig = assemble(config)  # the same functions again, from the cache
+    row["cached_build"] = compile_records(rig)
+    dt = rig.plant.dt
+    row["dt_ms"] = dt * 1e3
+    row["n_joints"] = rig.plant.n_u
+    row["sx"] = sx_counts(rig)
+    row["rti"], result = run(rig, duration)
+    row["rti"]["identification"] = identification(result, ARMS[arm]["fault"], dt)
+    row["part_us"] = part_times(rig)
+    compiled_steps = np.asarray(result.stats["step_time"], float)
+    _print_arm(arm, row)
+    if not variants:
+        return row
+
+    sqp = assemble(make_config(arm, duration, optimizer="sqp", options=options))
+    row["sqp"], sqp_result = run(sqp, duration)
+    row["sqp"]["build_s"] = sqp.build["build_s"]
+    row["sqp"]["identification"] = identification(sqp_result, ARMS[arm]["fault"], dt)
+    _print_variant(arm, "sqp", row["sqp"], row["rti"])
+    _print_identification(row["sqp"]["identification"])
+
+    main = options.get("diagnoser") or ARMS[arm]["diagnoser"]
+    other = "momentum" if main == "search" else "search"
+    variant = assemble(make_config(arm, duration, options={**options, "diagnoser": other}))
+    row[f"rti_{other}"], other_result = run(variant, duration)
+    row[f"rti_{other}"]["build_s"] = variant.build["build_s"]
+    row[f"rti_{other}"]["compiled"] = compile_records(variant)
+    row[f"rti_{other}"]["identification"] = identification(other_result, ARMS[arm]["fault"], dt)
+    _print_variant(arm, f"rti, adaptive with {other}", row[f"rti_{other}"], row["rti"])
+    _print_identification(row[f"rti_{other}"]["identification"])
+
+    vm_duration = vm_steps * dt
+    vm = assemble(make_config(arm, vm_duration, compile_=False, options=options))
+    row["rti_vm"], _ = run(vm, vm_duration)
+    same = stats_ms(compiled_steps[:vm_steps])
+    row["rti_vm"]["compiled_same_steps_ms"] = same
+    row["rti_vm"]["ratio_to_compiled"] = {
+        k: row["rti_vm"]["step_ms"][k] / same[k] for k in ("median", "p99", "max")
+    }
+    _print_variant(arm, f"rti on the VM, first {vm_steps} steps", row["rti_vm"], {"step_ms": same})
+    return row
+
+
+def _print_arm(arm: str, row: dict) -> None:
+    first, cached, s = row["first_build"], row["cached_build"], row["rti"]
+    step, ident = s["step_ms"], s["identification"]
+    print(
+        f"{arm}: {row['n_joints']} joints, dt {row['dt_ms']:.0f} ms; "
+        f"compile {first['compile_s']:.1f} s "
+        f"(build {first['build_s']:.1f} s; from the cache {cached['build_s']:.1f} s)",
+        flush=True,
+    )
+    for r in first["functions"]:
+        print(
+            f"    {r['function']:22s} {r['outcome']:9s} {r.get('flags', ''):4s} "
+            f"{r['seconds']:6.1f} s"
+        )
+    print(
+        f"  rti: step median {step['median']:.3f}  p99 {step['p99']:.3f}  max {step['max']:.2f} ms "
+        f"(sample {row['dt_ms']:.0f} ms; {s['over_dt']} of {s['steps']} steps over it)  failures "
+        f"{s['failures']}  chi {s['chi']:.5f}",
+        flush=True,
+    )
+    cpu = s["cpu_ms"]
+    print(
+        f"       CPU median {cpu['median']:.3f}  p99 {cpu['p99']:.3f}  max {cpu['max']:.2f} ms "
+        f"({s['cpu_over_dt']} steps over the sample)",
+        flush=True,
+    )
+    _print_identification(ident)
+    print(f"  SX instructions {row['sx']}", flush=True)
+    print(
+        f"  CPU per call, us { ({k: round(v, 1) for k, v in row['part_us'].items()}) }", flush=True
+    )
+
+
+def _print_identification(ident: dict) -> None:
+    print(
+        f"    identified gains {ident['final_gains']} "
+        f"(largest |g - 1| {ident['largest_deviation']}); "
+        f"moved {ident['moved']}, faulted {ident['faulted']}: only the faulted one "
+        f"{ident['only_faulted']}; alarms {ident['alarms']}",
+        flush=True,
+    )
+
+
+def _print_variant(arm: str, label: str, row: dict, base: dict) -> None:
+    step, ref = row["step_ms"], base["step_ms"]
+    print(
+        f"  {label}: step median {step['median']:.3f}  p99 {step['p99']:.3f}  max "
+        f"{step['max']:.2f} ms (x compiled rti: {step['median'] / ref['median']:.2f} / "
+        f"{step['p99'] / ref['p99']:.2f} / {step['max'] / ref['max']:.2f})  failures "
+        f"{row['failures']}  chi {row['chi']:.5f}; CPU median {row['cpu_ms']['median']:.3f}  "
+        f"p99 {row['cpu_ms']['p99']:.3f} ms",
+        flush=True,
+    )
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--duration", type=float, default=6.0, help="s per arm and optimizer")
+    parser.add_argument("--vm-steps", type=int, default=20, help="steps of the VM variant")
+    parser.add_argument("--arms", nargs="*", default=list(ARMS), choices=list(ARMS))
+    parser.add_argument(
+        "--reuse-cache",
+        action="store_true",
+        help="build in the user's compile cache (the first build may then find its functions)",
+    )
+    parser.add_argument(
+        "--substeps", type=int, default=1, help="RK4 sub-steps of the URDF arms' predictor"
+    )
+    parser.add_argument(
+        "--diagnoser",
+        default=None,
+        help="the adaptive wrapper's diagnoser on every arm (default: search on the 2-DOF arm, "
+        "momentum on the URDF arms)",
+    )
+    parser.add_argument("--skip-variants", action="store_true", help="the rti rows only")
+    parser.add_argument("--out", default=None)
+    args = parser.parse_args(argv)
+    out = {"versions": versions(), "load_average": os.getloadavg(), "arms": {}}
+    out["date"] = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+    from toolbox.controllers.codegen import cache_dir
+
+    with tempfile.TemporaryDirectory(prefix="bench-robots-") as fresh:
+        for arm in args.arms:
+            cache = cache_dir() if args.reuse_cache else Path(fresh) / arm
+            options = {"substeps": args.substeps, "diagnoser": args.diagnoser}
+            out["arms"][arm] = bench_arm(
+                arm, args.duration, args.vm_steps, cache, options, not args.skip_variants
+            )
+    out["load_average_end"] = os.getloadavg()
+    out["settings"] = {
+        "duration_s": args.duration,
+        "vm_steps": args.vm_steps,
+        "substeps": args.substeps,
+        "diagnoser": args.diagnoser,
+    }
+    if args.out:
+        write_json(args.out, out)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
