@@ -23,7 +23,7 @@ plant four (the momentum observer's model is the plant's sampled model). Per arm
 
 Usage::
 
-    PYTHONPATH=. nice -n 10 python benchmarks/bench_robots.py [--duration 6]
+    PYTHONPATH=. nice -n 10 python benchmarks/bench_robots.py [--duration 6] [--large-flags=-Og]
         [--arms arm2dof ur5 panda] [--reuse-cache] [--out benchmarks/bench_robots.json]
 """
 
@@ -45,7 +45,7 @@ from bench_nmpc import stats_ms  # noqa: E402
 
 from toolbox.config import ExperimentConfig  # noqa: E402
 from toolbox.controllers.base import layers  # noqa: E402
-from toolbox.experiment import assemble, run_closed_loop, versions  # noqa: E402
+from toolbox.experiment import assemble, build_plant, run_closed_loop, versions  # noqa: E402
 from toolbox.io import write_json  # noqa: E402
 
 MOVED = 0.1
@@ -70,7 +70,7 @@ def _sine(home_deg, amplitude_deg):
         "amplitude_deg": [amplitude_deg] * n,
         "frequency_hz": [0.2] * n,
         "offset_deg": list(home_deg),
-        "phase_deg": [360.0 * i / n for i in range(n)],
+        "phase_deg": [180.0 * (i % 2) for i in range(n)],  # from home, joints in turn opposite
     }
 
 
@@ -273,8 +273,11 @@ def bench_arm(
     os.environ["FTNMPC_CACHE"] = str(cache)
     config = make_config(arm, duration, options=options)
     start = time.perf_counter()
+    build_plant(config)  # parse the URDF, build the dynamics and the plant's step
+    load_s = time.perf_counter() - start
+    start = time.perf_counter()
     first = assemble(config)  # a fresh cache: every function compiled
-    row = {"first_build": compile_records(first)}
+    row = {"load_s": load_s, "first_build": compile_records(first)}
     row["first_build"]["wall_s"] = time.perf_counter() - start
     del first
     rig = assemble(config)  # the same functions again, from the cache
@@ -324,7 +327,7 @@ def _print_arm(arm: str, row: dict) -> None:
     first, cached, s = row["first_build"], row["cached_build"], row["rti"]
     step, ident = s["step_ms"], s["identification"]
     print(
-        f"{arm}: {row['n_joints']} joints, dt {row['dt_ms']:.0f} ms; "
+        f"{arm}: {row['n_joints']} joints, dt {row['dt_ms']:.0f} ms, load {row['load_s']:.2f} s; "
         f"compile {first['compile_s']:.1f} s "
         f"(build {first['build_s']:.1f} s; from the cache {cached['build_s']:.1f} s)",
         flush=True,
@@ -395,15 +398,24 @@ def main(argv=None) -> int:
         "momentum on the URDF arms)",
     )
     parser.add_argument("--skip-variants", action="store_true", help="the rti rows only")
+    parser.add_argument(
+        "--large-flags",
+        default=None,
+        help="compiler flags of the functions above codegen.LARGE_INSTRUCTIONS instead of "
+        "codegen.LARGE_FLAGS (-O0), e.g. -Og: faster code, longer compile",
+    )
     parser.add_argument("--out", default=None)
     args = parser.parse_args(argv)
     out = {"versions": versions(), "load_average": os.getloadavg(), "arms": {}}
     out["date"] = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
-    from toolbox.controllers.codegen import cache_dir
+    from toolbox.controllers import codegen
+
+    if args.large_flags:
+        codegen.LARGE_FLAGS = tuple(args.large_flags.split())  # read by compile_function
 
     with tempfile.TemporaryDirectory(prefix="bench-robots-") as fresh:
         for arm in args.arms:
-            cache = cache_dir() if args.reuse_cache else Path(fresh) / arm
+            cache = codegen.cache_dir() if args.reuse_cache else Path(fresh) / arm
             options = {"substeps": args.substeps, "diagnoser": args.diagnoser}
             out["arms"][arm] = bench_arm(
                 arm, args.duration, args.vm_steps, cache, options, not args.skip_variants
@@ -414,6 +426,7 @@ def main(argv=None) -> int:
         "vm_steps": args.vm_steps,
         "substeps": args.substeps,
         "diagnoser": args.diagnoser,
+        "large_flags": " ".join(codegen.LARGE_FLAGS),
     }
     if args.out:
         write_json(args.out, out)
