@@ -18,11 +18,13 @@ def _command(args) -> int:
 
     config = ExperimentConfig.from_yaml(args.config)
     plant = build_plant(config)
-    controller = build_stack(config, plant, build_sensors(config, plant))
-    print(f"{config.name}: {controller!r}")
+    print(f"{config.name}:", flush=True)
     start = time.perf_counter()
+    # the stack's construction compiles too (the EKF step, the momentum observer)
     with codegen.recording(on_record=_announce) as records:
+        controller = build_stack(config, plant, build_sensors(config, plant))
         controller.build()
+    print(f"  {controller!r}")
     if not records:
         print("  nothing to compile (compile: false in the optimizer's settings?)")
     compiled = sum(r["outcome"] == "compiled" for r in records)

@@ -409,3 +409,20 @@ def test_a_compiler_past_its_timeout_is_ended_with_its_children(monkeypatch, tmp
     child = int(marker.read_text())
     time.sleep(0.2)
     assert not running(child)
+
+
+def test_toolbox_build_reports_the_functions_the_stack_compiles_as_it_is_built(tmp_path, capsys):
+    """The EKF compiles its step when the stack is built, before ``controller.build()``:
+    ``toolbox build`` lists it too (here on the suite's VM: ``disabled``)."""
+    import yaml
+
+    from toolbox.cli import main
+
+    path = tmp_path / "c.yaml"
+    nmpc = {"horizon": 3, "control_horizon": 1, "offset": "disturbance_observer"}
+    data = {"controller": {"optimizer": "rti", "nmpc": nmpc, "estimator": {"type": "ekf"}}}
+    path.write_text(yaml.safe_dump(data))
+    assert main(["build", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "ekf_step: disabled" in out and "nmpc_gauss_newton: disabled" in out
+    assert "3 functions in" in out
