@@ -6,6 +6,9 @@
 # What it shows: the paper's min-max over two scenario models, healthy and a 50 % loss on joint 4,
 # planned every sample (two RTI solves per step): it needs to know which joint may fail. Compare
 # panda_fault_nominal.yaml (no wrapper) and panda_fault_adaptive.yaml (the fault identified).
+# On this arm the chosen scenario changes almost every sample (the two models' costs alternate)
+# and joint 4's torque chatters, also before the fault: chi is about 40 times the nominal
+# config's (docs/robots.md; on the UR5 the sqp optimizer does the same).
 # Real-time iteration (rti), compiled; step and compile times in docs/robots.md.
 name: panda_fault_robust
 duration: 10.0

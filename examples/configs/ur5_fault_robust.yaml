@@ -4,6 +4,9 @@
 # What it shows: the paper's min-max over two scenario models, healthy and a 50 % elbow loss,
 # planned every sample (two RTI solves per step): it needs to know which joint may fail. Compare
 # ur5_fault_nominal.yaml (no wrapper) and ur5_fault_adaptive.yaml (the fault identified).
+# On this arm the chosen scenario changes almost every sample (the two models' costs alternate)
+# and the elbow's torque chatters, also before the fault: chi is about 40 times the nominal
+# config's (docs/robots.md; the sqp optimizer does the same).
 # Real-time iteration (rti), compiled; step and compile times in docs/robots.md.
 name: ur5_fault_robust
 duration: 10.0
