@@ -78,6 +78,7 @@ class DoMpc(Controller):
 
         s = nmpc.settings_
         self.predictor, self.dt, self.output_index = nmpc.predictor, nmpc.dt, nmpc.output_index
+        self.preview = nmpc.preview  # the reference's future samples, as the NMPC sees them
         self._params = np.asarray(nmpc.model_params(), float)
         n_x, n_u = self.predictor.n_x, self.predictor.n_u
         model = do_mpc.model.Model("discrete")
@@ -95,6 +96,7 @@ class DoMpc(Controller):
         tracking = ca.sumsqr(ca.sqrt(ca.DM(s.tracking_weights)) * track * (q - ref))
         changes = ca.sumsqr(ca.sqrt(ca.DM(s.change_weights)) * change * (q_next - q))
         model.set_expression("stage", tracking + changes)
+        model.set_expression("terminal", tracking)
         model.set_expression("move", u - held)
         model.setup()
         mpc = do_mpc.controller.MPC(model)
@@ -102,7 +104,7 @@ class DoMpc(Controller):
         mpc.settings.t_step = self.dt
         mpc.settings.store_full_solution = False
         mpc.settings.nlpsol_opts = {"ipopt.print_level": 0, "print_time": 0, "ipopt.sb": "yes"}
-        mpc.set_objective(lterm=model.aux["stage"], mterm=ca.DM(0))
+        mpc.set_objective(lterm=model.aux["stage"], mterm=model.aux["terminal"])
         mpc.set_rterm(u=np.asarray(s.move_weights, float))
         mpc.bounds["lower", "_u", "u"] = np.asarray(s.torque_min, float)
         mpc.bounds["upper", "_u", "u"] = np.asarray(s.torque_max, float)
@@ -111,13 +113,13 @@ class DoMpc(Controller):
         mpc.set_nl_cons("move_down", -model.aux["move"], ub=move_max)
         template = mpc.get_tvp_template()
 
-        def tvp(_t):
+        def tvp(_t):  # stage k tracks r(t + k): the previewed rows, then the last one held
             for k in range(s.horizon + 1):
-                template["_tvp", k, "ref"] = self._ref
+                template["_tvp", k, "ref"] = self._ref[min(k, len(self._ref) - 1)]
                 template["_tvp", k, "gain"] = self._params
             return template
 
-        self._ref = np.zeros(len(self.output_index))
+        self._ref = np.zeros((1, len(self.output_index)))
         mpc.set_tvp_fun(tvp)
         start = time.perf_counter()
         with _quiet():
@@ -141,7 +143,7 @@ class DoMpc(Controller):
         self._held = u0
 
     def solve(self, x, ref, params, warm_plan=None, deadline=None) -> Solution:
-        self._ref = np.asarray(ref, float)[0, : len(self.output_index)]
+        self._ref = np.asarray(ref, float)[:, : len(self.output_index)]
         self._params = np.asarray(params, float)
         start = time.perf_counter()
         with _quiet():
