@@ -5,7 +5,8 @@ the same discrete prediction model (the analytic predictor's RK4 step) and the s
 weights and bounds; the controllers differ:
 
 - ``rti`` and ``sqp``: the toolbox's NMPC as ``examples/configs/nominal_fault_sqp.yaml``
-  configures it (compiled), with its parallel reference model and offset correction.
+  configures it (compiled), with its parallel reference model and offset correction;
+  ``rti+adaptive``: the same with the adaptive wrapper (the gain search, both actuators).
 - ``do-mpc``: do-mpc's MPC on a discrete model, IPOPT (MUMPS), the NLP compiled to C
   (``compile_nlp``), warm-started by do-mpc from its previous solution. Its cost is the
   toolbox's: tracking (deg) and the prediction's per-step change (rad) at every
@@ -239,6 +240,10 @@ def main() -> None:
             data["controller"] = {**base["controller"], "optimizer": optimizer}
             config = ExperimentConfig.from_dict(data)
             rows[f"{optimizer}/{profile}"] = run(f"{optimizer}/{profile}", config)
+        adaptive = [{"type": "adaptive", "actuators": [0, 1]}]
+        data["controller"] = {**base["controller"], "optimizer": "rti", "wrappers": adaptive}
+        config = ExperimentConfig.from_dict(data)
+        rows[f"rti+adaptive/{profile}"] = run(f"rti+adaptive/{profile}", config)
         data["controller"] = {**base["controller"], "optimizer": "sqp"}
         config = ExperimentConfig.from_dict(data)
         nmpc = assemble(config).controller.unwrapped
@@ -250,7 +255,7 @@ def main() -> None:
             f"NLP compiled (or from the cache) in {dompc.compile_s:.1f} s"
         )
         base_step = rows[f"rti/{profile}"]["step_ms"]
-        for label in ("sqp", "do-mpc"):
+        for label in ("sqp", "rti+adaptive", "do-mpc"):
             step = rows[f"{label}/{profile}"]["step_ms"]
             ratio = {k: step[k] / base_step[k] for k in ("median", "p99", "max")}
             rows[f"{label}/{profile}"]["ratio_to_rti"] = ratio
