@@ -13,6 +13,5 @@ random:
 variants:
   momentum:
     controller.wrappers:
-      - {type: adaptive, actuators: [0, 1, 2], compile: false,
-         diagnoser: {type: momentum, compile: false}}
+      - {type: adaptive, actuators: [0, 1, 2], diagnoser: {type: momentum, compile: false}}
 save: full

@@ -1,7 +1,9 @@
 import copy
 import random
+from pathlib import Path
 
 import pytest
+import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -200,3 +202,22 @@ def test_the_run_id_does_not_depend_on_key_order(config, seed):
     shuffled = _shuffled(config, random.Random(seed))
     assert run_id(shuffled, "1.0") == run_id(config, "1.0")
     assert run_id(config, "1.0") != run_id(config, "1.1")  # the version is part of it
+
+
+@pytest.mark.parametrize(
+    "path",
+    sorted((Path(__file__).parents[2] / "examples" / "sweeps").glob("*.yaml")),
+    ids=lambda p: p.name,
+)
+def test_every_example_sweep_loads_and_validates_its_runs(path):
+    """Each shipped sweep's runs are valid configs (load_sweep validates every one)."""
+    from importlib import metadata
+
+    base = path.parent / yaml.safe_load(path.read_text())["base"]
+    if "robot:" in base.read_text():  # an arm of example-robot-data: the robots extra
+        try:
+            metadata.distribution("example-robot-data")
+        except metadata.PackageNotFoundError:
+            pytest.skip("example-robot-data is not installed (the robots extra)")
+    sweep = load_sweep(path)
+    assert sweep.runs and len({r.run_id for r in sweep.runs}) == len(sweep.runs)

@@ -83,3 +83,15 @@ def test_a_search_key_under_the_wrappers_diagnoser_is_an_error_naming_its_place(
         ExperimentConfig.from_dict(wrapper(diagnoser={"type": "search", "actuators": [1]}))
     with pytest.raises(ConfigError, match=r"^diagnoser\.compile: "):
         AdaptiveSettings(diagnoser=SearchSettings(compile=False))
+
+
+@pytest.mark.parametrize("key, value", [("n_samples", 40), ("step_init", 0.05), ("compile", False)])
+def test_a_search_key_beside_another_diagnoser_is_refused_naming_it(key, value):
+    """The search's keys would go unused with ``diagnoser: momentum``: an error, not silence."""
+    with pytest.raises(ConfigError) as err:
+        ExperimentConfig.from_dict(wrapper(diagnoser="momentum", **{key: value}))
+    assert err.value.path == f"controller.wrappers[0].{key}"
+    assert "'momentum'" in str(err.value) and "diagnoser: search" in str(err.value)
+    # at its default it is the same config as without it, and loads
+    default = getattr(SearchParameters(), key)
+    assert ExperimentConfig.from_dict(wrapper(diagnoser="momentum", **{key: default}))

@@ -7,6 +7,7 @@ from typing import Annotated, Any, Literal
 
 import numpy as np
 
+from toolbox import registry
 from toolbox.config_loader import ConfigError, require
 from toolbox.controllers.base import Controller, ControllerWrapper, Solution, layers
 from toolbox.diagnosers.base import DIAGNOSER, Diagnoser, build_diagnoser
@@ -53,6 +54,22 @@ class AdaptiveSettings(SearchParameters):
         )
         if isinstance(self.diagnoser, SearchSettings):
             _check_own_search(self)
+        else:
+            _check_no_search_keys(self)
+
+
+def _check_no_search_keys(s: AdaptiveSettings) -> None:
+    """ConfigError ``<key>`` if ``s`` sets a gain-search key beside another diagnoser: the
+    keys apply to ``diagnoser: search`` only, and would be silently unused."""
+    default = SearchParameters()
+    for key in SEARCH_KEYS:
+        if getattr(s, key) != getattr(default, key):
+            name = registry.name_of("diagnosers", type(s.diagnoser))
+            raise ConfigError(
+                key,
+                f"a key of the gain search (diagnoser: search); this wrapper's diagnoser is "
+                f"{name!r}: give its own settings under diagnoser",
+            )
 
 
 def _check_own_search(s: AdaptiveSettings) -> None:
