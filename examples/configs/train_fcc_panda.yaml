@@ -16,9 +16,9 @@ data:
   n_val: 10
   n_test: 12
   duration: 10.0
-  angle_center_deg: [0.0, -45.0, 0.0, -120.0, 0.0, 90.0, 45.0]   # near home; joint 4 mid-range
-  angle_limit_deg: [40.0, 40.0, 40.0, 35.0, 40.0, 40.0, 40.0]   # targets in center +-limit
-  max_step_deg: 45.0
+  angle_center_deg: [0.0, -45.0, 0.0, -125.0, 0.0, 90.0, 45.0]   # home; joint 4 10 deg inwards
+  angle_limit_deg: [25.0, 25.0, 25.0, 25.0, 25.0, 25.0, 25.0]   # targets in center +-limit
+  max_step_deg: 30.0
   link2_limit_deg: null
   hold_time: [0.3, 1.5]                  # s per target
   feedback_frequency: [2.5, 7.0]        # rad/s of the PD loop, drawn per target
@@ -27,7 +27,7 @@ data:
   dither_torque: [0.8, 1.5, 1.0, 1.0, 0.05, 0.05, 0.008]   # N m, white noise per sample (M_ii rad/s^2)
   torque_limit: [87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0]     # N m, the URDF's efforts
   torque_rate_limit: [20.0, 20.0, 20.0, 20.0, 5.0, 5.0, 5.0]   # N m per sample
-  reject_beyond_deg: 100.0
+  reject_beyond_deg: 60.0
   n_substeps: 20
 network:
   n_hidden: 24
@@ -35,13 +35,13 @@ network:
   output_form: trapezoid
 training:
   seed: 0
-  max_epochs: 30
+  max_epochs: 45
   lbfgs_iters: 20
   history_size: 50
   patience: 15
-  rollout_steps: [15, 67]
-  rollout_epochs: [5, 20]
-  rollout_stride: [8, 100]
+  rollout_steps: [15]
+  rollout_epochs: [5]
+  rollout_stride: [8]
 validation:
   horizon: 15
   long_horizon: 1.0

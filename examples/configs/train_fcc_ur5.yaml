@@ -18,8 +18,8 @@ data:
   n_test: 12
   duration: 10.0
   angle_center_deg: [0.0, -90.0, 90.0, -90.0, -90.0, 0.0]   # the UR home (ur5_nominal.yaml)
-  angle_limit_deg: [40.0, 40.0, 40.0, 40.0, 40.0, 40.0]     # targets in center +-limit
-  max_step_deg: 45.0
+  angle_limit_deg: [25.0, 25.0, 25.0, 25.0, 25.0, 25.0]     # targets in center +-limit
+  max_step_deg: 30.0
   link2_limit_deg: null
   hold_time: [0.3, 1.5]                  # s per target
   feedback_frequency: [2.5, 7.0]        # rad/s of the PD loop, drawn per target
@@ -28,7 +28,7 @@ data:
   dither_torque: [1.3, 2.6, 0.85, 0.24, 0.25, 0.017]   # N m, white noise per sample (M_ii rad/s^2)
   torque_limit: [150.0, 150.0, 150.0, 28.0, 28.0, 28.0]     # N m, the URDF's efforts
   torque_rate_limit: [20.0, 20.0, 20.0, 5.0, 5.0, 5.0]      # N m per sample
-  reject_beyond_deg: 100.0
+  reject_beyond_deg: 70.0
   n_substeps: 20
 network:
   n_hidden: 24
@@ -36,13 +36,13 @@ network:
   output_form: trapezoid
 training:
   seed: 0
-  max_epochs: 30
+  max_epochs: 60
   lbfgs_iters: 20
   history_size: 50
   patience: 15
-  rollout_steps: [15, 67]
-  rollout_epochs: [5, 20]
-  rollout_stride: [8, 100]
+  rollout_steps: [15]
+  rollout_epochs: [5]
+  rollout_stride: [8]
 validation:
   horizon: 15
   long_horizon: 1.0

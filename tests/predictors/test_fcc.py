@@ -311,3 +311,67 @@ def test_shipped_3dof_network_is_picked_for_the_3dof_arm():
     err = np.rad2deg(np.abs(net.step_many(x, u) - true)[:, :3]).max()
     # deg, one step; p99 of the one-step error on its test split: 0.17 / 0.05 / 0.10 deg
     assert err < 0.2, err
+
+
+# -- the shipped networks of the UR5 and the Panda (example-robot-data, the robots extra) --
+
+#: What docs/fcc.md ("Real arms") claims on fresh data of each arm's data design, deg, the
+#: largest over the joints: one-step RMSE and 15-step free-run RMSE. Both miss the 2-DOF
+#: network's bars; the 1 s free run of these open-loop unstable arms diverges (not tested).
+REAL_ARM_CLAIMS = {"ur5": (0.015, 1.5), "panda": (0.025, 1.5)}
+
+
+@pytest.fixture(scope="module", params=sorted(REAL_ARM_CLAIMS))
+def real_arm(request):
+    """(name, shipped network, plant, centre of its data (rad), fresh test trajectories of
+    its data design)."""
+    from importlib import metadata
+
+    from toolbox.config_loader import from_dict, to_dict
+    from toolbox.training.config import TrainConfig
+    from toolbox.training.plant import build_plant
+
+    try:
+        metadata.distribution("example-robot-data")
+    except metadata.PackageNotFoundError:
+        pytest.skip("example-robot-data is not installed (the robots extra)")
+    net = FCCPredictor.pretrained(request.param)
+    config = TrainConfig.from_dict(net.metadata["config"])
+    plant = build_plant(config.plant, config.data.n_substeps)
+    fresh = from_dict(
+        DataConfig, {**to_dict(config.data), "seed": 20240607, "n_test": 2, "duration": 5.0}
+    )
+    center = np.deg2rad(config.data.center(plant.n_u))
+    return request.param, net, plant, center, generate_test(fresh, plant)
+
+
+def test_shipped_real_arm_networks_fit_their_robots(real_arm):
+    from toolbox.models import UrdfArm
+    from toolbox.predictors.pretrained import FCCSettings, load_fcc
+
+    name, net, plant, center, _ = real_arm
+    arm = UrdfArm.from_robot(name, n_substeps=1)
+    n = arm.n_joints
+    assert load_fcc(FCCSettings("pretrained"), arm, None).to_dict() == net.to_dict()
+    assert (net.n_x, net.n_u, net.n_inputs, net.n_outputs) == (2 * n, n, 3 * n, 2 * n)
+    assert (net.state_labels, net.input_labels) == (arm.state_labels, arm.input_labels)
+    assert net.dt == arm.dt == plant.dt
+    x = np.tile(np.concatenate([center, np.zeros(n)]), (5, 1))
+    u = np.tile(arm.holding_torque(center), (5, 1))
+    p = np.ones(n)
+    assert net.step(x[0], u[0], p).shape == (2 * n,)
+    y = net.step_many(x, u, p)
+    assert y.shape == (5, 2 * n)
+    np.testing.assert_allclose(np.asarray(net.function(x[0], u[0], p)).ravel(), y[0], atol=1e-12)
+    # held at the centre of its data by the holding torque, the arm stays within 0.01 deg
+    assert np.abs(np.rad2deg(y[0, :n] - center)).max() < 0.01
+
+
+def test_shipped_real_arm_networks_meet_their_claims_on_fresh_data(real_arm):
+    name, net, _, _, fresh = real_arm
+    report = evaluate(net, fresh, ValidationConfig(horizon=15, long_horizon=1.0, stride=5))
+    one_step_claim, rmse_claim = REAL_ARM_CLAIMS[name]
+    angles = report["angles"]
+    assert set(angles) == set(net.state_labels[: net.n_u])
+    assert max(m["one_step_rmse_deg"] for m in angles.values()) <= one_step_claim, angles
+    assert max(m["free_run_rmse_deg"] for m in angles.values()) <= rmse_claim, angles

@@ -44,8 +44,14 @@ FORMAT = "ftnmpc-fcc"
 VERSION = 1
 ACTIVATIONS = ("linear", "tanh")
 OUTPUT_FORMS = ("increment", "state", "trapezoid")
-#: Shipped networks (``toolbox/data``) by name: the paper's arm, the upright 3-DOF URDF arm.
-PRETRAINED = {"arm": "fcc_arm.json", "arm3dof": "fcc_arm3dof.json"}
+#: Shipped networks (``toolbox/data``) by name: the paper's arm, the upright 3-DOF URDF arm,
+#: and the UR5 and the Franka Panda of example-robot-data.
+PRETRAINED = {
+    "arm": "fcc_arm.json",
+    "arm3dof": "fcc_arm3dof.json",
+    "ur5": "fcc_ur5.json",
+    "panda": "fcc_panda.json",
+}
 
 
 class FCCPredictor(Predictor):
@@ -319,8 +325,10 @@ class FCCPredictor(Predictor):
 
     @classmethod
     def pretrained(cls, name: str = "arm", dt: float | None = None) -> FCCPredictor:
-        """A shipped model: ``arm`` (the paper's 2-DOF arm, ``toolbox/data/fcc_arm.json``)
-        or ``arm3dof`` (``examples/robots/arm3dof.urdf``, ``fcc_arm3dof.json``)."""
+        """A shipped model: ``arm`` (the paper's 2-DOF arm, ``toolbox/data/fcc_arm.json``),
+        ``arm3dof`` (``examples/robots/arm3dof.urdf``, ``fcc_arm3dof.json``), ``ur5``
+        (``UrdfArm.from_robot("ur5")``, ``fcc_ur5.json``) or ``panda``
+        (``UrdfArm.from_robot("panda")``, ``fcc_panda.json``)."""
         if name not in PRETRAINED:
             raise ValueError(f"no shipped FCC model {name!r}; shipped: {', '.join(PRETRAINED)}")
         with resources.as_file(resources.files("toolbox") / "data" / PRETRAINED[name]) as path:
