@@ -3,8 +3,10 @@
 Each arm runs its example config (``examples/configs/ur5_nominal.yaml``,
 ``panda_nominal.yaml``: every joint stepped at t = 0, the disturbance observer
 with its EKF) for a short run, once per predictor (``analytic``: the URDF's
-rigid-body dynamics; ``fcc``: the shipped network of the arm,
-``toolbox/data/fcc_ur5.json`` / ``fcc_panda.json``), and otherwise the same
+rigid-body dynamics; ``fcc``: the arm's network, ``MODELS``: the shipped
+``toolbox/data/fcc_ur5.json``, and for the Panda ``benchmarks/data/fcc_panda.json``,
+trained by ``examples/configs/train_fcc_panda.yaml`` but not shipped, since it does
+not track in closed loop), and otherwise the same
 config: the same optimizer and options, horizons, offset-free form, compiled or
 on CasADi's virtual machine. All variants run one after the other in this
 process.
@@ -26,6 +28,10 @@ Usage::
     PYTHONPATH=. python benchmarks/bench_fcc_robots.py [--duration 2.0]
         [--arms ur5,panda] [--optimizers sqp,rti] [--compile off,on]
         [--out benchmarks/bench_fcc_robots.json]
+
+The JSON files beside this script are ``--arms ur5 --optimizers sqp,rti`` (compile
+off) -> ``bench_fcc_robots_ur5.json``, ``--arms ur5 --optimizers rti --compile on``
+-> ``bench_fcc_robots_ur5_compiled.json``, and the same for the Panda.
 """
 
 from __future__ import annotations
@@ -55,6 +61,8 @@ CONFIGS = {
     "panda": ROOT / "examples" / "configs" / "panda_nominal.yaml",
 }
 PREDICTORS = ("analytic", "fcc")
+#: The FCC network of each arm: ``pretrained`` (the shipped one) or a model file.
+MODELS = {"ur5": "pretrained", "panda": str(ROOT / "benchmarks" / "data" / "fcc_panda.json")}
 #: Optimizer blocks: the example's Gauss-Newton SQP, and the real-time iteration in
 #: multiple-shooting form (HPIPM), which is the one meant for many joints.
 OPTIMIZERS = {
@@ -66,7 +74,8 @@ OPTIMIZERS = {
 def amplification(arm: str, stride: int) -> dict:
     """Largest angle error (deg, per joint) of 1 s runs: the network's free run, and the
     exact plant started from the network's one-step prediction (module docstring)."""
-    net = FCCPredictor.pretrained(arm)
+    model = MODELS[arm]
+    net = FCCPredictor.pretrained(arm) if model == "pretrained" else FCCPredictor.load(model)
     config = TrainConfig.from_dict(net.metadata["config"])
     plant = build_plant(config.plant, config.data.n_substeps)
     test = generate_test(config.data, plant)
@@ -108,7 +117,7 @@ def make_config(
     )
     controller[optimizer] = {**OPTIMIZERS[optimizer], "compile": compile_}
     if predictor == "fcc":
-        controller["fcc"] = {"model": "pretrained"}  # the shipped network of this arm
+        controller["fcc"] = {"model": MODELS[arm]}
     data.update(controller=controller, duration=duration, name=f"{arm}_{predictor}_{optimizer}")
     return ExperimentConfig.load(data, base_dir=base.base_dir)
 

@@ -313,12 +313,13 @@ def test_shipped_3dof_network_is_picked_for_the_3dof_arm():
     assert err < 0.2, err
 
 
-# -- the shipped networks of the UR5 and the Panda (example-robot-data, the robots extra) --
+# -- the shipped network of a real arm: the UR5 of example-robot-data (the robots extra) --
 
 #: What docs/fcc.md ("Real arms") claims on fresh data of each arm's data design, deg, the
-#: largest over the joints: one-step RMSE and 15-step free-run RMSE. Both miss the 2-DOF
-#: network's bars; the 1 s free run of these open-loop unstable arms diverges (not tested).
-REAL_ARM_CLAIMS = {"ur5": (0.015, 1.5), "panda": (0.025, 1.5)}
+#: largest over the joints: one-step RMSE and 15-step free-run RMSE. It misses the 2-DOF
+#: network's 15-step bar; the 1 s free run of this open-loop unstable arm diverges (not
+#: tested).
+REAL_ARM_CLAIMS = {"ur5": (0.015, 1.5)}
 
 
 @pytest.fixture(scope="module", params=sorted(REAL_ARM_CLAIMS))

@@ -45,13 +45,8 @@ VERSION = 1
 ACTIVATIONS = ("linear", "tanh")
 OUTPUT_FORMS = ("increment", "state", "trapezoid")
 #: Shipped networks (``toolbox/data``) by name: the paper's arm, the upright 3-DOF URDF arm,
-#: and the UR5 and the Franka Panda of example-robot-data.
-PRETRAINED = {
-    "arm": "fcc_arm.json",
-    "arm3dof": "fcc_arm3dof.json",
-    "ur5": "fcc_ur5.json",
-    "panda": "fcc_panda.json",
-}
+#: and the UR5 of example-robot-data.
+PRETRAINED = {"arm": "fcc_arm.json", "arm3dof": "fcc_arm3dof.json", "ur5": "fcc_ur5.json"}
 
 
 class FCCPredictor(Predictor):
@@ -326,9 +321,8 @@ class FCCPredictor(Predictor):
     @classmethod
     def pretrained(cls, name: str = "arm", dt: float | None = None) -> FCCPredictor:
         """A shipped model: ``arm`` (the paper's 2-DOF arm, ``toolbox/data/fcc_arm.json``),
-        ``arm3dof`` (``examples/robots/arm3dof.urdf``, ``fcc_arm3dof.json``), ``ur5``
-        (``UrdfArm.from_robot("ur5")``, ``fcc_ur5.json``) or ``panda``
-        (``UrdfArm.from_robot("panda")``, ``fcc_panda.json``)."""
+        ``arm3dof`` (``examples/robots/arm3dof.urdf``, ``fcc_arm3dof.json``) or ``ur5``
+        (``UrdfArm.from_robot("ur5")``, ``fcc_ur5.json``)."""
         if name not in PRETRAINED:
             raise ValueError(f"no shipped FCC model {name!r}; shipped: {', '.join(PRETRAINED)}")
         with resources.as_file(resources.files("toolbox") / "data" / PRETRAINED[name]) as path:

@@ -51,7 +51,7 @@ class FCCSettings:
     ----------
     model : str
         ``pretrained`` (the shipped network whose labels are the plant's),
-        ``pretrained:NAME`` (``arm``, ``arm3dof``, ``ur5``, ``panda``) or the path of a model JSON
+        ``pretrained:NAME`` (``arm``, ``arm3dof``, ``ur5``) or the path of a model JSON
         file, relative to the config file's folder.
     """
 

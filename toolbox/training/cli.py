@@ -38,7 +38,7 @@ def add_subcommands(subparsers) -> None:
     validate.add_argument(
         "model",
         help="model JSON file, or a shipped one: 'pretrained' (the paper's arm) or "
-        "'pretrained:arm3dof', 'pretrained:ur5', 'pretrained:panda'",
+        "'pretrained:arm3dof', 'pretrained:ur5'",
     )
     validate.add_argument(
         "--out",
