@@ -31,7 +31,9 @@ Usage::
 
 The JSON files beside this script are ``--arms ur5 --optimizers sqp,rti`` (compile
 off) -> ``bench_fcc_robots_ur5.json``, ``--arms ur5 --optimizers rti --compile on``
--> ``bench_fcc_robots_ur5_compiled.json``, and the same for the Panda.
+-> ``bench_fcc_robots_ur5_compiled.json``, and the same for the Panda;
+``--arms ur5 --optimizers rti --compile on --duration 10`` (the whole example, with its
+fault) -> ``bench_fcc_robots_ur5_fault.json``.
 """
 
 from __future__ import annotations
