@@ -1,5 +1,6 @@
 # FCC of the Franka Panda of example-robot-data (the robots extra: pip install -e ".[robots]");
-# its fingers are locked at 0. Makes toolbox/data/fcc_panda.json:
+# its fingers are locked at 0. Made benchmarks/data/fcc_panda.json, which is not shipped: it
+# misses the accuracy bars and does not track in closed loop (docs/fcc.md, "Real arms"):
 #   toolbox train examples/configs/train_fcc_panda.yaml --out runs/fcc_panda
 # Data from a stabilizing feedback (PD + gravity compensation at the current angles) around
 # random targets near Franka's "ready" posture (UrdfArm.from_robot("panda").home), every
