@@ -226,15 +226,20 @@ def test_workers_share_the_cores_with_the_other_load():
     assert parallel_cores(2, 2, 1.0) == pytest.approx(4 / 3)
 
 
-def test_busy_cores_leave_out_this_process(monkeypatch):
-    """Busy time of all cores less this process's own CPU time, per second of wall time."""
+@pytest.mark.parametrize("own_nice, others", [(0, 1.5), (10, 2.0)])
+def test_busy_cores_leave_out_this_process_and_niced_ones(monkeypatch, own_nice, others):
+    """Busy time of all cores less this process's own CPU time, per second of wall time;
+    at the default priority the niced processes' time is left out too (they yield)."""
     import psutil
 
     from toolbox.campaign import driver
 
-    times = collections.namedtuple("times", "user system idle iowait")
+    times = collections.namedtuple("times", "user nice system idle iowait")
     samples = iter(
-        [(times(8.0, 2.0, 50.0, 1.0), 0.0, 1.0), (times(11.0, 3.0, 50.0, 1.0), 2.0, 2.0)]
+        [
+            (times(8.0, 5.0, 2.0, 50.0, 1.0), 0.0, 1.0),
+            (times(11.0, 6.0, 3.0, 50.0, 1.0), 2.0, 2.0),
+        ]
     )
     state = {}
 
@@ -245,8 +250,10 @@ def test_busy_cores_leave_out_this_process(monkeypatch):
     monkeypatch.setattr(psutil, "cpu_times", next_sample)
     monkeypatch.setattr(driver.time, "perf_counter", lambda: state["s"][1])
     monkeypatch.setattr(driver.time, "process_time", lambda: state["s"][2])
-    # 4 s of busy cores in 2 s of wall time, 1 s of it this process's: 1.5 cores
-    assert driver.BusyCores().others() == pytest.approx(1.5)
+    monkeypatch.setattr(driver.os, "nice", lambda increment: own_nice)
+    # 5 s of busy cores (1 of them niced) in 2 s of wall time, 1 s of it this process's:
+    # 1.5 cores besides at the default priority (the niced second left out), 2.0 when niced
+    assert driver.BusyCores().others() == pytest.approx(others)
 
 
 def test_a_cached_controller_is_not_reused_for_another_base_folder(tmp_path):

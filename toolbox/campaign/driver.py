@@ -224,7 +224,8 @@ def dry_run(sweep: Sweep, out: str | Path, workers: int | None = None, probe_s: 
       the cached controller, scoring and storing it) is added per run;
     - the runs divided over the workers, at most one per core, each worker's
       share of a core lowered by what else the machine ran during the probes
-      (the cores' busy time less this process's own);
+      (the cores' busy time less this process's own, and less that of niced
+      processes when this one runs at the default priority);
     - the final summary with its figures, drawn from the probes' metrics for
       every run into a scratch folder.
 
@@ -299,18 +300,22 @@ def dry_run(sweep: Sweep, out: str | Path, workers: int | None = None, probe_s: 
 
 class BusyCores:
     """The machine's busy cores besides this process, from its creation to a call of
-    :meth:`others` (CPU times of all cores, :func:`psutil.cpu_times`, less this
-    process's own)."""
+    :meth:`others`: the CPU time of all cores (:func:`psutil.cpu_times`) less this
+    process's own. When this process runs at the default priority, the time of niced
+    processes is left out too: they yield the cores to the sweep's workers."""
 
     def __init__(self):
         import psutil
 
         self._psutil = psutil
+        self._skip_nice = os.nice(0) == 0 if hasattr(os, "nice") else False
         self._start = self._sample()
 
     def _sample(self) -> tuple[float, float, float]:
         times = self._psutil.cpu_times()
         idle = times.idle + getattr(times, "iowait", 0.0)
+        if self._skip_nice:
+            idle += getattr(times, "nice", 0.0)
         return time.perf_counter(), sum(times) - idle, time.process_time()
 
     def others(self) -> float:
