@@ -90,7 +90,8 @@ def test_the_first_onset_of_any_fault_type_counts_and_the_band_is_a_setting():
     assert tool["onset_s"] == 1.0 and tool["before"]["max_mm"] == pytest.approx(2.0)
     assert tool["recovery_s"] == pytest.approx(0.1)  # 10 mm at 1.1 s is inside 15 mm
     assert MetricsSettings().tool_band_mm == 5.0
-    with pytest.raises(ValueError, match="tool_band_mm: must be > 0 mm"):
+    assert MetricsSettings(tool_band_mm=0.5).tool_band_mm == 0.5  # below 1 mm is a band too
+    with pytest.raises(ValueError, match=r"^tool_band_mm: must be > 0 mm, got 0.0$"):
         MetricsSettings(tool_band_mm=0.0)
 
 
