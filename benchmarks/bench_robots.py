@@ -120,12 +120,15 @@ def make_config(
             "predictor": "analytic",
             "optimizer": optimizer,
             optimizer: {"compile": compile_},
-            "wrappers": [{"type": "adaptive", "actuators": list(range(n)), "compile": compile_}],
+            "wrappers": [{"type": "adaptive", "actuators": list(range(n))}],
         },
     }
     diagnoser = options.get("diagnoser") or spec["diagnoser"]
-    if diagnoser != "search":
-        data["controller"]["wrappers"][0]["diagnoser"] = {"type": diagnoser, "compile": compile_}
+    wrapper = data["controller"]["wrappers"][0]
+    if diagnoser == "search":  # the search's compile is the wrapper's own key
+        wrapper["compile"] = compile_
+    else:
+        wrapper["diagnoser"] = {"type": diagnoser, "compile": compile_}
     if spec["plant"] is not None:
         home = np.deg2rad(spec["home"]).tolist()
         data["plant"] = {**spec["plant"], "initial_state": home + [0.0] * n}
