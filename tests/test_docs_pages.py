@@ -1,5 +1,6 @@
 """The documentation speaks to users: no page refers to the project's own history."""
 
+import ast
 import re
 from pathlib import Path
 
@@ -18,6 +19,21 @@ def test_no_page_refers_to_issue_numbers_the_spec_or_merges():
         if HISTORY.search(line)
     ]
     assert not found, "pages that refer to the project's history:\n" + "\n".join(found)
+
+
+def test_no_docstring_refers_to_them_either():
+    """The API reference is built from the package's docstrings."""
+    found = []
+    for source in sorted((ROOT / "toolbox").rglob("*.py")):
+        for node in ast.walk(ast.parse(source.read_text())):
+            if isinstance(node, ast.Module | ast.ClassDef | ast.FunctionDef | ast.AsyncFunctionDef):
+                doc = ast.get_docstring(node) or ""
+                found += [
+                    f"{source.relative_to(ROOT)}:{getattr(node, 'name', '<module>')}: {line}"
+                    for line in doc.splitlines()
+                    if HISTORY.search(line)
+                ]
+    assert not found, "docstrings that refer to the project's history:\n" + "\n".join(found)
 
 
 def test_the_pattern_finds_what_it_is_for():

@@ -1,4 +1,4 @@
-"""Tracking and timing metrics of a closed-loop run (SPEC section 7)."""
+"""Tracking and timing metrics of a closed-loop run (the paper's section 7)."""
 
 from __future__ import annotations
 

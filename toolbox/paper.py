@@ -1,4 +1,4 @@
-"""The paper's experiment (SPEC section 7): four controllers, Table 3, figures 5 to 8.
+"""The paper's experiment (its section 7): four controllers, Table 3, figures 5 to 8.
 
 ``toolbox paper`` runs nominal NMPC without and with the 50 % tau1 fault at
 8 s, robust and adaptive NMPC with the fault, first with the chosen optimizer
@@ -114,7 +114,7 @@ def _gain_settles(c: dict) -> tuple[bool, dict]:
 
 
 def check_claims(table: dict) -> list[dict]:
-    """The paper's claims (SPEC section 7) evaluated on our runs: text, holds, numbers.
+    """The paper's claims (its section 7) evaluated on our runs: text, holds, numbers.
 
     ``table``: controller name -> :func:`summarize` entry. A claim whose runs
     are missing (a failed run) or do not have the paper's shape has

@@ -39,7 +39,7 @@ _TABLE2 = NMPCSettings(
 )
 
 #: NMPC settings presets. ``table2``: the paper's Table 2 as printed, with the
-#: tracking error in degrees and the per-step change in radians (SPEC A3).
+#: tracking error in degrees and the per-step change in radians (docs/decisions.md, A3).
 #: ``tuned``: the same with lambda_d ten times larger, which removes the
 #: 11-12 % overshoot of the large th1 steps (docs/decisions.md).
 PRESETS = {

@@ -1,4 +1,4 @@
-"""Adaptive decorator: plan with the actuator gains a diagnoser identifies (SPEC section 6)."""
+"""Adaptive decorator: plan with the actuator gains a diagnoser identifies (paper, section 6)."""
 
 from __future__ import annotations
 

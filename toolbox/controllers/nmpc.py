@@ -1,7 +1,7 @@
 """Nonlinear MPC on torque moves with a parallel reference model for offset correction.
 
-SPEC section 4, in its internal-model form. Decision variables ``z = [dtau(k|k), ...,
-dtau(k+M-1|k)]`` (M moves of n_u torques, N m), the torque held after step M. The cost
+The paper's NMPC (its section 4), internal-model form. Decision variables ``z = [dtau(k|k),
+..., dtau(k+M-1|k)]`` (M moves of n_u torques, N m), the torque held after step M. The cost
 of z, predicted from the reference model's state (or the measured x(k), ``prediction_start``):
 
     J = sum_j rho . dtau(k+j)^2 + sum_{i=1..N} lambda . s_t (th(k+i|k) + e(k) - r(k+i))^2
@@ -122,7 +122,7 @@ class NMPCSettings:
         lambda_d per output, on the squared per-step change of the prediction
         [900.0 per output].
     tracking_unit, change_unit : {"rad", "deg"}
-        Unit in which the angles enter the tracking and the change terms (SPEC A3).
+        Unit in which the angles enter the tracking and the change terms (docs/decisions.md, A3).
     torque_min, torque_max : tuple of float or None
         Actuator bounds per input, N m [the plant's input limits, else -inf/+inf].
     move_max : tuple of float or None
@@ -142,8 +142,8 @@ class NMPCSettings:
         ``prediction_start`` does not apply.
     prediction_start : {"model", "measured"}
         Start the predictions from the reference model's state (the consistent
-        internal-model form, default) or from the measured state (SPEC section 4
-        read literally; unstable under the paper's 50 % fault, see docs/decisions.md).
+        internal-model form, default) or from the measured state (the paper's
+        section 4 read literally; unstable under the paper's 50 % fault, see docs/decisions.md).
     warm_start : bool
         Start each solve from the previous plan shifted by one move (else zeros).
     velocity_weights : tuple of float or None

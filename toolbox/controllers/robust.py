@@ -1,4 +1,4 @@
-"""Robust decorator: min-max over scenario models (SPEC section 5)."""
+"""Robust decorator: min-max over scenario models (the paper's section 5)."""
 
 from __future__ import annotations
 

@@ -14,7 +14,7 @@ from toolbox.models.faults import ActuatorFault
 
 @dataclass(frozen=True)
 class ArmParams:
-    """Physical parameters of the arm (SPEC section 1).
+    """Physical parameters of the arm (the paper's section 1).
 
     Attributes
     ----------
@@ -60,7 +60,7 @@ class RobotArm2DOF(Plant):
 
     The Coriolis/centrifugal term of joint 2 is ``m2 l1 l2 sin(th2) dth1^2``, as the
     Lagrangian gives; the paper prints ``dth2^2`` there, which does not conserve
-    energy (SPEC ambiguity A1).
+    energy (docs/decisions.md, A1).
 
     Parameters
     ----------
