@@ -119,10 +119,15 @@ def test_the_metrics_block_is_validated_and_sets_the_recovery_band():
 
 
 def test_tracking_metrics_per_segment():
+    """An empty segment is nan in every column, without numpy's empty-mean warning."""
+    import warnings
+
     from toolbox.metrics import tracking_metrics
 
     errors = np.deg2rad(np.array([[1.0, 0.0], [3.0, 0.0], [-4.0, 1.0], [0.0, 0.0]]))
-    table = tracking_metrics(errors, [(0, 2), (2, 4), (4, 4)], 0.5, 2.0, ["a", "b"])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a warning per empty segment would flood a campaign
+        table = tracking_metrics(errors, [(0, 2), (2, 4), (4, 4)], 0.5, 2.0, ["a", "b"])
     np.testing.assert_allclose(table["a"]["rms_deg"][:2], [np.sqrt(5.0), np.sqrt(8.0)])
     assert table["a"]["max_deg"][:2] == pytest.approx([3.0, 4.0])
     assert table["a"]["outside_band_s"][:2] == [0.5, 0.5]
