@@ -133,6 +133,8 @@ def test_tracking_metrics_per_segment():
     assert table["a"]["outside_band_s"][:2] == [0.5, 0.5]
     assert table["b"]["outside_band_s"][:2] == [0.0, 0.0]
     assert all(np.isnan(v[2]) for v in table["a"].values())  # an empty segment
+    on_band = tracking_metrics(np.deg2rad([[2.0], [-2.0], [2.5]]), [(0, 3)], 0.5, 2.0, ["a"])
+    assert on_band["a"]["outside_band_s"] == [0.5]  # exactly on the band is inside it
 
 
 def test_chi_and_tracking_follow_the_segments_of_every_reference():
