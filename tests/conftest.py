@@ -58,6 +58,21 @@ TINY_BASE = {
 }
 
 
+def interrupt_after_first_outcome(monkeypatch) -> None:
+    """Ctrl-C in the client loop: Dask's ``as_completed`` yields one finished run, then
+    raises KeyboardInterrupt."""
+    import dask.distributed
+
+    real = dask.distributed.as_completed
+
+    def first_then_interrupt(futures):
+        for future in real(futures):
+            yield future
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(dask.distributed, "as_completed", first_then_interrupt)
+
+
 def write_sweep(folder, sweep: dict, base: dict | None = None):
     """Write ``configs/base.yaml`` and ``sweeps/sweep.yaml`` (naming the base relatively)."""
     (folder / "configs").mkdir(parents=True, exist_ok=True)

@@ -5,6 +5,7 @@ import json
 import pytest
 import yaml
 
+from tests.conftest import interrupt_after_first_outcome
 from toolbox.cli import main
 
 #: Three reference steps (0, 0.5, 1 s), fast components: three scoring intervals.
@@ -159,8 +160,6 @@ def test_compare_on_workers_reports_a_failing_run_by_name_quietly(tmp_path, capf
 @pytest.mark.parametrize("jobs", ["1", "2"])
 def test_an_interrupted_compare_prints_one_line(tmp_path, monkeypatch, capfd, jobs):
     """Ctrl-C after the first run (in this process, or in the client loop on Dask)."""
-    import dask.distributed
-
     import toolbox.campaign.engine as engine
 
     if jobs == "1":
@@ -174,14 +173,7 @@ def test_an_interrupted_compare_prints_one_line(tmp_path, monkeypatch, capfd, jo
 
         monkeypatch.setattr(engine, "execute", first_then_interrupt)
     else:
-        real = dask.distributed.as_completed
-
-        def first_then_interrupt(futures):
-            for future in real(futures):
-                yield future
-                raise KeyboardInterrupt
-
-        monkeypatch.setattr(dask.distributed, "as_completed", first_then_interrupt)
+        interrupt_after_first_outcome(monkeypatch)
     paths = [write_config(tmp_path, name, duration=0.2) for name in ("a", "b", "c")]
     out = tmp_path / "cmp"
     assert main(["compare", *paths, "--out", str(out), "--jobs", jobs, "-q"]) == 130

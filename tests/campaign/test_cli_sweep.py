@@ -9,7 +9,7 @@ import sys
 
 import pytest
 
-from tests.conftest import write_sweep
+from tests.conftest import interrupt_after_first_outcome, write_sweep
 from toolbox.campaign import RunStore
 from toolbox.campaign.engine import check_scheduler
 from toolbox.cli import main
@@ -93,16 +93,7 @@ def test_a_file_named_show_is_still_a_sweep_file(tmp_path, monkeypatch, capsys):
 def test_an_interrupt_prints_one_line_and_leaves_a_current_summary(tmp_path, monkeypatch, capsys):
     """Ctrl-C (a KeyboardInterrupt in the client loop after the first run) gives exit 130,
     one ``toolbox:`` line and no traceback, and summary.md counts what the store holds."""
-    import dask.distributed
-
-    real = dask.distributed.as_completed
-
-    def first_then_interrupt(futures):
-        for future in real(futures):
-            yield future
-            raise KeyboardInterrupt
-
-    monkeypatch.setattr(dask.distributed, "as_completed", first_then_interrupt)
+    interrupt_after_first_outcome(monkeypatch)
     path = write_sweep(tmp_path, {**SWEEP, "grid": {"faults.0.gain": [0.3, 0.6, 0.9]}})
     out = tmp_path / "out"
     assert main(["sweep", str(path), "--out", str(out), "--workers", "1"]) == 130
