@@ -234,11 +234,11 @@ def test_busy_cores_leave_out_this_process_and_niced_ones(monkeypatch, own_nice,
 
     from toolbox.campaign import driver
 
-    times = collections.namedtuple("times", "user nice system idle iowait")
-    samples = iter(
+    times = collections.namedtuple("times", "user nice system idle iowait guest guest_nice")
+    samples = iter(  # guest time (a VM's) is inside user and nice: not counted twice
         [
-            (times(8.0, 5.0, 2.0, 50.0, 1.0), 0.0, 1.0),
-            (times(11.0, 6.0, 3.0, 50.0, 1.0), 2.0, 2.0),
+            (times(8.0, 5.0, 2.0, 50.0, 1.0, 0.5, 0.5), 0.0, 1.0),
+            (times(11.0, 6.0, 3.0, 50.0, 1.0, 1.5, 1.0), 2.0, 2.0),
         ]
     )
     state = {}

@@ -313,7 +313,8 @@ class BusyCores:
 
     def _sample(self) -> tuple[float, float, float]:
         times = self._psutil.cpu_times()
-        idle = times.idle + getattr(times, "iowait", 0.0)
+        # not busy: idle and waiting; guest time is counted in user (and nice) already
+        idle = sum(getattr(times, k, 0.0) for k in ("idle", "iowait", "guest", "guest_nice"))
         if self._skip_nice:
             idle += getattr(times, "nice", 0.0)
         return time.perf_counter(), sum(times) - idle, time.process_time()
