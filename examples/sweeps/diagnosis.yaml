@@ -1,10 +1,15 @@
 # Diagnosis campaign (docs/diagnosis.md): 40 random losses (gain 0.3 to 0.9, either joint,
 # onset 3 to 16 s) on the 2-DOF arm with noisy encoders and the EKF, 20 s runs,
 # nominal NMPC / adaptive with the gain search / with the momentum observer / with the
-# EKF's augmented gain states, and the momentum observer on that EKF's estimate.
+# EKF's augmented gain states, and the momentum observer on that EKF's estimate (with
+# its default test, and with the CUSUM test).
 #   toolbox sweep examples/sweeps/diagnosis.yaml --out runs/sweeps/diagnosis --workers 1
 base: ../configs/noise_ekf_sqp.yaml
-set: {duration: 20.0}
+set:
+  duration: 20.0
+  # the base's first two steps only: a step at the end of a run would be scored by its
+  # anticipation (the NMPC previews it over its horizon) and never by its tracking
+  reference: {times: [0.0, 10.0], angles_deg: [[40.0, -30.0], [-20.0, 30.0]]}
 random:
   n: 40
   seed: 19
@@ -20,6 +25,11 @@ variants:
     controller.estimator.gains: [0, 1]
     controller.estimator.plan_with_gains: false
     controller.wrappers: [{type: adaptive, actuators: [0, 1], diagnoser: momentum}]
+  momentum_gain_ekf_cusum:
+    controller.estimator.gains: [0, 1]
+    controller.estimator.plan_with_gains: false
+    controller.wrappers:
+      - {type: adaptive, actuators: [0, 1], diagnoser: {type: momentum, test: cusum}}
   ekf:
     controller.estimator.gains: [0, 1]
     controller.estimator.plan_with_gains: false

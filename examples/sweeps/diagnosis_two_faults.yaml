@@ -6,6 +6,8 @@
 base: ../configs/noise_ekf_sqp.yaml
 set:
   duration: 20.0
+  # the base's first two steps only (see diagnosis.yaml)
+  reference: {times: [0.0, 10.0], angles_deg: [[40.0, -30.0], [-20.0, 30.0]]}
   faults:
     - {type: loss, actuator: 0, gain: 0.5, start_time: 5.0}
     - {type: loss, actuator: 1, gain: 0.5, start_time: 12.0}

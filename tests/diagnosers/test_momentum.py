@@ -5,7 +5,8 @@ import pytest
 
 from toolbox.config import ExperimentConfig
 from toolbox.config_loader import ConfigError
-from toolbox.diagnosers import Momentum, MomentumSettings, cusum_threshold
+from toolbox.diagnosers import Momentum, MomentumSettings, chi2_threshold, cusum_threshold
+from toolbox.diagnosers.momentum import broken_line_slope
 from toolbox.models.faults import ActuatorFault
 from toolbox.models.robot_arm import RobotArm2DOF
 
@@ -62,11 +63,12 @@ def test_after_a_loss_the_residual_is_the_lost_torque_on_that_joint_only(joint):
     )
 
 
+@pytest.mark.parametrize("test", ["glr", "cusum"])
 @pytest.mark.parametrize("joint", [0, 1])
-def test_alarm_isolates_and_least_squares_identifies_under_noise(joint):
+def test_alarm_isolates_and_least_squares_identifies_under_noise(joint, test):
     plant = RobotArm2DOF(faults=[ActuatorFault(actuator=joint, gain=0.5, start_time=0.6)])
     states, inputs = transient(plant, n=120, noise=2e-3)
-    diagnoser = Momentum(plant, SETTINGS)
+    diagnoser = Momentum(plant, MomentumSettings(compile=False, warmup=0.3, test=test))
     run(diagnoser, states, inputs, plant.dt)
     events = diagnoser.events()
     assert [e["actuator"] for e in events] == [joint]
@@ -85,6 +87,69 @@ def test_rls_converges_with_forgetting():
         u = rng.uniform(-30, 30)
         diagnoser._rls(0, np.array([u]), 0.7 * u + rng.normal(0, 0.5))
     assert diagnoser._theta[0, 0] == pytest.approx(0.7, abs=0.02)
+
+
+def test_the_broken_line_slope_is_the_ramp_after_the_break_whatever_the_level():
+    weights = broken_line_slope(4)
+    assert weights.shape == (9,)
+    ramp = 3.0 + np.concatenate([np.zeros(5), 0.25 * np.arange(1, 5)])
+    assert weights @ ramp == pytest.approx(0.25, abs=1e-12)
+    assert weights @ np.full(9, 7.0) == pytest.approx(0.0, abs=1e-12)
+    early = 3.0 + 0.25 * np.maximum(0, np.arange(9) - 2)  # a ramp from before the break
+    assert weights @ early > 0.25
+
+
+def test_glr_windows_and_threshold_follow_the_settings():
+    plant = RobotArm2DOF()  # dt 15 ms, two joints
+    diagnoser = Momentum(plant, MomentumSettings(compile=False))
+    assert diagnoser.windows == (1, 2, 4, 8, 16, 32, 64, 128)  # to 2 s
+    tail = 0.01 * plant.dt / 3600 / (8 * 2)  # 0.01 per hour over 8 windows, 2 joints
+    assert diagnoser.threshold == pytest.approx(np.sqrt(chi2_threshold(tail)), rel=1e-12)
+    short = Momentum(plant, MomentumSettings(compile=False, max_window=0.1, actuators=(1,)))
+    assert short.windows == (1, 2, 4)  # 6 samples fit in 0.1 s
+    assert short.threshold < diagnoser.threshold  # fewer tests, a lower Bonferroni bound
+    with pytest.raises(ConfigError, match="max_window"):
+        Momentum(plant, MomentumSettings(compile=False, max_window=0.01))
+
+
+def feed(diagnoser, losses, dt):
+    """Run ``update`` on a loss sequence (n, n_u) given as the unexplained torque."""
+    stream = iter(losses)
+    diagnoser.unexplained = lambda *args: -next(stream)  # g 1, b 0: w = -tau_d
+    n = diagnoser.n_u
+    diagnoser.reset(np.zeros(2 * n))
+    diagnoser.update(0.0, np.zeros(n), np.zeros(2 * n), None)
+    alarms = []
+    for k in range(len(losses)):
+        diagnoser.update((k + 1) * dt, np.zeros(n), np.zeros(2 * n), np.ones(n))
+        alarms.extend(e for e in diagnoser.events() if e not in alarms)
+    return alarms
+
+
+def test_glr_sees_a_step_in_differenced_noise_long_before_the_cusum_and_no_false_alarm():
+    """w as a difference of noisy momentum estimates (its sums stay bounded, as on the
+    arm with the EKF): the broken-line test finds a step of one noise standard
+    deviation of w within 8 samples; the CUSUM, which takes w's samples for
+    independent, takes over 40. Neither alarms on 2 simulated minutes without it."""
+    plant = RobotArm2DOF()
+    rng = np.random.default_rng(3)
+    noise = rng.standard_normal((8_003, 2))
+    w = (noise[1:] - noise[:-1]) / np.sqrt(2)  # std 1 N m, sums bounded
+    for test in ("glr", "cusum"):
+        settings = MomentumSettings(compile=False, test=test, settle=0.0)
+        assert feed(Momentum(plant, settings), w, plant.dt) == []
+    onset = 2000
+    stepped = w[: onset + 200].copy()
+    stepped[onset:, 1] += 1.0
+    delays = {}
+    for test in ("glr", "cusum"):
+        alarms = feed(
+            Momentum(plant, MomentumSettings(compile=False, test=test)), stepped, plant.dt
+        )
+        assert [a["actuator"] for a in alarms] == [1]
+        delays[test] = round(alarms[0]["time"] / plant.dt) - (onset + 1)
+    assert 0 <= delays["glr"] <= 8
+    assert delays["cusum"] > 40
 
 
 def test_cusum_threshold_gives_the_run_length_on_noise():
@@ -117,6 +182,11 @@ def test_settings_and_config_errors():
         {"type": "adaptive", "diagnoser": {"type": "momentum", "shift": -1.0}}
     ]
     with pytest.raises(ConfigError, match=r"controller\.wrappers\[0\]\.diagnoser\.shift"):
+        ExperimentConfig.from_dict(data)
+    data["controller"]["wrappers"] = [
+        {"type": "adaptive", "diagnoser": {"type": "momentum", "test": "sprt"}}
+    ]
+    with pytest.raises(ConfigError, match=r"diagnoser\.test: expected one of glr, cusum"):
         ExperimentConfig.from_dict(data)
     data["controller"]["wrappers"] = [{"type": "adaptive", "diagnoser": "momentum"}]
     config = ExperimentConfig.from_dict(data)

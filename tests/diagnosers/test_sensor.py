@@ -8,7 +8,7 @@ import pytest
 from toolbox.config import ExperimentConfig
 from toolbox.config_loader import ConfigError
 from toolbox.diagnosers import Momentum, MomentumSettings, Sensor, SensorSettings
-from toolbox.diagnosers.sensor import chi2_threshold
+from toolbox.diagnosers.cusum import chi2_threshold
 from toolbox.estimators.ekf import EKF, EKFSettings
 from toolbox.experiment import build_stack, run_experiment
 from toolbox.measurement import Measurement, MeasurementSettings, SensorBias, SensorDrift

@@ -1,7 +1,7 @@
 """Fault diagnosers: detection, isolation and identification (registered role ``diagnosers``)."""
 
 from toolbox.diagnosers.base import DIAGNOSER, Diagnoser, Diagnosis, build_diagnoser
-from toolbox.diagnosers.cusum import cusum_threshold
+from toolbox.diagnosers.cusum import chi2_threshold, cusum_threshold
 from toolbox.diagnosers.ekf import EkfGains, EkfGainsSettings
 from toolbox.diagnosers.lock import LockDiagnoser, LockSettings
 from toolbox.diagnosers.momentum import Momentum, MomentumSettings
@@ -23,5 +23,6 @@ __all__ = [
     "Sensor",
     "SensorSettings",
     "build_diagnoser",
+    "chi2_threshold",
     "cusum_threshold",
 ]

@@ -26,15 +26,31 @@ only. Per joint:
   K (1/s), ``r <- r + K dt (w - r)`` (the discrete form of De Luca's
   ``r = K (p - p0 - integral(u + C^T dq - gravity - friction + r))``; K dt = 1
   is one sample);
-* detection: a two-sided CUSUM on ``w / sigma`` (sigma: the noise of ``w``,
-  from its first differences) whose threshold h gives the stated false-alarm
-  rate by Siegmund's approximation of the in-control run length; a residual per
-  joint isolates by joint on a fully actuated arm;
+* detection (``test: glr``, the default): the unexplained momentum
+  ``P_k = sum w dt`` (N m s) gains a slope (1 - g) u - b at the fault's onset.
+  For onsets W = 1, 2, 4, ... samples back (to ``max_window`` s), the least
+  squares fit of a broken line to P over the last 2 W + 1 samples (flat, then
+  a ramp from the onset) estimates the lost torque T_W (N m); the test is
+  ``|T_W| / sigma_W > h`` with sigma_W the measured spread of T_W without a
+  fault (from the warm-up, then tracked on the samples that look fault-free).
+  The noise of ``w`` is not white: ``w`` is a difference of noisy momentum
+  estimates, so its sums over a window stay bounded (on the 2-DOF arm with
+  0.05 deg encoders and the EKF, the sum over 64 samples spreads 0.15 times
+  what independent samples would give), and a test on P sees a fault several
+  times sooner than one on ``w``. h is the chi^2(1) tail that gives the stated
+  false-alarm rate over every window and joint of every sample (Bonferroni,
+  an upper bound: the windows overlap);
+* or (``test: cusum``) a two-sided CUSUM on ``w / sigma`` (sigma: the noise of
+  ``w``, from its first differences) whose threshold h gives the stated
+  false-alarm rate by Siegmund's approximation of the in-control run length,
+  for independent samples. Either way a residual per joint isolates by joint on
+  a fully actuated arm;
 * identification: recursive least squares with forgetting on
   ``tau_d,i + g_hat_i u_i + b_hat_i = g_i u_i (+ b_i)``; refit at the alarm
-  from the CUSUM's change point, so that the estimate starts from the fault's
-  samples only. b is estimated only with ``bias``; it is separable from g only
-  where the torque varies (``identifiable``).
+  from the test's onset (the window's break, or the CUSUM's change point), so
+  that the estimate starts from the fault's samples only. b is estimated only
+  with ``bias``; it is separable from g only where the torque varies
+  (``identifiable``).
 
 The controller plans with g of the alarmed joints only; a joint without an
 alarm is planned healthy (its least-squares estimate is recorded as ``gain_rls``).
@@ -50,11 +66,32 @@ import numpy as np
 from toolbox.config_loader import ConfigError, require
 from toolbox.controllers.codegen import FAST_FLAGS, compile_function
 from toolbox.diagnosers.base import Diagnoser, Diagnosis
-from toolbox.diagnosers.cusum import cusum_threshold
+from toolbox.diagnosers.cusum import chi2_threshold, cusum_threshold
 from toolbox.models.base import rk4
 from toolbox.registry import Entry
 
 HOUR = 3600.0
+
+#: Detection tests of the momentum observer (``test``).
+TESTS = ("glr", "cusum")
+
+#: A window's noise estimate is updated on samples whose statistic is below this many
+#: of its standard deviations (a slowly growing fault does not inflate it) ...
+_GATE = 3.0
+#: ... and is scaled by the variance kept by that truncation of a normal (0.9733).
+_GATE_VARIANCE = 0.9733
+
+
+def broken_line_slope(window: int) -> np.ndarray:
+    """Weights (2 window + 1,) of the least-squares ramp of a broken line over samples.
+
+    The line is flat over the first ``window`` + 1 samples and rises from there
+    over the last ``window``; ``weights @ p`` is its slope per sample, fitted to
+    p (2 window + 1,) with an unknown level.
+    """
+    j = np.arange(2 * window + 1)
+    design = np.stack([np.ones(len(j)), np.maximum(0, j - window)], axis=1)
+    return np.linalg.pinv(design)[1]
 
 
 @dataclass(frozen=True)
@@ -70,14 +107,22 @@ class MomentumSettings:
         about 1 / (1 - forgetting) samples.
     false_alarm_rate : float
         Target false alarms per hour of fault-free running, over all actuators;
-        sets the CUSUM threshold.
+        sets the test's threshold.
+    test : {"glr", "cusum"}
+        The detection test: the broken-line fit to the unexplained momentum over a
+        bank of onsets (``glr``), or the CUSUM on the per-sample lost torque, which
+        takes its samples for independent (``cusum``).
+    max_window : float
+        s (``glr``): the longest onset tried; the windows are 1, 2, 4, ... samples
+        up to it. Longer windows find smaller faults, later.
     shift : float
-        Shift of the normalized residual (in noise standard deviations) the CUSUM
-        is designed for; its drift is shift / 2.
+        (``cusum``) Shift of the normalized residual (in noise standard
+        deviations) the CUSUM is designed for; its drift is shift / 2.
     warmup : float
         s after the start before any alarm (the noise level is learnt meanwhile).
     noise_window : float
-        s: time constant of the noise estimate of each residual.
+        s: time constant of the noise estimate of each residual (for a ``glr``
+        window, at least four times the samples it spans).
     noise_floor : float
         N m: the smallest noise standard deviation assumed (readings without noise
         would otherwise make every rounding error an alarm).
@@ -100,6 +145,8 @@ class MomentumSettings:
     observer_gain: float = 25.0
     forgetting: float = 0.99
     false_alarm_rate: float = 0.01
+    test: str = "glr"
+    max_window: float = 2.0
     shift: float = 1.0
     warmup: float = 1.0
     noise_window: float = 2.0
@@ -116,6 +163,10 @@ class MomentumSettings:
         )
         require(0 < self.forgetting <= 1, "forgetting", f"must be in (0, 1], got {self.forgetting}")
         require(self.false_alarm_rate > 0, "false_alarm_rate", "must be > 0 per hour")
+        require(
+            self.test in TESTS, "test", f"expected one of {', '.join(TESTS)}, got {self.test!r}"
+        )
+        require(self.max_window > 0, "max_window", f"must be > 0 s, got {self.max_window}")
         require(self.shift > 0, "shift", f"must be > 0, got {self.shift}")
         require(self.warmup >= 0, "warmup", f"must be >= 0 s, got {self.warmup}")
         require(self.noise_floor > 0, "noise_floor", f"must be > 0 N m, got {self.noise_floor}")
@@ -176,9 +227,22 @@ class Momentum(Diagnoser):
             momentum = compile_function(momentum, flags=FAST_FLAGS)
         self.sample_function = sample
         self.momentum_function = momentum
-        n_tests = 2 * len(actuators)  # two-sided, per joint
-        run_length = HOUR / self.dt * n_tests / s.false_alarm_rate
-        self.threshold = cusum_threshold(s.shift, run_length)
+        if s.test == "cusum":
+            n_tests = 2 * len(actuators)  # two-sided, per joint
+            run_length = HOUR / self.dt * n_tests / s.false_alarm_rate
+            self.threshold = cusum_threshold(s.shift, run_length)
+        else:
+            longest = int(np.floor(s.max_window / self.dt + 1e-9))
+            require(longest >= 1, "max_window", f"must be >= one sample ({self.dt:g} s)")
+            self.windows = tuple(2**j for j in range(int(np.log2(longest)) + 1))
+            self._spans = np.array([2 * w + 1 for w in self.windows])
+            self._weights = np.zeros((len(self.windows), self._spans[-1]))  # right-aligned
+            for a, (window, span) in enumerate(zip(self.windows, self._spans)):
+                self._weights[a, -span:] = broken_line_slope(window) / self.dt
+            tracking = np.maximum(s.noise_window, 4 * self._spans * self.dt)
+            self._rates = (self.dt / tracking)[:, None]
+            tail = s.false_alarm_rate * self.dt / HOUR / (len(self.windows) * len(actuators))
+            self.threshold = float(np.sqrt(chi2_threshold(tail)))
         self.reset(np.zeros(2 * n))
 
     # -- model -------------------------------------------------------------------
@@ -242,6 +306,12 @@ class Momentum(Diagnoser):
         self._events: list[dict] = []
         self._torque_std = np.zeros(n)
         self._hold_until = -np.inf  # s: the other joints' tests wait after an alarm
+        if self.settings.test == "glr":
+            self._warm_lost = [np.zeros(n)]  # P_0, P_1, ...: sum of w dt, N m s
+            self._recent = None  # (longest span, n): the last P_k, once warm
+            self._window_var = None  # (n_windows, n): spread of T_W without a fault, N^2 m^2
+            self._origin = np.zeros(n, int)  # per joint: the first sample a window may span
+            self.statistic = np.zeros(n)  # max over windows of |T_W| / sigma_W
 
     def planned(self) -> tuple[np.ndarray, np.ndarray]:
         """(g, b) the model and the controller use: the estimates of alarmed joints, else 1, 0."""
@@ -277,7 +347,9 @@ class Momentum(Diagnoser):
         for i in range(n):
             self._rls(i, phi[i], target[i])
         self._noise(loss - previous)
-        if t >= s.warmup - 1e-9 and np.all(np.isfinite(self._var)):
+        if s.test == "glr":
+            self._glr(t, loss)
+        elif t >= s.warmup - 1e-9 and np.all(np.isfinite(self._var)):
             self._test(t, loss)
         return self._diagnosis()
 
@@ -315,6 +387,71 @@ class Momentum(Diagnoser):
         limit = 16 * self._var  # clip at 4 sigma: a fault's step does not inflate the noise
         a = self.dt / s.noise_window
         self._var = (1 - a) * self._var + a * np.minimum(difference**2 / 2, limit)
+
+    def _glr(self, t: float, loss: np.ndarray) -> None:
+        """The broken-line test over the bank of windows (see the module docstring)."""
+        s, k = self.settings, self._k
+        latest = self._recent[-1] if self._window_var is not None else self._warm_lost[-1]
+        lost = latest + loss * self.dt  # P_k, N m s
+        if self._window_var is None:  # warming up: keep every P_k
+            self._warm_lost.append(lost)
+            if t < s.warmup - 1e-9 or k < self._spans[0] + 9:  # ten fits of the shortest
+                return
+            self._start_windows()
+        else:
+            self._recent[:-1] = self._recent[1:]
+            self._recent[-1] = lost
+        if t < self._hold_until - 1e-9:  # the held joints' windows start after the hold
+            self._origin = np.where(self.alarmed, self._origin, k)
+        estimate = self._weights @ self._recent  # T_W, N m, (n_windows, n)
+        valid = k - self._spans[:, None] + 1 >= self._origin[None, :]
+        sigma = np.maximum(np.sqrt(self._window_var), s.noise_floor)
+        z = np.where(valid, np.abs(estimate) / sigma, 0.0)
+        calm = valid & (z < _GATE)
+        tracked = (1 - self._rates) * self._window_var + self._rates * estimate**2 / _GATE_VARIANCE
+        self._window_var = np.where(calm, tracked, self._window_var)
+        self.statistic = z.max(axis=0)
+        for i in self.actuators:
+            if self.alarmed[i] or self.statistic[i] <= self.threshold:
+                continue
+            self.alarmed[i] = True
+            self._hold_until = t + s.settle
+            self._origin = np.where(self.alarmed, self._origin, k)
+            self._refit(i, self.windows[int(np.argmax(z[:, i]))])  # from the onset
+            self._events.append(
+                {
+                    "type": "fault_alarm",
+                    "actuator": int(i),
+                    "time": round(t, 9),
+                    "gain": float(self._theta[i, 0]),
+                }
+            )
+            break  # the other joints are held from now
+
+    def _start_windows(self) -> None:
+        """Noise of each window from the warm-up, then keep only the last samples.
+
+        The spread of T_W (N^2 m^2, (n_windows, n)) is measured (median of T_W^2 /
+        0.455, the chi^2(1) median) on the windows that the warm-up holds three times
+        over, and the shortest; each longer window starts at half the variance of the
+        one before it, as independent samples of w would give, and is then tracked.
+        (Measured on the 2-DOF arm with noisy encoders and the EKF, the spread falls
+        2 to 4 times per doubling, so these starts are cautious.)
+        """
+        history = np.asarray(self._warm_lost)  # (k + 1, n): P_0 .. P_k
+        variance = np.zeros((len(self.windows), self.n_u))
+        for a, span in enumerate(self._spans):
+            if a == 0 or len(history) >= 3 * span:
+                fits = np.lib.stride_tricks.sliding_window_view(history, span, axis=0)
+                slopes = fits @ self._weights[a, -span:]  # (fits, n)
+                variance[a] = np.median(slopes**2, axis=0) / 0.455
+            else:
+                variance[a] = variance[a - 1] / 2
+        self._window_var = variance
+        longest = self._weights.shape[1]
+        padded = np.vstack([np.repeat(history[:1], max(0, longest - len(history)), 0), history])
+        self._recent = padded[-longest:].copy()  # P over the longest window's span
+        self._warm_lost = []
 
     def _test(self, t: float, loss: np.ndarray) -> None:
         k = self.settings.shift / 2
@@ -358,6 +495,8 @@ class Momentum(Diagnoser):
         self._theta[i] = np.array([1.0, 0.0][:n_theta])
         self._cov[i] = np.eye(n_theta) * 1e2
         self._hold_until = -np.inf
+        if self.settings.test == "glr":
+            self._origin[i] = self._k
         mine = [k for k, e in enumerate(self._events) if e["actuator"] == i]
         if mine:
             del self._events[mine[-1]]
@@ -389,13 +528,19 @@ class Momentum(Diagnoser):
         return list(self._events)
 
     def diagnostics(self) -> dict[str, np.ndarray]:
-        """``residual`` (n_u,) N m, ``residual_std`` (n_u,) N m, ``cusum`` (n_u,) and
-        ``gain_rls`` (n_u,): the least-squares effectiveness, alarmed or not."""
+        """``residual`` (n_u,) N m, ``residual_std`` (n_u,) N m, ``gain_rls`` (n_u,): the
+        least-squares effectiveness, alarmed or not; and the test's statistic (n_u,),
+        an alarm above :attr:`threshold`: ``glr`` (max over the windows of
+        |T_W| / sigma_W) or ``cusum`` (the larger one-sided CUSUM)."""
+        if self.settings.test == "glr":
+            statistic = {"glr": self.statistic.copy()}
+        else:
+            statistic = {"cusum": self._cusum.max(axis=1)}
         return {
             "gain_rls": self._theta[:, 0].copy(),
             "residual": self.residual.copy(),
             "residual_std": np.sqrt(self._var),
-            "cusum": self._cusum.max(axis=1),
+            **statistic,
         }
 
     def __repr__(self) -> str:

@@ -61,23 +61,11 @@ import numpy as np
 
 from toolbox.config_loader import ConfigError, require
 from toolbox.diagnosers.base import Diagnoser, Diagnosis
+from toolbox.diagnosers.cusum import chi2_threshold
 from toolbox.diagnosers.momentum import HOUR, Momentum, MomentumSettings
 
 #: hypothesis kinds, in the order of :attr:`Sensor.families`
 KINDS = ("actuator", "bias", "drift")
-
-
-def chi2_threshold(tail: float) -> float:
-    """h with P(chi^2(1) > h) = ``tail``: P = erfc(sqrt(h / 2)), solved by bisection."""
-    if not 0 < tail < 1:
-        raise ValueError(f"tail must be in (0, 1), got {tail}")
-    lo, hi = 0.0, 1.0
-    while math.erfc(math.sqrt(hi / 2)) > tail:
-        hi *= 2
-    for _ in range(200):
-        mid = (lo + hi) / 2
-        lo, hi = (mid, hi) if math.erfc(math.sqrt(mid / 2)) > tail else (lo, mid)
-    return hi
 
 
 @dataclass(frozen=True)
