@@ -212,3 +212,47 @@ def test_on_the_urdf_arm_a_loss_shows_on_its_joint_only():
     lost = 0.5 * np.array(inputs)[after, 2]
     np.testing.assert_allclose(losses[after, 2], lost, rtol=5e-3, atol=1e-3)  # second order
     assert np.max(np.abs(losses[after, :2])) < 1e-2 * np.max(np.abs(lost))
+
+
+class RecordingFilter:
+    """An EKF stand-in with gain states: records what the diagnoser fuses into it."""
+
+    gains = (0, 1)
+
+    def __init__(self):
+        self.z = np.arange(6.0)
+        self.fused = []
+
+    def observe_gains(self, actuators, values, variances):
+        self.fused.append((list(actuators), np.array(values), np.array(variances)))
+
+
+def test_an_alarmed_joints_gain_is_fused_into_an_ekf_with_gain_states():
+    plant = RobotArm2DOF()
+    diagnoser = Momentum(plant, MomentumSettings(compile=False, noise_floor=0.01))
+    ekf = RecordingFilter()
+    assert diagnoser.bind(ekf) is diagnoser and diagnoser.ekf is ekf
+    rng = np.random.default_rng(0)
+    samples = iter(range(10_000))
+
+    def unexplained(x, u, x_next, g, b):  # joint 1 keeps 60 % of its torque from sample 200
+        true = np.array([1.0, 0.6 if next(samples) >= 200 else 1.0])
+        return (true - g) * u - b + 0.01 * rng.standard_normal(2)
+
+    diagnoser.unexplained = unexplained
+    diagnoser.reset(np.zeros(4))
+    diagnoser.update(0.0, np.zeros(2), np.zeros(4), None)
+    for k in range(400):
+        diagnoser.update((k + 1) * 0.015, np.zeros(2), np.zeros(4), np.array([5.0, 3.0]))
+    alarms = diagnoser.events()
+    assert [a["actuator"] for a in alarms] == [1]
+    first = round(alarms[0]["time"] / 0.015) - 1  # the update that raised it
+    assert len(ekf.fused) == 400 - first  # every sample from the alarm on
+    actuators, values, variances = ekf.fused[-1]
+    assert actuators == [1] and values[0] == pytest.approx(0.6, abs=0.01)
+    assert np.all(variances > 0)
+    np.testing.assert_array_equal(diagnoser._x, ekf.z[:4])  # the filter's corrected state
+    for other in (object(), type("NoGains", (), {"gains": ()})()):
+        assert Momentum(plant, MomentumSettings(compile=False)).bind(other).ekf is None
+    quiet = Momentum(plant, MomentumSettings(compile=False, inform_estimator=False))
+    assert quiet.bind(RecordingFilter()).ekf is None

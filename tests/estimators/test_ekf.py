@@ -329,3 +329,18 @@ def test_last_step_holds_the_innovation_its_covariance_gain_and_jacobians(arm, p
     np.testing.assert_allclose(step["F_u"][:, 0], du, rtol=1e-4, atol=1e-9)
     np.testing.assert_allclose(step["F"][:, 2], dx, rtol=1e-4, atol=1e-9)
     assert step["predicted"]
+
+
+def test_an_outside_gain_estimate_is_fused_as_a_measurement_of_the_gain_state(arm, predictor):
+    m = Measurement(arm, angles())
+    ekf = make_ekf(predictor, m, gains=(1,))
+    ekf.reset(X0)
+    ekf.P[3, 4] = ekf.P[4, 3] = 0.5 * np.sqrt(ekf.P[3, 3] * ekf.P[4, 4])  # dq2 with g2
+    prior_z, prior_p = ekf.z.copy(), ekf.P.copy()
+    ekf.observe_gains([0, 1], [0.3, 0.6], [1e-4, 0.01])  # actuator 0 has no state: skipped
+    k = prior_p[:, 4] / (prior_p[4, 4] + 0.01)  # the scalar Kalman gain
+    np.testing.assert_allclose(ekf.z, prior_z + k * (0.6 - 1.0), rtol=1e-12)
+    np.testing.assert_allclose(ekf.P, prior_p - np.outer(k, prior_p[4]), rtol=1e-12, atol=1e-15)
+    assert 0.6 < ekf.gain_estimates()[0] < 1.0  # between the prior 1 and the reading
+    assert ekf.z[3] != prior_z[3]  # the correlated velocity moved too
+    assert ekf.P[4, 4] < prior_p[4, 4]

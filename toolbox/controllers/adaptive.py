@@ -11,7 +11,6 @@ from toolbox import registry
 from toolbox.config_loader import ConfigError, require
 from toolbox.controllers.base import Controller, ControllerWrapper, Solution, layers
 from toolbox.diagnosers.base import DIAGNOSER, Diagnoser, build_diagnoser
-from toolbox.diagnosers.ekf import EkfGains
 from toolbox.diagnosers.search import SEARCH_KEYS, GainSearch, SearchParameters, SearchSettings
 
 
@@ -253,12 +252,11 @@ class Adaptive(Monitor):
 
 
 def bind_diagnosers(controller: Controller, estimator) -> None:
-    """Give the loop's estimator to the diagnosers that read it (``diagnoser: ekf``, ``sensor``).
+    """Give the loop's estimator to every diagnoser of the stack (:meth:`Diagnoser.bind`):
+    ``ekf`` and ``sensor`` read the EKF, ``momentum`` informs one with gain states.
 
     ConfigError when such a diagnoser finds no EKF (with gain states, for ``ekf``).
     """
-    from toolbox.diagnosers.sensor import Sensor  # it imports the controllers' codegen
-
     for layer in layers(controller):
-        if isinstance(layer, Monitor) and isinstance(layer.diagnoser, (EkfGains, Sensor)):
+        if isinstance(layer, Monitor):
             layer.diagnoser.bind(estimator)

@@ -120,6 +120,14 @@ class Diagnoser(ABC):
     def events(self) -> list[dict]:
         """The alarms raised since :meth:`reset`, in time order."""
 
+    def bind(self, estimator) -> Diagnoser:
+        """Meet the loop's state estimator (None without one) before the run.
+
+        A diagnoser that reads the filter or informs it keeps it; the default
+        needs none. ConfigError when it needs one that the loop does not have.
+        """
+        return self
+
     def diagnostics(self) -> dict[str, np.ndarray]:
         """Values to record after each update (per-step arrays of the result)."""
         return {}

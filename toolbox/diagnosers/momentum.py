@@ -138,6 +138,11 @@ class MomentumSettings:
         identification window, g and b are reported not identifiable.
     actuators : tuple of int or None
         Joints diagnosed; None: all.
+    inform_estimator : bool
+        With an EKF that estimates gains (``controller.estimator.gains``), fuse the
+        identified gain of each alarmed joint into the filter's gain state every
+        sample (:meth:`~toolbox.estimators.ekf.EKF.observe_gains`), so that the
+        filter stops explaining that joint's loss by moving the other gains.
     compile : bool
         Compile the model's sample to C (see :mod:`toolbox.controllers.codegen`).
     """
@@ -155,6 +160,7 @@ class MomentumSettings:
     bias: bool = False
     min_excitation: float = 2.0
     actuators: tuple[int, ...] | None = None
+    inform_estimator: bool = True
     compile: bool = True
 
     def __post_init__(self):
@@ -227,6 +233,7 @@ class Momentum(Diagnoser):
             momentum = compile_function(momentum, flags=FAST_FLAGS)
         self.sample_function = sample
         self.momentum_function = momentum
+        self.ekf = None  # an EKF with gain states to inform (bind)
         if s.test == "cusum":
             n_tests = 2 * len(actuators)  # two-sided, per joint
             run_length = HOUR / self.dt * n_tests / s.false_alarm_rate
@@ -244,6 +251,13 @@ class Momentum(Diagnoser):
             tail = s.false_alarm_rate * self.dt / HOUR / (len(self.windows) * len(actuators))
             self.threshold = float(np.sqrt(chi2_threshold(tail)))
         self.reset(np.zeros(2 * n))
+
+    def bind(self, ekf) -> Momentum:
+        """Inform ``ekf`` of the identified gains when it estimates gains (and
+        ``inform_estimator`` is set); any other estimator is left alone."""
+        if self.settings.inform_estimator and getattr(ekf, "gains", ()):
+            self.ekf = ekf
+        return self
 
     # -- model -------------------------------------------------------------------
     def _build_sample(self, n_substeps: int) -> ca.Function:
@@ -351,6 +365,11 @@ class Momentum(Diagnoser):
             self._glr(t, loss)
         elif t >= s.warmup - 1e-9 and np.all(np.isfinite(self._var)):
             self._test(t, loss)
+        if self.ekf is not None and self.alarmed.any():
+            alarmed = np.flatnonzero(self.alarmed)
+            variance = np.maximum(self._var[alarmed] * self._cov[alarmed, 0, 0], 1e-12)
+            self.ekf.observe_gains(alarmed, self._theta[alarmed, 0], variance)
+            self._x = self.ekf.z[: 2 * n].copy()  # the state the filter now holds
         return self._diagnosis()
 
     # -- identification ----------------------------------------------------------

@@ -185,6 +185,7 @@ class Sensor(Diagnoser):
         if max(sensors) >= n_y:
             raise ConfigError("sensors", f"the EKF reads {n_y} outputs, got {list(sensors)}")
         self.ekf, self.n_y = ekf, n_y
+        self.momentum.bind(ekf)
         self.families = [("actuator", i) for i in self.momentum.actuators]
         self.families += [(kind, j) for j in sensors for kind in ("bias", "drift")]
         onsets = s.window / self.dt + (s.long_window - s.window) / s.spacing

@@ -259,6 +259,29 @@ class EKF(Estimator):
         """Estimated effectiveness of the actuators in ``gains``, shape (n_g,)."""
         return self.z[self.n_x :].copy()
 
+    def observe_gains(self, actuators, values, variances) -> None:
+        """Fuse an outside estimate of some gains (a diagnoser's) as measurements of them.
+
+        One scalar Kalman correction per actuator that the filter has a gain state
+        for (others are skipped): the state's value ``values[i]`` with variance
+        ``variances[i]``, which also corrects the states correlated with it.
+
+        Parameters
+        ----------
+        actuators : sequence of int
+            Actuator indices.
+        values, variances : array_like (len(actuators),)
+            Effectiveness estimates and their variances (> 0).
+        """
+        for a, value, variance in zip(actuators, values, variances):
+            if a not in self.gains:
+                continue
+            j = self.n_x + self.gains.index(a)
+            gain = self.P[:, j] / (self.P[j, j] + variance)
+            self.z = self.z + gain * (value - self.z[j])
+            self.P = self.P - np.outer(gain, self.P[j])
+            self.P = (self.P + self.P.T) / 2
+
     def plan_params(self, params) -> np.ndarray | None:
         if not (self.gains and self.settings.plan_with_gains):
             return None
