@@ -1,7 +1,7 @@
-# The diagnosers on the upright 3-DOF URDF arm with noisy encoders (docs/diagnosis.md): the
-# 8 random losses of diagnosis_arm3dof.yaml (gain 0.3 to 0.9, any joint, onset 2 to 5 s),
-# 7 s runs, encoders with 0.05 deg noise and the EKF estimating the velocities and the
-# disturbance torques, CasADi's VM (compile: false). Nominal, the gain search, the
+# The diagnosers on the upright 3-DOF URDF arm with noisy encoders (docs/diagnosis.md): 40
+# random losses (gain 0.3 to 0.9, any joint, onset 2 to 5 s), 7 s runs, encoders with
+# 0.05 deg noise and the EKF estimating the velocities and the disturbance torques,
+# CasADi's VM (compile: false). Nominal, the gain search, the
 # momentum observer.
 #   toolbox sweep examples/sweeps/diagnosis_arm3dof_noisy.yaml --out runs/sweeps/diagnosis_arm3dof_noisy
 base: ../configs/arm3dof_nominal.yaml
@@ -13,7 +13,7 @@ set:
     seed: 0
   controller.estimator: {type: ekf, compile: false, velocity_noise_std: 0.02}
 random:
-  n: 8
+  n: 40
   seed: 3
   uniform: {faults.0.gain: [0.3, 0.9], faults.0.start_time: [2.0, 5.0]}
   choice: {faults.0.actuator: [0, 1, 2]}
