@@ -54,6 +54,7 @@ MODULES = {
     "diagnosers.search": "toolbox/diagnosers/search.py",
     "diagnosers.momentum": "toolbox/diagnosers/momentum.py",
     "diagnosers.lock": "toolbox/diagnosers/lock.py",
+    "diagnosers.sensor": "toolbox/diagnosers/sensor.py",
     "joint_lock": "toolbox/models/joint_lock.py",
     "nmpc_problem": "toolbox/controllers/nmpc_problem.py",
     "optimizers.problem": "toolbox/controllers/optimizers/problem.py",
