@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from toolbox.config import ExperimentConfig
+from toolbox.ftc import GAIN_BAND, recovery_after
 from toolbox.ftc import ftc_metrics as ftc_of_faults
-from toolbox.ftc import recovery_after
 from toolbox.result import Result, RunFacts
 
 DT = 0.1
@@ -194,6 +194,57 @@ def test_gain_settling_time():
     gain_hat[-1, 0] = 0.7  # leaves the band at the end: never settled
     m = ftc_metrics(make_result(deviation(), faults, gain_hat=gain_hat, gains=gains))
     assert m["per_fault"][0]["gain_settling_s"] is None
+
+
+def settling(gain_hat_0, truth_0=0.5, start_time=2.0):
+    """gain_settling_s of a loss on actuator 0 at ``start_time`` to ``truth_0``, with
+    the estimate ``gain_hat_0`` (N,) of actuator 0."""
+    faults = [{"type": "loss", "actuator": 0, "gain": truth_0, "start_time": start_time}]
+    gains = np.ones((N, 2))
+    gains[20:, 0] = truth_0
+    gain_hat = np.full((N, 2), np.nan)
+    gain_hat[:, 0] = gain_hat_0
+    m = ftc_metrics(make_result(deviation(), faults, gain_hat=gain_hat, gains=gains))
+    return m["per_fault"][0]["gain_settling_s"]
+
+
+def test_gain_settling_counts_the_onset_sample_and_settles_at_once_or_at_the_last_sample():
+    estimate = np.full(N, 0.5)
+    assert settling(estimate) == 0.0  # right from the onset on
+    estimate[20] = 1.0  # the onset sample (2.0 s) still at the healthy gain
+    assert settling(estimate) == pytest.approx(DT)
+    estimate[N - 2] = 0.7  # leaves the band at the second to last sample
+    assert settling(estimate) == pytest.approx((N - 1) * DT - 2.0)
+
+
+def test_an_estimate_exactly_on_the_gain_band_is_within_it():
+    estimate = np.full(N, 0.1)
+    estimate[20:30] = 0.05  # |0.05 - 0.1| == GAIN_BAND in floating point
+    assert abs(0.05 - 0.1) == GAIN_BAND
+    assert settling(estimate, truth_0=0.1) == 0.0
+
+
+def test_gain_settling_of_a_fault_after_the_identified_samples_is_none():
+    assert settling(np.full(N, 0.5), start_time=20.0) is None
+
+
+def test_a_locks_onset_speed_is_none_past_the_run_or_without_speeds_in_the_state():
+    from dataclasses import dataclass
+
+    @dataclass(frozen=True)
+    class Lock:
+        joint: int
+        start_time: float
+
+    result = make_result(deviation(), [])
+    result.states[:, 3] = 0.25  # th2's speed, rad/s
+    assert ftc_of_faults(result, faults=[Lock(1, 2.0)])["per_fault"][0][
+        "onset_speed_rad_s"
+    ] == pytest.approx(0.25)
+    late = ftc_of_faults(result, faults=[Lock(1, 20.0)])  # after the last sample
+    assert late["per_fault"][0]["onset_speed_rad_s"] is None
+    result.states = result.states[:, :2]  # angles only
+    assert ftc_of_faults(result, faults=[Lock(1, 2.0)])["per_fault"][0]["onset_speed_rad_s"] is None
 
 
 def test_the_faults_passed_in_before_the_runs_own():
