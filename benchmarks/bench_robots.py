@@ -31,9 +31,11 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import sys
 import tempfile
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -44,6 +46,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_nmpc import stats_ms  # noqa: E402
 
 from toolbox.config import ExperimentConfig  # noqa: E402
+from toolbox.controllers import codegen, nmpc_problem  # noqa: E402
 from toolbox.controllers.base import layers  # noqa: E402
 from toolbox.experiment import assemble, run_closed_loop, versions  # noqa: E402
 from toolbox.io import write_json  # noqa: E402
@@ -119,7 +122,7 @@ def make_config(
         "controller": {
             "predictor": "analytic",
             "optimizer": optimizer,
-            optimizer: {"compile": compile_},
+            optimizer: {"compile": compile_, **options.get("optimizer", {})},
             "wrappers": [{"type": "adaptive", "actuators": list(range(n))}],
         },
     }
@@ -136,6 +139,27 @@ def make_config(
         data["controller"]["estimator"] = {"type": "ekf", "compile": compile_}
         data["controller"]["analytic"] = {"n_substeps": options.get("substeps", 1)}
     return ExperimentConfig.from_dict(data)
+
+
+@contextmanager
+def previous_rti():
+    """Build the ``rti`` iteration as before: the sensitivities of every state (the
+    disturbance observer's held torques too) and its Gauss-Newton function at
+    ``codegen.LARGE_FLAGS`` (-O0) above ``codegen.LARGE_INSTRUCTIONS``. The same math:
+    the held states' sensitivities are zero."""
+    moving, bound = nmpc_problem.moving_states, codegen.HOT_INSTRUCTIONS
+    nmpc_problem.moving_states = lambda x_next, x: list(range(x.numel()))
+    codegen.HOT_INSTRUCTIONS = 0  # no function is compiled with codegen.HOT_FLAGS
+    try:
+        yield
+    finally:
+        nmpc_problem.moving_states, codegen.HOT_INSTRUCTIONS = moving, bound
+
+
+def children_cpu_s() -> float:
+    """CPU seconds (user + system) of this process's finished children: the compilers."""
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
 
 
 def compile_records(rig) -> dict:
@@ -219,6 +243,26 @@ def part_times(rig) -> dict:
     return out
 
 
+MS = {"formulation": "multiple_shooting"}
+"""The ``rti:`` block of the multiple-shooting variant."""
+
+
+def same_values(result, other) -> dict:
+    """How far ``other`` run is from ``result``: the largest relative difference of the
+    applied torques (over the run), of chi and of the identified gains (the last step)."""
+    a, b = np.asarray(result.inputs), np.asarray(other.inputs)
+    scale = max(float(np.max(np.abs(a))), 1e-300)
+    chi = [float(np.nansum([np.nansum(v) for v in r.metrics()["chi"].values()]))
+           for r in (result, other)]  # fmt: skip
+    gains = [np.array([g[-1] for _, g in sorted(r.identified_gains().items())])
+             for r in (result, other)]  # fmt: skip
+    return {
+        "inputs": float(np.max(np.abs(a - b)) / scale),
+        "chi": abs(chi[1] - chi[0]) / abs(chi[0]),
+        "gains": float(np.max(np.abs(gains[1] - gains[0]) / np.abs(gains[0]))),
+    }
+
+
 def identification(result, faulted: int, dt: float) -> dict:
     """The gains the adaptive decorator planned with: final (mean of the last second), the
     largest |g - 1| over the run per joint, the joints that moved, the alarms."""
@@ -281,10 +325,11 @@ def bench_arm(
         config.plant, config.faults, config.base_dir
     )  # parse the URDF, build the dynamics and the plant's step
     load_s = time.perf_counter() - start
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), children_cpu_s()
     first = assemble(config)  # a fresh cache: every function compiled
     row = {"load_s": load_s, "first_build": compile_records(first)}
     row["first_build"]["wall_s"] = time.perf_counter() - start
+    row["first_build"]["compiler_cpu_s"] = children_cpu_s() - cpu
     del first
     rig = assemble(config)  # the same functions again, from the cache
     row["cached_build"] = compile_records(rig)
@@ -297,8 +342,42 @@ def bench_arm(
     row["part_us"] = part_times(rig)
     compiled_steps = np.asarray(result.stats["step_time"], float)
     _print_arm(arm, row)
+
+    with previous_rti():  # the build before, in this run: the ratio is the measurement
+        cpu = children_cpu_s()
+        previous = assemble(config)
+        row["rti_previous"] = {"compiled": compile_records(previous)}
+        row["rti_previous"]["compiled"]["compiler_cpu_s"] = children_cpu_s() - cpu
+    row["rti_previous"]["sx_rti_stage"] = sx_counts(previous)["rti_stage"]
+    run_row, previous_result = run(previous, duration)
+    row["rti_previous"].update(run_row)
+    row["rti_previous"]["identification"] = identification(previous_result, ARMS[arm]["fault"], dt)
+    row["rti_previous"]["part_us"] = part_times(previous)
+    row["rti_previous"]["same_as_rti"] = same_values(result, previous_result)
+    _print_variant(arm, "rti as before (every state's sensitivity, -O0)", row["rti_previous"],
+                   row["rti"])  # fmt: skip
+    _print_identification(row["rti_previous"]["identification"])
+    parts = {k: round(v, 1) for k, v in row["rti_previous"]["part_us"].items()}
+    same = row["rti_previous"]["same_as_rti"]
+    print(f"    same run as rti: {same}; CPU per call, us {parts}", flush=True)
+    del previous
     if not variants:
         return row
+
+    cpu = children_cpu_s()
+    shooting = assemble(make_config(arm, duration, options={**options, "optimizer": MS}))
+    row["rti_multiple_shooting"] = {"compiled": compile_records(shooting)}
+    row["rti_multiple_shooting"]["compiled"]["compiler_cpu_s"] = children_cpu_s() - cpu
+    run_row, shooting_result = run(shooting, duration)
+    row["rti_multiple_shooting"].update(run_row)
+    row["rti_multiple_shooting"]["identification"] = identification(
+        shooting_result, ARMS[arm]["fault"], dt
+    )
+    row["rti_multiple_shooting"]["part_us"] = part_times(shooting)
+    row["rti_multiple_shooting"]["same_as_rti"] = same_values(result, shooting_result)
+    _print_variant(arm, "rti, multiple shooting (HPIPM)", row["rti_multiple_shooting"], row["rti"])
+    _print_identification(row["rti_multiple_shooting"]["identification"])
+    del shooting
 
     sqp = assemble(make_config(arm, duration, optimizer="sqp", options=options))
     row["sqp"], sqp_result = run(sqp, duration)
@@ -334,8 +413,8 @@ def _print_arm(arm: str, row: dict) -> None:
     step, ident = s["step_ms"], s["identification"]
     print(
         f"{arm}: {row['n_joints']} joints, dt {row['dt_ms']:.0f} ms, load {row['load_s']:.2f} s; "
-        f"compile {first['compile_s']:.1f} s "
-        f"(build {first['build_s']:.1f} s; from the cache {cached['build_s']:.1f} s)",
+        f"compile {first['compile_s']:.1f} s (the compiler's CPU {first['compiler_cpu_s']:.1f} s; "
+        f"build {first['build_s']:.1f} s; from the cache {cached['build_s']:.1f} s)",
         flush=True,
     )
     for r in first["functions"]:
@@ -378,10 +457,17 @@ def _print_variant(arm: str, label: str, row: dict, base: dict) -> None:
         f"  {label}: step median {step['median']:.3f}  p99 {step['p99']:.3f}  max "
         f"{step['max']:.2f} ms (x compiled rti: {step['median'] / ref['median']:.2f} / "
         f"{step['p99'] / ref['p99']:.2f} / {step['max'] / ref['max']:.2f})  failures "
-        f"{row['failures']}  chi {row['chi']:.5f}; CPU median {row['cpu_ms']['median']:.3f}  "
-        f"p99 {row['cpu_ms']['p99']:.3f} ms",
+        f"{row['failures']}  chi {row['chi']:.5f}",
         flush=True,
     )
+    if "cpu_ms" in base:
+        cpu, ref = row["cpu_ms"], base["cpu_ms"]
+        print(
+            f"      CPU median {cpu['median']:.3f}  p99 {cpu['p99']:.3f}  max {cpu['max']:.2f} ms "
+            f"(x compiled rti: {cpu['median'] / ref['median']:.2f} / "
+            f"{cpu['p99'] / ref['p99']:.2f} / {cpu['max'] / ref['max']:.2f})",
+            flush=True,
+        )
 
 
 def main(argv=None) -> int:
@@ -414,8 +500,6 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     out = {"versions": versions(), "load_average": os.getloadavg(), "arms": {}}
     out["date"] = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
-    from toolbox.controllers import codegen
-
     if args.large_flags:
         codegen.LARGE_FLAGS = tuple(args.large_flags.split())  # read by compile_function
 
@@ -433,6 +517,7 @@ def main(argv=None) -> int:
         "substeps": args.substeps,
         "diagnoser": args.diagnoser,
         "large_flags": " ".join(codegen.LARGE_FLAGS),
+        "hot_flags": " ".join(codegen.HOT_FLAGS),
     }
     if args.out:
         write_json(args.out, out)

@@ -360,6 +360,27 @@ def test_compiles_are_recorded_and_a_large_function_gets_the_cheap_flags(
     assert seen == log and all(r["seconds"] >= 0 for r in log)
 
 
+def test_a_hot_large_function_gets_the_hot_flags_up_to_its_bound():
+    fast, large, hot = ("-O2",), codegen.LARGE_INSTRUCTIONS + 1, codegen.HOT_INSTRUCTIONS
+    assert codegen.flags_for(large - 1, fast) == fast
+    assert codegen.flags_for(large - 1, fast, hot=True) == fast
+    assert codegen.flags_for(large, fast) == codegen.LARGE_FLAGS
+    assert codegen.flags_for(large, fast, hot=True) == codegen.HOT_FLAGS
+    assert codegen.flags_for(hot, fast, hot=True) == codegen.HOT_FLAGS
+    assert codegen.flags_for(hot + 1, fast, hot=True) == codegen.LARGE_FLAGS
+
+
+@needs_compiler
+def test_a_hot_function_is_compiled_with_the_hot_flags(compiling, monkeypatch):
+    x = ca.SX.sym("x", 3)
+    function = ca.Function("hot_f", [x], [ca.sin(x) * x])
+    monkeypatch.setattr(codegen, "LARGE_INSTRUCTIONS", function.n_instructions() - 1)
+    with codegen.recording() as log:
+        compiled = codegen.compile_function(function, flags=codegen.FAST_FLAGS, hot=True)
+    assert [r["flags"] for r in log] == [" ".join(codegen.HOT_FLAGS)]
+    np.testing.assert_allclose(compiled([0.1, 0.2, 0.3]), function([0.1, 0.2, 0.3]), rtol=1e-15)
+
+
 def test_the_largest_body_of_an_mx_function_is_the_largest_sx_function_it_calls():
     """An MX rollout that calls a large SX step N times is as large as that step for gcc."""
     x = ca.SX.sym("x", 3)

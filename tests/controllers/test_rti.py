@@ -2,6 +2,7 @@
 
 import dataclasses
 
+import casadi as ca
 import numpy as np
 import pytest
 import yaml
@@ -21,6 +22,7 @@ from toolbox.controllers import (
     SqpSettings,
 )
 from toolbox.controllers.optimizers import box_qp
+from toolbox.controllers.optimizers.problem import moving_states
 from toolbox.experiment import run_experiment
 from toolbox.models import RobotArm2DOF
 from toolbox.predictors import AnalyticPredictor
@@ -264,3 +266,32 @@ def test_the_structured_optimizers_need_the_shooting_form(arm_predictor):
         Fatrop().setup(problem)
     with pytest.raises(ValueError, match="multiple-shooting form"):
         Rti(RtiSettings("multiple_shooting")).setup(problem)
+
+
+def test_the_gauss_newton_function_skips_the_held_disturbances_and_keeps_its_values(
+    arm_predictor, rng
+):
+    """With the disturbance observer the model holds d: its states' sensitivities stay
+    zero, left out of the stage's Jacobian; D'r and D'D still match the residuals'."""
+    s = dataclasses.replace(SHORT, offset="disturbance_observer")
+    nmpc = NMPC(arm_predictor, Rti(RtiSettings(compile=False)), s)
+    model = nmpc.predictor  # [x, d]
+    x, u, p = ca.SX.sym("x", 6), ca.SX.sym("u", 2), ca.SX.sym("p", 2)
+    assert moving_states(model.function(x, u, p), x) == [0, 1, 2, 3]
+    gn, residuals = nmpc.gauss_newton_function(), nmpc.residual_function()
+    stage = gn.find_functions()[0]
+    assert stage.name() == "nmpc_sens_step"
+    z_sym, p_sym = ca.SX.sym("z", nmpc.n_z), ca.SX.sym("P", residuals.nnz_in(1))
+    jac = ca.Function("residual_jac", [z_sym, p_sym], [ca.jacobian(residuals(z_sym, p_sym), z_sym)])
+    for _ in range(3):
+        z = rng.uniform(-5, 5, nmpc.n_z)
+        state = np.concatenate([X, rng.normal(size=2) * 3])  # [x, d]
+        packed = nmpc.pack(
+            state, rng.normal(size=2) * 10, np.zeros(2), rng.normal(size=(s.horizon, 2)),
+            rng.uniform(0.5, 1.0, 2),
+        )  # fmt: skip
+        r, d = np.asarray(residuals(z, packed)).ravel(), np.asarray(jac(z, packed))
+        cost, g, h, _ = (np.asarray(v) for v in gn(z, packed))
+        assert cost.item() == pytest.approx(r @ r, rel=1e-12)
+        np.testing.assert_allclose(g.ravel(), d.T @ r, rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(h, d.T @ d, rtol=1e-9, atol=1e-9)

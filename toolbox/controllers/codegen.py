@@ -73,6 +73,16 @@ one generated function, ``-O0`` compiles it in a fraction of the time."""
 
 LARGE_INSTRUCTIONS = 50_000
 
+HOT_FLAGS: tuple[str, ...] = ("-O1", "-fgcse")
+"""Flags for a large function a real-time step spends most of its CPU in (``hot``: the
+real-time iteration's Gauss-Newton function, its stage called 15 times per sample), up
+to :data:`HOT_INSTRUCTIONS` in its largest body. ``-O1`` with global common-subexpression
+elimination runs the UR5's (109,165 instructions) as fast as ``-O2``, 4.3x faster than
+``-O0``, for 3.5x the ``-O0`` compile time where ``-O2`` takes 6.5x (docs/robots.md)."""
+
+HOT_INSTRUCTIONS = 250_000
+"""Above this, even a ``hot`` function gets :data:`LARGE_FLAGS`."""
+
 _COMPILE_TIMEOUT_S = 300.0
 _STALE_BUILD_S = 600.0  # > _COMPILE_TIMEOUT_S: a live build's folder is never this old
 _DEFAULT_MAX_MB = 500.0
@@ -115,11 +125,21 @@ def largest_body(function: ca.Function) -> int:
     return max((f.n_instructions() for f in bodies if f.is_a("SXFunction")), default=0)
 
 
+def flags_for(instructions: int, flags: tuple[str, ...], hot: bool = False) -> tuple[str, ...]:
+    """The compiler flags of a function whose largest SX body has ``instructions``:
+    ``flags`` up to :data:`LARGE_INSTRUCTIONS`; above, :data:`HOT_FLAGS` for a ``hot``
+    function up to :data:`HOT_INSTRUCTIONS`, else :data:`LARGE_FLAGS`."""
+    if instructions <= LARGE_INSTRUCTIONS:
+        return flags
+    return HOT_FLAGS if hot and instructions <= HOT_INSTRUCTIONS else LARGE_FLAGS
+
+
 def compile_function(
     function: ca.Function,
     flags: tuple[str, ...] = DEFAULT_FLAGS,
     directory: str | Path | None = None,
     options: dict | None = None,
+    hot: bool = False,
 ) -> ca.Function:
     """A C-compiled copy of ``function``, from the cache if it was compiled before.
 
@@ -134,6 +154,11 @@ def compile_function(
         to it, a private temporary folder is used instead (a warning is logged).
     options : dict, optional
         Options of the loaded ``casadi.external`` (for example ``enable_fd``).
+    hot : bool
+        The function is where a real-time step spends its CPU: above
+        :data:`LARGE_INSTRUCTIONS` in its largest body (:func:`largest_body`) it gets
+        :data:`HOT_FLAGS` up to :data:`HOT_INSTRUCTIONS`, :data:`LARGE_FLAGS` above
+        (any other function gets :data:`LARGE_FLAGS` above :data:`LARGE_INSTRUCTIONS`).
 
     Returns
     -------
@@ -143,8 +168,7 @@ def compile_function(
         compiling or loading fails (a warning is logged).
     """
     start = time.perf_counter()
-    if largest_body(function) > LARGE_INSTRUCTIONS:
-        flags = LARGE_FLAGS
+    flags = flags_for(largest_body(function), tuple(flags), hot)
     if not compilation_enabled():
         _record(function, start, "disabled")
         return function

@@ -11,7 +11,12 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from toolbox.controllers.optimizers.problem import Shooting, SoftInequalities, with_newton_step
+from toolbox.controllers.optimizers.problem import (
+    Shooting,
+    SoftInequalities,
+    moving_states,
+    with_newton_step,
+)
 from toolbox.predictors.base import Predictor
 
 _DEG2 = (180.0 / np.pi) ** 2
@@ -196,10 +201,11 @@ def build_gauss_newton(
     p, e, r = ca.SX.sym("p", f.n_p), ca.SX.sym("e", n_y), ca.SX.sym("r", n_ref)
     u_new = ca.SX.sym("u_new", n_u)
     x_next = f.function(x, saturate(u_new, lo, hi), p)
-    jac_x, jac_u = ca.jacobian(x_next, x), ca.jacobian(x_next, u_new)
+    moving = moving_states(x_next, x)  # held states (constant disturbances) keep S = 0
+    jac_x, jac_u = ca.jacobian(x_next, x[moving]), ca.jacobian(x_next, u_new)
     x_next, jac_x, jac_u = ca.substitute([x_next, jac_x, jac_u], [u_new], [u + move])
     sens_u_next = sens_u + dmove
-    sens_next = ca.mtimes(jac_x, sens) + ca.mtimes(jac_u, sens_u_next)
+    sens_next = ca.mtimes(jac_x, sens[moving, :]) + ca.mtimes(jac_u, sens_u_next)
     angles, d_angles = x_next[idx], sens_next[idx, :]
     rows = ca.vertcat(w_t * (angles + e - r[:n_y]), w_c * (angles - x[idx]))
     d_rows = ca.vertcat(

@@ -269,6 +269,13 @@ def with_newton_step(name, z, p, cost, half_grad, half_hess) -> ca.Function:
     )
 
 
+def moving_states(x_next, x) -> list[int]:
+    """Indices i of the state ``x`` (SX, (n_x,)) whose next value ``x_next[i]`` is not
+    ``x[i]`` itself: a held state (an offset-free model's constant disturbance) is
+    left out, as its sensitivity to the moves stays zero when it starts at zero."""
+    return [i for i in range(x.numel()) if not ca.is_equal(x_next[i], x[i])]
+
+
 def gauss_newton_from_residuals(residuals: ca.Function) -> ca.Function:
     """``(z, P) -> (r'r, D'r, D'D, d)`` from residuals ``r(z, P)`` (generic, slow to compile)."""
     z = ca.SX.sym("z", residuals.nnz_in(0))

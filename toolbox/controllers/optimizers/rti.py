@@ -217,7 +217,7 @@ class RtiSolver(Solver):
         if gn is None:
             gn = gauss_newton_from_residuals(problem.residuals)
         if s.compile:
-            gn = compile_function(gn, flags=FAST_FLAGS)
+            gn = compile_function(gn, flags=FAST_FLAGS, hot=True)
         cost, half_grad, half_hess, _ = gn(z, p)
         n = problem.n_z
         qp = ca.conic(
@@ -268,7 +268,7 @@ class RtiSolver(Solver):
             outputs += [limits, ca.densify(ca.jacobian(limits, sv))]
         linear = ca.Function("rti_stage", [state, move, q], outputs)
         if s.compile:
-            linear = compile_function(linear, flags=FAST_FLAGS)
+            linear = compile_function(linear, flags=FAST_FLAGS, hot=True)
         stage_q = shooting.stage_params(p)
         x = shooting.initial(p)
         moves = ca.reshape(z, n_v, m)
