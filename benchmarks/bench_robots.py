@@ -10,20 +10,28 @@ The URDF arms' predictor takes one RK4 step per sample (``--substeps``), their
 plant four (the momentum observer's model is the plant's sampled model). Per arm:
 
 - the compile time of the first build (a fresh compile cache, unless
-  ``--reuse-cache``) and of a second build from that cache, per function;
-- the wall time of a control step (median, p99, max, ms) against the sample time;
+  ``--reuse-cache``; wall per function, and the compiler's CPU) and of a second build
+  from that cache;
+- the wall and the CPU time (``time.thread_time``) of a control step (median, p99,
+  max, ms) against the sample time;
 - chi (sum over the sine's periods and the joints, rad^2) and solver failures;
 - which identified gains moved (|g - 1| > ``MOVED``): only the faulted joint's?
 - the SX instruction counts of the dynamics, of one prediction step and of one RTI
   iteration, and the CPU time of each compiled part per call: where the time goes;
-- variant rows in the same run: the dense ``sqp`` (compiled, same cache) and the
-  other diagnoser for the whole run, and ``rti`` on CasADi's virtual machine
-  (compile off) for the first ``--vm-steps`` steps, with their ratios to the
-  compiled ``rti`` (over the same steps for the VM).
+- variant rows in the same run, with their ratios to the compiled ``rti`` (wall and
+  CPU): ``rti`` built as before (:func:`previous_rti`: every state's sensitivity, the
+  Gauss-Newton function at -O0; also with ``--skip-variants``, with how far its
+  torques, chi and gains are from the shipped build's), ``rti`` with ``formulation:
+  multiple_shooting`` (HPIPM), the dense ``sqp`` (compiled, same cache) and the other
+  diagnoser for the whole run, and ``rti`` on CasADi's virtual machine (compile off)
+  for the first ``--vm-steps`` steps (the ratio over the same steps).
+
+Run it at the default priority on a machine shared with other jobs: the CPU times and
+the ratios within one run are the numbers to compare.
 
 Usage::
 
-    PYTHONPATH=. nice -n 10 python benchmarks/bench_robots.py [--duration 6] [--large-flags=-Og]
+    PYTHONPATH=. python benchmarks/bench_robots.py [--duration 6] [--large-flags=-Og]
         [--arms arm2dof ur5 panda] [--reuse-cache] [--out benchmarks/bench_robots.json]
 """
 
@@ -348,7 +356,7 @@ def bench_arm(
         previous = assemble(config)
         row["rti_previous"] = {"compiled": compile_records(previous)}
         row["rti_previous"]["compiled"]["compiler_cpu_s"] = children_cpu_s() - cpu
-    row["rti_previous"]["sx_rti_stage"] = sx_counts(previous)["rti_stage"]
+        row["rti_previous"]["sx_rti_stage"] = sx_counts(previous)["rti_stage"]  # built anew
     run_row, previous_result = run(previous, duration)
     row["rti_previous"].update(run_row)
     row["rti_previous"]["identification"] = identification(previous_result, ARMS[arm]["fault"], dt)
@@ -359,7 +367,10 @@ def bench_arm(
     _print_identification(row["rti_previous"]["identification"])
     parts = {k: round(v, 1) for k, v in row["rti_previous"]["part_us"].items()}
     same = row["rti_previous"]["same_as_rti"]
-    print(f"    same run as rti: {same}; CPU per call, us {parts}", flush=True)
+    stage = row["rti_previous"]["sx_rti_stage"]
+    print(
+        f"    same run as rti: {same}; RTI stage {stage} SX; CPU per call, us {parts}", flush=True
+    )
     del previous
     if not variants:
         return row

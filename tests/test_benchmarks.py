@@ -2,6 +2,7 @@
 hand, so nothing else would notice a config it can no longer load)."""
 
 import sys
+from importlib import metadata
 from pathlib import Path
 
 import pytest
@@ -18,6 +19,26 @@ def bench_robots():
         yield bench_robots
     finally:
         sys.path.remove(str(BENCHMARKS))
+
+
+def test_bench_robots_builds_the_previous_rti_stage_in_its_block_only(bench_robots):
+    """The "as before" variant: every state's sensitivity inside the block, the shipped
+    stage (without the held disturbances) and the hot flags' bound after it."""
+    from toolbox.controllers import codegen
+    from toolbox.experiment import assemble
+
+    try:
+        metadata.distribution("example-robot-data")
+    except metadata.PackageNotFoundError:
+        pytest.skip("needs the robots extra (example-robot-data)")
+    config = bench_robots.make_config("ur5", 1.0, compile_=False)
+    bound = codegen.HOT_INSTRUCTIONS
+    with bench_robots.previous_rti():
+        assert codegen.HOT_INSTRUCTIONS == 0
+        previous = bench_robots.sx_counts(assemble(config))["rti_stage"]
+    assert codegen.HOT_INSTRUCTIONS == bound
+    shipped = bench_robots.sx_counts(assemble(config))["rti_stage"]
+    assert shipped < 0.8 * previous  # 6 of 18 states held: 109,165 against 141,895
 
 
 @pytest.mark.parametrize("diagnoser", [None, "search", "momentum"])
