@@ -78,7 +78,7 @@ HOT_FLAGS: tuple[str, ...] = ("-O1", "-fgcse")
 real-time iteration's Gauss-Newton function, its stage called 15 times per sample), up
 to :data:`HOT_INSTRUCTIONS` in its largest body. ``-O1`` with global common-subexpression
 elimination runs the UR5's (109,165 instructions) as fast as ``-O2``, 4.3x faster than
-``-O0``, for 3.5x the ``-O0`` compile time where ``-O2`` takes 6.5x (docs/robots.md)."""
+``-O0``, for 3.3x the ``-O0`` compile time where ``-O2`` takes 6.5x (docs/robots.md)."""
 
 HOT_INSTRUCTIONS = 250_000
 """Above this, even a ``hot`` function gets :data:`LARGE_FLAGS`."""
