@@ -256,3 +256,34 @@ def test_an_alarmed_joints_gain_is_fused_into_an_ekf_with_gain_states():
         assert Momentum(plant, MomentumSettings(compile=False)).bind(other).ekf is None
     quiet = Momentum(plant, MomentumSettings(compile=False, inform_estimator=False))
     assert quiet.bind(RecordingFilter()).ekf is None
+
+
+def test_the_alarms_fit_is_refreshed_settle_seconds_later_over_the_samples_since_the_alarm():
+    """The loss shows gradually over the first samples after the onset (a lagging
+    estimate): the fit at the alarm holds them, the refreshed one fewer."""
+    plant = RobotArm2DOF()
+    settings = MomentumSettings(compile=False, noise_floor=0.01, settle=0.3, forgetting=1.0)
+    diagnoser = Momentum(plant, settings)
+    samples = iter(range(10_000))
+    rng = np.random.default_rng(1)
+
+    def kept(k):  # joint 0 keeps 50 % from sample 200, shown over 10 samples (the lag)
+        return 1.0 if k < 200 else 0.5 + 0.05 * max(0, 210 - k)
+
+    def unexplained(x, u, x_next, g, b):
+        true = np.array([kept(next(samples)), 1.0])
+        return (true - g) * u - b + 1e-3 * rng.standard_normal(2)
+
+    diagnoser.unexplained = unexplained
+    diagnoser.reset(np.zeros(4))
+    diagnoser.update(0.0, np.zeros(2), np.zeros(4), None)
+    gains = []
+    for k in range(300):
+        diagnoser.update((k + 1) * 0.015, np.zeros(2), np.zeros(4), np.array([8.0, 2.0]))
+        gains.append(diagnoser.planned()[0][0])
+    alarm = round(diagnoser.events()[0]["time"] / 0.015) - 1  # the update that raised it
+    refresh = alarm + 20  # 0.3 s
+    since_alarm = np.mean([kept(k) for k in range(refresh - 19, refresh + 1)])
+    assert gains[refresh] == pytest.approx(since_alarm, abs=2e-3)
+    assert abs(gains[refresh] - 0.5) < abs(gains[refresh - 1] - 0.5) - 0.005
+    assert gains[-1] == pytest.approx(0.5, abs=0.02)  # the least squares then follow

@@ -48,7 +48,9 @@ only. Per joint:
 * identification: recursive least squares with forgetting on
   ``tau_d,i + g_hat_i u_i + b_hat_i = g_i u_i (+ b_i)``; refit at the alarm
   from the test's onset (the window's break, or the CUSUM's change point), so
-  that the estimate starts from the fault's samples only. b is estimated only
+  that the estimate starts from the fault's samples only, and refit ``settle`` s
+  later over the samples since the alarm, when the state estimate has caught up
+  with the fault. b is estimated only
   with ``bias``; it is separable from g only where the torque varies
   (``identifiable``).
 
@@ -234,6 +236,7 @@ class Momentum(Diagnoser):
         self.sample_function = sample
         self.momentum_function = momentum
         self.ekf = None  # an EKF with gain states to inform (bind)
+        self._refresh_samples = max(10, int(round(s.settle / self.dt)))
         if s.test == "cusum":
             n_tests = 2 * len(actuators)  # two-sided, per joint
             run_length = HOUR / self.dt * n_tests / s.false_alarm_rate
@@ -320,6 +323,7 @@ class Momentum(Diagnoser):
         self._events: list[dict] = []
         self._torque_std = np.zeros(n)
         self._hold_until = -np.inf  # s: the other joints' tests wait after an alarm
+        self._refresh_at = np.full(n, -1)  # per joint: the sample its alarm's fit is refreshed
         if self.settings.test == "glr":
             self._warm_lost = [np.zeros(n)]  # P_0, P_1, ...: sum of w dt, N m s
             self._recent = None  # (longest span, n): the last P_k, once warm
@@ -356,10 +360,12 @@ class Momentum(Diagnoser):
         phi = u[:, None] if not s.bias else np.stack([u, np.ones(n)], axis=1)
         target = tau_d + g_plan * u + b_plan
         self._history.append((phi, target))
-        keep = int(round(s.noise_window / self.dt))
+        keep = max(int(round(s.noise_window / self.dt)), self._refresh_samples)
         del self._history[: max(0, len(self._history) - keep)]
         for i in range(n):
             self._rls(i, phi[i], target[i])
+            if self._refresh_at[i] == self._k:
+                self._refit(i, self._refresh_samples)
         self._noise(loss - previous)
         if s.test == "glr":
             self._glr(t, loss)
@@ -433,18 +439,8 @@ class Momentum(Diagnoser):
         for i in self.actuators:
             if self.alarmed[i] or self.statistic[i] <= self.threshold:
                 continue
-            self.alarmed[i] = True
-            self._hold_until = t + s.settle
+            self._raise(i, t, self.windows[int(np.argmax(z[:, i]))])  # from the onset
             self._origin = np.where(self.alarmed, self._origin, k)
-            self._refit(i, self.windows[int(np.argmax(z[:, i]))])  # from the onset
-            self._events.append(
-                {
-                    "type": "fault_alarm",
-                    "actuator": int(i),
-                    "time": round(t, 9),
-                    "gain": float(self._theta[i, 0]),
-                }
-            )
             break  # the other joints are held from now
 
     def _start_windows(self) -> None:
@@ -487,19 +483,29 @@ class Momentum(Diagnoser):
             self._cusum[i] = upper, lower
             if self.alarmed[i] or max(upper, lower) <= self.threshold:
                 continue
-            self.alarmed[i] = True
-            self._hold_until = t + self.settings.settle
             holding = True
             side = 0 if upper > lower else 1
-            self._refit(i, int(self._since[i, side]))
-            self._events.append(
-                {
-                    "type": "fault_alarm",
-                    "actuator": int(i),
-                    "time": round(t, 9),
-                    "gain": float(self._theta[i, 0]),
-                }
-            )
+            self._raise(i, t, int(self._since[i, side]))
+
+    def _raise(self, i: int, t: float, onset: int) -> None:
+        """Alarm on joint i at t (s): hold the others, fit g from ``onset`` samples back.
+
+        The fit is refreshed ``settle`` s later (at least 10 samples) over the samples
+        since the alarm: the first samples after the onset carry the state
+        estimate's lag, and hold less of the loss than the later ones.
+        """
+        self.alarmed[i] = True
+        self._hold_until = t + self.settings.settle
+        self._refit(i, onset)
+        self._refresh_at[i] = self._k + self._refresh_samples
+        self._events.append(
+            {
+                "type": "fault_alarm",
+                "actuator": int(i),
+                "time": round(t, 9),
+                "gain": float(self._theta[i, 0]),
+            }
+        )
 
     def withdraw(self, i: int) -> None:
         """Take back the alarm on joint i: another cause explains its residual (a sensor).
@@ -514,6 +520,7 @@ class Momentum(Diagnoser):
         self._theta[i] = np.array([1.0, 0.0][:n_theta])
         self._cov[i] = np.eye(n_theta) * 1e2
         self._hold_until = -np.inf
+        self._refresh_at[i] = -1
         if self.settings.test == "glr":
             self._origin[i] = self._k
         mine = [k for k, e in enumerate(self._events) if e["actuator"] == i]
