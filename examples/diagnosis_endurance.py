@@ -8,6 +8,14 @@ cycling through the config's steps every 10 s (so the arm moves all along),
 with the adaptive NMPC using ``--diagnoser`` on every actuator, and prints the
 fault alarms (all of them false) and the number per hour (docs/diagnosis.md).
 ``--gain-ekf``: the EKF also carries a gain state per actuator (not planned with).
+``--diagnoser`` is a name or a YAML mapping (``'{type: momentum, compile: false}'``);
+``--set KEY=VALUE`` (repeatable) sets a dotted config key to a YAML value first, as a
+sweep's ``set:`` does (the 3-DOF arm's noisy encoders, for example)::
+
+    python examples/diagnosis_endurance.py examples/configs/arm3dof_nominal.yaml \
+        --duration 600 --diagnoser '{type: momentum, compile: false}' \
+        --set 'plant.measurement={outputs: angles, noise_std: [8.7e-4, 8.7e-4, 8.7e-4]}' \
+        --set 'controller.estimator={type: ekf, compile: false, velocity_noise_std: 0.02}'
 """
 
 from __future__ import annotations
@@ -17,16 +25,25 @@ import json
 import time
 
 import numpy as np
+import yaml
 
-from toolbox.config import ExperimentConfig
+from toolbox.campaign.spec import set_path
+from toolbox.config import ConfigError, ExperimentConfig
 from toolbox.experiment import run_experiment
 
 
 def endurance_config(
-    path: str, duration: float, diagnoser: str, gain_ekf: bool = False
+    path: str,
+    duration: float,
+    diagnoser: str | dict,
+    gain_ekf: bool = False,
+    overrides: dict | None = None,
 ) -> ExperimentConfig:
-    """The config without faults, its reference repeated every 10 s, Adaptive(diagnoser)."""
+    """The config with ``overrides`` (dotted key -> value) set, without faults, its
+    reference repeated every 10 s, Adaptive(diagnoser)."""
     data = ExperimentConfig.from_yaml(path).to_dict()
+    for key, value in (overrides or {}).items():
+        set_path(data, key, value)
     angles = data["reference"]["angles_deg"]
     n = int(np.ceil(duration / 10.0))
     data["reference"] = {
@@ -48,17 +65,28 @@ def main() -> None:
     parser.add_argument("--duration", type=float, default=3600.0, help="s")
     parser.add_argument("--diagnoser", default="momentum")
     parser.add_argument("--gain-ekf", action="store_true")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     args = parser.parse_args()
+    overrides = {}
+    for item in args.set:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise SystemExit(f"--set {item!r}: expected KEY=VALUE")
+        overrides[key] = yaml.safe_load(value)
+    diagnoser = yaml.safe_load(args.diagnoser)
     start = time.perf_counter()
-    result = run_experiment(
-        endurance_config(args.config, args.duration, args.diagnoser, args.gain_ekf)
-    )
+    try:
+        config = endurance_config(args.config, args.duration, diagnoser, args.gain_ekf, overrides)
+    except ConfigError as err:
+        raise SystemExit(f"{args.config}: {err}") from None
+    result = run_experiment(config)
     alarms = [e for e in result.events if e.get("type") in ("fault_alarm", "sensor_alarm")]
     hours = args.duration / 3600.0
     print(
         json.dumps(
             {
-                "diagnoser": args.diagnoser,
+                "diagnoser": diagnoser,
+                "set": overrides,
                 "gain_ekf": args.gain_ekf,
                 "simulated_s": args.duration,
                 "wall_s": round(time.perf_counter() - start, 1),

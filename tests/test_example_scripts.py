@@ -5,6 +5,8 @@ import runpy
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -48,6 +50,23 @@ def test_diagnosis_endurance_prints_the_false_alarms(monkeypatch, capsys):
     config = str(ROOT / "examples/configs/noise_ekf_sqp.yaml")
     out = run_script("diagnosis_endurance.py", [config, "--duration", "0.3"], monkeypatch, capsys)
     assert '"false_alarms_per_hour": 0.0' in out and '"simulated_s": 0.3' in out
+
+
+def test_diagnosis_endurance_sets_dotted_keys_and_takes_a_diagnoser_mapping(monkeypatch, capsys):
+    monkeypatch.setenv("FTNMPC_COMPILE", "0")
+    config = str(ROOT / "examples/configs/noise_ekf_sqp.yaml")
+    args = [config, "--duration", "0.3", "--diagnoser", "{type: momentum, test: cusum}"]
+    args += ["--set", "plant.measurement.noise_std=[0.002, 0.002]"]
+    out = run_script("diagnosis_endurance.py", args, monkeypatch, capsys)
+    assert '"diagnoser": {"type": "momentum", "test": "cusum"}' in out
+    assert '"set": {"plant.measurement.noise_std": [0.002, 0.002]}' in out
+
+
+def test_diagnosis_endurance_names_a_bad_key(monkeypatch, capsys):
+    config = str(ROOT / "examples/configs/noise_ekf_sqp.yaml")
+    args = [config, "--duration", "0.3", "--set", "plant.measurement.nosie_std=1"]
+    with pytest.raises(SystemExit, match="nosie_std"):
+        run_script("diagnosis_endurance.py", args, monkeypatch, capsys)
 
 
 def test_diagnosis_table_scores_saved_runs(tmp_path, monkeypatch, capsys):
