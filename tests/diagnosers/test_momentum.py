@@ -170,6 +170,8 @@ def test_cusum_threshold_gives_the_run_length_on_noise():
 def test_settings_and_config_errors():
     with pytest.raises(ConfigError, match="forgetting"):
         MomentumSettings(forgetting=1.5)
+    with pytest.raises(ConfigError, match="healthy_gain_std"):
+        MomentumSettings(healthy_gain_std=0.0)
     with pytest.raises(ConfigError, match="observer_gain"):
         Momentum(RobotArm2DOF(), MomentumSettings(observer_gain=1000.0, compile=False))
     with pytest.raises(ConfigError, match="actuators"):
@@ -227,7 +229,9 @@ class RecordingFilter:
         self.fused.append((list(actuators), np.array(values), np.array(variances)))
 
 
-def test_an_alarmed_joints_gain_is_fused_into_an_ekf_with_gain_states():
+def test_from_an_alarm_on_every_joints_gain_is_fused_into_an_ekf_with_gain_states():
+    """The alarmed joint's at its identified gain, the other at 1: the filter must not
+    explain one joint's loss by the other's gain."""
     plant = RobotArm2DOF()
     diagnoser = Momentum(plant, MomentumSettings(compile=False, noise_floor=0.01))
     ekf = RecordingFilter()
@@ -249,7 +253,10 @@ def test_an_alarmed_joints_gain_is_fused_into_an_ekf_with_gain_states():
     first = round(alarms[0]["time"] / 0.015) - 1  # the update that raised it
     assert len(ekf.fused) == 400 - first  # every sample from the alarm on
     actuators, values, variances = ekf.fused[-1]
-    assert actuators == [1] and values[0] == pytest.approx(0.6, abs=0.01)
+    assert actuators == [0, 1] and values[0] == 1.0
+    assert values[1] == pytest.approx(0.6, abs=0.01)
+    assert variances[0] == pytest.approx(0.1**2)  # healthy_gain_std, above the fit's own
+    assert 0 < variances[1] < 0.01
     assert np.all(variances > 0)
     np.testing.assert_array_equal(diagnoser._x, ekf.z[:4])  # the filter's corrected state
     for other in (object(), type("NoGains", (), {"gains": ()})()):

@@ -142,9 +142,15 @@ class MomentumSettings:
         Joints diagnosed; None: all.
     inform_estimator : bool
         With an EKF that estimates gains (``controller.estimator.gains``), fuse the
-        identified gain of each alarmed joint into the filter's gain state every
-        sample (:meth:`~toolbox.estimators.ekf.EKF.observe_gains`), so that the
-        filter stops explaining that joint's loss by moving the other gains.
+        identified gain of each alarmed joint, and the healthy gain 1 of each other
+        diagnosed joint, into the filter's gain states every sample from the first
+        alarm on (:meth:`~toolbox.estimators.ekf.EKF.observe_gains`), so that the
+        filter stops explaining one joint's loss by moving the other gains.
+    healthy_gain_std : float
+        The standard deviation with which a joint without an alarm is told gain 1
+        (at least its least squares' own): loose enough that the filter's small
+        moves of that gain are not corrected every sample, tight enough to stop
+        the plunge of a weakly observable gain.
     compile : bool
         Compile the model's sample to C (see :mod:`toolbox.controllers.codegen`).
     """
@@ -163,6 +169,7 @@ class MomentumSettings:
     min_excitation: float = 2.0
     actuators: tuple[int, ...] | None = None
     inform_estimator: bool = True
+    healthy_gain_std: float = 0.1
     compile: bool = True
 
     def __post_init__(self):
@@ -179,6 +186,11 @@ class MomentumSettings:
         require(self.warmup >= 0, "warmup", f"must be >= 0 s, got {self.warmup}")
         require(self.noise_floor > 0, "noise_floor", f"must be > 0 N m, got {self.noise_floor}")
         require(self.settle >= 0, "settle", f"must be >= 0 s, got {self.settle}")
+        require(
+            self.healthy_gain_std > 0,
+            "healthy_gain_std",
+            f"must be > 0, got {self.healthy_gain_std}",
+        )
         require(self.noise_window > 0, "noise_window", f"must be > 0 s, got {self.noise_window}")
         require(self.min_excitation >= 0, "min_excitation", "must be >= 0 N m")
         if self.actuators is not None:
@@ -372,9 +384,14 @@ class Momentum(Diagnoser):
         elif t >= s.warmup - 1e-9 and np.all(np.isfinite(self._var)):
             self._test(t, loss)
         if self.ekf is not None and self.alarmed.any():
-            alarmed = np.flatnonzero(self.alarmed)
-            variance = np.maximum(self._var[alarmed] * self._cov[alarmed, 0, 0], 1e-12)
-            self.ekf.observe_gains(alarmed, self._theta[alarmed, 0], variance)
+            # an alarmed joint at its identified gain, a diagnosed one without an alarm
+            # at 1 (the test holds it healthy), each with its estimate's variance
+            joints = np.asarray(self.actuators)
+            values = np.where(self.alarmed[joints], self._theta[joints, 0], 1.0)
+            variance = np.maximum(self._var[joints] * self._cov[joints, 0, 0], 1e-12)
+            healthy = np.maximum(variance, self.settings.healthy_gain_std**2)
+            variance = np.where(self.alarmed[joints], variance, healthy)
+            self.ekf.observe_gains(joints, values, variance)
             self._x = self.ekf.z[: 2 * n].copy()  # the state the filter now holds
         return self._diagnosis()
 
