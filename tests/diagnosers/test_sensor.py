@@ -7,7 +7,12 @@ import pytest
 
 from toolbox.config import ExperimentConfig
 from toolbox.config_loader import ConfigError
-from toolbox.diagnosers import Momentum, MomentumSettings, Sensor, SensorSettings
+from toolbox.diagnosers import (
+    Momentum,
+    Sensor,
+    SensorMomentumSettings,
+    SensorSettings,
+)
 from toolbox.diagnosers.cusum import chi2_threshold
 from toolbox.estimators.ekf import EKF, EKFSettings
 from toolbox.experiment import build_stack, run_experiment
@@ -19,7 +24,7 @@ from toolbox.predictors import AnalyticPredictor
 
 STD = np.deg2rad(0.05)  # rad, encoder noise
 TARGET = np.deg2rad([40.0, -30.0])
-SETTINGS = SensorSettings(momentum=MomentumSettings(compile=False, warmup=0.3), warmup=0.3)
+SETTINGS = SensorSettings(momentum=SensorMomentumSettings(compile=False, warmup=0.3), warmup=0.3)
 
 
 def loop(faults=(), sensor_faults=(), n=300, seed=0, settings=SETTINGS):
@@ -145,6 +150,16 @@ def test_a_momentum_alarm_a_sensor_explains_is_withdrawn():
     g, b = momentum.planned()
     np.testing.assert_array_equal(g, [1.0, 1.0])
     np.testing.assert_array_equal(b, [0.0, 0.0])
+
+
+def test_its_momentum_observer_tests_by_cusum_unless_told_otherwise():
+    assert SensorSettings().momentum.test == "cusum"
+    data = ExperimentConfig.from_yaml("examples/configs/noise_ekf_sqp.yaml").to_dict()
+    for momentum, test in (({"observer_gain": 40.0}, "cusum"), ({"test": "glr"}, "glr")):
+        diagnoser = {"type": "sensor", "momentum": momentum}
+        data["controller"]["wrappers"] = [{"type": "adaptive", "diagnoser": diagnoser}]
+        settings = ExperimentConfig.from_dict(data).controller.wrappers[0].diagnoser
+        assert settings.momentum.test == test
 
 
 def test_settings_errors_name_their_key():

@@ -6,7 +6,7 @@ from toolbox.diagnosers.ekf import EkfGains, EkfGainsSettings
 from toolbox.diagnosers.lock import LockDiagnoser, LockSettings
 from toolbox.diagnosers.momentum import Momentum, MomentumSettings
 from toolbox.diagnosers.search import GainSearch, SearchSettings
-from toolbox.diagnosers.sensor import Sensor, SensorSettings
+from toolbox.diagnosers.sensor import Sensor, SensorMomentumSettings, SensorSettings
 
 __all__ = [
     "DIAGNOSER",
@@ -21,6 +21,7 @@ __all__ = [
     "MomentumSettings",
     "SearchSettings",
     "Sensor",
+    "SensorMomentumSettings",
     "SensorSettings",
     "build_diagnoser",
     "chi2_threshold",

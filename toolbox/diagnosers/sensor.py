@@ -69,13 +69,24 @@ KINDS = ("actuator", "bias", "drift")
 
 
 @dataclass(frozen=True)
+class SensorMomentumSettings(MomentumSettings):
+    """The sensor diagnoser's momentum observer: :class:`MomentumSettings` with the
+    CUSUM test by default. The broken-line test alarms within samples of an encoder's
+    drift or step too, before the innovations hold the evidence that tells it from a
+    loss, and after an actuator alarm the sensor tests stop."""
+
+    test: str = "cusum"
+
+
+@dataclass(frozen=True)
 class SensorSettings:
     """``diagnoser: {type: sensor, ...}``.
 
     Attributes
     ----------
-    momentum : MomentumSettings
-        The momentum observer that detects, isolates and identifies actuator faults.
+    momentum : SensorMomentumSettings
+        The momentum observer that detects, isolates and identifies actuator faults
+        (its ``test`` is ``cusum`` unless given).
     false_alarm_rate : float
         Upper bound of the sensor false alarms per hour of fault-free running, over
         all sensors; sets the GLR threshold.
@@ -94,7 +105,7 @@ class SensorSettings:
         Measured outputs tested; None: all.
     """
 
-    momentum: MomentumSettings = MomentumSettings()
+    momentum: SensorMomentumSettings = SensorMomentumSettings()
     false_alarm_rate: float = 0.01
     isolation_odds: float = 100.0
     window: float = 1.0
