@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from toolbox.config import ExperimentConfig
-from toolbox.ftc import GAIN_BAND, recovery_after
+from toolbox.ftc import GAIN_BAND, recovery_after, tool_metrics
 from toolbox.ftc import ftc_metrics as ftc_of_faults
 from toolbox.result import Result, RunFacts
 
@@ -356,3 +356,86 @@ def test_a_sensor_alarm_on_an_actuator_fault_run_is_a_false_sensor_alarm():
     quiet = make_result(deviation(), [])
     quiet.events = [{"type": "sensor_alarm", "sensor": 1, "time": 1.0}]
     assert ftc_metrics(quiet)["false_sensor_alarms"] == 1
+
+
+def test_tool_metrics_report_the_orientation_error_beside_the_position_error():
+    """Over the run, before the onset (from the first sample) and after it."""
+    time = np.arange(6) * DT
+    positions = np.zeros((6, 3))
+    positions[:, 0] = 1e-3 * np.array([4.0, 1.0, 1.0, 8.0, 2.0, 1.0])  # mm off, onset at 0.3 s
+    orientation = np.array([3.0, 1.0, 1.0, 6.0, 1.0, 1.0])  # deg
+    tool = tool_metrics(time, np.zeros((6, 3)), positions, 0.3, 5.0, orientation=orientation)
+    assert tool == {
+        "rms_mm": pytest.approx(np.sqrt(87 / 6)),
+        "max_mm": pytest.approx(8.0),
+        "orientation_rms_deg": pytest.approx(np.sqrt(49 / 6)),
+        "orientation_max_deg": 6.0,
+        "onset_s": 0.3,
+        "before": {
+            "rms_mm": pytest.approx(np.sqrt(6.0)),
+            "max_mm": pytest.approx(4.0),  # the first sample's
+            "orientation_rms_deg": pytest.approx(np.sqrt(11 / 3)),
+            "orientation_max_deg": 3.0,
+        },
+        "after": {
+            "rms_mm": pytest.approx(np.sqrt(23.0)),
+            "max_mm": pytest.approx(8.0),
+            "orientation_rms_deg": pytest.approx(np.sqrt(38 / 3)),
+            "orientation_max_deg": 6.0,
+        },
+        "recovery_s": pytest.approx(DT),  # the last sample outside 5 mm is at 0.3 s
+        "band_mm": 5.0,
+    }
+
+
+def test_alarms_listed_out_of_time_order_detect_at_the_earliest():
+    faults = [{"type": "loss", "actuator": 0, "start_time": 2.0}]
+    m = ftc_metrics(make_result(deviation(), faults, alarms=((2.5, 0), (2.3, 0))))
+    assert m["detection_delay_s"] == pytest.approx(0.3) and m["isolated"]
+
+
+def test_an_alarm_naming_no_actuator_is_first_at_a_tie_only_when_it_was_raised_first():
+    """Of alarms at the same time the one raised first is the run's first alarm; one that
+    names no channel (``{"type": "fault_alarm", "time": s}``) does not isolate."""
+    faults = [{"type": "loss", "actuator": 0, "start_time": 2.0}]
+    result = make_result(deviation(), faults)
+    named = {"type": "fault_alarm", "actuator": 0, "time": 2.3}
+    result.events = [{"type": "fault_alarm", "time": 2.3}, named]
+    m = ftc_metrics(result)
+    assert m["isolated"] is False and m["detection_delay_s"] == pytest.approx(0.3)
+    assert m["false_alarms"] == 0 and m["missed_detections"] == 0
+    result.events = [named, {"type": "fault_alarm", "actuator": None, "time": 2.3}]
+    assert ftc_metrics(result)["isolated"] is True
+
+
+def test_an_actuator_fault_names_its_actuator_only_and_has_no_onset_speed():
+    result = make_result(deviation(), [{"actuator": 1, "gain": 0.5, "start_time": 2.0}])
+    result.states[:, 3] = 0.25  # th2 moves at the onset: a lock's speed, not a loss's
+    result.events = [{"type": "fault_alarm", "actuator": 1, "time": 2.2}]
+    assert ftc_metrics(result)["per_fault"] == [
+        {
+            "actuator": 1,
+            "joint": None,
+            "sensor": None,
+            "onset_s": 2.0,
+            "detected": True,
+            "detection_delay_s": pytest.approx(0.2),
+            "gain_settling_s": None,  # nothing identified
+            "onset_speed_rad_s": None,
+        }
+    ]
+
+
+def test_a_fault_on_no_channel_is_neither_isolated_nor_missed():
+    """A fault without an actuator, joint or sensor: no diagnoser can name it."""
+    from dataclasses import dataclass
+
+    @dataclass(frozen=True)
+    class Disturbance:
+        start_time: float
+
+    result = make_result(deviation(), [], alarms=((2.3, 0),))
+    m = ftc_of_faults(result, faults=[Disturbance(2.0)])
+    assert m["isolated"] is None and m["missed_detections"] == 0
+    assert m["per_fault"][0]["detected"] is False and m["detection_delay_s"] is None
+    assert m["false_alarms_healthy"] == 1  # no channel is faulty

@@ -1,5 +1,6 @@
 """The generalized-momentum observer on the 2-DOF arm's sampled model, short runs."""
 
+import casadi as ca
 import numpy as np
 import pytest
 
@@ -108,8 +109,13 @@ def test_glr_windows_and_threshold_follow_the_settings():
     short = Momentum(plant, MomentumSettings(compile=False, max_window=0.1, actuators=(1,)))
     assert short.windows == (1, 2, 4)  # 6 samples fit in 0.1 s
     assert short.threshold < diagnoser.threshold  # fewer tests, a lower Bonferroni bound
-    with pytest.raises(ConfigError, match="max_window"):
+    with pytest.raises(ConfigError) as err:
         Momentum(plant, MomentumSettings(compile=False, max_window=0.01))
+    assert str(err.value) == "max_window: must be >= one sample (0.015 s)"
+    eight = Momentum(plant, MomentumSettings(compile=False, max_window=0.12))  # 8 samples
+    assert eight.windows == (1, 2, 4, 8)
+    one = Momentum(plant, MomentumSettings(compile=False, max_window=0.015))  # one sample
+    assert one.windows == (1,)
 
 
 def feed(diagnoser, losses, dt):
@@ -257,6 +263,8 @@ def test_from_an_alarm_on_every_joints_gain_is_fused_into_an_ekf_with_gain_state
     assert values[1] == pytest.approx(0.6, abs=0.01)
     assert variances[0] == pytest.approx(0.1**2)  # healthy_gain_std, above the fit's own
     assert 0 < variances[1] < 0.01
+    # the fit's own: the noise variance of w times the least squares' covariance
+    assert variances[1] == pytest.approx(diagnoser._var[1] * diagnoser._cov[1, 0, 0], rel=1e-12)
     assert np.all(variances > 0)
     np.testing.assert_array_equal(diagnoser._x, ekf.z[:4])  # the filter's corrected state
     for other in (object(), type("NoGains", (), {"gains": ()})()):
@@ -294,3 +302,544 @@ def test_the_alarms_fit_is_refreshed_settle_seconds_later_over_the_samples_since
     assert gains[refresh] == pytest.approx(since_alarm, abs=2e-3)
     assert abs(gains[refresh] - 0.5) < abs(gains[refresh - 1] - 0.5) - 0.005
     assert gains[-1] == pytest.approx(0.5, abs=0.02)  # the least squares then follow
+
+
+@pytest.mark.parametrize(
+    ("key", "value", "message"),
+    [
+        ("observer_gain", 0.0, "must be > 0 1/s, got 0.0"),
+        ("forgetting", 0.0, "must be in (0, 1], got 0.0"),
+        ("forgetting", 1.5, "must be in (0, 1], got 1.5"),
+        ("false_alarm_rate", 0.0, "must be > 0 per hour"),
+        ("test", "sprt", "expected one of glr, cusum, got 'sprt'"),
+        ("max_window", 0.0, "must be > 0 s, got 0.0"),
+        ("shift", 0.0, "must be > 0, got 0.0"),
+        ("warmup", -0.1, "must be >= 0 s, got -0.1"),
+        ("noise_floor", 0.0, "must be > 0 N m, got 0.0"),
+        ("settle", -0.1, "must be >= 0 s, got -0.1"),
+        ("healthy_gain_std", 0.0, "must be > 0, got 0.0"),
+        ("noise_window", 0.0, "must be > 0 s, got 0.0"),
+        ("min_excitation", -0.1, "must be >= 0 N m"),
+        ("actuators", (), "must be distinct indices >= 0, got []"),
+        ("actuators", (0, 0), "must be distinct indices >= 0, got [0, 0]"),
+        ("actuators", (-1,), "must be distinct indices >= 0, got [-1]"),
+    ],
+)
+def test_a_setting_out_of_its_range_is_refused_naming_its_key(key, value, message):
+    with pytest.raises(ConfigError) as err:
+        MomentumSettings(**{key: value})
+    assert err.value.path == key and str(err.value) == f"{key}: {message}"
+
+
+def test_settings_on_the_edges_of_their_ranges_are_accepted():
+    edges = dict(observer_gain=0.5, forgetting=1.0, false_alarm_rate=0.5, max_window=0.5)
+    edges |= dict(shift=0.5, warmup=0.0, noise_floor=0.5, settle=0.0, healthy_gain_std=0.5)
+    edges |= dict(noise_window=0.5, min_excitation=0.0, actuators=(0,))
+    assert MomentumSettings(**edges).actuators == (0,)
+    assert MomentumSettings(forgetting=0.5).forgetting == 0.5
+    assert MomentumSettings(actuators=(1, 0)).actuators == (1, 0)
+
+
+def test_the_observer_gain_may_reach_one_over_the_sample_time_and_no_further():
+    plant = RobotArm2DOF()  # dt 15 ms
+    assert Momentum(plant, MomentumSettings(compile=False, observer_gain=1 / plant.dt))
+    with pytest.raises(ConfigError) as err:
+        Momentum(plant, MomentumSettings(compile=False, observer_gain=1.5 / plant.dt))
+    assert str(err.value) == "observer_gain: must be <= 1/dt = 66.6667 1/s"
+    with pytest.raises(ConfigError) as err:
+        Momentum(plant, MomentumSettings(compile=False, actuators=(0, 2)))
+    assert str(err.value) == "actuators: the plant has 2 actuators, got [0, 2]"
+
+
+def test_the_cusum_threshold_spreads_the_false_alarm_rate_over_both_sides_of_each_joint():
+    plant = RobotArm2DOF()  # dt 15 ms, two joints
+    diagnoser = Momentum(plant, MomentumSettings(compile=False, test="cusum", shift=0.5))
+    run_length = 3600 / plant.dt * 4 / 0.01  # samples per false alarm of one of 4 tests
+    assert diagnoser.threshold == pytest.approx(cusum_threshold(0.5, run_length), rel=1e-12)
+    assert repr(diagnoser) == f"Momentum(actuators=[0, 1], threshold={diagnoser.threshold:.2f})"
+
+
+def test_one_least_squares_step_with_forgetting_is_the_textbook_update():
+    diagnoser = Momentum(RobotArm2DOF(), MomentumSettings(compile=False, forgetting=0.9))
+    diagnoser._rls(1, np.array([2.0]), 1.5)  # from g 1, covariance 100
+    gain = 100 * 2 / (0.9 + 2 * 100 * 2)
+    assert diagnoser._theta[1, 0] == pytest.approx(1 + gain * (1.5 - 2.0), rel=1e-12)
+    assert diagnoser._cov[1, 0, 0] == pytest.approx((100 - gain * 2 * 100) / 0.9, rel=1e-12)
+    assert diagnoser._theta[0, 0] == 1.0 and diagnoser._cov[0, 0, 0] == 100.0
+
+
+def test_a_refit_is_the_weighted_least_squares_of_the_last_samples_with_bias():
+    excitation = float(np.std([4.0, 2.0, 5.0]))  # joint 1's torque std: on the bound
+    settings = MomentumSettings(compile=False, forgetting=0.5, bias=True, min_excitation=excitation)
+    diagnoser = Momentum(RobotArm2DOF(), settings)
+    u = np.array([1.0, 4.0, 2.0, 5.0])
+    y = np.array([9.0, 3.0, 2.0, 3.5])  # joint 1's targets
+    for uk, yk in zip(u, y):
+        phi = np.array([[0.0, 1.0], [uk, 1.0]])
+        diagnoser._history.append((phi, np.array([0.0, yk])))
+    diagnoser._refit(1, 3)  # the last three: g 0.5, b 1 fits them exactly
+    np.testing.assert_allclose(diagnoser._theta[1], [0.5, 1.0], atol=1e-5)
+    phi = np.stack([u[1:], np.ones(3)], axis=1)
+    info = phi.T @ np.diag([0.25, 0.5, 1.0]) @ phi + 1e-6 * np.eye(2)  # newest weighs 1
+    np.testing.assert_allclose(diagnoser._cov[1], np.linalg.inv(info), rtol=1e-9)
+    assert diagnoser._torque_std[1] == pytest.approx(np.std(u[1:]), rel=1e-12)
+    assert diagnoser.identifiable().tolist() == [False, True]  # torque std 0 and 1.25 N m
+    without_bias = Momentum(RobotArm2DOF(), MomentumSettings(compile=False)).identifiable()
+    assert without_bias.dtype == bool and without_bias.tolist() == [True, True]
+
+
+@pytest.mark.parametrize(("warmup", "warm"), [(0.3, 20), (0.0, 2)])  # at least 2 samples
+def test_the_noise_of_the_lost_torque_is_learnt_from_its_differences_then_tracked_clipped(
+    warmup, warm
+):
+    """Warm-up: the median of (dw)^2 / 2 over min(warmup, noise_window), scaled to a
+    variance (the chi^2(1) median 0.455); then an average over noise_window that
+    clips each new (dw)^2 / 2 at 16 variances (4 sigma)."""
+    plant = RobotArm2DOF()  # dt 15 ms
+    settings = MomentumSettings(
+        compile=False, warmup=warmup, noise_window=1.5, actuators=(0,), false_alarm_rate=1e-6
+    )
+    rng = np.random.default_rng(5)
+    w = 0.2 * rng.standard_normal((60, 2))
+    w[40, 1] += 50.0  # a spike on the joint not diagnosed: clipped, and no alarm
+    diagnoser = Momentum(plant, settings)
+    assert feed(diagnoser, w, plant.dt) == []
+    half_squares = np.diff(np.vstack([np.zeros(2), w]), axis=0) ** 2 / 2
+    variance = np.median(half_squares[:warm], axis=0) / 0.455
+    a = plant.dt / 1.5
+    for square in half_squares[warm:]:
+        variance = (1 - a) * variance + a * np.minimum(square, 16 * variance)
+    np.testing.assert_allclose(diagnoser.diagnostics()["residual_std"], np.sqrt(variance))
+
+
+def loss_on_joint_1(diagnoser, kept=0.6, bias=0.0, onset=100, n=200, seed=0):
+    """Run ``n`` samples whose joint 1 keeps ``kept`` of its torque and gains ``bias`` N m
+    from sample ``onset`` (the model's sample replaced by the truth); the torque varies."""
+    rng = np.random.default_rng(seed)
+    samples = iter(range(10_000))
+
+    def unexplained(x, u, x_next, g, b):
+        k = next(samples)
+        true_g = np.array([1.0, kept if k >= onset else 1.0])
+        true_b = np.array([0.0, bias if k >= onset else 0.0])
+        return (true_g - g) * u + true_b - b + 0.01 * rng.standard_normal(2)
+
+    diagnoser.unexplained = unexplained
+    diagnoser.reset(np.zeros(4))
+    diagnoser.update(0.0, np.zeros(2), np.zeros(4), None)
+    for k in range(n):
+        u = np.array([5.0, 6.0 + 3.0 * np.sin(0.2 * k)])
+        diagnoser.update((k + 1) * 0.015, np.zeros(2), np.zeros(4), u)
+    return diagnoser
+
+
+def test_the_diagnosis_reports_the_diagnosed_joints_gain_and_bias_and_a_withdrawal_resets_them():
+    settings = MomentumSettings(compile=False, warmup=0.3, bias=True, actuators=(1,))
+    diagnoser = loss_on_joint_1(Momentum(RobotArm2DOF(), settings), kept=0.6, bias=2.0)
+    [alarm] = diagnoser.events()
+    assert alarm["actuator"] == 1
+    diagnosis = diagnoser._diagnosis()
+    assert np.isnan(diagnosis.residual[0]) and diagnosis.residual[1] == diagnoser.residual[1]
+    assert diagnosis.alarm.tolist() == [False, True]
+    assert diagnosis.effectiveness[0] == 1.0
+    assert diagnosis.effectiveness[1] == pytest.approx(0.6, abs=0.02)
+    assert diagnosis.bias[1] == pytest.approx(2.0, abs=0.2)
+    u = 6.0 + 3.0 * np.sin(0.2 * 199)  # the last torque on joint 1
+    assert diagnoser.loss[1] == pytest.approx(0.4 * u - 2.0, abs=0.05)  # (1 - g) u - b
+    g, b = diagnoser.planned()
+    assert (
+        g.tolist() == diagnosis.effectiveness.tolist() and b[0] == 0.0 and b[1] == diagnosis.bias[1]
+    )
+    np.testing.assert_array_equal(diagnosis.effectiveness_var, diagnoser._cov[:, 0, 0])
+    np.testing.assert_array_equal(diagnosis.bias_var, diagnoser._cov[:, 1, 1])
+    assert diagnosis.sensor_alarm.dtype == bool and not diagnosis.sensor_alarm.any()
+    diagnoser.withdraw(1)
+    diagnosis = diagnoser._diagnosis()
+    assert diagnoser.events() == [] and not diagnosis.alarm.any()
+    assert diagnosis.effectiveness.tolist() == [1.0, 1.0] and diagnosis.bias[1] == 0.0
+    assert diagnosis.effectiveness_var[1] == 100.0 and diagnosis.bias_var[1] == 100.0
+    assert diagnoser.planned()[1].tolist() == [0.0, 0.0]
+    without_bias = Momentum(RobotArm2DOF(), MomentumSettings(compile=False))._diagnosis()
+    assert without_bias.bias.tolist() == [0.0, 0.0] and np.isnan(without_bias.bias_var).all()
+    fresh = Momentum(RobotArm2DOF(), settings)._diagnosis()  # g 1 and b 0, both uncertain
+    assert fresh.bias.tolist() == [0.0, 0.0] and fresh.bias_var.tolist() == [100.0, 100.0]
+    assert fresh.effectiveness_var.tolist() == [100.0, 100.0]
+
+
+def glr_reference(w, dt, windows, warm_samples, floor, rates):
+    """The broken-line statistic per sample (n, n_u) of the module docstring, without alarms:
+    P_k = sum of w dt; from sample ``warm_samples`` on, T_W = the fitted slope over the last
+    2 W + 1 values of P; sigma_W from the warm-up, then tracked on the calm samples."""
+    lost = np.vstack([np.zeros(w.shape[1]), np.cumsum(w * dt, axis=0)])  # P_0 .. P_n
+    slopes = [broken_line_slope(window) / dt for window in windows]
+    variance = []
+    for a, weights in enumerate(slopes):
+        if a == 0 or warm_samples + 1 >= 3 * len(weights):
+            fits = np.lib.stride_tricks.sliding_window_view(
+                lost[: warm_samples + 1], len(weights), axis=0
+            )
+            variance.append(np.median((fits @ weights) ** 2, axis=0) / 0.455)
+        else:
+            variance.append(variance[-1] / 2)
+    variance = np.array(variance)
+    statistics = np.zeros((len(w), w.shape[1]))
+    longest = np.zeros((len(w), w.shape[1]), int)  # the window of the largest
+    for k in range(warm_samples, len(w) + 1):
+        z = np.zeros((len(windows), w.shape[1]))
+        for a, weights in enumerate(slopes):
+            if k + 1 < len(weights):  # the window reaches back before P_0
+                continue
+            estimate = weights @ lost[k + 1 - len(weights) : k + 1]
+            z[a] = np.abs(estimate) / np.maximum(np.sqrt(variance[a]), floor)
+            calm = z[a] < 3.0
+            tracked = (1 - rates[a]) * variance[a] + rates[a] * estimate**2 / 0.9733
+            variance[a] = np.where(calm, tracked, variance[a])
+        statistics[k - 1] = z.max(axis=0)
+        longest[k - 1] = np.array(windows)[np.argmax(z, axis=0)]
+    return statistics, longest
+
+
+@pytest.mark.parametrize(
+    ("warmup", "warm_samples"),
+    [
+        (0.3, 20),
+        (0.39, 26),
+        (0.0, 12),
+    ],  # 27 samples hold window 4 thrice; 12 fit window 1 ten times
+)
+def test_the_broken_line_statistic_is_the_largest_normalized_slope_over_the_windows(
+    warmup, warm_samples
+):
+    """Against the statistic written out from the docstring, on noise, sample by sample,
+    with windows longer than the warm-up (started at half the variance of the one before)."""
+    plant = RobotArm2DOF()  # dt 15 ms
+    settings = MomentumSettings(
+        compile=False, warmup=warmup, max_window=0.5, noise_window=0.6, noise_floor=0.02
+    )
+    diagnoser = Momentum(plant, settings)
+    assert diagnoser.windows == (1, 2, 4, 8, 16, 32)
+    rng = np.random.default_rng(3)
+    w = 0.1 * rng.standard_normal((150, 2))
+    w[:, 1] *= 0.1  # joint 1 below the noise floor
+    stream = iter(w)
+    diagnoser.unexplained = lambda *args: -next(stream)
+    diagnoser.reset(np.zeros(4))
+    diagnoser.update(0.0, np.zeros(2), np.zeros(4), None)
+    statistics = []
+    for k in range(len(w)):
+        diagnoser.update((k + 1) * plant.dt, np.zeros(2), np.zeros(4), np.ones(2))
+        statistics.append(diagnoser.diagnostics()["glr"])
+    assert diagnoser.events() == []
+    spans = 2 * np.array(diagnoser.windows) + 1
+    rates = plant.dt / np.maximum(0.6, 4 * spans * plant.dt)
+    expected, _ = glr_reference(w, plant.dt, diagnoser.windows, warm_samples, 0.02, rates)
+    np.testing.assert_allclose(statistics, expected, rtol=1e-9, atol=1e-12)
+    first = warm_samples - 1  # the update at the end of the warm-up
+    assert expected[first - 1].max() == 0.0 and expected[first].min() > 0
+
+
+def test_the_alarm_fires_on_the_first_sample_above_the_threshold_and_holds_the_other_joint():
+    """Fitted from the onset of the window that crossed; the other joint's windows restart
+    once the hold (settle) is over."""
+    plant = RobotArm2DOF()  # dt 15 ms
+    settings = MomentumSettings(
+        compile=False, warmup=0.3, max_window=0.5, noise_window=0.6, settle=0.15
+    )
+    diagnoser = Momentum(plant, settings)
+    rng = np.random.default_rng(8)
+    w = 0.1 * rng.standard_normal((120, 2))
+    w[60:, 0] += 0.3  # the loss of joint 0 from sample 61
+    stream = iter(w)
+    diagnoser.unexplained = lambda *args: -next(stream)
+    diagnoser.reset(np.zeros(4))
+    diagnoser.update(0.0, np.zeros(2), np.zeros(4), None)
+    statistics, gains = [], []
+    for k in range(len(w)):
+        diagnoser.update((k + 1) * plant.dt, np.zeros(2), np.zeros(4), np.ones(2))
+        statistics.append(diagnoser.diagnostics()["glr"])
+        gains.append(diagnoser.planned()[0][0])
+    statistics = np.array(statistics)
+    spans = 2 * np.array(diagnoser.windows) + 1
+    rates = plant.dt / np.maximum(0.6, 4 * spans * plant.dt)
+    expected, window = glr_reference(w, plant.dt, diagnoser.windows, 20, 0.05, rates)
+    first = int(np.argmax(expected[:, 0] > diagnoser.threshold))  # update first + 1
+    assert 60 < first < 75 and np.all(expected[:first, 1] <= diagnoser.threshold)
+    [alarm] = diagnoser.events()
+    assert alarm["actuator"] == 0 and alarm["time"] == round((first + 1) * plant.dt, 9)
+    np.testing.assert_allclose(statistics[: first + 1], expected[: first + 1], rtol=1e-9)
+    onset = window[first, 0]
+    y = 1 - w[first + 1 - onset : first + 1, 0]  # g u with u = 1: the fit's targets
+    weights = 0.99 ** np.arange(onset)[::-1]
+    assert alarm["gain"] == pytest.approx(weights @ y / (weights.sum() + 1e-6), rel=1e-9)
+    # refitted 10 samples (at least 10, 0.15 s) later over those samples, whose targets
+    # g u = tau_d + g_hat u are taken with the gain planned then
+    y = np.array(gains[first : first + 10]) - w[first + 1 : first + 11, 0]
+    weights = 0.99 ** np.arange(10)[::-1]
+    assert gains[first + 10] == pytest.approx(weights @ y / (weights.sum() + 1e-6), rel=1e-9)
+    assert gains[first + 9] != pytest.approx(gains[first + 10], rel=1e-9)
+    # held through the update 9 samples (0.135 s) after the alarm's; window 1 spans 3
+    assert np.all(statistics[first + 1 : first + 11, 1] == 0.0)
+    assert np.all(statistics[first + 1 : first + 11, 0] > 0.0)  # the alarmed joint's go on
+    assert statistics[first + 11, 1] > 0.0
+
+
+def test_of_a_longer_state_estimate_only_the_arms_state_is_read():
+    """An estimate with disturbance states after [q, dq] leaves nothing unexplained."""
+    plant = RobotArm2DOF()
+    states, inputs = transient(plant, n=30)
+    longer = np.hstack([states, np.tile([7.0, -3.0], (len(states), 1))])
+    losses = run(Momentum(plant, SETTINGS), longer, inputs, plant.dt)
+    assert np.max(np.abs(losses)) < 1e-6
+
+
+def test_the_model_with_a_gain_and_a_bias_explains_a_sample_under_them():
+    """x_next from the torque g u + b: nothing unexplained with (g, b), and without them
+    about the torque (g - 1) u + b that the healthy model misses."""
+    plant = RobotArm2DOF()
+    diagnoser = Momentum(plant, SETTINGS)
+    x = plant.reset(np.array([0.3, -0.4, 0.5, -0.2]))
+    u = plant.holding_torque(0.3, -0.4) + np.array([4.0, -3.0])
+    g, b = np.array([1.0, 0.6]), np.array([0.0, 2.0])
+    x_next = plant.step(g * u + b)
+    np.testing.assert_allclose(diagnoser.unexplained(x, u, x_next, g, b), 0.0, atol=1e-8)
+    missed = diagnoser.unexplained(x, u, x_next)  # g 1, b 0
+    np.testing.assert_allclose(missed, (g - 1) * u + b, rtol=1e-3, atol=1e-3)
+    mass = np.array(ca.DM(plant.mass_matrix(x[1])))
+    np.testing.assert_allclose(diagnoser.momentum(x), mass @ x[2:], rtol=1e-12)
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0])  # a loss, or a joint stronger than modelled
+def test_the_cusum_on_the_normalized_lost_torque_alarms_and_fits_from_its_change_point(sign):
+    """Against the two-sided CUSUM written out: w / sigma (sigma from the noise tracker)
+    less the drift shift / 2, from the warm-up on; at the alarm the gain is fitted over
+    the samples since that side was last 0, and the other joint is held at 0 for settle."""
+    plant = RobotArm2DOF()  # dt 15 ms
+    settings = MomentumSettings(
+        compile=False, test="cusum", warmup=0.3, noise_window=1.5, shift=1.2, settle=0.15
+    )
+    diagnoser = Momentum(plant, settings)
+    rng = np.random.default_rng(4)
+    w = rng.standard_normal((150, 2))
+    w[:, 0] *= 0.04  # below the noise floor
+    w[60:, 1] += sign * 1.5  # the fault of joint 1 from sample 61
+    stream = iter(w)
+    diagnoser.unexplained = lambda *args: -next(stream)
+    diagnoser.reset(np.zeros(4))
+    diagnoser.update(0.0, np.zeros(2), np.zeros(4), None)
+    statistics = []
+    for k in range(len(w)):
+        diagnoser.update((k + 1) * plant.dt, np.zeros(2), np.zeros(4), np.ones(2))
+        statistics.append(diagnoser.diagnostics()["cusum"])
+    half_squares = np.diff(np.vstack([np.zeros(2), w]), axis=0) ** 2 / 2
+    variance = np.median(half_squares[:20], axis=0) / 0.455
+    a, drift = plant.dt / 1.5, 0.6
+    sums, since, expected, alarm = np.zeros((2, 2)), np.zeros((2, 2), int), [], None
+    for k in range(19, len(w)):  # the variance is known from the 20th sample (0.3 s)
+        if k > 19:
+            variance = (1 - a) * variance + a * np.minimum(half_squares[k], 16 * variance)
+        z = w[k] / np.maximum(np.sqrt(variance), 0.05)
+        for i in (0, 1):
+            sums[i] = max(0.0, sums[i, 0] + z[i] - drift), max(0.0, sums[i, 1] - z[i] - drift)
+            since[i] = np.where(sums[i] > 0, since[i] + 1, 0)
+        expected.append(sums.max(axis=1))
+        if sums.max() > diagnoser.threshold:
+            alarm = k
+            break
+    np.testing.assert_allclose(statistics[19 : alarm + 1], expected, rtol=1e-9)
+    assert 60 < alarm < 80 and np.all(np.array(statistics)[:19] == 0.0)
+    [event] = diagnoser.events()
+    assert event["actuator"] == 1 and event["time"] == round((alarm + 1) * plant.dt, 9)
+    onset = since[1, 0 if sign > 0 else 1]  # the upper side if w rose, else the lower
+    y = 1 - w[alarm + 1 - onset : alarm + 1, 1]
+    weights = 0.99 ** np.arange(onset)[::-1]
+    assert event["gain"] == pytest.approx(weights @ y / (weights.sum() + 1e-6), rel=1e-9)
+    statistics = np.array(statistics)
+    assert np.any(statistics[19:alarm, 0] > 0)
+    assert np.all(statistics[alarm + 1 : alarm + 10, 0] == 0.0)  # 0.15 s from the alarm
+    assert np.any(statistics[alarm + 10 :, 0] > 0)
+
+
+def test_the_registry_builds_the_observer_on_the_plant_and_refuses_no_plant():
+    from toolbox.diagnosers.momentum import ENTRY
+
+    settings = MomentumSettings(compile=False, actuators=(1,))
+    assert ENTRY.settings is MomentumSettings
+    diagnoser = ENTRY.factory(settings, RobotArm2DOF(), None)
+    assert isinstance(diagnoser, Momentum) and diagnoser.settings is settings
+    assert diagnoser.actuators == (1,)
+    with pytest.raises(ConfigError) as err:
+        ENTRY.factory(settings, None, None)
+    assert str(err.value) == "type: the momentum observer needs the plant's model"
+
+
+def stepper(diagnoser):
+    """Start ``diagnoser`` at rest; the function it returns feeds one sample of lost torque
+    w (n_u,) (the model's sample replaced: tau_d from w and the planned gain, u = 1)."""
+    n = diagnoser.n_u
+    state = {"k": 0, "w": np.zeros(n)}
+    diagnoser.unexplained = lambda x, u, x_next, g, b: -state["w"] - (g - 1) * u - b
+    diagnoser.reset(np.zeros(2 * n))
+    diagnoser.update(0.0, np.zeros(n), np.zeros(2 * n), None)
+
+    def step(w):
+        state["k"] += 1
+        state["w"] = np.asarray(w, float)
+        diagnoser.update(state["k"] * diagnoser.dt, np.zeros(n), np.zeros(2 * n), np.ones(n))
+        return diagnoser.diagnostics()
+
+    return step
+
+
+@pytest.mark.parametrize("test", ["glr", "cusum"])
+def test_a_withdrawn_alarm_restarts_the_joints_test_and_releases_the_others(test):
+    settings = MomentumSettings(compile=False, test=test, warmup=0.3, settle=1.0)
+    diagnoser = Momentum(RobotArm2DOF(), settings)
+    step = stepper(diagnoser)
+    rng = np.random.default_rng(2)
+    for _ in range(40):
+        step(0.1 * rng.standard_normal(2))
+    while not diagnoser.alarmed[1]:
+        step([0.1 * rng.standard_normal(), 3.0])
+    statistic = diagnoser.diagnostics()[test]
+    assert statistic[1] > diagnoser.threshold
+    diagnoser.withdraw(1)
+    after = diagnoser.diagnostics()
+    assert after["gain_rls"][1] == 1.0 and diagnoser.planned()[0][1] == 1.0
+    if test == "cusum":
+        assert after["cusum"][1] == 0.0  # restarted
+    first = step([2.0, 0.0])
+    if test == "glr":
+        assert first["glr"][1] == 0.0  # its windows start after the withdrawal
+    step([2.0, 0.0])
+    assert step([2.0, 0.0])[test][0] > 0.0  # joint 0 is tested again: the hold is over
+
+
+@pytest.mark.parametrize("test", ["glr", "cusum"])
+def test_of_two_joints_crossing_on_one_sample_the_first_alarms_and_the_other_is_held(test):
+    settings = MomentumSettings(compile=False, test=test, warmup=0.3)
+    diagnoser = Momentum(RobotArm2DOF(), settings)
+    step = stepper(diagnoser)
+    rng = np.random.default_rng(6)
+    for _ in range(40):
+        step(0.1 * rng.standard_normal(2))
+    statistic = step([50.0, 50.0])[test]
+    assert [e["actuator"] for e in diagnoser.events()] == [0]
+    assert statistic[0] > diagnoser.threshold
+    if test == "cusum":
+        assert statistic[1] == 0.0  # held from the alarm on
+
+
+def test_a_cusum_restarted_by_a_hold_or_a_withdrawal_counts_its_change_point_from_zero():
+    """The fit at an alarm covers the samples since the statistic last left 0: after a
+    hold or a withdrawal, the two samples of the new fault only."""
+    settings = MomentumSettings(compile=False, test="cusum", warmup=0.3, settle=0.15)
+    diagnoser = Momentum(RobotArm2DOF(), settings)
+    step = stepper(diagnoser)
+    rng = np.random.default_rng(9)
+    for _ in range(40):
+        step(0.1 * rng.standard_normal(2))
+    alarmed = step([0.0, 50.0])["cusum"][1]  # joint 1 alarms, joint 0 is held for 0.15 s
+    for _ in range(9):
+        statistic = step([0.5, 0.1 * rng.standard_normal()])["cusum"]
+        assert statistic[0] == 0.0 and statistic[1] != alarmed  # the alarmed joint's goes on
+        alarmed = statistic[1]
+    fit = (0.99 * (1 - 0.5) + (1 - 50.0)) / (1.99 + 1e-6)  # targets g u = 1 - w, u = 1
+    # 0.15 s after the alarm: tested again; above the drift, below the threshold
+    assert step([0.5, 0.0])["cusum"][0] > 0.0
+    assert not diagnoser.alarmed[0]
+    step([50.0, 0.0])
+    assert diagnoser.events()[-1]["actuator"] == 0
+    assert diagnoser.events()[-1]["gain"] == pytest.approx(fit, rel=1e-9)
+    diagnoser.withdraw(1)
+    step([0.0, 0.5])
+    step([0.0, 50.0])
+    assert diagnoser.events()[-1]["actuator"] == 1
+    assert diagnoser.events()[-1]["gain"] == pytest.approx(fit, rel=1e-9)
+
+
+def test_an_alarm_reports_its_time_to_the_nanosecond():
+    diagnoser = Momentum(RobotArm2DOF(), MomentumSettings(compile=False, warmup=0.3))
+    losses = iter([np.zeros(2)] * 40 + [np.array([0.0, 50.0])])
+    diagnoser.unexplained = lambda *args: -next(losses)
+    diagnoser.reset(np.zeros(4))
+    diagnoser.update(0.0, np.zeros(2), np.zeros(4), None)
+    for k in range(41):
+        diagnoser.update((k + 1) * 0.015 + 4e-10, np.zeros(2), np.zeros(4), np.ones(2))
+    assert diagnoser.events()[0]["time"] == 0.615  # 41 samples of 15 ms, plus 0.4 ns
+
+
+def test_the_residual_follows_the_lost_torque_with_the_observer_gain():
+    """r <- r + K dt (w - r): a first-order filter of w; K dt = 1 gives w itself."""
+    rng = np.random.default_rng(10)
+    w = rng.standard_normal((30, 2))
+    for gain, factor in ((20.0, 0.3), (1 / 0.015, 1.0)):
+        diagnoser = Momentum(RobotArm2DOF(), MomentumSettings(compile=False, observer_gain=gain))
+        step, r = stepper(diagnoser), np.zeros(2)
+        for sample in w:
+            r = r + factor * (sample - r)
+            np.testing.assert_allclose(step(sample)["residual"], r, rtol=1e-12, atol=1e-15)
+        np.testing.assert_array_equal(diagnoser._diagnosis().residual, diagnoser.residual)
+
+
+@pytest.mark.parametrize("test", ["glr", "cusum"])
+def test_no_alarm_before_the_warmup_ends_even_with_the_noise_known_sooner(test):
+    settings = MomentumSettings(compile=False, test=test, warmup=0.3, noise_window=0.15)
+    diagnoser = Momentum(RobotArm2DOF(), settings)  # the noise is known after 10 samples
+    step = stepper(diagnoser)
+    rng = np.random.default_rng(11)
+    for _ in range(12):
+        step(0.1 * rng.standard_normal(2))
+    while not diagnoser.events():
+        step([50.0, 0.1 * rng.standard_normal()])
+    assert diagnoser.events()[0]["time"] == 0.3  # the 20th sample
+
+
+def test_the_first_sample_after_a_reset_starts_from_the_reset_state():
+    plant = RobotArm2DOF()
+    states, inputs = transient(plant, n=5)
+    diagnoser = Momentum(plant, SETTINGS)
+    diagnoser.reset(states[0])  # no update without an input first
+    for k in range(1, len(states)):
+        diagnoser.update(k * plant.dt, states[k, :2], states[k], inputs[k - 1])
+        assert np.max(np.abs(diagnoser.loss)) < 1e-6
+    fresh = Momentum(plant, SETTINGS)  # a new observer starts at rest, as the plant here
+    fresh.update(plant.dt, states[1, :2], states[1], inputs[0])
+    assert np.max(np.abs(fresh.loss)) < 1e-6
+
+
+def test_the_first_sample_updates_the_least_squares_of_every_joint_by_one_step():
+    diagnoser = Momentum(RobotArm2DOF(), MomentumSettings(compile=False))
+    stepper(diagnoser)([0.3, -0.2])
+    diagnosis = diagnoser._diagnosis()
+    gain = 100 / (0.99 + 100)  # from g 1, covariance 100, with u = 1 and target g u = 1 - w
+    np.testing.assert_allclose(
+        diagnoser.diagnostics()["gain_rls"], 1 - gain * np.array([0.3, -0.2])
+    )
+    np.testing.assert_allclose(diagnosis.effectiveness_var, (100 - gain * 100) / 0.99)
+
+
+def test_without_settings_the_observer_takes_the_defaults_and_needs_a_rigid_body_model():
+    plant = RobotArm2DOF()
+    diagnoser = Momentum(plant)  # FTNMPC_COMPILE=0 in the tests: nothing compiles
+    assert diagnoser.settings == MomentumSettings() and diagnoser.windows[-1] == 128
+    x = plant.reset(np.array([0.3, -0.4, 0.5, -0.2]))
+    u = np.array([4.0, -3.0])
+    np.testing.assert_allclose(diagnoser.unexplained(x, u, plant.step(u)), 0.0, atol=1e-8)
+    assert np.all(diagnoser.momentum(x) != 0.0)
+    assert diagnoser.output_index == (0, 1) and diagnoser.n_y == 2
+
+    class NoModel:
+        n_x, n_u = 4, 2
+
+        def rigid_body_terms(self):
+            return None
+
+        def __repr__(self):
+            return "NoModel()"
+
+    with pytest.raises(ConfigError) as err:
+        Momentum(NoModel(), SETTINGS)
+    assert err.value.path == ""
+    assert str(err.value) == (
+        "the momentum observer needs an arm with M(q) and n(q, dq); NoModel() has none"
+    )
