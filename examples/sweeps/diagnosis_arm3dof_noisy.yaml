@@ -2,7 +2,7 @@
 # random losses (gain 0.3 to 0.9, any joint, onset 2 to 5 s), 7 s runs, encoders with
 # 0.05 deg noise and the EKF estimating the velocities and the disturbance torques,
 # CasADi's VM (compile: false). Nominal, the gain search, the
-# momentum observer.
+# momentum observer (its broken-line test, and the CUSUM).
 #   toolbox sweep examples/sweeps/diagnosis_arm3dof_noisy.yaml --out runs/sweeps/diagnosis_arm3dof_noisy
 base: ../configs/arm3dof_nominal.yaml
 set:
@@ -24,4 +24,7 @@ variants:
   momentum:
     controller.wrappers:
       - {type: adaptive, actuators: [0, 1, 2], diagnoser: {type: momentum, compile: false}}
+  momentum_cusum:
+    controller.wrappers:
+      - {type: adaptive, actuators: [0, 1, 2], diagnoser: {type: momentum, test: cusum, compile: false}}
 save: full
