@@ -19,13 +19,14 @@ from pathlib import Path
 import numpy as np
 
 from toolbox.campaign.summary import bootstrap_median_ci, bootstrap_rate_ci, chi_sum
+from toolbox.campaign.table import run_folders
 from toolbox.result import Result
 
 
 def load_runs(folder: Path) -> list[dict]:
     """(variant, scenario key, gain, metrics) of each run with a saved result."""
     runs = []
-    for run in sorted((folder / "runs").iterdir()):
+    for run in run_folders(folder):
         if not (run / "result.npz").is_file():
             continue
         info = json.loads((run / "run.json").read_text())

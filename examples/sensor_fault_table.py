@@ -19,12 +19,13 @@ from pathlib import Path
 import numpy as np
 
 from toolbox.campaign.summary import bootstrap_rate_ci
+from toolbox.campaign.table import run_folders
 
 
 def load(folder: Path) -> list[dict]:
     """(variant, ftc metrics) of each finished run of a campaign folder."""
     runs = []
-    for run in sorted((folder / "runs").iterdir()):
+    for run in run_folders(folder):
         if (run / "metrics.json").is_file():
             info = json.loads((run / "run.json").read_text())
             ftc = json.loads((run / "metrics.json").read_text())["ftc"]

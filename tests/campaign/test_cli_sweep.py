@@ -55,6 +55,24 @@ def test_runs_csv_lists_every_run_with_its_swept_keys_and_chi(finished):
             assert key in row
 
 
+def test_a_campaigns_run_folders_are_those_its_index_lists(finished, tmp_path):
+    """A folder left from an earlier version of the sweep (its run id changed) is not
+    one of the campaign's runs; without an index every folder is."""
+    import shutil
+
+    from toolbox.campaign.table import run_folders
+
+    _, out = finished
+    copy = tmp_path / "out"
+    shutil.copytree(out, copy)
+    index = json.loads((copy / "sweep.json").read_text())
+    listed = [copy / "runs" / r["run_id"] for r in index["runs"]]
+    shutil.copytree(listed[0], copy / "runs" / "0000stale0000000")
+    assert run_folders(copy) == listed
+    (copy / "sweep.json").unlink()
+    assert run_folders(copy) == sorted([*listed, copy / "runs" / "0000stale0000000"])
+
+
 def test_sweep_show_prints_the_worst_first_and_filters(finished, capsys):
     _, out = finished
     assert main(["sweep", "show", str(out)]) == 0

@@ -30,6 +30,18 @@ OPTIONAL_COLUMNS = ("tool.rms_mm", "tool.after.rms_mm", "tool.after.max_mm")
 RUNS_CSV = "runs.csv"
 
 
+def run_folders(out: str | Path) -> list[Path]:
+    """The folders of a campaign's own runs, in its order: those its ``sweep.json``
+    lists (a run folder left from an earlier version of the sweep, whose run id
+    changed, is not one of them), or every folder under ``runs/`` without one."""
+    out = Path(out)
+    index = out / "sweep.json"
+    if not index.is_file():
+        return sorted(p for p in (out / "runs").iterdir() if p.is_dir())
+    store = RunStore(out)
+    return [store.path(run["run_id"]) for run in json.loads(index.read_text())["runs"]]
+
+
 def index_records(out: str | Path) -> tuple[list[str], list[dict]]:
     """The variants and run records (as :func:`toolbox.campaign.driver.records`) of a
     campaign folder, from its ``sweep.json`` and the run folders.
