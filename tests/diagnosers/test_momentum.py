@@ -118,16 +118,23 @@ def test_glr_windows_and_threshold_follow_the_settings():
     assert one.windows == (1,)
 
 
-def feed(diagnoser, losses, dt):
-    """Run ``update`` on a loss sequence (n, n_u) given as the unexplained torque."""
+def samples(diagnoser, losses, dt):
+    """Run ``update`` on a loss sequence (n, n_u) given as the unexplained torque, from
+    a reset at rest; yields after each of its n samples."""
     stream = iter(losses)
     diagnoser.unexplained = lambda *args: -next(stream)  # g 1, b 0: w = -tau_d
     n = diagnoser.n_u
     diagnoser.reset(np.zeros(2 * n))
     diagnoser.update(0.0, np.zeros(n), np.zeros(2 * n), None)
-    alarms = []
     for k in range(len(losses)):
         diagnoser.update((k + 1) * dt, np.zeros(n), np.zeros(2 * n), np.ones(n))
+        yield k
+
+
+def feed(diagnoser, losses, dt):
+    """The alarms of :func:`samples` over ``losses``."""
+    alarms = []
+    for _ in samples(diagnoser, losses, dt):
         alarms.extend(e for e in diagnoser.events() if e not in alarms)
     return alarms
 
@@ -521,14 +528,7 @@ def test_the_broken_line_statistic_is_the_largest_normalized_slope_over_the_wind
     rng = np.random.default_rng(3)
     w = 0.1 * rng.standard_normal((150, 2))
     w[:, 1] *= 0.1  # joint 1 below the noise floor
-    stream = iter(w)
-    diagnoser.unexplained = lambda *args: -next(stream)
-    diagnoser.reset(np.zeros(4))
-    diagnoser.update(0.0, np.zeros(2), np.zeros(4), None)
-    statistics = []
-    for k in range(len(w)):
-        diagnoser.update((k + 1) * plant.dt, np.zeros(2), np.zeros(4), np.ones(2))
-        statistics.append(diagnoser.diagnostics()["glr"])
+    statistics = [diagnoser.diagnostics()["glr"] for _ in samples(diagnoser, w, plant.dt)]
     assert diagnoser.events() == []
     spans = 2 * np.array(diagnoser.windows) + 1
     rates = plant.dt / np.maximum(0.6, 4 * spans * plant.dt)
@@ -549,13 +549,8 @@ def test_the_alarm_fires_on_the_first_sample_above_the_threshold_and_holds_the_o
     rng = np.random.default_rng(8)
     w = 0.1 * rng.standard_normal((120, 2))
     w[60:, 0] += 0.3  # the loss of joint 0 from sample 61
-    stream = iter(w)
-    diagnoser.unexplained = lambda *args: -next(stream)
-    diagnoser.reset(np.zeros(4))
-    diagnoser.update(0.0, np.zeros(2), np.zeros(4), None)
     statistics, gains = [], []
-    for k in range(len(w)):
-        diagnoser.update((k + 1) * plant.dt, np.zeros(2), np.zeros(4), np.ones(2))
+    for _ in samples(diagnoser, w, plant.dt):
         statistics.append(diagnoser.diagnostics()["glr"])
         gains.append(diagnoser.planned()[0][0])
     statistics = np.array(statistics)
@@ -622,14 +617,7 @@ def test_the_cusum_on_the_normalized_lost_torque_alarms_and_fits_from_its_change
     w = rng.standard_normal((150, 2))
     w[:, 0] *= 0.04  # below the noise floor
     w[60:, 1] += sign * 1.5  # the fault of joint 1 from sample 61
-    stream = iter(w)
-    diagnoser.unexplained = lambda *args: -next(stream)
-    diagnoser.reset(np.zeros(4))
-    diagnoser.update(0.0, np.zeros(2), np.zeros(4), None)
-    statistics = []
-    for k in range(len(w)):
-        diagnoser.update((k + 1) * plant.dt, np.zeros(2), np.zeros(4), np.ones(2))
-        statistics.append(diagnoser.diagnostics()["cusum"])
+    statistics = [diagnoser.diagnostics()["cusum"] for _ in samples(diagnoser, w, plant.dt)]
     half_squares = np.diff(np.vstack([np.zeros(2), w]), axis=0) ** 2 / 2
     variance = np.median(half_squares[:20], axis=0) / 0.455
     a, drift = plant.dt / 1.5, 0.6
