@@ -59,6 +59,15 @@ def endurance_config(
     return ExperimentConfig.load(data, base_dir=ExperimentConfig.from_yaml(path).base_dir)
 
 
+def yaml_value(text: str, where: str):
+    """``text`` read as a YAML value; a clear exit naming ``where`` if it is not one."""
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as err:
+        kind = err.__class__.__name__
+        raise SystemExit(f"{where}: not a YAML value ({kind}): {text!r}") from None
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("config")
@@ -72,8 +81,8 @@ def main() -> None:
         key, sep, value = item.partition("=")
         if not sep:
             raise SystemExit(f"--set {item!r}: expected KEY=VALUE")
-        overrides[key] = yaml.safe_load(value)
-    diagnoser = yaml.safe_load(args.diagnoser)
+        overrides[key] = yaml_value(value, f"--set {key}")
+    diagnoser = yaml_value(args.diagnoser, "--diagnoser")
     start = time.perf_counter()
     try:
         config = endurance_config(args.config, args.duration, diagnoser, args.gain_ekf, overrides)

@@ -67,6 +67,9 @@ def test_diagnosis_endurance_names_a_bad_key(monkeypatch, capsys):
     args = [config, "--duration", "0.3", "--set", "plant.measurement.nosie_std=1"]
     with pytest.raises(SystemExit, match="nosie_std"):
         run_script("diagnosis_endurance.py", args, monkeypatch, capsys)
+    args = [config, "--duration", "0.3", "--diagnoser", "{type: momentum"]
+    with pytest.raises(SystemExit, match="--diagnoser: not a YAML value"):
+        run_script("diagnosis_endurance.py", args, monkeypatch, capsys)
 
 
 def test_diagnosis_table_scores_saved_runs(tmp_path, monkeypatch, capsys):
