@@ -25,6 +25,12 @@ variants:
     controller.estimator.gains: [0, 1]
     controller.estimator.plan_with_gains: false
     controller.wrappers: [{type: adaptive, actuators: [0, 1], diagnoser: momentum}]
+  # and with the test of the loss signatures in that EKF's innovations beside it
+  momentum_innovation:
+    controller.estimator.gains: [0, 1]
+    controller.estimator.plan_with_gains: false
+    controller.wrappers:
+      - {type: adaptive, actuators: [0, 1], diagnoser: {type: momentum, innovation_test: true}}
   momentum_gain_ekf_cusum:
     controller.estimator.gains: [0, 1]
     controller.estimator.plan_with_gains: false

@@ -20,4 +20,10 @@ variants:
     controller.estimator.gains: [0, 1]
     controller.estimator.plan_with_gains: false
     controller.wrappers: [{type: adaptive, actuators: [0, 1], diagnoser: momentum}]
+  # and with the test of the loss signatures in that EKF's innovations beside it
+  momentum_innovation:
+    controller.estimator.gains: [0, 1]
+    controller.estimator.plan_with_gains: false
+    controller.wrappers:
+      - {type: adaptive, actuators: [0, 1], diagnoser: {type: momentum, innovation_test: true}}
 save: full

@@ -45,6 +45,9 @@ only. Per joint:
   false-alarm rate by Siegmund's approximation of the in-control run length,
   for independent samples. Either way a residual per joint isolates by joint on
   a fully actuated arm;
+* with ``innovation_test``, also the loss signatures in the innovations of the
+  loop's EKF (:mod:`toolbox.diagnosers.signature`), which see a loss before the
+  state estimate has followed it; the false-alarm rate is split between the tests;
 * identification: recursive least squares with forgetting on
   ``tau_d,i + g_hat_i u_i + b_hat_i = g_i u_i (+ b_i)``; refit at the alarm
   from the test's onset (the window's break, or the CUSUM's change point), so
@@ -69,6 +72,7 @@ from toolbox.config_loader import ConfigError, require
 from toolbox.controllers.codegen import FAST_FLAGS, compile_function
 from toolbox.diagnosers.base import Diagnoser, Diagnosis
 from toolbox.diagnosers.cusum import chi2_threshold, cusum_threshold
+from toolbox.diagnosers.signature import SignatureBank
 from toolbox.models.base import rk4
 from toolbox.registry import Entry
 
@@ -151,6 +155,18 @@ class MomentumSettings:
         (at least its least squares' own): loose enough that the filter's small
         moves of that gain are not corrected every sample, tight enough to stop
         the plunge of a weakly observable gain.
+    innovation_test : bool
+        Also test the loop's EKF (``controller.estimator: {type: ekf}``) for each
+        joint's loss signature in its innovations (:mod:`toolbox.diagnosers.signature`):
+        a loss shows there from its first sample, in the momentum only once the state
+        estimate has followed it. The false-alarm rate is split evenly between this
+        test and ``test``; an alarm of this test names the joint with the larger
+        statistic ``innovation_confirm`` samples after the first crossing, with the
+        signature's gain, refined from the momentum ``settle`` s later.
+    innovation_window : float
+        s: the oldest onset the innovation test keeps (one hypothesis per sample).
+    innovation_confirm : int
+        Samples from the innovation test's first crossing to its alarm (0: at once).
     compile : bool
         Compile the model's sample to C (see :mod:`toolbox.controllers.codegen`).
     """
@@ -170,6 +186,9 @@ class MomentumSettings:
     actuators: tuple[int, ...] | None = None
     inform_estimator: bool = True
     healthy_gain_std: float = 0.1
+    innovation_test: bool = False
+    innovation_window: float = 1.0
+    innovation_confirm: int = 1
     compile: bool = True
 
     def __post_init__(self):
@@ -192,6 +211,16 @@ class MomentumSettings:
             f"must be > 0, got {self.healthy_gain_std}",
         )
         require(self.noise_window > 0, "noise_window", f"must be > 0 s, got {self.noise_window}")
+        require(
+            self.innovation_window > 0,
+            "innovation_window",
+            f"must be > 0 s, got {self.innovation_window}",
+        )
+        require(
+            self.innovation_confirm >= 0,
+            "innovation_confirm",
+            f"must be >= 0 samples, got {self.innovation_confirm}",
+        )
         require(self.min_excitation >= 0, "min_excitation", "must be >= 0 N m")
         if self.actuators is not None:
             require(
@@ -249,9 +278,10 @@ class Momentum(Diagnoser):
         self.momentum_function = momentum
         self.ekf = None  # an EKF with gain states to inform (bind)
         self._refresh_samples = max(10, int(round(s.settle / self.dt)))
+        rate = s.false_alarm_rate / (2 if s.innovation_test else 1)  # per hour, per test
         if s.test == "cusum":
             n_tests = 2 * len(actuators)  # two-sided, per joint
-            run_length = HOUR / self.dt * n_tests / s.false_alarm_rate
+            run_length = HOUR / self.dt * n_tests / rate
             self.threshold = cusum_threshold(s.shift, run_length)
         else:
             longest = int(np.floor(s.max_window / self.dt + 1e-9))
@@ -263,15 +293,36 @@ class Momentum(Diagnoser):
                 self._weights[a, -span:] = broken_line_slope(window) / self.dt
             tracking = np.maximum(s.noise_window, 4 * self._spans * self.dt)
             self._rates = (self.dt / tracking)[:, None]
-            tail = s.false_alarm_rate * self.dt / HOUR / (len(self.windows) * len(actuators))
+            tail = rate * self.dt / HOUR / (len(self.windows) * len(actuators))
             self.threshold = float(np.sqrt(chi2_threshold(tail)))
+        self.ages = max(1, int(round(s.innovation_window / self.dt)))
+        tail = rate * self.dt / HOUR / (self.ages * len(actuators))  # one-sided, per hypothesis
+        self.innovation_threshold = float(np.sqrt(chi2_threshold(2 * tail)))
+        self.filter = None  # the EKF whose innovations are tested (bind)
+        self.signatures = None  # its SignatureBank
         self.reset(np.zeros(2 * n))
 
     def bind(self, ekf) -> Momentum:
         """Inform ``ekf`` of the identified gains when it estimates gains (and
-        ``inform_estimator`` is set); any other estimator is left alone."""
+        ``inform_estimator`` is set); with ``innovation_test``, test its innovations.
+
+        Raises
+        ------
+        ConfigError
+            ``innovation_test`` without an EKF in the loop.
+        """
+        from toolbox.estimators.ekf import EKF
+
         if self.settings.inform_estimator and getattr(ekf, "gains", ()):
             self.ekf = ekf
+        if self.settings.innovation_test:
+            if not isinstance(ekf, EKF):
+                raise ConfigError(
+                    "innovation_test",
+                    "tests the EKF's innovations: set controller.estimator: {type: ekf}",
+                )
+            self.filter = ekf
+            self.signatures = SignatureBank(ekf.n_z, self.actuators, self.ages)
         return self
 
     # -- model -------------------------------------------------------------------
@@ -336,6 +387,10 @@ class Momentum(Diagnoser):
         self._torque_std = np.zeros(n)
         self._hold_until = -np.inf  # s: the other joints' tests wait after an alarm
         self._refresh_at = np.full(n, -1)  # per joint: the sample its alarm's fit is refreshed
+        self._crossed = None  # sample of the innovation test's first crossing, until its alarm
+        self.innovation_statistic = np.zeros(n)  # max over onsets of the loss statistic
+        if getattr(self, "signatures", None) is not None:
+            self.signatures.clear()
         if self.settings.test == "glr":
             self._warm_lost = [np.zeros(n)]  # P_0, P_1, ...: sum of w dt, N m s
             self._recent = None  # (longest span, n): the last P_k, once warm
@@ -379,10 +434,13 @@ class Momentum(Diagnoser):
             if self._refresh_at[i] == self._k:
                 self._refit(i, self._refresh_samples)
         self._noise(loss - previous)
+        alarms = int(self.alarmed.sum())
         if s.test == "glr":
             self._glr(t, loss)
         elif t >= s.warmup - 1e-9 and np.all(np.isfinite(self._var)):
             self._test(t, loss)
+        if self.signatures is not None:
+            self._innovation_test(t, u, raised=self.alarmed.sum() > alarms)
         if self.ekf is not None and self.alarmed.any():
             # an alarmed joint at its identified gain, a diagnosed one without an alarm
             # at 1 (the test holds it healthy), each with its estimate's variance
@@ -504,8 +562,47 @@ class Momentum(Diagnoser):
             side = 0 if upper > lower else 1
             self._raise(i, t, int(self._since[i, side]))
 
-    def _raise(self, i: int, t: float, onset: int) -> None:
-        """Alarm on joint i at t (s): hold the others, fit g from ``onset`` samples back.
+    def _innovation_test(self, t: float, u: np.ndarray, raised: bool) -> None:
+        """The loss signatures in the filter's innovations (``innovation_test``).
+
+        The hypotheses of alarmed joints, of joints held after an alarm and of every
+        joint in the sample of another test's alarm are dropped; an alarm follows
+        ``innovation_confirm`` samples after the first crossing of the threshold, on
+        the joint with the larger statistic then, with the signature's gain.
+        """
+        step, bank = self.filter.last_step, self.signatures
+        if step is None or not step["predicted"]:
+            return
+        if all(np.all(np.isfinite(step[key])) for key in ("F", "F_u", "K", "S", "innovation")):
+            bank.update(step, self.filter.H, u)
+        alarmed = self.alarmed[bank.actuators]
+        held = t < self._hold_until - 1e-9
+        if raised or held:
+            bank.clear()
+            self._crossed = None
+        else:
+            bank.clear(np.flatnonzero(alarmed))
+        statistic = bank.statistic()  # (ages, n_a)
+        best = statistic.max(axis=0)
+        self.innovation_statistic = np.zeros(self.n_u)
+        self.innovation_statistic[bank.actuators] = best
+        if t < self.settings.warmup - 1e-9 or alarmed.all():
+            return
+        if self._crossed is None and best.max() > self.innovation_threshold:
+            self._crossed = self._k
+        if self._crossed is None or self._k < self._crossed + self.settings.innovation_confirm:
+            return
+        column = int(np.argmax(np.where(alarmed, -np.inf, best)))
+        age = int(np.argmax(statistic[:, column]))
+        i = int(bank.actuators[column])
+        information = bank.information()[age, column]
+        self._crossed = None
+        self._raise(i, t, age + 1, gain=(1 + bank.loss()[age, column], information))
+        bank.clear()
+
+    def _raise(self, i: int, t: float, onset: int, gain=None) -> None:
+        """Alarm on joint i at t (s): hold the others, fit g from ``onset`` samples back
+        (or take ``gain``: (g, its Fisher information), from the innovation test).
 
         The fit is refreshed ``settle`` s later (at least 10 samples) over the samples
         since the alarm: the first samples after the onset carry the state
@@ -513,7 +610,14 @@ class Momentum(Diagnoser):
         """
         self.alarmed[i] = True
         self._hold_until = t + self.settings.settle
-        self._refit(i, onset)
+        if gain is None:
+            self._refit(i, onset)
+        else:
+            # the momentum's least squares go on from the signature's estimate: its
+            # variance 1 / information in the units of the recursion (noise variance 1)
+            noise = self._var[i] if np.isfinite(self._var[i]) else 1.0
+            self._theta[i] = np.array([gain[0], 0.0][: self._theta.shape[1]])
+            self._cov[i] = np.eye(self._theta.shape[1]) / max(gain[1] * noise, 1e-12)
         self._refresh_at[i] = self._k + self._refresh_samples
         self._events.append(
             {
@@ -574,11 +678,15 @@ class Momentum(Diagnoser):
         """``residual`` (n_u,) N m, ``residual_std`` (n_u,) N m, ``gain_rls`` (n_u,): the
         least-squares effectiveness, alarmed or not; and the test's statistic (n_u,),
         an alarm above :attr:`threshold`: ``glr`` (max over the windows of
-        |T_W| / sigma_W) or ``cusum`` (the larger one-sided CUSUM)."""
+        |T_W| / sigma_W) or ``cusum`` (the larger one-sided CUSUM); with
+        ``innovation_test`` also ``innovation_glr`` (n_u,), the max over the onsets of
+        the loss statistic, against :attr:`innovation_threshold`."""
         if self.settings.test == "glr":
             statistic = {"glr": self.statistic.copy()}
         else:
             statistic = {"cusum": self._cusum.max(axis=1)}
+        if self.settings.innovation_test:
+            statistic["innovation_glr"] = self.innovation_statistic.copy()
         return {
             "gain_rls": self._theta[:, 0].copy(),
             "residual": self.residual.copy(),
