@@ -2,7 +2,8 @@
 # random losses (gain 0.3 to 0.9, any joint, onset 2 to 5 s), 7 s runs, encoders with
 # 0.05 deg noise and the EKF estimating the velocities and the disturbance torques,
 # CasADi's VM (compile: false). Nominal, the gain search, the
-# momentum observer (its broken-line test, and the CUSUM).
+# momentum observer (its broken-line test, and the CUSUM), each also with the test of the
+# loss signatures in the EKF's innovations.
 #   toolbox sweep examples/sweeps/diagnosis_arm3dof_noisy.yaml --out runs/sweeps/diagnosis_arm3dof_noisy
 base: ../configs/arm3dof_nominal.yaml
 set:
@@ -27,4 +28,10 @@ variants:
   momentum_cusum:
     controller.wrappers:
       - {type: adaptive, actuators: [0, 1, 2], diagnoser: {type: momentum, test: cusum, compile: false}}
+  momentum_innovation:
+    controller.wrappers:
+      - {type: adaptive, actuators: [0, 1, 2], diagnoser: {type: momentum, innovation_test: true, compile: false}}
+  momentum_cusum_innovation:
+    controller.wrappers:
+      - {type: adaptive, actuators: [0, 1, 2], diagnoser: {type: momentum, test: cusum, innovation_test: true, compile: false}}
 save: full

@@ -27,4 +27,9 @@ variants:
     controller.estimator.gains: [0, 1]
     controller.estimator.plan_with_gains: false
     controller.wrappers: [{type: adaptive, actuators: [0, 1], diagnoser: momentum}]
+  momentum_innovation:
+    controller.estimator.gains: [0, 1]
+    controller.estimator.plan_with_gains: false
+    controller.wrappers:
+      - {type: adaptive, actuators: [0, 1], diagnoser: {type: momentum, innovation_test: true}}
 save: full

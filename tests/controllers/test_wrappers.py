@@ -411,3 +411,48 @@ def test_robust_settings_and_default_scenarios_errors():
     np.testing.assert_allclose(
         settings.build(registry.BuildContext(inner=CostIsGain())).scenarios, [[1, 1], [0.3, 1]]
     )
+
+
+class PartedPredictor:
+    """A prediction model whose parameters are [bias (1), gain (2), free (2)]."""
+
+    parameters = {"bias": slice(0, 1), "gain": slice(1, 3), "free": slice(3, 5)}
+
+    def part(self, name, key="predictor"):
+        return self.parameters[name]
+
+
+class CostIsGainParted(CostIsGain):
+    """CostIsGain on the parameters [bias, gain, gain, free, free]; its plans carry state."""
+
+    predictor = PartedPredictor()
+
+    def solve(self, x, ref, params, warm_plan=None, deadline=None):
+        solution = super().solve(x, ref, params[1:3], warm_plan, deadline)
+        return dataclasses.replace(solution, carried={bytes(np.asarray(params)): "warm"})
+
+    def model_params(self):
+        return np.ones(5)
+
+
+def test_robust_multiplies_the_gain_part_wherever_the_model_puts_it_and_locks_a_joint():
+    robust = Robust(CostIsGainParted(), scenarios=[[1.0, 1.0], [0.5, 1.0]], locks=[0])
+    np.testing.assert_array_equal(
+        robust.scenarios, [[1, 1, 1, 1, 1], [1, 0.5, 1, 1, 1], [1, 1, 1, 0, 1]]
+    )
+    robust.reset(np.zeros(4))
+    solution = robust.solve(np.zeros(4), np.zeros((1, 2)), np.ones(5))
+    assert len(solution.carried) == 3  # every scenario's carried state, for the next solve
+    with pytest.raises(ValueError, match="locks: joint 2 out of range"):
+        Robust(CostIsGainParted(), scenarios=[[1.0, 1.0]], locks=[2])
+
+
+def test_robust_locks_need_a_prediction_model_and_distinct_joints():
+    with pytest.raises(ValueError, match="^locks: the inner controller has no prediction model$"):
+        Robust(CostIsGain(), scenarios=[[1.0, 1.0]], locks=[0])
+    distinct = r"^locks: must be distinct joint indices >= 0, got \[-1\]"
+    with pytest.raises(ConfigError, match=distinct):
+        RobustSettings(locks=(-1,))
+    with pytest.raises(ConfigError, match=r"^locks: .*got \[1, 1\]"):
+        RobustSettings(locks=(1, 1))
+    assert RobustSettings(locks=(0,)).locks == (0,)

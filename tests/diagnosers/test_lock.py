@@ -105,7 +105,7 @@ def test_robust_plans_against_a_locked_joint_scenario(arm):
     plans = solution.extra[robust._key]["plans"]
     assert not np.allclose(plans[0], plans[1])
     assert len(solution.tracked_params) == 2
-    with pytest.raises(ConfigError, match="no 'free' parameters"):
+    with pytest.raises(ConfigError, match="^locks: .*no 'free' parameters"):
         Robust(nmpc(arm, lock_mask=False), scenarios=[[1.0, 1.0]], locks=[1])
     with pytest.raises(ValueError, match="locks: joint 2 out of range"):
         Robust(inner, scenarios=[[1.0, 1.0]], locks=[2])
