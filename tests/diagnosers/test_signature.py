@@ -126,3 +126,30 @@ def test_in_the_loop_a_loss_is_named_within_a_tenth_of_a_second_with_its_gain(jo
     assert result.stats["gain_hat"][-1, 1 - joint] == 1.0
     statistic = result.stats["innovation_glr"]
     assert statistic.shape == (len(result.time) - 1, 2)
+
+
+def test_the_alarm_waits_innovation_confirm_samples_and_then_holds_the_other_joint():
+    fault = {"type": "loss", "actuator": 0, "gain": 0.5, "start_time": 2.0}
+    times, results = {}, {}
+    for confirm in (0, 2):
+        diagnoser = {
+            "type": "momentum",
+            "compile": False,
+            "innovation_test": True,
+            "innovation_confirm": confirm,
+        }
+        results[confirm] = result = noisy_loop([fault], diagnoser, duration=2.8)
+        alarms = [e for e in result.events if e["type"] == "fault_alarm"]
+        assert [e["actuator"] for e in alarms] == [0]
+        times[confirm] = alarms[0]["time"]
+    # the loop is the same until the first alarm: the crossing comes on the same sample
+    assert times[2] - times[0] == pytest.approx(2 * DT, abs=1e-9)
+    result = results[0]
+    k = int(round(times[0] / DT))
+    statistic = result.stats["innovation_glr"]
+    threshold = Momentum(RobotArm2DOF(), MomentumSettings(compile=False, innovation_test=True))
+    assert statistic[k, 0] > threshold.innovation_threshold >= statistic[k - 1].max()
+    held = round(0.5 / DT)  # settle: after the alarm's sample the other joint's tests wait
+    np.testing.assert_array_equal(statistic[k + 1 : k + held, 1], 0.0)
+    assert np.all(statistic[k + 1 :, 0] == 0.0)  # an alarmed joint is not tested again
+    assert np.any(statistic[k + held + 1 :, 1] != 0.0)
