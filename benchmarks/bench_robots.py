@@ -7,7 +7,8 @@ one joint, the adaptive NMPC over every actuator with the ``rti`` optimizer,
 compiled. The adaptive wrapper's diagnoser is the paper's gain search on the 2-DOF
 arm and the momentum observer on the URDF arms (the other one is a variant row).
 The URDF arms' predictor takes one RK4 step per sample (``--substeps``), their
-plant four (the momentum observer's model is the plant's sampled model). Per arm:
+plant four, their momentum observer's model one (``--momentum-substeps``; a variant
+row has it on the plant's four). Per arm:
 
 - the compile time of the first build (a fresh compile cache, unless
   ``--reuse-cache``; wall per function, and the compiler's CPU) and of a second build
@@ -118,7 +119,9 @@ def make_config(
 ):
     """The arm's experiment: sine on every joint, 50 % loss on one joint at duration / 4,
     adaptive NMPC over every actuator. ``options``: ``substeps`` (the URDF arms'
-    predictor's RK4 sub-steps per sample), ``diagnoser`` (the adaptive wrapper's)."""
+    predictor's RK4 sub-steps per sample), ``diagnoser`` (the adaptive wrapper's),
+    ``momentum_substeps`` (the URDF arms' momentum observer's model; 0 or None: the
+    plant's)."""
     options = options or {}
     spec = ARMS[arm]
     n = len(spec["reference"]["offset_deg"])
@@ -140,6 +143,8 @@ def make_config(
         wrapper["compile"] = compile_
     else:
         wrapper["diagnoser"] = {"type": diagnoser, "compile": compile_}
+        if spec["plant"] is not None and options.get("momentum_substeps"):
+            wrapper["diagnoser"]["n_substeps"] = options["momentum_substeps"]
     if spec["plant"] is not None:
         home = np.deg2rad(spec["home"]).tolist()
         data["plant"] = {**spec["plant"], "initial_state": home + [0.0] * n}
@@ -407,6 +412,19 @@ def bench_arm(
     _print_variant(arm, f"rti, adaptive with {other}", row[f"rti_{other}"], row["rti"])
     _print_identification(row[f"rti_{other}"]["identification"])
 
+    if ARMS[arm]["plant"] is not None and options.get("momentum_substeps"):
+        plants = {**options, "momentum_substeps": None}  # the momentum on the plant's steps
+        variant = assemble(make_config(arm, duration, options=plants))
+        row["rti_momentum_plant_substeps"], plant_result = run(variant, duration)
+        entry = row["rti_momentum_plant_substeps"]
+        entry["compiled"] = compile_records(variant)
+        entry["identification"] = identification(plant_result, ARMS[arm]["fault"], dt)
+        entry["part_us"] = part_times(variant)
+        entry["same_as_rti"] = same_values(result, plant_result)
+        _print_variant(arm, "rti, the momentum on the plant's sub-steps", entry, row["rti"])
+        _print_identification(entry["identification"])
+        del variant
+
     vm_duration = vm_steps * dt
     vm = assemble(make_config(arm, vm_duration, compile_=False, options=options))
     row["rti_vm"], _ = run(vm, vm_duration)
@@ -500,6 +518,12 @@ def main(argv=None) -> int:
         help="the adaptive wrapper's diagnoser on every arm (default: search on the 2-DOF arm, "
         "momentum on the URDF arms)",
     )
+    parser.add_argument(
+        "--momentum-substeps",
+        type=int,
+        default=1,
+        help="RK4 sub-steps of the URDF arms' momentum observer's model (0: the plant's)",
+    )
     parser.add_argument("--skip-variants", action="store_true", help="the rti rows only")
     parser.add_argument(
         "--large-flags",
@@ -517,7 +541,11 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory(prefix="bench-robots-") as fresh:
         for arm in args.arms:
             cache = codegen.cache_dir() if args.reuse_cache else Path(fresh) / arm
-            options = {"substeps": args.substeps, "diagnoser": args.diagnoser}
+            options = {
+                "substeps": args.substeps,
+                "diagnoser": args.diagnoser,
+                "momentum_substeps": args.momentum_substeps or None,
+            }
             out["arms"][arm] = bench_arm(
                 arm, args.duration, args.vm_steps, cache, options, not args.skip_variants
             )
@@ -527,6 +555,7 @@ def main(argv=None) -> int:
         "vm_steps": args.vm_steps,
         "substeps": args.substeps,
         "diagnoser": args.diagnoser,
+        "momentum_substeps": args.momentum_substeps,
         "large_flags": " ".join(codegen.LARGE_FLAGS),
         "hot_flags": " ".join(codegen.HOT_FLAGS),
     }

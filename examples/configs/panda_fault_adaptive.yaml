@@ -15,7 +15,7 @@ plant:
   type: urdf
   params: {robot: panda}
   n_substeps: 4   # RK4 sub-steps of the simulation: within 3e-7 deg per sample of 20 (the
-                  # default); the momentum observer's model is this sampled model, kept small
+                  # default)
   # Franka's "ready" posture, deg [0, -45, 0, -135, 0, 90, 45] (UrdfArm.from_robot("panda").home)
   initial_state: [0.0, -0.7854, 0.0, -2.3562, 0.0, 1.5708, 0.7854,
                   0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
@@ -42,4 +42,4 @@ controller:
   wrappers:
     - type: adaptive
       actuators: [0, 1, 2, 3, 4, 5, 6]   # every joint: which one failed is not known
-      diagnoser: {type: momentum, compile: true}
+      diagnoser: {type: momentum, compile: true, n_substeps: 1}   # its model: one RK4 step

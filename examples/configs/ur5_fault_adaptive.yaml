@@ -13,7 +13,7 @@ plant:
   type: urdf
   params: {robot: ur5}
   n_substeps: 4   # RK4 sub-steps of the simulation: within 1e-8 deg per sample of 20 (the
-                  # default); the momentum observer's model is this sampled model, kept small
+                  # default)
   # the UR "home" posture, deg [0, -90, 90, -90, -90, 0], at rest
   initial_state: [0.0, -1.5708, 1.5708, -1.5708, -1.5708, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
 reference:
@@ -39,4 +39,4 @@ controller:
   wrappers:
     - type: adaptive
       actuators: [0, 1, 2, 3, 4, 5]     # every joint: which one failed is not known
-      diagnoser: {type: momentum, compile: true}
+      diagnoser: {type: momentum, compile: true, n_substeps: 1}   # its model: one RK4 step

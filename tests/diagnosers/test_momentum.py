@@ -831,3 +831,15 @@ def test_without_settings_the_observer_takes_the_defaults_and_needs_a_rigid_body
     assert str(err.value) == (
         "the momentum observer needs an arm with M(q) and n(q, dq); NoModel() has none"
     )
+
+
+def test_fewer_model_sub_steps_make_a_smaller_sample_with_a_small_model_error():
+    plant = RobotArm2DOF()  # 20 RK4 sub-steps per sample
+    states, inputs = transient(plant)
+    exact = Momentum(plant, SETTINGS)
+    coarse = Momentum(plant, MomentumSettings(compile=False, warmup=0.3, n_substeps=2))
+    assert coarse.sample_function.n_instructions() < exact.sample_function.n_instructions() / 5
+    losses = run(coarse, states, inputs, plant.dt)
+    assert 1e-6 < np.max(np.abs(losses)) < 0.05  # N m: the model's error, not a fault's size
+    with pytest.raises(ConfigError, match="^n_substeps"):
+        MomentumSettings(n_substeps=0)

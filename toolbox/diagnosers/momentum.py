@@ -7,8 +7,9 @@ change over a sample is the applied torque plus terms of the model, joint by
 joint. The observer is built on the *sampled* plant, exactly: from the estimate
 x(k), with the torque u(k) held, the model's momentum after one sample,
 ``p_model(k + 1; g, b) = p(F(x(k), g * u(k) + b))``, comes from the plant's own
-discretization F (RK4 with the plant's sub-steps on the plant's M(q) and
-n(q, dq)), so that on the plant's own model a fault-free sample leaves
+discretization F (RK4 with the plant's sub-steps, unless ``n_substeps`` says
+otherwise, on the plant's M(q) and n(q, dq)), so that on the plant's own model a
+fault-free sample leaves
 nothing unexplained (to machine precision from the true state; a rectangle
 rule on ``dp/dt`` would leave errors of the size of a fault in fast moves).
 What the model with the current (g_hat, b_hat) misses,
@@ -167,6 +168,12 @@ class MomentumSettings:
         s: the oldest onset the innovation test keeps (one hypothesis per sample).
     innovation_confirm : int
         Samples from the innovation test's first crossing to its alarm (0: at once).
+    n_substeps : int or None
+        RK4 sub-steps of the observer's sampled model per sample; None: the plant's
+        (the model is then the plant's own step). Fewer make the model's sample
+        cheaper (its cost grows with them) at a small model error: 1 instead of the
+        plant's 4 on the URDF arms changes a fault-free sample's lost torque by far
+        less than the readings' noise.
     compile : bool
         Compile the model's sample to C (see :mod:`toolbox.controllers.codegen`).
     """
@@ -189,6 +196,7 @@ class MomentumSettings:
     innovation_test: bool = False
     innovation_window: float = 1.0
     innovation_confirm: int = 1
+    n_substeps: int | None = None
     compile: bool = True
 
     def __post_init__(self):
@@ -211,6 +219,11 @@ class MomentumSettings:
             f"must be > 0, got {self.healthy_gain_std}",
         )
         require(self.noise_window > 0, "noise_window", f"must be > 0 s, got {self.noise_window}")
+        require(
+            self.n_substeps is None or self.n_substeps >= 1,
+            "n_substeps",
+            f"must be >= 1 (or null: the plant's), got {self.n_substeps}",
+        )
         require(
             self.innovation_window > 0,
             "innovation_window",
@@ -269,7 +282,7 @@ class Momentum(Diagnoser):
             f"must be <= 1/dt = {1 / self.dt:g} 1/s",
         )
         self._mass, self._bias = terms
-        sample = self._build_sample(plant.n_substeps)
+        sample = self._build_sample(plant.n_substeps if s.n_substeps is None else s.n_substeps)
         momentum = self._build_momentum()
         if s.compile:
             sample = compile_function(sample, flags=FAST_FLAGS)
