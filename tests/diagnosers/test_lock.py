@@ -5,6 +5,7 @@ import pytest
 
 from toolbox.config_loader import ConfigError
 from toolbox.controllers.adaptive import Adaptive
+from toolbox.controllers.base import Controller
 from toolbox.controllers.nmpc import NMPC, NMPCSettings
 from toolbox.controllers.optimizers import Sqp, SqpSettings
 from toolbox.diagnosers.lock import LockDiagnoser, LockSettings
@@ -172,3 +173,60 @@ def test_the_mass_matrix_isolates_a_lock_the_coupling_spreads(arm):
             diagnosis = diagnoser.update(k * DT, x[:2], x, None if k == 0 else u)
         found[name] = np.flatnonzero(diagnosis.locked).tolist()
     assert found == {"velocity": [1], "torque": [0]}
+
+
+class PlanRecorder(Controller):
+    """An inner controller on a model with biases whose own parameters are integers
+    (gains 1 and 2, biases 0): it records the u0 it is reset with."""
+
+    dt, preview, output_index = 0.015, 0, (0, 1)
+
+    class predictor:  # noqa: N801 - a stand-in for a prediction model
+        n_u, n_p = 2, 4
+        parameters = {"gain": slice(0, 2), "bias": slice(2, 4)}
+
+    def __init__(self):
+        self.reset_with = None
+
+    def reset(self, x0, u0=None):
+        self.reset_with = u0
+
+    def observe(self, x):
+        pass
+
+    def solve(self, x, ref, params, warm_plan=None, deadline=None):
+        raise NotImplementedError
+
+    def model_params(self):
+        return [1, 2, 0, 0]
+
+
+def test_adaptive_multiplies_the_inner_gains_and_passes_the_reset_on():
+    from toolbox.controllers.adaptive import Adaptive
+    from toolbox.diagnosers.base import Diagnoser, Diagnosis
+
+    class Fixed(Diagnoser):  # g = 0.8 on tau2 with an alarm and b = 3 N m
+        n_u, n_y = 2, 2
+
+        def reset(self, x0):
+            pass
+
+        def update(self, t, y, x_hat, u_applied):
+            out = Diagnosis.healthy(2, 2)
+            out.alarm[:] = [False, True]
+            out.effectiveness[:] = [1.0, 0.8]
+            out.bias[:] = [5.0, 3.0]
+            return out
+
+        def events(self):
+            return []
+
+    inner = PlanRecorder()
+    adaptive = Adaptive(inner, AdaptiveSettingsFor([0, 1]), diagnoser=Fixed())
+    adaptive.reset(np.zeros(4), u0=np.array([1.0, -1.0]))
+    np.testing.assert_array_equal(inner.reset_with, [1.0, -1.0])
+    np.testing.assert_array_equal(adaptive.model_params(), [1.0, 2.0, 0.0, 0.0])  # no diagnosis
+    adaptive.observe(np.zeros(4))
+    params = adaptive.model_params()
+    assert params.dtype == float
+    np.testing.assert_array_equal(params, [1.0, 1.6, 0.0, 3.0])  # the inner's 2 times 0.8
