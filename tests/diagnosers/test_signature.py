@@ -153,3 +153,19 @@ def test_the_alarm_waits_innovation_confirm_samples_and_then_holds_the_other_joi
     np.testing.assert_array_equal(statistic[k + 1 : k + held, 1], 0.0)
     assert np.all(statistic[k + 1 :, 0] == 0.0)  # an alarmed joint is not tested again
     assert np.any(statistic[k + held + 1 :, 1] != 0.0)
+
+
+def test_a_loss_beyond_the_actuators_torque_is_held_to_g_zero():
+    """The yaw joint of an upright arm at rest needs no torque: its signature is tiny, and
+    an unbounded fit explains another joint's loss with a gain far below 0."""
+    bank = SignatureBank(4, [0, 1], ages=4)
+    bank._live[:] = True
+    bank._d[:] = [[-2.0, -0.5]] * 4  # fits: g - 1 = -2 (impossible) and -0.5
+    bank._c[:] = [[1.0, 1.0]] * 4
+    statistic = bank.statistic()
+    np.testing.assert_allclose(statistic[0], [np.sqrt(2 * 2.0 - 1.0), 0.5])  # 2 log LR at g = 0
+    np.testing.assert_allclose(bank.loss()[0], [-1.0, -0.5])
+    bank._d[:] = -1.0  # exactly g = 0: both forms agree
+    np.testing.assert_allclose(bank.statistic()[0], [1.0, 1.0])
+    bank._d[:] = 0.5  # a gain above 1 is no loss
+    assert np.all(bank.statistic() < 0) and np.all(bank.loss() == 0)

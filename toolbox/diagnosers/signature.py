@@ -11,11 +11,16 @@ and the innovations gain the mean ``(g_i - 1) H Gamma_k``: the signature of a
 loss on actuator i with onset theta (Willsky and Jones' generalized likelihood
 ratio for a jump in a Kalman filter). With the innovation covariance S_k of the
 filter, the accumulations ``d = sum rho^T S^-1 nu`` and ``c = sum rho^T S^-1
-rho`` (rho = H Gamma) give the maximum-likelihood loss ``g_i - 1 = d / c`` and
-the statistic ``-d / sqrt(c)``: standard normal without a fault, if the
-innovations are the white noise of covariance S the filter assumes, and large
-and positive for a loss. One hypothesis starts each sample; the bank holds the
-onsets of the last ``ages`` samples, for every actuator.
+rho`` (rho = H Gamma) give the maximum-likelihood loss ``g_i - 1 = d / c``, held
+to a possible one (``g`` in [0, 1]), and the generalized likelihood ratio of that
+loss against none, ``2 log LR = 2 (g - 1) d - (g - 1)^2 c``. Its square root is
+``-d / sqrt(c)`` while the loss is possible: standard normal without a fault, if the
+innovations are the white noise of covariance S the filter assumes, and large and
+positive for a loss. Held to g >= 0, a hypothesis whose signature is too small to
+explain the innovations with a possible loss (an actuator with almost no torque)
+scores lower than its unbounded fit would, so it does not take the alarm from the
+actuator that lost. One hypothesis starts each sample; the bank holds the onsets of
+the last ``ages`` samples, for every actuator.
 
 The test is matched to the filter's own response: where a residual built from
 the state estimate sees a loss only once the estimate has followed it (several
@@ -78,14 +83,23 @@ class SignatureBank:
         self._gamma = np.einsum("ij,ajk->aik", correction, prior)
 
     def statistic(self) -> np.ndarray:
-        """(ages, n_a): -d / sqrt(c) per onset and actuator (0 for hypotheses without data)."""
+        """(ages, n_a): sqrt(2 log LR) of each onset and actuator's possible loss, signed:
+        ``-d / sqrt(c)`` while ``g`` stays in [0, 1], ``sqrt(-2 d - c)`` where the fit
+        would go below 0 (continuous at g = 0), 0 for hypotheses without data; negative
+        where the fit is a gain above 1."""
         informed = self._live & (self._c > 0)
-        return np.where(informed, -self._d / np.sqrt(np.where(informed, self._c, 1.0)), 0.0)
+        c = np.where(informed, self._c, 1.0)
+        unbounded = -self._d / np.sqrt(c)
+        held = np.sqrt(np.maximum(-2 * self._d - c, 0.0))  # at g = 0: 2 d (-1) - c
+        beyond = -self._d / c > 1.0
+        return np.where(informed, np.where(beyond, held, unbounded), 0.0)
 
     def loss(self) -> np.ndarray:
-        """(ages, n_a): the maximum-likelihood g - 1 of each hypothesis (0 without data)."""
+        """(ages, n_a): the maximum-likelihood g - 1 of each hypothesis, held to [-1, 0]
+        (0 without data)."""
         informed = self._live & (self._c > 0)
-        return np.where(informed, self._d / np.where(informed, self._c, 1.0), 0.0)
+        fit = self._d / np.where(informed, self._c, 1.0)
+        return np.where(informed, np.clip(fit, -1.0, 0.0), 0.0)
 
     def information(self) -> np.ndarray:
         """(ages, n_a): c, the Fisher information on g - 1 of each hypothesis."""
