@@ -51,6 +51,7 @@ MODULES = {
     "ekf": "toolbox/estimators/ekf.py",
     "adaptive": "toolbox/controllers/adaptive.py",
     "diagnosers.cusum": "toolbox/diagnosers/cusum.py",
+    "diagnosers.signature": "toolbox/diagnosers/signature.py",
     "diagnosers.search": "toolbox/diagnosers/search.py",
     "diagnosers.momentum": "toolbox/diagnosers/momentum.py",
     "diagnosers.lock": "toolbox/diagnosers/lock.py",
