@@ -215,8 +215,8 @@ def sx_counts(rig) -> dict:
                 if f.is_a("SXFunction")
             )
         if diagnoser is not None and hasattr(diagnoser, "_build_sample"):
-            sample = diagnoser._build_sample(rig.plant.n_substeps)
-            counts["momentum_sample"] = int(sample.n_instructions())
+            substeps = diagnoser.settings.n_substeps or rig.plant.n_substeps
+            counts["momentum_sample"] = int(diagnoser._build_sample(substeps).n_instructions())
     return counts
 
 
