@@ -230,3 +230,43 @@ def test_adaptive_multiplies_the_inner_gains_and_passes_the_reset_on():
     params = adaptive.model_params()
     assert params.dtype == float
     np.testing.assert_array_equal(params, [1.0, 1.6, 0.0, 3.0])  # the inner's 2 times 0.8
+
+
+def test_a_monitor_resets_its_diagnoser_on_the_state_and_sums_their_non_finite_counts():
+    from toolbox.controllers.adaptive import Monitor
+    from toolbox.diagnosers.base import Diagnoser, Diagnosis
+
+    class Counting(Diagnoser):
+        n_u, n_y = 2, 2
+
+        def __init__(self, own):
+            self.own, self.reset_with = own, None
+
+        def reset(self, x0):
+            self.reset_with = x0
+
+        def update(self, t, y, x_hat, u_applied):
+            return Diagnosis.healthy(2, 2)
+
+        def events(self):
+            return []
+
+        def diagnostics(self):
+            return dict(self.own)
+
+    class Reporting(PlanRecorder):
+        def __init__(self, own):
+            super().__init__()
+            self.own = own
+
+        def diagnostics(self):
+            return dict(self.own)
+
+    diagnoser = Counting({"non_finite": 3, "residual": 1.0})
+    monitor = Monitor(Reporting({"non_finite": 2, "cost": 4.0}), diagnoser)
+    monitor.reset([0, 1, 0, 0])
+    assert isinstance(diagnoser.reset_with, np.ndarray) and diagnoser.reset_with.dtype == float
+    np.testing.assert_array_equal(diagnoser.reset_with, [0, 1, 0, 0])
+    assert monitor.diagnostics() == {"non_finite": 5, "cost": 4.0, "residual": 1.0}
+    quiet = Monitor(Reporting({"cost": 4.0}), Counting({}))
+    assert quiet.diagnostics() == {"cost": 4.0, "non_finite": 0}
