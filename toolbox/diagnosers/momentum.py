@@ -163,7 +163,8 @@ class MomentumSettings:
         estimate has followed it. The false-alarm rate is split evenly between this
         test and ``test``; an alarm of this test names the joint with the larger
         statistic ``innovation_confirm`` samples after the first crossing, with the
-        signature's gain, refined from the momentum ``settle`` s later.
+        signature's gain or the momentum's fit from the onset, whichever has the smaller
+        variance, refined from the momentum ``settle`` s later.
     innovation_window : float
         s: the oldest onset the innovation test keeps (one hypothesis per sample).
     innovation_confirm : int
@@ -581,7 +582,8 @@ class Momentum(Diagnoser):
         The hypotheses of alarmed joints, of joints held after an alarm and of every
         joint in the sample of another test's alarm are dropped; an alarm follows
         ``innovation_confirm`` samples after the first crossing of the threshold, on
-        the joint with the larger statistic then, with the signature's gain.
+        the joint with the larger statistic then, with the signature's gain (or the
+        momentum's fit, see :meth:`_raise`).
         """
         step, bank = self.filter.last_step, self.signatures
         if step is None or not step["predicted"]:
@@ -614,8 +616,9 @@ class Momentum(Diagnoser):
         bank.clear()
 
     def _raise(self, i: int, t: float, onset: int, gain=None) -> None:
-        """Alarm on joint i at t (s): hold the others, fit g from ``onset`` samples back
-        (or take ``gain``: (g, its Fisher information), from the innovation test).
+        """Alarm on joint i at t (s): hold the others, fit g from ``onset`` samples back;
+        ``gain`` (g, its Fisher information), from the innovation test, replaces that
+        fit when its variance is the smaller.
 
         The fit is refreshed ``settle`` s later (at least 10 samples) over the samples
         since the alarm: the first samples after the onset carry the state
@@ -623,12 +626,12 @@ class Momentum(Diagnoser):
         """
         self.alarmed[i] = True
         self._hold_until = t + self.settings.settle
-        if gain is None:
-            self._refit(i, onset)
-        else:
-            # the momentum's least squares go on from the signature's estimate: its
-            # variance 1 / information in the units of the recursion (noise variance 1)
-            noise = self._var[i] if np.isfinite(self._var[i]) else 1.0
+        self._refit(i, onset)
+        noise = self._var[i] if np.isfinite(self._var[i]) else 1.0
+        if gain is not None and 1.0 / max(gain[1], 1e-300) < noise * self._cov[i, 0, 0]:
+            # the signature's estimate is the better one (a joint with little torque
+            # has a tiny signature and a poor one): the least squares go on from it,
+            # with its variance 1 / information in the recursion's units
             self._theta[i] = np.array([gain[0], 0.0][: self._theta.shape[1]])
             self._cov[i] = np.eye(self._theta.shape[1]) / max(gain[1] * noise, 1e-12)
         self._refresh_at[i] = self._k + self._refresh_samples
