@@ -181,9 +181,14 @@ class PlanRecorder(Controller):
 
     dt, preview, output_index = 0.015, 0, (0, 1)
 
-    class predictor:  # noqa: N801 - a stand-in for a prediction model
+    class Model:  # a stand-in for a prediction model with gains and biases
         n_u, n_p = 2, 4
         parameters = {"gain": slice(0, 2), "bias": slice(2, 4)}
+
+        def part(self, name, key="predictor"):
+            return AnalyticPredictor.part(self, name, key)
+
+    predictor = Model()
 
     def __init__(self):
         self.reset_with = None
@@ -270,3 +275,128 @@ def test_a_monitor_resets_its_diagnoser_on_the_state_and_sums_their_non_finite_c
     assert monitor.diagnostics() == {"non_finite": 5, "cost": 4.0, "residual": 1.0}
     quiet = Monitor(Reporting({"cost": 4.0}), Counting({}))
     assert quiet.diagnostics() == {"cost": 4.0, "non_finite": 0}
+
+
+def test_a_monitor_feeds_its_diagnoser_the_readings_the_estimate_the_time_and_the_input():
+    from toolbox.controllers.adaptive import Monitor
+    from toolbox.controllers.base import Solution
+    from toolbox.diagnosers.base import Diagnoser, Diagnosis
+
+    class Recording(Diagnoser):
+        n_u, n_y = 2, 2
+
+        def __init__(self):
+            self.calls = []
+
+        def reset(self, x0):
+            self.calls = []
+
+        def update(self, t, y, x_hat, u_applied):
+            self.calls.append((t, y, x_hat, u_applied))
+            return Diagnosis.healthy(2, 2)
+
+        def events(self):
+            return []
+
+    class Committing(PlanRecorder):
+        output_index = (1, 0)  # the readings are the two angles, in this order
+
+        def commit(self, solution):
+            return solution.u
+
+    diagnoser = Recording()
+    monitor = Monitor(Committing(), diagnoser)
+    monitor.reset(np.zeros(4))
+    monitor.observe([1, 2, 3, 4])
+    monitor.commit(Solution(u=np.array([5, 6]), params=np.ones(2), cost=0.0))
+    monitor.observe([2, 3, 4, 5])
+    (t0, y0, x0, u0), (t1, y1, x1, u1) = diagnoser.calls
+    assert (t0, t1) == (0.0, 0.015) and u0 is None
+    np.testing.assert_array_equal(y0, [2.0, 1.0])
+    assert x0.dtype == float and y1.dtype == float
+    np.testing.assert_array_equal(x1, [2.0, 3.0, 4.0, 5.0])
+    assert u1.dtype == float
+    np.testing.assert_array_equal(u1, [5.0, 6.0])
+
+    class Undated(Committing):
+        dt = None
+
+    with pytest.raises(ValueError, match="a diagnoser needs the sampling period"):
+        Monitor(Undated(), Recording())
+    Undated.predictor = type("Model", (), {"dt": 0.02, "n_u": 2})
+    assert Monitor(Undated(), Recording())._dt == 0.02
+
+
+def test_adaptive_refuses_a_stack_it_cannot_plan_with_naming_what_is_wrong(arm):
+    from toolbox.diagnosers.base import Diagnoser, Diagnosis
+
+    class Sized(Diagnoser):
+        def __init__(self, n_u, finds_locks=False, locked=None):
+            self.n_u, self.n_y, self._locks, self._locked = n_u, 2, finds_locks, locked
+
+        @property
+        def finds_locks(self):
+            return self._locks
+
+        def reset(self, x0):
+            pass
+
+        def update(self, t, y, x_hat, u_applied):
+            out = Diagnosis.healthy(self.n_u, 2)
+            if self._locked is not None:
+                out.locked = self._locked
+            return out
+
+        def events(self):
+            return []
+
+    class Unread(PlanRecorder):
+        output_index = None
+
+    with pytest.raises(ValueError, match="^Adaptive needs an inner controller with a prediction"):
+        Adaptive(Unread(), AdaptiveSettingsFor([0, 1]), diagnoser=Sized(2))
+    with pytest.raises(ValueError, match=r"^actuators \[2\] out of range for 2 model gains"):
+        Adaptive(PlanRecorder(), AdaptiveSettingsFor([2]), diagnoser=Sized(2))
+    with pytest.raises(ConfigError, match="^diagnoser: diagnoses 3 actuators, the model has 2$"):
+        Adaptive(PlanRecorder(), AdaptiveSettingsFor([0, 1]), diagnoser=Sized(3))
+    with pytest.raises(ConfigError, match="^diagnoser: .*no 'free' parameters"):
+        Adaptive(PlanRecorder(), AdaptiveSettingsFor([0, 1]), diagnoser=Sized(2, True))
+    # before any reset, a model with biases plans with the inner's own (added 0)
+    biased = Adaptive(PlanRecorder(), AdaptiveSettingsFor([0, 1]), diagnoser=Sized(2))
+    np.testing.assert_array_equal(biased.model_params(), [1.0, 2.0, 0.0, 0.0])
+    # a lock given as 0/1 numbers is a mask, not indices: joint 1 held, joint 0 free
+    inner = nmpc(arm)
+    locking = Adaptive(inner, AdaptiveSettingsFor([0, 1]), diagnoser=Sized(2, True, [0, 1]))
+    locking.reset(np.zeros(4))
+    locking.observe(np.zeros(4))
+    free = inner.predictor.parameters["free"]
+    np.testing.assert_array_equal(locking.model_params()[free], [1.0, 0.0])
+
+
+class BiasedInner(PlanRecorder):
+    def model_params(self):
+        return [1, 1, 0.5, 0.25]  # its own biases, N m
+
+
+def test_adaptive_adds_the_diagnosed_bias_to_the_models_own():
+    from toolbox.diagnosers.base import Diagnoser, Diagnosis
+
+    class Biased(Diagnoser):  # b = 3 N m on tau2 with an alarm, 5 N m on tau1 without
+        n_u, n_y = 2, 2
+
+        def reset(self, x0):
+            pass
+
+        def update(self, t, y, x_hat, u_applied):
+            out = Diagnosis.healthy(2, 2)
+            out.alarm[:] = [False, True]
+            out.bias[:] = [5.0, 3.0]
+            return out
+
+        def events(self):
+            return []
+
+    adaptive = Adaptive(BiasedInner(), AdaptiveSettingsFor([0, 1]), diagnoser=Biased())
+    adaptive.reset(np.zeros(4))
+    adaptive.observe(np.zeros(4))
+    np.testing.assert_array_equal(adaptive.model_params(), [1.0, 1.0, 0.5, 3.25])

@@ -81,6 +81,12 @@ def test_a_search_key_under_the_wrappers_diagnoser_is_an_error_naming_its_place(
         )
     with pytest.raises(ConfigError, match=r"^controller\.wrappers\[0\]\.diagnoser\.actuators: "):
         ExperimentConfig.from_dict(wrapper(diagnoser={"type": "search", "actuators": [1]}))
+    with pytest.raises(  # the wrapper always has actuators: not "given both"
+        ConfigError, match=r"\.diagnoser\.actuators: the adaptive wrapper's search takes its"
+    ):
+        ExperimentConfig.from_dict(
+            wrapper(actuators=[0], diagnoser={"type": "search", "actuators": [1]})
+        )
     with pytest.raises(ConfigError, match=r"^diagnoser\.compile: "):
         AdaptiveSettings(diagnoser=SearchSettings(compile=False))
 
