@@ -169,3 +169,20 @@ def test_a_loss_beyond_the_actuators_torque_is_held_to_g_zero():
     np.testing.assert_allclose(bank.statistic()[0], [1.0, 1.0])
     bank._d[:] = 0.5  # a gain above 1 is no loss
     assert np.all(bank.statistic() < 0) and np.all(bank.loss() == 0)
+
+
+def test_an_innovation_alarm_takes_the_better_of_the_signatures_gain_and_the_momentum_fit():
+    from tests.diagnosers.test_momentum import loss_on_joint_1
+
+    def alarmed(information):
+        settings = MomentumSettings(compile=False, warmup=5.0)  # no alarm of its own yet
+        diagnoser = loss_on_joint_1(Momentum(RobotArm2DOF(), settings), onset=150, n=160)
+        assert not diagnoser.alarmed.any() and np.isfinite(diagnoser._var[1])
+        diagnoser._raise(1, 2.4, onset=10, gain=(0.3, information))
+        return diagnoser
+
+    sure = alarmed(1e12)  # a signature far more certain than ten samples of momentum
+    assert sure._theta[1, 0] == 0.3
+    assert sure._var[1] * sure._cov[1, 0, 0] == pytest.approx(1e-12)
+    vague = alarmed(1e-6)  # a signature that says next to nothing: the momentum's fit
+    assert vague._theta[1, 0] == pytest.approx(0.6, abs=0.02)
