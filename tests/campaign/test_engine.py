@@ -306,3 +306,23 @@ def test_a_rescheduled_task_of_a_done_run_neither_recomputes_nor_rewrites(
     assert calls == [1]  # not recomputed
     assert again["state"] == "done" and again["metrics"] == store.metrics(run.run_id)
     assert {p.name: p.stat().st_mtime_ns for p in folder.iterdir()} == files
+
+
+def test_execute_reports_its_times_stores_the_scenario_and_answers_a_rerun_from_the_store(
+    tiny_sweep, tmp_path
+):
+    sweep = load_sweep(tiny_sweep({"grid": {"faults.0.gain": [0.3]}, "variants": VARIANTS}))
+    run = next(r for r in sweep.runs if r.variant == "nominal")
+    task = task_of(run, tmp_path / "out", "full", sweep.base_dir)
+    first = execute(task)
+    assert set(first) == {"run_id", "state", "metrics", "elapsed_s", "loop_s", "cached"}
+    assert first["run_id"] == run.run_id and first["state"] == "done"
+    assert 0 < first["loop_s"] <= first["elapsed_s"] < 600
+    folder = RunStore(tmp_path / "out").path(run.run_id)
+    facts = json.loads((folder / "result.json").read_text())["facts"]
+    assert facts["scenario"] == run.scenario == {"faults.0.gain": 0.3}
+    stored = yaml.safe_load((folder / "config.yaml").read_text())
+    assert stored["relative_to"] == str(sweep.base_dir)  # loads from the run's folder
+    again = execute(task)
+    metrics = RunStore(tmp_path / "out").metrics(run.run_id)
+    assert again == {"run_id": run.run_id, "state": "done", "metrics": metrics, "cached": True}
