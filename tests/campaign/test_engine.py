@@ -326,3 +326,28 @@ def test_execute_reports_its_times_stores_the_scenario_and_answers_a_rerun_from_
     again = execute(task)
     metrics = RunStore(tmp_path / "out").metrics(run.run_id)
     assert again == {"run_id": run.run_id, "state": "done", "metrics": metrics, "cached": True}
+
+
+def test_the_worker_cache_reuses_a_controller_keeps_the_last_four_and_forgets_a_failed_one(
+    tiny_sweep, tmp_path
+):
+    from toolbox.campaign.engine import CACHE_SIZE, _assembled, _forget
+
+    sweep = load_sweep(tiny_sweep({"grid": {"faults.0.gain": [0.3, 0.7]}, "variants": VARIANTS}))
+    first, second = (ExperimentConfig.from_dict(r.config) for r in sweep.runs[:2])
+    _local.controllers = None
+    _forget("nothing cached yet")  # no cache: nothing to forget, no error
+    rig, cached = _assembled(first, "shape a")
+    again, cached_again = _assembled(second, "shape a")
+    assert (cached, cached_again) == (False, True)
+    assert again.controller is rig.controller  # the same object, reset for the new run
+    for name in "bcde":
+        _assembled(first, f"shape {name}")
+    assert CACHE_SIZE == 4
+    assert list(_local.controllers) == ["shape b", "shape c", "shape d", "shape e"]
+    _assembled(first, "shape c")  # a hit moves it to the end: "shape b" goes next
+    _assembled(first, "shape f")
+    assert list(_local.controllers) == ["shape d", "shape e", "shape c", "shape f"]
+    _forget("shape e")
+    assert list(_local.controllers) == ["shape d", "shape c", "shape f"]
+    _local.controllers = None
