@@ -318,6 +318,15 @@ def test_a_monitor_feeds_its_diagnoser_the_readings_the_estimate_the_time_and_th
     assert u1.dtype == float
     np.testing.assert_array_equal(u1, [5.0, 6.0])
 
+    class Whole(Committing):
+        output_index = None  # the readings are the whole state
+
+    watched = Recording()
+    whole = Monitor(Whole(), watched)
+    whole.reset(np.zeros(4))
+    whole.observe([1, 2, 3, 4])
+    np.testing.assert_array_equal(watched.calls[0][1], [1.0, 2.0, 3.0, 4.0])
+
     class Undated(Committing):
         dt = None
 
@@ -400,3 +409,13 @@ def test_adaptive_adds_the_diagnosed_bias_to_the_models_own():
     adaptive.reset(np.zeros(4))
     adaptive.observe(np.zeros(4))
     np.testing.assert_array_equal(adaptive.model_params(), [1.0, 1.0, 0.5, 3.25])
+
+
+def test_adaptive_settings_name_the_actuators_key():
+    with pytest.raises(ConfigError, match="^actuators: needs at least one actuator$"):
+        AdaptiveSettingsFor([])
+    for given in ([0, 0], [-1]):
+        with pytest.raises(
+            ConfigError, match=rf"^actuators: must be distinct indices >= 0, got \[{given[0]}"
+        ):
+            AdaptiveSettingsFor(given)
