@@ -351,3 +351,33 @@ def test_the_worker_cache_reuses_a_controller_keeps_the_last_four_and_forgets_a_
     _forget("shape e")
     assert list(_local.controllers) == ["shape d", "shape c", "shape f"]
     _local.controllers = None
+
+
+def test_execute_stores_what_the_task_asks_and_forgets_a_controller_that_failed(
+    tiny_sweep, tmp_path
+):
+    from toolbox.campaign import engine
+
+    sweep = load_sweep(tiny_sweep({"variants": VARIANTS}))
+    run = next(r for r in sweep.runs if r.variant == "nominal")
+    lean = execute(task_of(run, tmp_path / "lean", "metrics"))
+    folder = RunStore(tmp_path / "lean").path(run.run_id)
+    assert RunStore(tmp_path / "lean").metrics(run.run_id)["chi"] == lean["metrics"]["chi"]
+    assert not (folder / "result.npz").exists() and not (folder / "trajectories.png").exists()
+    drawn = {**task_of(run, tmp_path / "drawn", "full"), "figure": True}
+    execute(drawn)
+    folder = RunStore(tmp_path / "drawn").path(run.run_id)
+    assert (folder / "result.npz").is_file() and (folder / "trajectories.png").is_file()
+
+    _local.controllers = None
+    broken = {**task_of(run, tmp_path / "broken", "metrics"), "run_id": "broken"}
+    broken["config"] = {**run.config, "duration": -1.0}  # fails once the rig is built
+    forgotten = []
+    real = engine._forget
+    engine._forget = lambda shape: forgotten.append(shape) or real(shape)
+    try:
+        outcome = execute(broken)
+    finally:
+        engine._forget = real
+    assert outcome["state"] == "failed" and len(forgotten) == 1
+    _local.controllers = None
