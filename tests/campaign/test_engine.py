@@ -381,3 +381,24 @@ def test_execute_stores_what_the_task_asks_and_forgets_a_controller_that_failed(
         engine._forget = real
     assert outcome["state"] == "failed" and len(forgotten) == 1
     _local.controllers = None
+
+
+def test_quiet_dask_sets_the_log_levels_here_and_for_the_workers(monkeypatch):
+    import logging
+
+    from toolbox.campaign.engine import DASK_LOGGERS, quiet_dask
+
+    monkeypatch.delenv("DASK_LOGGING__DISTRIBUTED", raising=False)
+    names = [*DASK_LOGGERS, "distributed.nanny"]
+    before = {name: logging.getLogger(name).level for name in names}
+    try:
+        quiet_dask()
+        assert os.environ["DASK_LOGGING__DISTRIBUTED"] == "warning"
+        assert {logging.getLogger(n).level for n in DASK_LOGGERS} == {logging.WARNING}
+        assert logging.getLogger("distributed.nanny").level == logging.ERROR
+        quiet_dask(verbose=True)
+        assert os.environ["DASK_LOGGING__DISTRIBUTED"] == "info"
+        assert {logging.getLogger(n).level for n in names} == {logging.INFO}
+    finally:
+        for name, level in before.items():
+            logging.getLogger(name).setLevel(level)
