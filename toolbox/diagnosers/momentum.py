@@ -403,7 +403,7 @@ class Momentum(Diagnoser):
         self._refresh_at = np.full(n, -1)  # per joint: the sample its alarm's fit is refreshed
         self._crossed = None  # sample of the innovation test's first crossing, until its alarm
         self.innovation_statistic = np.zeros(n)  # max over onsets of the loss statistic
-        if getattr(self, "signatures", None) is not None:
+        if self.signatures is not None:
             self.signatures.clear()
         if self.settings.test == "glr":
             self._warm_lost = [np.zeros(n)]  # P_0, P_1, ...: sum of w dt, N m s

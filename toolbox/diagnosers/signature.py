@@ -87,7 +87,7 @@ class SignatureBank:
         ``-d / sqrt(c)`` while ``g`` stays in [0, 1], ``sqrt(-2 d - c)`` where the fit
         would go below 0 (continuous at g = 0), 0 for hypotheses without data; negative
         where the fit is a gain above 1."""
-        informed = self._live & (self._c > 0)
+        informed = self._informed()
         c = np.where(informed, self._c, 1.0)
         unbounded = -self._d / np.sqrt(c)
         held = np.sqrt(np.maximum(-2 * self._d - c, 0.0))  # at g = 0: 2 d (-1) - c
@@ -97,9 +97,13 @@ class SignatureBank:
     def loss(self) -> np.ndarray:
         """(ages, n_a): the maximum-likelihood g - 1 of each hypothesis, held to [-1, 0]
         (0 without data)."""
-        informed = self._live & (self._c > 0)
+        informed = self._informed()
         fit = self._d / np.where(informed, self._c, 1.0)
         return np.where(informed, np.clip(fit, -1.0, 0.0), 0.0)
+
+    def _informed(self) -> np.ndarray:
+        """(ages, n_a): the hypotheses started since the last clear that have data."""
+        return self._live & (self._c > 0)
 
     def information(self) -> np.ndarray:
         """(ages, n_a): c, the Fisher information on g - 1 of each hypothesis."""
