@@ -8,6 +8,7 @@ from toolbox.controllers.adaptive import Adaptive
 from toolbox.controllers.base import Controller
 from toolbox.controllers.nmpc import NMPC, NMPCSettings
 from toolbox.controllers.optimizers import Sqp, SqpSettings
+from toolbox.diagnosers.base import Diagnoser, Diagnosis
 from toolbox.diagnosers.lock import LockDiagnoser, LockSettings
 from toolbox.models.robot_arm import RobotArm2DOF
 from toolbox.predictors.analytic import AnalyticPredictor
@@ -112,27 +113,32 @@ def test_robust_plans_against_a_locked_joint_scenario(arm):
         Robust(inner, scenarios=[[1.0, 1.0]], locks=[2])
 
 
+class Fixed(Diagnoser):
+    """The same diagnosis every sample: an alarm on tau2 with g = 0.8 (``effectiveness``)
+    and b = 3 N m, and b = 5 N m on tau1 without an alarm."""
+
+    n_u, n_y = 2, 2
+
+    def __init__(self, effectiveness=(1.0, 0.8)):
+        self.effectiveness = effectiveness
+
+    def reset(self, x0):
+        pass
+
+    def update(self, t, y, x_hat, u_applied):
+        out = Diagnosis.healthy(2, 2)
+        out.alarm[:] = [False, True]
+        out.effectiveness[:] = self.effectiveness
+        out.bias[:] = [5.0, 3.0]
+        return out
+
+    def events(self):
+        return []
+
+
 def test_adaptive_plans_with_the_biases_of_alarmed_actuators_in_a_model_with_biases(arm):
     """A diagnoser's bias enters the plan only where it raised an alarm, and only in a
     model with input biases; the gains multiply as before."""
-    from toolbox.diagnosers.base import Diagnoser, Diagnosis
-
-    class Fixed(Diagnoser):  # alarms on tau2 with g = 0.8 and b = 3 N m, b = 5 N m on tau1
-        n_u, n_y = 2, 2
-
-        def reset(self, x0):
-            pass
-
-        def update(self, t, y, x_hat, u_applied):
-            out = Diagnosis.healthy(2, 2)
-            out.alarm[:] = [False, True]
-            out.effectiveness[:] = [1.0, 0.8]
-            out.bias[:] = [5.0, 3.0]
-            return out
-
-        def events(self):
-            return []
-
     f = AnalyticPredictor(arm, input_bias=True)
     inner = NMPC(f, Sqp(SqpSettings(compile=False)), NMPCSettings(horizon=4, control_horizon=1),
                  input_limits=arm.input_limits)  # fmt: skip
@@ -207,25 +213,6 @@ class PlanRecorder(Controller):
 
 
 def test_adaptive_multiplies_the_inner_gains_and_passes_the_reset_on():
-    from toolbox.controllers.adaptive import Adaptive
-    from toolbox.diagnosers.base import Diagnoser, Diagnosis
-
-    class Fixed(Diagnoser):  # g = 0.8 on tau2 with an alarm and b = 3 N m
-        n_u, n_y = 2, 2
-
-        def reset(self, x0):
-            pass
-
-        def update(self, t, y, x_hat, u_applied):
-            out = Diagnosis.healthy(2, 2)
-            out.alarm[:] = [False, True]
-            out.effectiveness[:] = [1.0, 0.8]
-            out.bias[:] = [5.0, 3.0]
-            return out
-
-        def events(self):
-            return []
-
     inner = PlanRecorder()
     adaptive = Adaptive(inner, AdaptiveSettingsFor([0, 1]), diagnoser=Fixed())
     adaptive.reset(np.zeros(4), u0=np.array([1.0, -1.0]))
@@ -239,7 +226,6 @@ def test_adaptive_multiplies_the_inner_gains_and_passes_the_reset_on():
 
 def test_a_monitor_resets_its_diagnoser_on_the_state_and_sums_their_non_finite_counts():
     from toolbox.controllers.adaptive import Monitor
-    from toolbox.diagnosers.base import Diagnoser, Diagnosis
 
     class Counting(Diagnoser):
         n_u, n_y = 2, 2
@@ -280,7 +266,6 @@ def test_a_monitor_resets_its_diagnoser_on_the_state_and_sums_their_non_finite_c
 def test_a_monitor_feeds_its_diagnoser_the_readings_the_estimate_the_time_and_the_input():
     from toolbox.controllers.adaptive import Monitor
     from toolbox.controllers.base import Solution
-    from toolbox.diagnosers.base import Diagnoser, Diagnosis
 
     class Recording(Diagnoser):
         n_u, n_y = 2, 2
@@ -337,7 +322,6 @@ def test_a_monitor_feeds_its_diagnoser_the_readings_the_estimate_the_time_and_th
 
 
 def test_adaptive_refuses_a_stack_it_cannot_plan_with_naming_what_is_wrong(arm):
-    from toolbox.diagnosers.base import Diagnoser, Diagnosis
 
     class Sized(Diagnoser):
         def __init__(self, n_u, finds_locks=False, locked=None):
@@ -388,24 +372,8 @@ class BiasedInner(PlanRecorder):
 
 
 def test_adaptive_adds_the_diagnosed_bias_to_the_models_own():
-    from toolbox.diagnosers.base import Diagnoser, Diagnosis
-
-    class Biased(Diagnoser):  # b = 3 N m on tau2 with an alarm, 5 N m on tau1 without
-        n_u, n_y = 2, 2
-
-        def reset(self, x0):
-            pass
-
-        def update(self, t, y, x_hat, u_applied):
-            out = Diagnosis.healthy(2, 2)
-            out.alarm[:] = [False, True]
-            out.bias[:] = [5.0, 3.0]
-            return out
-
-        def events(self):
-            return []
-
-    adaptive = Adaptive(BiasedInner(), AdaptiveSettingsFor([0, 1]), diagnoser=Biased())
+    healthy_gains = Fixed(effectiveness=(1.0, 1.0))
+    adaptive = Adaptive(BiasedInner(), AdaptiveSettingsFor([0, 1]), diagnoser=healthy_gains)
     adaptive.reset(np.zeros(4))
     adaptive.observe(np.zeros(4))
     np.testing.assert_array_equal(adaptive.model_params(), [1.0, 1.0, 0.5, 3.25])
