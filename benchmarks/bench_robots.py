@@ -328,6 +328,23 @@ def run(rig, duration: float) -> tuple[dict, object]:
     return row, result
 
 
+def variant_row(arm: str, config, duration: float, result, base: dict, label: str) -> dict:
+    """Build ``config`` (its compile record and the compiler's CPU), run it, and compare
+    it with the shipped ``rti`` run (``result``, its row ``base``); printed as ``label``."""
+    cpu = children_cpu_s()
+    rig = assemble(config)
+    entry = {"compiled": compile_records(rig)}
+    entry["compiled"]["compiler_cpu_s"] = children_cpu_s() - cpu
+    run_row, variant_result = run(rig, duration)
+    entry.update(run_row)
+    entry["identification"] = identification(variant_result, ARMS[arm]["fault"], rig.plant.dt)
+    entry["part_us"] = part_times(rig)
+    entry["same_as_rti"] = same_values(result, variant_result)
+    _print_variant(arm, label, entry, base)
+    _print_identification(entry["identification"])
+    return entry
+
+
 def bench_arm(
     arm: str, duration: float, vm_steps: int, cache: Path, options: dict, variants: bool = True
 ) -> dict:
@@ -380,20 +397,10 @@ def bench_arm(
     if not variants:
         return row
 
-    cpu = children_cpu_s()
-    shooting = assemble(make_config(arm, duration, options={**options, "optimizer": MS}))
-    row["rti_multiple_shooting"] = {"compiled": compile_records(shooting)}
-    row["rti_multiple_shooting"]["compiled"]["compiler_cpu_s"] = children_cpu_s() - cpu
-    run_row, shooting_result = run(shooting, duration)
-    row["rti_multiple_shooting"].update(run_row)
-    row["rti_multiple_shooting"]["identification"] = identification(
-        shooting_result, ARMS[arm]["fault"], dt
+    shooting = make_config(arm, duration, options={**options, "optimizer": MS})
+    row["rti_multiple_shooting"] = variant_row(
+        arm, shooting, duration, result, row["rti"], "rti, multiple shooting (HPIPM)"
     )
-    row["rti_multiple_shooting"]["part_us"] = part_times(shooting)
-    row["rti_multiple_shooting"]["same_as_rti"] = same_values(result, shooting_result)
-    _print_variant(arm, "rti, multiple shooting (HPIPM)", row["rti_multiple_shooting"], row["rti"])
-    _print_identification(row["rti_multiple_shooting"]["identification"])
-    del shooting
 
     sqp = assemble(make_config(arm, duration, optimizer="sqp", options=options))
     row["sqp"], sqp_result = run(sqp, duration)
@@ -414,16 +421,14 @@ def bench_arm(
 
     if ARMS[arm]["plant"] is not None and options.get("momentum_substeps"):
         plants = {**options, "momentum_substeps": None}  # the momentum on the plant's steps
-        variant = assemble(make_config(arm, duration, options=plants))
-        row["rti_momentum_plant_substeps"], plant_result = run(variant, duration)
-        entry = row["rti_momentum_plant_substeps"]
-        entry["compiled"] = compile_records(variant)
-        entry["identification"] = identification(plant_result, ARMS[arm]["fault"], dt)
-        entry["part_us"] = part_times(variant)
-        entry["same_as_rti"] = same_values(result, plant_result)
-        _print_variant(arm, "rti, the momentum on the plant's sub-steps", entry, row["rti"])
-        _print_identification(entry["identification"])
-        del variant
+        row["rti_momentum_plant_substeps"] = variant_row(
+            arm,
+            make_config(arm, duration, options=plants),
+            duration,
+            result,
+            row["rti"],
+            "rti, the momentum on the plant's sub-steps",
+        )
 
     vm_duration = vm_steps * dt
     vm = assemble(make_config(arm, vm_duration, compile_=False, options=options))
