@@ -7,6 +7,13 @@ Usage (from the repository root, with ``pip install -e ".[dev,mutation]"``)::
     python tools/mutation.py --report            # scores only, from what is stored
     python tools/mutation.py --survivors ftc     # the surviving mutants, with their diffs
     python tools/mutation.py --markdown          # the scores and equivalents for docs/testing.md
+    python tools/mutation.py --sample 150 nmpc   # a fixed random sample of 150 of its mutants
+
+A module too large to test whole in one sitting can be scored on a random sample
+of its mutants (``--sample N``): the first N of the module's mutants in an order
+shuffled by a seed taken from the module's name, so the same N gives the same
+sample and a larger N extends it. The report then scores the sample only and gives
+the score's 95 % Wilson interval: an estimate of the whole module's score.
 
 mutmut's configuration is the ``[mutmut]`` section of ``setup.cfg``: the core
 modules it mutates and the tests it may run. On its first run mutmut runs that
@@ -27,7 +34,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
+import random
 import subprocess
 import sys
 import time
@@ -101,9 +110,27 @@ def equivalent() -> dict[str, str]:
     return out
 
 
-def score(module: str) -> dict:
-    """Counts and score of a module from the stored results."""
-    codes = results(module)
+def sample(module: str, size: int | None) -> list[str]:
+    """The first ``size`` mutants of ``module`` in its fixed shuffled order (all: None)."""
+    names = sorted(results(module))
+    if size is None or size >= len(names):
+        return names
+    random.Random(module).shuffle(names)
+    return sorted(names[:size])
+
+
+def wilson(killed: int, tested: int, z: float = 1.96) -> tuple[float, float]:
+    """The 95 % Wilson score interval of a proportion ``killed / tested``."""
+    p = killed / tested
+    centre = (p + z * z / (2 * tested)) / (1 + z * z / tested)
+    half = z * math.sqrt(p * (1 - p) / tested + z * z / (4 * tested**2)) / (1 + z * z / tested)
+    return centre - half, centre + half
+
+
+def score(module: str, size: int | None = None) -> dict:
+    """Counts and score of a module (or of its sample of ``size``) from the stored results."""
+    every = results(module)
+    codes = {k: every[k] for k in sample(module, size)}
     equiv = {k for k in equivalent() if k.startswith(prefix(module))}
     counted = {k: c for k, c in codes.items() if k not in equiv}
     killed = sum(c in KILLED for c in counted.values())
@@ -115,7 +142,8 @@ def score(module: str) -> dict:
     )
     tested = killed + len(survived) + len(other)
     return {
-        "mutants": len(codes),
+        "mutants": len(every),
+        "sampled": len(codes) if len(codes) < len(every) else None,
         "equivalent": len(equiv & set(codes)),
         "stale_equivalent": sorted(equiv - set(codes)),
         "killed": killed,
@@ -124,13 +152,20 @@ def score(module: str) -> dict:
         "pending": pending,
         "other": other,
         "score": killed / tested if tested else None,
+        "interval": wilson(killed, tested) if tested and len(codes) < len(every) else None,
     }
 
 
-def run(module: str, max_children: int) -> int:
-    """Test the untested mutants of ``module`` (all of them on the first run), and again
-    those that survived or had no test (tests may have been added since)."""
+def run(module: str, max_children: int, size: int | None = None) -> int:
+    """Test the untested mutants of ``module`` (all of them on the first run; its sample
+    of ``size`` if given), and again those that survived or had no test (tests may
+    have been added since)."""
     codes = results(module)
+    if codes:
+        codes = {k: codes[k] for k in sample(module, size)}
+    elif size is not None:
+        print(f"{module}: no mutants stored yet; run mutmut once to generate them")
+        return 1
     again = {None} | SURVIVED | NO_TESTS
     todo = [k for k, c in codes.items() if c in again] if codes else [prefix(module) + "*"]
     if not todo:
@@ -142,26 +177,36 @@ def run(module: str, max_children: int) -> int:
     return subprocess.call(command + todo, cwd=ROOT, env=env)
 
 
-def survivors(module: str) -> None:
+def survivors(module: str, size: int | None = None) -> None:
     """Print each surviving mutant of ``module`` with its diff (``mutmut show``)."""
-    for name in score(module)["survived"]:
+    for name in score(module, size)["survived"]:
         subprocess.call([sys.executable, "-m", "mutmut", "show", name], cwd=ROOT)
 
 
-def report(modules) -> None:
+def percent(s: dict) -> str:
+    """A score as text, with its 95 % interval when it is a sample's."""
+    if s["score"] is None:
+        return "-"
+    if s["interval"] is None:
+        return f"{100 * s['score']:.1f} %"
+    low, high = s["interval"]
+    return f"{100 * s['score']:.1f} % ({100 * low:.0f}-{100 * high:.0f} %)"
+
+
+def report(modules, size: int | None = None) -> None:
     print(
-        f"{'module':20} {'mutants':>7} {'equiv':>5} {'killed':>6} {'surv':>5} "
-        f"{'no test':>7} {'pending':>7} {'score':>6}"
+        f"{'module':20} {'mutants':>7} {'sample':>6} {'equiv':>5} {'killed':>6} {'surv':>5} "
+        f"{'no test':>7} {'pending':>7}  score"
     )
     for module in modules:
-        s = score(module)
+        s = score(module, size)
         if not s["mutants"]:
             print(f"{module:20} not run")
             continue
-        pct = "-" if s["score"] is None else f"{100 * s['score']:.1f} %"
         print(
-            f"{module:20} {s['mutants']:7} {s['equivalent']:5} {s['killed']:6} "
-            f"{len(s['survived']):5} {len(s['no_tests']):7} {len(s['pending']):7} {pct:>6}"
+            f"{module:20} {s['mutants']:7} {s['sampled'] or 'all':>6} {s['equivalent']:5} "
+            f"{s['killed']:6} {len(s['survived']):5} {len(s['no_tests']):7} "
+            f"{len(s['pending']):7}  {percent(s)}"
         )
         for name in s["stale_equivalent"]:
             print(f"    listed as equivalent but no such mutant: {name}")
@@ -169,24 +214,24 @@ def report(modules) -> None:
             print(f"    {name}: exit code {results(module)[name]}")
 
 
-def markdown(modules) -> None:
+def markdown(modules, size: int | None = None) -> None:
     """The score table and the equivalent mutants, as docs/testing.md shows them."""
-    print("| module | mutants | equivalent | killed | survived | not covered | score |")
-    print("|---|---|---|---|---|---|---|")
+    print("| module | mutants | sample | equivalent | killed | survived | not covered | score |")
+    print("|---|---|---|---|---|---|---|---|")
     for module in modules:
-        s = score(module)
-        if not s["mutants"] or len(s["pending"]) == s["mutants"]:
-            print(f"| {module} | {s['mutants'] or '-'} | | | | | not run |")
+        s = score(module, size)
+        tested = s["sampled"] or s["mutants"]
+        if not s["mutants"] or len(s["pending"]) == tested:
+            print(f"| {module} | {s['mutants'] or '-'} | | | | | | not run |")
             continue
         if s["pending"]:
             print(
-                f"| {module} | {s['mutants']} | | | | | unfinished, {len(s['pending'])} to test |"
+                f"| {module} | {s['mutants']} | | | | | | unfinished, {len(s['pending'])} to test |"
             )
             continue
-        pct = "-" if s["score"] is None else f"{100 * s['score']:.1f} %"
         print(
-            f"| {module} | {s['mutants']} | {s['equivalent']} | {s['killed']} | "
-            f"{len(s['survived'])} | {len(s['no_tests'])} | {pct} |"
+            f"| {module} | {s['mutants']} | {s['sampled'] or 'all'} | {s['equivalent']} | "
+            f"{s['killed']} | {len(s['survived'])} | {len(s['no_tests'])} | {percent(s)} |"
         )
     print()
     print("| mutant | why it is equivalent |")
@@ -203,9 +248,14 @@ def main(argv=None) -> int:
     parser.add_argument("--survivors", action="store_true", help="show the surviving mutants")
     parser.add_argument("--markdown", action="store_true", help="scores and equivalents as tables")
     parser.add_argument("--max-children", type=int, default=1, help="parallel mutants (1)")
+    parser.add_argument(
+        "--sample", type=int, metavar="N", help="a fixed random sample of N mutants per module"
+    )
     args = parser.parse_args(argv)
+    if args.sample is not None and args.sample < 1:
+        parser.error(f"--sample must be a positive number of mutants, got {args.sample}")
     if args.markdown:
-        markdown(args.modules or list(MODULES))
+        markdown(args.modules or list(MODULES), args.sample)
         return 0
     if not (args.modules or args.all or args.report):
         parser.error("name the modules to test, or --all")
@@ -215,15 +265,15 @@ def main(argv=None) -> int:
         parser.error(f"unknown module(s) {unknown}; known: {', '.join(MODULES)}")
     if args.survivors:
         for module in modules:
-            survivors(module)
+            survivors(module, args.sample)
         return 0
     if not args.report:
         for module in modules:
-            code = run(module, args.max_children)
+            code = run(module, args.max_children, args.sample)
             if code != 0:
                 print(f"{module}: mutmut exited with {code}", file=sys.stderr)
                 return code
-    report(modules)
+    report(modules, args.sample)
     return 0
 
 
