@@ -140,8 +140,12 @@ def test_an_interrupt_prints_one_line_and_leaves_a_current_summary(tmp_path, mon
 )
 def test_a_plain_tcp_scheduler_beyond_loopback_is_refused(address, refused):
     if refused:
-        with pytest.raises(ValueError, match="tls://"):
+        with pytest.raises(ValueError, match="tls://") as refusal:
             check_scheduler(address)
+        message = str(refusal.value)
+        assert message.startswith(f"--scheduler {address}: a plain tcp:// scheduler")
+        assert "pickled tasks" in message and "(see docs/security.md)" in message
+        assert message.endswith("or pass --insecure on a network you trust")
         check_scheduler(address, insecure=True)
     else:
         check_scheduler(address)

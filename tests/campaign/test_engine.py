@@ -379,8 +379,48 @@ def test_execute_stores_what_the_task_asks_and_forgets_a_controller_that_failed(
         outcome = execute(broken)
     finally:
         engine._forget = real
-    assert outcome["state"] == "failed" and len(forgotten) == 1
+    assert outcome["state"] == "failed" and outcome["run_id"] == "broken"
+    assert forgotten == [engine.controller_shape(broken["config"], None)]
+    assert forgotten[0] not in (_local.controllers or {})
+    stored = RunStore(tmp_path / "broken").error("broken")
+    assert stored["error"] == outcome["error"] and "duration" in stored["error"]
+    assert stored["traceback"].startswith("Traceback") and "\n" in stored["traceback"]
     _local.controllers = None
+
+
+def test_a_worker_thread_starts_without_a_cache_and_builds_one(tiny_sweep):
+    import threading
+
+    from toolbox.campaign.engine import _assembled, _forget
+
+    sweep = load_sweep(tiny_sweep({"variants": VARIANTS}))
+    config = ExperimentConfig.from_dict(sweep.runs[0].config)
+    seen = []
+
+    def fresh_thread():  # a new thread has no _local.controllers attribute at all
+        _forget("shape a")
+        seen.append(_assembled(config, "shape a")[1])
+        seen.append(_assembled(config, "shape a")[1])
+        seen.append(list(_local.controllers))
+
+    worker = threading.Thread(target=fresh_thread)
+    worker.start()
+    worker.join()
+    assert seen == [False, True, ["shape a"]]
+
+
+def test_pending_leaves_out_done_runs_and_failed_ones_unless_retried(tiny_sweep, tmp_path):
+    from toolbox.campaign.engine import pending
+
+    sweep = load_sweep(tiny_sweep({"grid": {"faults.0.gain": [0.3, 0.7]}, "variants": VARIANTS}))
+    store = RunStore(tmp_path)
+    done, failed, *todo = sweep.runs
+    store.begin(done.run_id, done.config, {"variant": done.variant, "scenario": None})
+    store.finish(done.run_id, {"chi": 1.0})
+    store.begin(failed.run_id, failed.config, {"variant": failed.variant, "scenario": None})
+    store.fail(failed.run_id, "ValueError: boom")
+    assert pending(sweep, store) == todo
+    assert pending(sweep, store, retry_failed=True) == [failed, *todo]
 
 
 def test_quiet_dask_sets_the_log_levels_here_and_for_the_workers(monkeypatch):
