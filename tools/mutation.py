@@ -156,22 +156,31 @@ def score(module: str, size: int | None = None) -> dict:
     }
 
 
-def run(module: str, max_children: int, size: int | None = None) -> int:
-    """Test the untested mutants of ``module`` (all of them on the first run; its sample
-    of ``size`` if given), and again those that survived or had no test (tests may
-    have been added since)."""
+def to_test(module: str, size: int | None = None) -> list[str]:
+    """The mutants of ``module`` (of its sample of ``size`` if given) to test: the untested
+    ones (all, as a pattern, before the first run), and again those that survived or had
+    no test (tests may have been added since)."""
     codes = results(module)
-    if codes:
-        codes = {k: codes[k] for k in sample(module, size)}
-    elif size is not None:
-        print(f"{module}: no mutants stored yet; run mutmut once to generate them")
-        return 1
+    if not codes:
+        return [prefix(module) + "*"]
     again = {None} | SURVIVED | NO_TESTS
-    todo = [k for k, c in codes.items() if c in again] if codes else [prefix(module) + "*"]
+    return [k for k in sample(module, size) if codes[k] in again]
+
+
+def run(modules, max_children: int, size: int | None = None) -> int:
+    """Test the mutants :func:`to_test` gives for each of ``modules`` in one mutmut run
+    (it runs the whole test selection once first, so one run for all is faster)."""
+    todo = []
+    for module in modules:
+        names = to_test(module, size)
+        if results(module):
+            print(f"{module}: {len(names) or 'no'} mutants to test", flush=True)
+        else:
+            # a sample needs the mutants' names, which the first run generates
+            print(f"{module}: every mutant to test (the first run generates them)", flush=True)
+        todo += names
     if not todo:
-        print(f"{module}: every mutant is killed (delete mutants/ to start over)")
         return 0
-    print(f"{module}: {len(todo) if codes else 'all'} mutants to test", flush=True)
     env = {**os.environ, "FTNMPC_COMPILE": "0"}
     command = [sys.executable, "-m", "mutmut", "run", "--max-children", str(max_children)]
     return subprocess.call(command + todo, cwd=ROOT, env=env)
@@ -268,11 +277,10 @@ def main(argv=None) -> int:
             survivors(module, args.sample)
         return 0
     if not args.report:
-        for module in modules:
-            code = run(module, args.max_children, args.sample)
-            if code != 0:
-                print(f"{module}: mutmut exited with {code}", file=sys.stderr)
-                return code
+        code = run(modules, args.max_children, args.sample)
+        if code != 0:
+            print(f"mutmut exited with {code}", file=sys.stderr)
+            return code
     report(modules, args.sample)
     return 0
 
