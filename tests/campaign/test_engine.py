@@ -442,3 +442,99 @@ def test_quiet_dask_sets_the_log_levels_here_and_for_the_workers(monkeypatch):
     finally:
         for name, level in before.items():
             logging.getLogger(name).setLevel(level)
+
+
+@pytest.fixture
+def threads_client():
+    """A Dask client whose one worker is a thread of this process: the Dask paths run
+    here, where mutation testing sees them (a worker process imports the package anew)."""
+    from dask.distributed import Client
+
+    client = Client(processes=False, n_workers=1, threads_per_worker=1, dashboard_address=":0")
+    yield client
+    client.close()
+
+
+def test_a_campaign_on_dask_submits_pending_runs_counts_them_and_reports_each(
+    tiny_sweep, tmp_path, threads_client, capsys
+):
+    from toolbox.campaign.engine import run_campaign
+
+    broken = {"controller.predictor": "fcc", "controller.fcc.model": "no_such_model.json"}
+    path = tiny_sweep(
+        {"grid": {"faults.0.gain": [0.3, 0.7]}, "variants": {**VARIANTS, "broken": broken}}
+    )
+    sweep, out = load_sweep(path), tmp_path / "out"
+    seen = []
+    counts = run_campaign(sweep, out, on_result=seen.append, client=threads_client)
+    assert {k: counts[k] for k in ("submitted", "done", "failed")} == {
+        "submitted": 6,
+        "done": 4,
+        "failed": 2,
+    }
+    assert sorted(o["run_id"] for o in seen) == sorted(r.run_id for r in sweep.runs)
+    assert all(o["state"] == ("failed" if "error" in o else "done") for o in seen)
+    done = [o for o in seen if o["state"] == "done"]
+    assert counts["run_s"] == pytest.approx(sum(o["elapsed_s"] for o in done))
+    assert counts["loop_s"] == pytest.approx(sum(o["loop_s"] for o in done))
+    assert 0 < counts["loop_s"] <= counts["run_s"] and counts["wall_s"] > 0
+    bar = capsys.readouterr().err
+    assert "sweep: 100%" in bar and "6/6" in bar and "done=4, failed=2" in bar
+    assert threads_client.status == "running"  # a client it was given stays open
+
+    again = run_campaign(sweep, out, client=threads_client, progress=False)
+    assert again == {"submitted": 0, "done": 0, "failed": 0, "wall_s": 0.0, "run_s": 0.0,
+                     "loop_s": 0.0}  # fmt: skip
+    retried = run_campaign(sweep, out, retry_failed=True, client=threads_client, progress=False)
+    assert (retried["submitted"], retried["failed"], retried["done"]) == (2, 2, 0)
+    assert capsys.readouterr().err == ""  # no bar without progress
+
+
+def test_a_campaign_submits_its_runs_grouped_by_controller_shape(tiny_sweep, tmp_path, monkeypatch):
+    from toolbox.campaign import engine
+
+    path = tiny_sweep({"grid": {"faults.0.gain": [0.3, 0.5, 0.7]}, "variants": VARIANTS})
+    sweep = load_sweep(path)
+    submitted = []
+    monkeypatch.setattr(engine, "run_tasks", lambda tasks, *a, **k: submitted.extend(tasks) or {})
+    engine.run_campaign(sweep, tmp_path)
+    shapes = [engine.controller_shape(t["config"]) for t in submitted]
+    assert len(submitted) == 6 and shapes == sorted(shapes)
+    assert len(set(shapes)) == 2  # nominal and adaptive: each shape's runs in one block
+
+
+def test_open_client_joins_a_given_scheduler_and_leaves_it_open(threads_client):
+    client, cluster = open_client(scheduler=threads_client.scheduler.address)
+    try:
+        assert cluster is None
+        assert client.scheduler_info()["id"] == threads_client.scheduler_info()["id"]
+    finally:
+        client.close()
+
+
+def test_open_client_starts_single_threaded_worker_processes_that_ignore_ctrl_c(monkeypatch):
+    import signal as signals
+
+    import dask.distributed
+
+    from toolbox.campaign.engine import WORKER_ENV
+
+    made = {}
+
+    class Cluster:  # records what the local cluster is started with
+        def __init__(self, **kwargs):
+            made.update(kwargs, sigint=signals.getsignal(signals.SIGINT))
+
+    monkeypatch.setattr(dask.distributed, "LocalCluster", Cluster)
+    monkeypatch.setattr(dask.distributed, "Client", lambda cluster: ("client of", cluster))
+    before = signals.getsignal(signals.SIGINT)
+    client, cluster = open_client(workers=3)
+    assert client == ("client of", cluster) and isinstance(cluster, Cluster)
+    assert made["n_workers"] == 3 and made["threads_per_worker"] == 1
+    assert made["processes"] is True and made["env"] == WORKER_ENV
+    assert made["dashboard_address"] == ":0" and made["silence_logs"] == 40  # logging.ERROR
+    assert made["sigint"] == signals.SIG_IGN  # inherited by the workers while they start
+    assert signals.getsignal(signals.SIGINT) == before  # and restored here
+    assert all(os.environ[k] == v for k, v in WORKER_ENV.items())
+    open_client()
+    assert made["n_workers"] == (os.cpu_count() or 1)
