@@ -264,8 +264,24 @@ def test_the_structured_optimizers_need_the_shooting_form(arm_predictor):
     problem = nmpc.problem()  # without the multiple-shooting form
     with pytest.raises(ValueError, match="multiple-shooting form"):
         Fatrop().setup(problem)
-    with pytest.raises(ValueError, match="multiple-shooting form"):
+    with pytest.raises(ValueError) as error:
         Rti(RtiSettings("multiple_shooting")).setup(problem)
+    assert str(error.value) == (
+        "rti with formulation: multiple_shooting needs the problem's multiple-shooting form "
+        "(Problem.shooting, given by the NMPC); got none"
+    )
+
+
+def test_condensed_rti_needs_the_costs_residuals(arm_predictor):
+    problem = dataclasses.replace(
+        NMPC(arm_predictor, Sqp(), SHORT).problem(), residuals=None, gauss_newton=None
+    )
+    with pytest.raises(ValueError) as error:
+        Rti(RtiSettings(compile=False)).setup(problem)
+    assert str(error.value) == (
+        "rti needs the cost's residuals (Problem.residuals or Problem.gauss_newton, given by "
+        "the NMPC); got none"
+    )
 
 
 def test_the_gauss_newton_function_skips_the_held_disturbances_and_keeps_its_values(

@@ -1,0 +1,97 @@
+"""Which functions each optimizer compiles, and with which flags: the real-time hot spots
+get the fast flags (``hot``: the size-dependent choice of codegen.compile_function).
+
+compile_function is replaced by a recorder that returns the function itself, so no
+compiler runs here; codegen's own tests cover what it does with the flags."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from toolbox.controllers import NMPC, Bobyqa, Ipopt, Rti, Sqp
+from toolbox.controllers.codegen import DEFAULT_FLAGS, FAST_FLAGS
+from toolbox.controllers.nmpc import PositionLimits
+from toolbox.controllers.optimizers import bobyqa, ipopt, rti, sqp
+from toolbox.controllers.optimizers.bobyqa import BobyqaSettings
+from toolbox.controllers.optimizers.ipopt import IpoptSettings
+from toolbox.controllers.optimizers.rti import RtiSettings
+from toolbox.controllers.optimizers.sqp import SqpSettings
+from toolbox.models import RobotArm2DOF
+from toolbox.predictors import AnalyticPredictor
+from toolbox.presets import PRESETS
+
+SHORT = dataclasses.replace(PRESETS["table2"], horizon=6, control_horizon=2)
+LIMITED = dataclasses.replace(
+    SHORT, joint_limits=PositionLimits(lower_deg=(-90.0, -90.0), upper_deg=(20.0, 90.0))
+)
+
+
+@pytest.fixture
+def compiled(monkeypatch):
+    """The (function name, flags, hot, options) of every compile_function call."""
+    calls = []
+
+    def record(function, flags=DEFAULT_FLAGS, directory=None, options=None, hot=False):
+        calls.append((function.name(), tuple(flags), hot, options))
+        return function
+
+    for module in (bobyqa, ipopt, rti, sqp):
+        monkeypatch.setattr(module, "compile_function", record)
+    return calls
+
+
+def built(optimizer, settings=SHORT):
+    nmpc = NMPC(AnalyticPredictor(RobotArm2DOF()), optimizer, settings)
+    nmpc.reset(np.zeros(4), u0=np.zeros(2))
+    return nmpc
+
+
+def test_rti_condensed_compiles_its_gauss_newton_function_hot_and_its_cost(compiled):
+    built(Rti(RtiSettings(compile=True)))
+    assert compiled == [
+        ("nmpc_cost", DEFAULT_FLAGS, False, None),
+        ("nmpc_gauss_newton", FAST_FLAGS, True, None),
+    ]
+
+
+def test_rti_multiple_shooting_compiles_its_stage_linearization_hot(compiled):
+    built(Rti(RtiSettings("multiple_shooting", compile=True)))
+    assert compiled == [
+        ("nmpc_cost", DEFAULT_FLAGS, False, None),
+        ("rti_stage", FAST_FLAGS, True, None),
+    ]
+
+
+def test_rti_compiles_nothing_when_told_not_to(compiled):
+    built(Rti(RtiSettings(compile=False)))
+    built(Rti(RtiSettings("multiple_shooting", compile=False)))
+    assert compiled == []
+
+
+def test_sqp_compiles_its_cost_and_its_gauss_newton_function_fast(compiled):
+    built(Sqp(SqpSettings(compile=True)))
+    assert compiled == [
+        ("nmpc_cost", DEFAULT_FLAGS, False, None),
+        ("nmpc_gauss_newton", FAST_FLAGS, False, None),
+    ]
+
+
+def test_the_soft_sqp_compiles_its_merit_gauss_newton_and_linearization_fast(compiled):
+    built(Sqp(SqpSettings(compile=True)), LIMITED)
+    names = [c[0] for c in compiled]
+    assert len(names) == 3 and names[1] == "nmpc_gauss_newton"
+    assert all(c[1:] == (FAST_FLAGS, False, None) for c in compiled)
+
+
+def test_ipopt_compiles_its_cost_and_gauss_newton_function_with_finite_differences(compiled):
+    built(Ipopt(IpoptSettings(compile=True)))
+    assert compiled == [
+        ("nmpc_cost", DEFAULT_FLAGS, False, {"enable_fd": True}),
+        ("nmpc_gauss_newton", FAST_FLAGS, False, {"enable_fd": True}),
+    ]
+
+
+def test_bobyqa_compiles_its_objective(compiled):
+    built(Bobyqa(BobyqaSettings(compile=True)))
+    assert compiled == [("nmpc_cost", DEFAULT_FLAGS, False, None)]
