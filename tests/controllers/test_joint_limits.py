@@ -368,3 +368,27 @@ def test_the_multiple_shooting_optimizers_take_velocity_weights_and_limits_from_
     controller = build_stack(config, build_plant(config.plant, config.faults)).unwrapped.build()
     shooting = controller.solver_.problem.shooting
     assert shooting.n_g == 2 * 2 + 2 * 2 and shooting.stage.nnz_in(2) == 2 + 4 + 2
+
+
+def test_velocity_limits_must_be_positive_and_name_their_key():
+    assert VelocityLimits(max_deg_s=(0.5, 1e-9)).max_deg_s == (0.5, 1e-9)
+    with pytest.raises(ConfigError) as error:
+        VelocityLimits(max_deg_s=(30.0, 0.0))
+    assert (error.value.path, error.value.message) == (
+        "max_deg_s",
+        "must be > 0 deg/s, got [30.0, 0.0]",
+    )
+
+
+def test_velocity_limits_without_a_velocity_state_are_refused():
+    from toolbox.controllers.nmpc_problem import build_limits, build_shooting
+
+    arm = RobotArm2DOF()
+    s = settings(velocity_limits=VelocityLimits(max_deg_s=(30.0, 30.0)))
+    s = s.sized(2, 2, arm.input_limits)
+    predictor = AnalyticPredictor(arm)
+    bounds = (np.full(2, -np.inf), np.full(2, np.inf), np.full(2, 0.5))
+    for build in (build_limits, build_shooting):
+        with pytest.raises(ValueError) as error:
+            build(predictor, s, (0, 1), velocity_index=None, bounds=bounds)
+        assert str(error.value) == "velocity limits need a state [q, dq] (velocity_index)"

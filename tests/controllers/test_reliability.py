@@ -285,3 +285,16 @@ def test_robust_stops_at_its_time_budget():
     elapsed = time.perf_counter() - start
     assert solution.timed_out and solution.n_solves == 3
     assert elapsed < 0.01 + 0.25  # unbounded: 100000 evaluations of 0.5 ms each
+
+
+def test_a_flag_counts_every_model_it_names():
+    """Two reference models gone NaN in one step count two, in one event."""
+    nmpc = NMPC(Toy(0.05), Sqp(), SETTINGS)
+    nmpc.reset(np.zeros(4), u0=np.zeros(2))
+    nmpc.step(np.zeros(4), np.zeros((6, 2)))
+    nmpc._flag("reference_model", 2, params=[[1.0, 1.0], [0.8, 1.0]])
+    assert nmpc.diagnostics()["non_finite"] == 2
+    assert nmpc.events() == [
+        {"type": "non_finite", "what": "reference_model", "time": 0.0,
+         "params": [[1.0, 1.0], [0.8, 1.0]]}
+    ]  # fmt: skip

@@ -171,3 +171,25 @@ def test_an_orientation_reference_turns_the_tip_the_right_way(tmp_path):
 
     loaded = Result.load(result.save(tmp_path / "run"))
     np.testing.assert_array_equal(loaded.tool_orientation_errors, result.tool_orientation_errors)
+
+
+def test_the_orientation_rows_are_the_rotation_vector_from_the_reference_in_deg():
+    """R = R_r A(axis, theta): vee(R_r' R - R' R_r) / 2 = sin(theta) axis, weighted in deg;
+    the position rows come first, in mm."""
+    from types import SimpleNamespace
+
+    from scipy.spatial.transform import Rotation
+
+    from toolbox.controllers.nmpc_problem import _tool_rows
+
+    s = SimpleNamespace(tool_weights=(1.0, 4.0, 9.0), orientation_weights=(1.0, 0.25, 4.0))
+    target = Rotation.from_euler("zyx", [40, -25, 70], degrees=True).as_matrix()
+    axis = np.array([2.0, -1.0, 0.5]) / np.linalg.norm([2.0, -1.0, 0.5])
+    turn = Rotation.from_rotvec(0.3 * axis).as_matrix()
+    p, r_p = np.array([0.4, -0.1, 0.25]), np.array([0.401, -0.102, 0.253])
+    y = np.concatenate([p, (target @ turn).ravel(order="F")])
+    r = np.concatenate([r_p, target.ravel(order="F")])
+    rows = np.asarray(ca.DM(_tool_rows(s, ca.DM(y), ca.DM(r)))).ravel()
+    np.testing.assert_allclose(rows[:3], [1.0, 2.0, 3.0] * (p - r_p) * 1e3, rtol=1e-12)
+    expected = np.rad2deg(np.sin(0.3) * axis) * [1.0, 0.5, 2.0]
+    np.testing.assert_allclose(rows[3:], expected, rtol=1e-12)
