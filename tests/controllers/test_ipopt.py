@@ -107,8 +107,10 @@ def test_a_numerical_failure_is_a_failed_solve_and_any_other_error_raises(caplog
         return call
 
     solver._solver = failing("Error in Function::call: NaN detected for output f")
+    z0 = np.full(nmpc.n_z, 1e6)  # beyond the move bounds: the answer is the clipped guess
     with caplog.at_level(logging.DEBUG, logger="toolbox.controllers.optimizers.ipopt"):
-        result = solver.solve(p, np.zeros(nmpc.n_z))
+        result = solver.solve(p, z0)
+    np.testing.assert_array_equal(result.z, np.clip(z0, solver._lb, solver._ub))
     assert (result.success, result.n_evals) == (False, 0) and np.isnan(result.cost)
     assert result.status == "error: Error in Function::call: NaN detected for output f"
     assert result.solve_time > 0
@@ -117,3 +119,13 @@ def test_a_numerical_failure_is_a_failed_solve_and_any_other_error_raises(caplog
     with pytest.raises(RuntimeError) as error:
         solver.solve(p, np.zeros(nmpc.n_z))
     assert str(error.value) == "ipopt: dimension mismatch"
+
+
+def test_a_solve_reports_ipopts_status_and_its_iterations(rng):
+    nmpc = bound(IpoptSettings(compile=False))
+    p = packed(nmpc, rng)
+    result = nmpc.solver_.solve(p, np.zeros(nmpc.n_z))
+    stats = nmpc.solver_._solver.stats()
+    assert result.success and result.status == "Solve_Succeeded" and not result.timed_out
+    assert result.n_evals == stats["iter_count"] > 0 and result.solve_time > 0
+    assert result.cost == pytest.approx(nmpc.solver_.evaluate(p, result.z), rel=1e-9)
