@@ -159,12 +159,12 @@ def score(module: str, size: int | None = None) -> dict:
 def to_test(module: str, size: int | None = None) -> list[str]:
     """The mutants of ``module`` (of its sample of ``size`` if given) to test: the untested
     ones (all, as a pattern, before the first run), and again those that survived or had
-    no test (tests may have been added since)."""
+    no test (tests may have been added since), but for those listed as equivalent."""
     codes = results(module)
     if not codes:
         return [prefix(module) + "*"]
-    again = {None} | SURVIVED | NO_TESTS
-    return [k for k in sample(module, size) if codes[k] in again]
+    again, equiv = {None} | SURVIVED | NO_TESTS, equivalent()
+    return [k for k in sample(module, size) if codes[k] in again and k not in equiv]
 
 
 def run(modules, max_children: int, size: int | None = None) -> int:
