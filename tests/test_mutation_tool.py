@@ -74,3 +74,11 @@ def test_a_sample_needs_a_positive_size(tool, capsys):
     with pytest.raises(SystemExit):
         tool.main(["--sample", "0", "nmpc"])
     assert "--sample must be a positive number" in capsys.readouterr().err
+
+
+def test_the_mutants_to_test_are_the_untested_and_surviving_ones_but_not_the_equivalent(tool):
+    a, b, c, d, e = names(tool, "ftc", 5)
+    store(tool, "ftc", {a: None, b: 0, c: 1, d: 0, e: 33})
+    tool.EQUIVALENT.write_text(f"{d}  # a label\n")
+    assert sorted(tool.to_test("ftc")) == sorted([a, b, e])
+    assert tool.score("ftc")["equivalent"] == 1
