@@ -229,3 +229,30 @@ def test_each_scenario_keeps_its_own_reference_model(toy_predictor):
     nmpc.commit(nmpc.solve(x, ref, np.ones(2)))  # tracks nothing else: half's model is dropped
     nmpc.observe(x)
     np.testing.assert_array_equal(nmpc.reference_state(half), nmpc.reference_state(np.ones(2)))
+
+
+def test_the_built_nmpc_tracks_the_plants_outputs():
+    """The NMPC a config builds takes its outputs (and limits) from the plant, not from
+    the predictor's first states."""
+    from types import SimpleNamespace
+
+    from toolbox.config import ExperimentConfig
+    from toolbox.controllers.optimizers.sqp import Sqp, SqpSettings
+    from toolbox.registry import BuildContext
+
+    arm = RobotArm2DOF()
+    plant = SimpleNamespace(
+        output_index=(1, 0),  # the angles, listed the other way round
+        input_limits=arm.input_limits,
+        position_limits=arm.position_limits,
+        velocity_limits=arm.velocity_limits,
+    )
+    config = ExperimentConfig()
+    ctx = BuildContext(
+        plant=plant,
+        predictor=AnalyticPredictor(arm),
+        optimizer=Sqp(SqpSettings(compile=False)),
+        config=config,
+    )
+    nmpc = config.controller.nmpc.build(ctx)
+    assert nmpc.output_index == (1, 0)

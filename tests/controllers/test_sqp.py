@@ -2,6 +2,7 @@
 
 import dataclasses
 import logging
+import time
 
 import casadi as ca
 import numpy as np
@@ -422,3 +423,43 @@ def test_the_iteration_cap_and_the_non_finite_ends_are_named():
     )
     step = Sqp(SqpSettings(compile=False)).setup(steep).solve(np.array([0.0]), np.array([0.5]))
     assert (step.success, step.status) == (False, "non-finite step")
+
+
+def test_a_step_below_xtol_ends_the_solve_whether_or_not_it_decreases():
+    """From the 2-cycle point of atan the full step goes slightly uphill: with a large
+    xtol that step is too small to search along, and the start stands; from 0.1 the
+    small step is taken and ends the solve."""
+    made = Sqp(SqpSettings(compile=False, xtol=10.0, model_tol=0.0)).setup(atan_problem())
+    stuck = made.solve(np.array([1.0]), np.array([1.39183]))
+    assert (stuck.success, stuck.status, stuck.n_evals) == (True, "xtol_reached", 1)
+    np.testing.assert_array_equal(stuck.z, [1.39183])
+    taken = made.solve(np.array([1.0]), np.array([0.1]))
+    assert (taken.success, taken.status, taken.n_evals) == (True, "xtol_reached", 1)
+    assert abs(taken.z[0]) < 1e-3
+
+
+def test_a_start_at_a_zero_residual_is_stationary():
+    solver = Sqp(SqpSettings(compile=False)).setup(linear_problem())
+    start = time.perf_counter()
+    result = solver.solve(np.array([1.0, -2.0]), np.array([1.0, -2.0]))
+    wall = time.perf_counter() - start
+    assert (result.success, result.status, result.n_evals) == (True, "stationary", 1)
+    assert 0 < result.solve_time <= wall
+
+
+def test_a_cost_decrease_below_ftol_rel_of_the_cost_before_it_ends_the_solve():
+    """r = (z^2, 30.62): the step from z = 1 to 0.5 lowers the cost from 938.5 by 0.9375,
+    below ftol_rel = 1e-3 of the cost before the step (0.9385), though not of the cost
+    after it less the decrease (0.9366)."""
+    z, p = ca.SX.sym("z"), ca.SX.sym("P")
+    r = ca.vertcat(z**2 - p, np.sqrt(937.5))
+    problem = Problem(
+        cost=ca.Function("J", [z, p], [ca.sumsqr(r)]),
+        lower=np.array([-10.0]),
+        upper=np.array([10.0]),
+        residuals=ca.Function("r", [z, p], [r]),
+    )
+    made = Sqp(SqpSettings(compile=False, ftol_rel=1e-3, model_tol=0.0)).setup(problem)
+    result = made.solve(np.array([0.0]), np.array([1.0]))
+    assert (result.success, result.status, result.n_evals) == (True, "ftol_reached", 1)
+    assert result.z[0] == pytest.approx(0.5) and result.cost == pytest.approx(937.5625)
