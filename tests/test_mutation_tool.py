@@ -82,3 +82,12 @@ def test_the_mutants_to_test_are_the_untested_and_surviving_ones_but_not_the_equ
     tool.EQUIVALENT.write_text(f"{d}  # a label\n")
     assert sorted(tool.to_test("ftc")) == sorted([a, b, e])
     assert tool.score("ftc")["equivalent"] == 1
+
+
+@pytest.mark.parametrize("name", ["nmpc:0", "nmpc:x", "nmpc:-3"])
+def test_a_sample_size_after_a_module_must_be_a_positive_number(tool, capsys, name):
+    with pytest.raises(SystemExit):
+        tool.main(["--report", name])
+    assert (
+        f"{name}: the sample after the colon must be a positive number" in capsys.readouterr().err
+    )

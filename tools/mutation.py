@@ -8,6 +8,7 @@ Usage (from the repository root, with ``pip install -e ".[dev,mutation]"``)::
     python tools/mutation.py --survivors ftc     # the surviving mutants, with their diffs
     python tools/mutation.py --markdown          # the scores and equivalents for docs/testing.md
     python tools/mutation.py --sample 150 nmpc   # a fixed random sample of 150 of its mutants
+    python tools/mutation.py optimizers.sqp:100 nmpc:50   # a sample size per module
 
 A module too large to test whole in one sitting can be scored on a random sample
 of its mutants (``--sample N``): the first N of the module's mutants in an order
@@ -145,7 +146,7 @@ def score(module: str, size: int | None = None) -> dict:
         "mutants": len(every),
         "sampled": len(codes) if len(codes) < len(every) else None,
         "equivalent": len(equiv & set(codes)),
-        "stale_equivalent": sorted(equiv - set(codes)),
+        "stale_equivalent": sorted(equiv - set(every)),
         "killed": killed,
         "survived": survived,
         "no_tests": no_tests,
@@ -167,11 +168,12 @@ def to_test(module: str, size: int | None = None) -> list[str]:
     return [k for k in sample(module, size) if codes[k] in again and k not in equiv]
 
 
-def run(modules, max_children: int, size: int | None = None) -> int:
-    """Test the mutants :func:`to_test` gives for each of ``modules`` in one mutmut run
-    (it runs the whole test selection once first, so one run for all is faster)."""
+def run(sizes: dict[str, int | None], max_children: int) -> int:
+    """Test the mutants :func:`to_test` gives for each module of ``sizes`` (module -> its
+    sample's size, None: all) in one mutmut run (it runs the whole test selection once
+    first, so one run for all is faster)."""
     todo = []
-    for module in modules:
+    for module, size in sizes.items():
         names = to_test(module, size)
         if results(module):
             print(f"{module}: {len(names) or 'no'} mutants to test", flush=True)
@@ -202,12 +204,12 @@ def percent(s: dict) -> str:
     return f"{100 * s['score']:.1f} % ({100 * low:.0f}-{100 * high:.0f} %)"
 
 
-def report(modules, size: int | None = None) -> None:
+def report(sizes: dict[str, int | None]) -> None:
     print(
         f"{'module':20} {'mutants':>7} {'sample':>6} {'equiv':>5} {'killed':>6} {'surv':>5} "
         f"{'no test':>7} {'pending':>7}  score"
     )
-    for module in modules:
+    for module, size in sizes.items():
         s = score(module, size)
         if not s["mutants"]:
             print(f"{module:20} not run")
@@ -223,11 +225,11 @@ def report(modules, size: int | None = None) -> None:
             print(f"    {name}: exit code {results(module)[name]}")
 
 
-def markdown(modules, size: int | None = None) -> None:
+def markdown(sizes: dict[str, int | None]) -> None:
     """The score table and the equivalent mutants, as docs/testing.md shows them."""
     print("| module | mutants | sample | equivalent | killed | survived | not covered | score |")
     print("|---|---|---|---|---|---|---|---|")
-    for module in modules:
+    for module, size in sizes.items():
         s = score(module, size)
         tested = s["sampled"] or s["mutants"]
         if not s["mutants"] or len(s["pending"]) == tested:
@@ -263,25 +265,29 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     if args.sample is not None and args.sample < 1:
         parser.error(f"--sample must be a positive number of mutants, got {args.sample}")
+    sizes = {}
+    for name in args.modules or list(MODULES):
+        module, _, size = name.partition(":")
+        if module not in MODULES:
+            parser.error(f"unknown module {module!r}; known: {', '.join(MODULES)}")
+        if size and not (size.isdigit() and int(size) >= 1):
+            parser.error(f"{name}: the sample after the colon must be a positive number")
+        sizes[module] = int(size) if size else args.sample
     if args.markdown:
-        markdown(args.modules or list(MODULES), args.sample)
+        markdown(sizes)
         return 0
     if not (args.modules or args.all or args.report):
         parser.error("name the modules to test, or --all")
-    modules = args.modules or list(MODULES)
-    unknown = [m for m in modules if m not in MODULES]
-    if unknown:
-        parser.error(f"unknown module(s) {unknown}; known: {', '.join(MODULES)}")
     if args.survivors:
-        for module in modules:
-            survivors(module, args.sample)
+        for module, size in sizes.items():
+            survivors(module, size)
         return 0
     if not args.report:
-        code = run(modules, args.max_children, args.sample)
+        code = run(sizes, args.max_children)
         if code != 0:
             print(f"mutmut exited with {code}", file=sys.stderr)
             return code
-    report(modules, args.sample)
+    report(sizes)
     return 0
 
 
