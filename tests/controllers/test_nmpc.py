@@ -256,3 +256,48 @@ def test_the_built_nmpc_tracks_the_plants_outputs():
     )
     nmpc = config.controller.nmpc.build(ctx)
     assert nmpc.output_index == (1, 0)
+
+
+class _NaNCostSolver(Solver):
+    """A solver that reports success with zero moves and a NaN cost."""
+
+    def __init__(self, problem):
+        self.problem = problem
+
+    def solve(self, params, z0, deadline=None, carry=None):
+        return OptimizerResult(np.zeros(self.problem.n_z), float("nan"), True, "stub", 1, 0.0)
+
+
+class _NaNCostOptimizer(Optimizer):
+    name = "nan_cost"
+    settings = None
+
+    def setup(self, problem):
+        return _NaNCostSolver(problem)
+
+
+def test_a_successful_solve_with_a_non_finite_cost_falls_back_to_a_finite_candidate():
+    arm = RobotArm2DOF()
+    s = dataclasses.replace(PRESETS["table2"], horizon=4, control_horizon=2)
+    nmpc = NMPC(AnalyticPredictor(arm), _NaNCostOptimizer(), s)
+    x = np.array([0.3, -0.2, 0.0, 0.0])
+    nmpc.reset(x, u0=arm.holding_torque(0.3, -0.2))
+    solution = nmpc.solve(x, np.tile(np.deg2rad([20.0, -10.0]), (s.horizon + 1, 1)), np.ones(2))
+    assert np.isfinite(solution.cost) and np.all(np.isfinite(solution.u))
+
+
+def test_integer_params_key_the_carry_as_float_ones_do():
+    """The carry (BOBYQA's last move) is kept under the params' float bytes, which is
+    what commit looks it up by: integer params may not lose it."""
+    from toolbox.controllers import Bobyqa
+    from toolbox.controllers.optimizers.bobyqa import BobyqaSettings
+
+    arm = RobotArm2DOF()
+    s = dataclasses.replace(PRESETS["table2"], horizon=4, control_horizon=2)
+    bobyqa = Bobyqa(BobyqaSettings(step_floor=0.01, compile=False))
+    nmpc = NMPC(AnalyticPredictor(arm), bobyqa, s)
+    x = np.array([0.3, -0.2, 0.0, 0.0])
+    nmpc.reset(x, u0=arm.holding_torque(0.3, -0.2))
+    ref = np.tile(np.deg2rad([20.0, -10.0]), (s.horizon + 1, 1))
+    solution = nmpc.solve(x, ref, params=np.array([1, 1]))
+    assert list(solution.carried) == [np.array([1.0, 1.0]).tobytes()]

@@ -231,8 +231,12 @@ def test_sqp_line_search_on_a_nan_step_is_a_failure():
 
 def test_sqp_needs_residuals(toy_predictor):
     cost = NMPC(toy_predictor, Bobyqa(), table2(horizon=2, control_horizon=1)).cost_function
-    with pytest.raises(ValueError, match="needs the cost's residuals"):
+    with pytest.raises(ValueError) as error:
         Sqp().setup(Problem(cost, -np.ones(2), np.ones(2)))
+    assert str(error.value) == (
+        "the sqp optimizer needs the cost's residuals (Problem.residuals or "
+        "Problem.gauss_newton, given by the NMPC); got none"
+    )
 
 
 def test_sqp_respects_the_move_bounds(toy_predictor):
