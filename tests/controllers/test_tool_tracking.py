@@ -193,3 +193,20 @@ def test_the_orientation_rows_are_the_rotation_vector_from_the_reference_in_deg(
     np.testing.assert_allclose(rows[:3], [1.0, 2.0, 3.0] * (p - r_p) * 1e3, rtol=1e-12)
     expected = np.rad2deg(np.sin(0.3) * axis) * [1.0, 0.5, 2.0]
     np.testing.assert_allclose(rows[3:], expected, rtol=1e-12)
+
+
+@pytest.mark.parametrize("kind", TOOLS)
+def test_joint_limits_beside_a_tracked_frame_take_the_frames_reference_layout(arm, kind, rng):
+    """The limits' function reads the same P as the cost, whose reference rows carry the
+    frame's columns: its joint-1 row is the angle past the limit, in deg."""
+    from toolbox.controllers.nmpc import PositionLimits
+
+    limits = PositionLimits(lower_deg=(-90.0, -90.0), upper_deg=(5.0, 90.0))
+    tool, _ = TOOLS[kind]
+    nmpc = NMPC(AnalyticPredictor(arm), Sqp(SqpSettings(compile=False)),
+                settings(joint_limits=limits), input_limits=arm.input_limits,
+                tool=tool(arm))  # fmt: skip
+    problem = nmpc.problem()
+    _, packed, _ = random_problem(arm, tool, rng)
+    g = np.asarray(problem.inequalities.function(np.zeros(nmpc.n_z), packed)).ravel()
+    assert g.size == problem.inequalities.n_g and np.all(np.isfinite(g))
