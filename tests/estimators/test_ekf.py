@@ -344,3 +344,22 @@ def test_an_outside_gain_estimate_is_fused_as_a_measurement_of_the_gain_state(ar
     assert 0.6 < ekf.gain_estimates()[0] < 1.0  # between the prior 1 and the reading
     assert ekf.z[3] != prior_z[3]  # the correlated velocity moved too
     assert ekf.P[4, 4] < prior_p[4, 4]
+
+
+def test_last_step_is_none_until_an_update_and_then_holds_the_filters_matrices(arm, predictor):
+    """What a residual test on the filter reads (EKF.last_step): nothing before the first
+    update after a reset, then the innovation, S, K, F and F_u of the last one."""
+    m = Measurement(arm, angles())
+    ekf = make_ekf(predictor, m)
+    x0 = np.array([0.3, -0.2, 0.0, 0.0])
+    ekf.reset(x0)
+    assert ekf.last_step is None
+    ekf.update(m.measure(x0, 0.0), u=np.array([1.0, 0.5]), params=np.ones(2))
+    step = ekf.last_step
+    assert step["predicted"] is True and set(step) == {
+        "innovation", "predicted", "S", "K", "F", "F_u"
+    }  # fmt: skip
+    n_z = ekf.n_z
+    assert step["F"].shape == (n_z, n_z) and step["K"].shape == (n_z, 2)
+    ekf.reset(x0)
+    assert ekf.last_step is None
