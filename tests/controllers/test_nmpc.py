@@ -231,9 +231,9 @@ def test_each_scenario_keeps_its_own_reference_model(toy_predictor):
     np.testing.assert_array_equal(nmpc.reference_state(half), nmpc.reference_state(np.ones(2)))
 
 
-def test_the_built_nmpc_tracks_the_plants_outputs():
+def test_the_built_nmpc_tracks_the_plants_outputs_and_keeps_the_configs_budget():
     """The NMPC a config builds takes its outputs (and limits) from the plant, not from
-    the predictor's first states."""
+    the predictor's first states, and its time budget and delay from the config."""
     from types import SimpleNamespace
 
     from toolbox.config import ExperimentConfig
@@ -256,6 +256,13 @@ def test_the_built_nmpc_tracks_the_plants_outputs():
     )
     nmpc = config.controller.nmpc.build(ctx)
     assert nmpc.output_index == (1, 0)
+    assert (nmpc.time_budget, nmpc.input_delay) == (None, 0)
+    timed = dataclasses.replace(
+        config,
+        controller=dataclasses.replace(config.controller, time_budget=0.012, delay="one_sample"),
+    )
+    nmpc = timed.controller.nmpc.build(dataclasses.replace(ctx, config=timed))
+    assert (nmpc.time_budget, nmpc.input_delay) == (0.012, 1)
 
 
 class _NaNCostSolver(Solver):
