@@ -495,12 +495,31 @@ def test_a_campaign_submits_its_runs_grouped_by_controller_shape(tiny_sweep, tmp
 
     path = tiny_sweep({"grid": {"faults.0.gain": [0.3, 0.5, 0.7]}, "variants": VARIANTS})
     sweep = load_sweep(path)
-    submitted = []
-    monkeypatch.setattr(engine, "run_tasks", lambda tasks, *a, **k: submitted.extend(tasks) or {})
+    calls = []
+    monkeypatch.setattr(engine, "run_tasks", lambda *a, **k: calls.append((a, k)) or {})
     engine.run_campaign(sweep, tmp_path)
+    ((args, kwargs),) = calls
+    submitted = args[0]
+    assert args[1:] == (None, None, True, None, None) and kwargs == {"desc": "sweep"}
     shapes = [engine.controller_shape(t["config"]) for t in submitted]
     assert len(submitted) == 6 and shapes == sorted(shapes)
     assert len(set(shapes)) == 2  # nominal and adaptive: each shape's runs in one block
+    assert all(t["out"] == str(tmp_path) and t["save"] == sweep.save for t in submitted)
+    assert all(t["base_dir"] == sweep.base_dir for t in submitted)
+
+    store = RunStore(tmp_path)  # a failed run is resubmitted only with retry_failed
+    failed = sweep.runs[0]
+    store.begin(failed.run_id, failed.config, {"variant": failed.variant, "scenario": None})
+    store.fail(failed.run_id, "ValueError: boom")
+    hook = object()
+    calls.clear()
+    engine.run_campaign(sweep, tmp_path, 3, "tcp://127.0.0.1:1", False, False, print, hook)
+    ((args, kwargs),) = calls
+    assert failed.run_id not in {t["run_id"] for t in args[0]} and len(args[0]) == 5
+    assert args[1:] == (3, "tcp://127.0.0.1:1", False, print, hook)
+    calls.clear()
+    engine.run_campaign(sweep, tmp_path, retry_failed=True)
+    assert failed.run_id in {t["run_id"] for t in calls[0][0][0]}
 
 
 def test_open_client_joins_a_given_scheduler_and_leaves_it_open(threads_client):
@@ -538,3 +557,24 @@ def test_open_client_starts_single_threaded_worker_processes_that_ignore_ctrl_c(
     assert all(os.environ[k] == v for k, v in WORKER_ENV.items())
     open_client()
     assert made["n_workers"] == (os.cpu_count() or 1)
+    monkeypatch.setattr(os, "cpu_count", lambda: None)  # unknown: one worker
+    open_client()
+    assert made["n_workers"] == 1
+    assert open_client(scheduler="tcp://127.0.0.1:1") == (("client of", "tcp://127.0.0.1:1"), None)
+
+    import threading
+
+    made.clear()
+    errors = []
+
+    def off_main():  # signal handlers can be set from the main thread only
+        try:
+            open_client(workers=2)
+        except Exception as err:
+            errors.append(err)
+
+    worker = threading.Thread(target=off_main)
+    worker.start()
+    worker.join()
+    assert errors == [] and made["n_workers"] == 2
+    assert made["sigint"] == before  # left as it was
