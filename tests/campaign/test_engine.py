@@ -511,6 +511,9 @@ def test_a_campaign_submits_its_runs_grouped_by_controller_shape(tiny_sweep, tmp
     failed = sweep.runs[0]
     store.begin(failed.run_id, failed.config, {"variant": failed.variant, "scenario": None})
     store.fail(failed.run_id, "ValueError: boom")
+    calls.clear()
+    engine.run_campaign(sweep, tmp_path)  # by default, not resubmitted
+    assert failed.run_id not in {t["run_id"] for t in calls[0][0][0]}
     hook = object()
     calls.clear()
     engine.run_campaign(sweep, tmp_path, 3, "tcp://127.0.0.1:1", False, False, print, hook)
