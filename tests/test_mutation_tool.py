@@ -33,18 +33,23 @@ def names(tool, module, n):
 
 def test_a_sample_is_fixed_by_the_module_and_a_larger_one_extends_it(tool):
     store(tool, "nmpc", dict.fromkeys(names(tool, "nmpc", 300)))
-    small, large = tool.sample("nmpc", 50), tool.sample("nmpc", 120)
+    stored = tool.results("nmpc")
+    small, large = tool.sample("nmpc", stored, 50), tool.sample("nmpc", stored, 120)
     assert len(small) == 50 and len(large) == 120
-    assert small == tool.sample("nmpc", 50)  # the same on every call
+    assert small == tool.sample("nmpc", stored, 50)  # the same on every call
     assert set(small) < set(large)
     assert small != sorted(names(tool, "nmpc", 300))[:50]  # shuffled, not the first names
-    assert tool.sample("nmpc", None) == tool.sample("nmpc", 300) == sorted(names(tool, "nmpc", 300))
+    assert (
+        tool.sample("nmpc", stored, None)
+        == tool.sample("nmpc", stored, 300)
+        == sorted(names(tool, "nmpc", 300))
+    )
 
 
 def test_the_score_of_a_sample_counts_only_its_mutants_and_gives_an_interval(tool):
     every = names(tool, "nmpc", 200)
     store(tool, "nmpc", dict.fromkeys(every))
-    picked = set(tool.sample("nmpc", 40))
+    picked = set(tool.sample("nmpc", every, 40))
     # every sampled mutant killed but one, every other one survived
     codes = {k: (1 if k in picked else 0) for k in every}
     survivor = sorted(picked)[0]
@@ -80,7 +85,7 @@ def test_the_mutants_to_test_are_the_untested_and_surviving_ones_but_not_the_equ
     a, b, c, d, e = names(tool, "ftc", 5)
     store(tool, "ftc", {a: None, b: 0, c: 1, d: 0, e: 33})
     tool.EQUIVALENT.write_text(f"{d}  # a label\n")
-    assert sorted(tool.to_test("ftc")) == sorted([a, b, e])
+    assert sorted(tool.to_test("ftc", tool.results("ftc"))) == sorted([a, b, e])
     assert tool.score("ftc")["equivalent"] == 1
 
 

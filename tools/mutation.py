@@ -111,9 +111,10 @@ def equivalent() -> dict[str, str]:
     return out
 
 
-def sample(module: str, size: int | None) -> list[str]:
-    """The first ``size`` mutants of ``module`` in its fixed shuffled order (all: None)."""
-    names = sorted(results(module))
+def sample(module: str, names, size: int | None) -> list[str]:
+    """The first ``size`` of ``module``'s mutants ``names`` in its fixed shuffled order
+    (all: None), sorted."""
+    names = sorted(names)
     if size is None or size >= len(names):
         return names
     random.Random(module).shuffle(names)
@@ -131,7 +132,7 @@ def wilson(killed: int, tested: int, z: float = 1.96) -> tuple[float, float]:
 def score(module: str, size: int | None = None) -> dict:
     """Counts and score of a module (or of its sample of ``size``) from the stored results."""
     every = results(module)
-    codes = {k: every[k] for k in sample(module, size)}
+    codes = {k: every[k] for k in sample(module, every, size)}
     equiv = {k for k in equivalent() if k.startswith(prefix(module))}
     counted = {k: c for k, c in codes.items() if k not in equiv}
     killed = sum(c in KILLED for c in counted.values())
@@ -142,9 +143,10 @@ def score(module: str, size: int | None = None) -> dict:
         k for k, c in counted.items() if c is not None and c not in KILLED | SURVIVED | NO_TESTS
     )
     tested = killed + len(survived) + len(other)
+    sampled = len(codes) if len(codes) < len(every) else None
     return {
         "mutants": len(every),
-        "sampled": len(codes) if len(codes) < len(every) else None,
+        "sampled": sampled,
         "equivalent": len(equiv & set(codes)),
         "stale_equivalent": sorted(equiv - set(every)),
         "killed": killed,
@@ -153,19 +155,19 @@ def score(module: str, size: int | None = None) -> dict:
         "pending": pending,
         "other": other,
         "score": killed / tested if tested else None,
-        "interval": wilson(killed, tested) if tested and len(codes) < len(every) else None,
+        "interval": wilson(killed, tested) if tested and sampled else None,
     }
 
 
-def to_test(module: str, size: int | None = None) -> list[str]:
-    """The mutants of ``module`` (of its sample of ``size`` if given) to test: the untested
-    ones (all, as a pattern, before the first run), and again those that survived or had
-    no test (tests may have been added since), but for those listed as equivalent."""
-    codes = results(module)
+def to_test(module: str, codes: dict[str, int | None], size: int | None = None) -> list[str]:
+    """The mutants of ``module`` (of its sample of ``size`` if given) to test, from its
+    stored ``codes`` (:func:`results`): the untested ones (all, as a pattern, before the
+    first run), and again those that survived or had no test (tests may have been added
+    since), but for those listed as equivalent."""
     if not codes:
         return [prefix(module) + "*"]
     again, equiv = {None} | SURVIVED | NO_TESTS, equivalent()
-    return [k for k in sample(module, size) if codes[k] in again and k not in equiv]
+    return [k for k in sample(module, codes, size) if codes[k] in again and k not in equiv]
 
 
 def run(sizes: dict[str, int | None], max_children: int) -> int:
@@ -174,8 +176,9 @@ def run(sizes: dict[str, int | None], max_children: int) -> int:
     first, so one run for all is faster)."""
     todo = []
     for module, size in sizes.items():
-        names = to_test(module, size)
-        if results(module):
+        codes = results(module)
+        names = to_test(module, codes, size)
+        if codes:
             print(f"{module}: {len(names) or 'no'} mutants to test", flush=True)
         else:
             # a sample needs the mutants' names, which the first run generates
