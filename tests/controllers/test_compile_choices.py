@@ -47,20 +47,35 @@ def built(optimizer, settings=SHORT):
     return nmpc
 
 
-def test_rti_condensed_compiles_its_gauss_newton_function_hot_and_its_cost(compiled):
-    built(Rti(RtiSettings(compile=True)))
-    assert compiled == [
-        ("nmpc_cost", DEFAULT_FLAGS, False, None),
-        ("nmpc_gauss_newton", FAST_FLAGS, True, None),
-    ]
+COST = ("nmpc_cost", DEFAULT_FLAGS, False, None)
+FD = {"enable_fd": True}  # IPOPT: finite differences, so that CasADi can build derivatives
+
+#: optimizer -> the compile_function calls it makes, in order
+CHOICES = {
+    "rti condensed: the Gauss-Newton function hot": (
+        lambda: Rti(RtiSettings(compile=True)),
+        [COST, ("nmpc_gauss_newton", FAST_FLAGS, True, None)],
+    ),
+    "rti multiple shooting: the stage linearization hot": (
+        lambda: Rti(RtiSettings("multiple_shooting", compile=True)),
+        [COST, ("rti_stage", FAST_FLAGS, True, None)],
+    ),
+    "sqp: the Gauss-Newton function fast": (
+        lambda: Sqp(SqpSettings(compile=True)),
+        [COST, ("nmpc_gauss_newton", FAST_FLAGS, False, None)],
+    ),
+    "ipopt: both with finite differences": (
+        lambda: Ipopt(IpoptSettings(compile=True)),
+        [("nmpc_cost", DEFAULT_FLAGS, False, FD), ("nmpc_gauss_newton", FAST_FLAGS, False, FD)],
+    ),
+    "bobyqa: its objective": (lambda: Bobyqa(BobyqaSettings(compile=True)), [COST]),
+}
 
 
-def test_rti_multiple_shooting_compiles_its_stage_linearization_hot(compiled):
-    built(Rti(RtiSettings("multiple_shooting", compile=True)))
-    assert compiled == [
-        ("nmpc_cost", DEFAULT_FLAGS, False, None),
-        ("rti_stage", FAST_FLAGS, True, None),
-    ]
+@pytest.mark.parametrize("optimizer, calls", CHOICES.values(), ids=CHOICES.keys())
+def test_each_optimizer_compiles_its_functions_with_their_flags(compiled, optimizer, calls):
+    built(optimizer())
+    assert compiled == calls
 
 
 def test_rti_compiles_nothing_when_told_not_to(compiled):
@@ -69,29 +84,8 @@ def test_rti_compiles_nothing_when_told_not_to(compiled):
     assert compiled == []
 
 
-def test_sqp_compiles_its_cost_and_its_gauss_newton_function_fast(compiled):
-    built(Sqp(SqpSettings(compile=True)))
-    assert compiled == [
-        ("nmpc_cost", DEFAULT_FLAGS, False, None),
-        ("nmpc_gauss_newton", FAST_FLAGS, False, None),
-    ]
-
-
 def test_the_soft_sqp_compiles_its_merit_gauss_newton_and_linearization_fast(compiled):
     built(Sqp(SqpSettings(compile=True)), LIMITED)
     names = [c[0] for c in compiled]
     assert len(names) == 3 and names[1] == "nmpc_gauss_newton"
     assert all(c[1:] == (FAST_FLAGS, False, None) for c in compiled)
-
-
-def test_ipopt_compiles_its_cost_and_gauss_newton_function_with_finite_differences(compiled):
-    built(Ipopt(IpoptSettings(compile=True)))
-    assert compiled == [
-        ("nmpc_cost", DEFAULT_FLAGS, False, {"enable_fd": True}),
-        ("nmpc_gauss_newton", FAST_FLAGS, False, {"enable_fd": True}),
-    ]
-
-
-def test_bobyqa_compiles_its_objective(compiled):
-    built(Bobyqa(BobyqaSettings(compile=True)))
-    assert compiled == [("nmpc_cost", DEFAULT_FLAGS, False, None)]
