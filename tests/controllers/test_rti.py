@@ -1,6 +1,9 @@
-"""Real-time iteration (``rti``) and FATROP (``fatrop``): same QP, same optimum, closed loops."""
+"""Real-time iteration (``rti``) and FATROP (``fatrop``): same QP, same optimum, closed loops;
+what a FATROP solve reports, its warm start, the deadline, a failing solve, soft limits."""
 
 import dataclasses
+import logging
+import time
 
 import casadi as ca
 import numpy as np
@@ -21,6 +24,7 @@ from toolbox.controllers import (
     Sqp,
     SqpSettings,
 )
+from toolbox.controllers.nmpc import PositionLimits
 from toolbox.controllers.optimizers import box_qp
 from toolbox.controllers.optimizers.problem import moving_states
 from toolbox.experiment import run_experiment
@@ -45,9 +49,9 @@ def optimizer_of(config):
     return registry.build("optimizers", c.block(c.optimizer), registry.BuildContext())
 
 
-def bound(predictor, optimizer, params=(1.0, 1.0)):
+def bound(predictor, optimizer, params=(1.0, 1.0), settings=SHORT):
     """An NMPC on ``optimizer`` after reset, and the packed P of one step from X to REF."""
-    nmpc = NMPC(predictor, optimizer, SHORT)
+    nmpc = NMPC(predictor, optimizer, settings)
     u0 = RobotArm2DOF().holding_torque(X[0], X[1])
     nmpc.reset(X, u0=u0)
     refs = np.tile(REF, (SHORT.horizon, 1))
@@ -262,8 +266,12 @@ def test_config_errors_name_the_key(block, message):
 def test_the_structured_optimizers_need_the_shooting_form(arm_predictor):
     nmpc = NMPC(arm_predictor, Sqp(), SHORT)
     problem = nmpc.problem()  # without the multiple-shooting form
-    with pytest.raises(ValueError, match="multiple-shooting form"):
+    with pytest.raises(ValueError) as error:
         Fatrop().setup(problem)
+    assert str(error.value) == (
+        "fatrop needs the problem's multiple-shooting form (Problem.shooting, given by the "
+        "NMPC); got none"
+    )
     with pytest.raises(ValueError) as error:
         Rti(RtiSettings("multiple_shooting")).setup(problem)
     assert str(error.value) == (
@@ -311,3 +319,79 @@ def test_the_gauss_newton_function_skips_the_held_disturbances_and_keeps_its_val
         assert cost.item() == pytest.approx(r @ r, rel=1e-12)
         np.testing.assert_allclose(g.ravel(), d.T @ r, rtol=1e-9, atol=1e-9)
         np.testing.assert_allclose(h, d.T @ d, rtol=1e-9, atol=1e-9)
+
+
+def fatrop(predictor, settings=None, nmpc_settings=SHORT):
+    """An NMPC on FATROP (default settings) after reset, and its P of one step to REF."""
+    return bound(predictor, Fatrop(settings or FatropSettings()), settings=nmpc_settings)
+
+
+@pytest.fixture(scope="module")
+def fatrop_optimum(arm_predictor):
+    nmpc, packed = fatrop(arm_predictor)
+    return nmpc.solver_.solve(packed, np.zeros(nmpc.n_z))
+
+
+def test_a_solve_reports_fatrops_status_its_iterations_and_its_time(arm_predictor, fatrop_optimum):
+    nmpc, packed = fatrop(arm_predictor)
+    start = time.perf_counter()
+    result = nmpc.solver_.solve(packed, np.zeros(nmpc.n_z))
+    wall = time.perf_counter() - start
+    assert result.success and result.status == "SOLVER_RET_SUCCESS"
+    assert result.n_evals == nmpc.solver_._solver.stats()["iter_count"] > 1
+    assert 0 < result.solve_time <= wall and not result.timed_out
+    assert result.cost == pytest.approx(nmpc.solver_.evaluate(packed, result.z), rel=1e-12)
+
+
+def test_a_warm_start_from_the_optimum_takes_fewer_iterations(arm_predictor, fatrop_optimum):
+    """From the optimum the warm start's small barrier (mu_init 1e-4) and bound push
+    save iterations against FATROP's defaults from the same guess, and the guess itself
+    against a start from zero moves."""
+    warm, packed = fatrop(arm_predictor)
+    cold, _ = fatrop(arm_predictor, FatropSettings(warm_start=False))
+    from_optimum = warm.solver_.solve(packed, fatrop_optimum.z)
+    defaults = cold.solver_.solve(packed, fatrop_optimum.z)
+    assert from_optimum.success and defaults.success
+    assert from_optimum.n_evals < defaults.n_evals
+    assert from_optimum.n_evals < fatrop_optimum.n_evals
+    np.testing.assert_allclose(from_optimum.z, fatrop_optimum.z, atol=1e-4)
+
+
+def test_a_passed_deadline_returns_the_clipped_guess_with_its_cost(arm_predictor):
+    nmpc, packed = fatrop(arm_predictor)
+    z0 = np.full(nmpc.n_z, 1e6)  # beyond the move bounds
+    result = nmpc.solver_.solve(packed, z0, deadline=time.perf_counter() - 1.0)
+    clipped = np.clip(z0, nmpc.problem().lower, nmpc.problem().upper)
+    np.testing.assert_array_equal(result.z, clipped)
+    assert result.success is False and result.timed_out
+    assert (result.status, result.n_evals, result.solve_time) == ("deadline_reached", 0, 0.0)
+    assert result.cost == pytest.approx(nmpc.solver_.evaluate(packed, clipped))
+
+
+def test_a_solve_that_raises_is_a_failure_that_names_the_error(arm_predictor, caplog):
+    nmpc, packed = fatrop(arm_predictor)
+
+    def broken(**kwargs):
+        raise RuntimeError("boom")
+
+    nmpc.solver_._solver = broken
+    with caplog.at_level(logging.DEBUG, logger="toolbox.controllers.optimizers.fatrop"):
+        result = nmpc.solver_.solve(packed, np.zeros(nmpc.n_z))
+    assert (result.success, result.status, result.n_evals) == (False, "error: boom", 0)
+    assert np.isnan(result.cost) and result.solve_time > 0
+    assert "FATROP failed: boom" in caplog.messages
+
+
+def test_with_soft_joint_limits_the_slacks_are_stage_controls_and_the_solve_succeeds(arm_predictor):
+    """Joint 1 starts at 17.2 deg moving up at 29 deg/s towards a reference of 40 deg and
+    a limit of 18 deg: the limit binds, and costs the tracking."""
+    limits = PositionLimits(lower_deg=(-90.0, -90.0), upper_deg=(18.0, 90.0))
+    nmpc, packed = fatrop(
+        arm_predictor, nmpc_settings=dataclasses.replace(SHORT, joint_limits=limits)
+    )
+    result = nmpc.solver_.solve(packed, np.zeros(nmpc.n_z))
+    assert result.success and result.status == "SOLVER_RET_SUCCESS"
+    free, free_packed = fatrop(arm_predictor)
+    unlimited = free.solver_.solve(free_packed, np.zeros(free.n_z))
+    assert result.cost > unlimited.cost + 1.0
+    assert not np.allclose(result.z, unlimited.z, atol=1e-3)
