@@ -1,5 +1,6 @@
 import os
 
+import casadi as ca
 import numpy as np
 import pytest
 import yaml
@@ -89,3 +90,18 @@ def tiny_sweep(tmp_path):
         return write_sweep(tmp_path, sweep, base)
 
     return make
+
+
+def box_least_squares(nan_above: float = np.inf):
+    """A small optimizer test problem: r = z - P (2,) on [-5, 5]^2, J = |z - P|^2, and
+    NaN wherever z_0 > ``nan_above``."""
+    from toolbox.controllers.optimizers import Problem
+
+    z, p = ca.SX.sym("z", 2), ca.SX.sym("P", 2)
+    r = ca.if_else(z[0] > nan_above, ca.DM.nan(2), z - p)
+    return Problem(
+        cost=ca.Function("J", [z, p], [ca.sumsqr(r)]),
+        lower=np.full(2, -5.0),
+        upper=np.full(2, 5.0),
+        residuals=ca.Function("r", [z, p], [r]),
+    )

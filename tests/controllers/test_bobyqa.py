@@ -5,27 +5,17 @@ import logging
 import math
 import time
 
-import casadi as ca
 import nlopt
 import numpy as np
 import pytest
 
-from toolbox.controllers.optimizers import Problem
+from tests.conftest import box_least_squares
 from toolbox.controllers.optimizers.bobyqa import NON_FINITE_PENALTY, Bobyqa, BobyqaSettings
-
-
-def problem(nan_above: float = math.inf) -> Problem:
-    """J = |z - P|^2 on z in [-5, 5]^2, NaN wherever z_0 > ``nan_above``."""
-    z, p = ca.SX.sym("z", 2), ca.SX.sym("P", 2)
-    cost = ca.if_else(z[0] > nan_above, ca.DM.nan(), ca.sumsqr(z - p))
-    return Problem(
-        cost=ca.Function("J", [z, p], [cost]), lower=np.full(2, -5.0), upper=np.full(2, 5.0)
-    )
 
 
 def solver(nan_above: float = math.inf, **settings):
     options = {"compile": False, "ftol_rel": 1e-12, "xtol_abs": 1e-8, **settings}
-    return Bobyqa(BobyqaSettings(**options)).setup(problem(nan_above))
+    return Bobyqa(BobyqaSettings(**options)).setup(box_least_squares(nan_above))
 
 
 TARGET = np.array([1.0, -2.0])

@@ -8,6 +8,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
+from tests.conftest import box_least_squares
 from toolbox.config import ExperimentConfig
 from toolbox.config_loader import ConfigError
 from toolbox.controllers import (
@@ -389,22 +390,10 @@ def test_predictor_step_buffer_matches_the_function_and_pickles(toy_predictor, r
     np.testing.assert_allclose(clone.step(x, u, p), toy_predictor.step(x, u, p), rtol=1e-14)
 
 
-def linear_problem(lower=(-5.0, -5.0), upper=(5.0, 5.0), nan_above=np.inf) -> Problem:
-    """r = z - P on a box (J = |z - P|^2), NaN wherever z_0 > ``nan_above``."""
-    z, p = ca.SX.sym("z", 2), ca.SX.sym("P", 2)
-    r = ca.if_else(z[0] > nan_above, ca.DM.nan(2), z - p)
-    return Problem(
-        cost=ca.Function("J", [z, p], [ca.sumsqr(r)]),
-        lower=np.asarray(lower),
-        upper=np.asarray(upper),
-        residuals=ca.Function("r", [z, p], [r]),
-    )
-
-
 def test_an_exact_step_onto_a_bound_is_model_converged():
     """The target (9, 1) is past the bound z_0 <= 5: the box QP's step lands on (5, 1),
     and the Gauss-Newton model of a linear residual predicted its decrease exactly."""
-    solver = Sqp(SqpSettings(compile=False)).setup(linear_problem())
+    solver = Sqp(SqpSettings(compile=False)).setup(box_least_squares())
     result = solver.solve(np.array([9.0, 1.0]), np.zeros(2))
     assert (result.success, result.status, result.n_evals) == (True, "model_converged", 1)
     np.testing.assert_allclose(result.z, [5.0, 1.0], atol=1e-12)
@@ -415,7 +404,7 @@ def test_the_iteration_cap_and_the_non_finite_ends_are_named():
     atan = Sqp(SqpSettings(compile=False, max_iter=1)).setup(atan_problem())
     capped = atan.solve(np.array([1.0]), np.array([3.0]))
     assert (capped.success, capped.status, capped.n_evals) == (False, "max_iter_reached", 1)
-    nan_start = Sqp(SqpSettings(compile=False)).setup(linear_problem(nan_above=0.5))
+    nan_start = Sqp(SqpSettings(compile=False)).setup(box_least_squares(nan_above=0.5))
     result = nan_start.solve(np.array([0.0, 0.0]), np.array([1.0, 0.0]))
     assert (result.success, result.status) == (False, "non-finite cost")
     z, p = ca.SX.sym("z"), ca.SX.sym("P")
@@ -443,7 +432,7 @@ def test_a_step_below_xtol_ends_the_solve_whether_or_not_it_decreases():
 
 
 def test_a_start_at_a_zero_residual_is_stationary():
-    solver = Sqp(SqpSettings(compile=False)).setup(linear_problem())
+    solver = Sqp(SqpSettings(compile=False)).setup(box_least_squares())
     start = time.perf_counter()
     result = solver.solve(np.array([1.0, -2.0]), np.array([1.0, -2.0]))
     wall = time.perf_counter() - start
