@@ -20,9 +20,11 @@ row has it on the plant's four). Per arm:
 - the SX instruction counts of the dynamics, of one prediction step and of one RTI
   iteration, and the CPU time of each compiled part per call: where the time goes;
 - variant rows in the same run, with their ratios to the compiled ``rti`` (wall and
-  CPU): ``rti`` built as before (:func:`previous_rti`: every state's sensitivity, the
-  Gauss-Newton function at -O0; also with ``--skip-variants``, with how far its
-  torques, chi and gains are from the shipped build's), ``rti`` with ``formulation:
+  CPU): two earlier builds of ``rti``, also with ``--skip-variants``, with how far their
+  torques, chi and gains are from the shipped build's: :func:`previous_rti` (every
+  state's sensitivity, the Gauss-Newton function at -O0) and :func:`per_sample_o0`
+  (the EKF step and the momentum sample at -O0, the objective inlined over the
+  horizon); ``rti`` with ``formulation:
   multiple_shooting`` (HPIPM), the dense ``sqp`` (compiled, same cache) and the other
   diagnoser for the whole run, and ``rti`` on CasADi's virtual machine (compile off)
   for the first ``--vm-steps`` steps (the ratio over the same steps).
@@ -44,7 +46,7 @@ import resource
 import sys
 import tempfile
 import time
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from pathlib import Path
 
 import numpy as np
@@ -57,6 +59,9 @@ from bench_nmpc import stats_ms  # noqa: E402
 from toolbox.config import ExperimentConfig  # noqa: E402
 from toolbox.controllers import codegen, nmpc_problem  # noqa: E402
 from toolbox.controllers.base import layers  # noqa: E402
+from toolbox.controllers.optimizers.problem import Problem  # noqa: E402
+from toolbox.diagnosers import momentum  # noqa: E402
+from toolbox.estimators import ekf  # noqa: E402
 from toolbox.experiment import assemble, run_closed_loop, versions  # noqa: E402
 from toolbox.io import write_json  # noqa: E402
 from toolbox.plant_config import build_plant  # noqa: E402
@@ -169,6 +174,27 @@ def previous_rti():
         nmpc_problem.moving_states, codegen.HOT_INSTRUCTIONS = moving, bound
 
 
+@contextmanager
+def per_sample_o0():
+    """Build as on 2026-12-18: the EKF's step and the momentum observer's sample not
+    ``hot`` (``codegen.LARGE_FLAGS``, -O0, above ``codegen.LARGE_INSTRUCTIONS``) and the
+    RTI's objective inlined over the horizon (``Problem.objective``, not
+    ``Problem.staged_objective``). The same math, summed in another order."""
+    staged = Problem.__dict__["staged_objective"]
+    Problem.staged_objective = property(lambda problem: problem.objective)
+    originals = {module: module.compile_function for module in (ekf, momentum)}
+    for module, compile_function in originals.items():
+        module.compile_function = lambda f, *args, c=compile_function, **kw: c(
+            f, *args, **{**kw, "hot": False}
+        )
+    try:
+        yield
+    finally:
+        Problem.staged_objective = staged
+        for module, compile_function in originals.items():
+            module.compile_function = compile_function
+
+
 def children_cpu_s() -> float:
     """CPU seconds (user + system) of this process's finished children: the compilers."""
     usage = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -187,8 +213,10 @@ def compile_records(rig) -> dict:
 
 def sx_counts(rig) -> dict:
     """SX instructions: the plant's dynamics, the NMPC's prediction step, the per-stage
-    function of one RTI iteration (prediction step, Jacobians, residual rows) and the whole
-    iteration (N stages and the cost at the new point), the EKF step, the gain search's replay."""
+    function of one RTI iteration (prediction step, Jacobians, residual rows), the cost
+    inlined over the horizon and the stage of the objective evaluated stage by stage, the
+    whole iteration as it runs (N stages, and the objective at the new point), the EKF
+    step, the momentum observer's sample, the gain search's replay."""
     nmpc = rig.controller.unwrapped
     problem = nmpc.problem(nmpc.optimizer.uses)
     stages = [f for f in problem.gauss_newton.find_functions() if f.is_a("SXFunction")]
@@ -201,7 +229,12 @@ def sx_counts(rig) -> dict:
         "cost": int(problem.cost.n_instructions()),
         "horizon": horizon,
     }
-    counts["rti_iteration"] = horizon * counts["rti_stage"] + counts["cost"]
+    objective = problem.staged_objective  # the RTI's: an MX function of N stage calls
+    if objective.is_a("MXFunction"):
+        counts["objective_stage"] = int(codegen.largest_body(objective))
+        counts["rti_iteration"] = horizon * (stage + counts["objective_stage"])
+    else:  # the objective inlined
+        counts["rti_iteration"] = horizon * stage + counts["cost"]
     for layer in layers(rig.controller):
         estimator = getattr(layer, "estimator", None)
         if estimator is not None and hasattr(estimator, "_build_step"):
@@ -328,12 +361,16 @@ def run(rig, duration: float) -> tuple[dict, object]:
     return row, result
 
 
-def variant_row(arm: str, config, duration: float, result, base: dict, label: str) -> dict:
-    """Build ``config`` (its compile record and the compiler's CPU), run it, and compare
-    it with the shipped ``rti`` run (``result``, its row ``base``); printed as ``label``."""
+def variant_row(
+    arm: str, config, duration: float, result, base: dict, label: str, build=None
+) -> dict:
+    """Build ``config`` within ``build`` (a context that changes how it is built, if given; its
+    compile record, the compiler's CPU and the SX counts), run it, and compare it with the
+    shipped ``rti`` run (``result``, its row ``base``); printed as ``label``."""
     cpu = children_cpu_s()
-    rig = assemble(config)
-    entry = {"compiled": compile_records(rig)}
+    with build or nullcontext():
+        rig = assemble(config)
+        entry = {"compiled": compile_records(rig), "sx": sx_counts(rig)}  # built anew
     entry["compiled"]["compiler_cpu_s"] = children_cpu_s() - cpu
     run_row, variant_result = run(rig, duration)
     entry.update(run_row)
@@ -342,6 +379,11 @@ def variant_row(arm: str, config, duration: float, result, base: dict, label: st
     entry["same_as_rti"] = same_values(result, variant_result)
     _print_variant(arm, label, entry, base)
     _print_identification(entry["identification"])
+    parts = {k: round(v, 1) for k, v in entry["part_us"].items()}
+    print(
+        f"    same run as rti: {entry['same_as_rti']}; SX {entry['sx']}; CPU per call, us {parts}",
+        flush=True,
+    )
     return entry
 
 
@@ -373,27 +415,15 @@ def bench_arm(
     compiled_steps = np.asarray(result.stats["step_time"], float)
     _print_arm(arm, row)
 
-    with previous_rti():  # the build before, in this run: the ratio is the measurement
-        cpu = children_cpu_s()
-        previous = assemble(config)
-        row["rti_previous"] = {"compiled": compile_records(previous)}
-        row["rti_previous"]["compiled"]["compiler_cpu_s"] = children_cpu_s() - cpu
-        row["rti_previous"]["sx_rti_stage"] = sx_counts(previous)["rti_stage"]  # built anew
-    run_row, previous_result = run(previous, duration)
-    row["rti_previous"].update(run_row)
-    row["rti_previous"]["identification"] = identification(previous_result, ARMS[arm]["fault"], dt)
-    row["rti_previous"]["part_us"] = part_times(previous)
-    row["rti_previous"]["same_as_rti"] = same_values(result, previous_result)
-    _print_variant(arm, "rti as before (every state's sensitivity, -O0)", row["rti_previous"],
-                   row["rti"])  # fmt: skip
-    _print_identification(row["rti_previous"]["identification"])
-    parts = {k: round(v, 1) for k, v in row["rti_previous"]["part_us"].items()}
-    same = row["rti_previous"]["same_as_rti"]
-    stage = row["rti_previous"]["sx_rti_stage"]
-    print(
-        f"    same run as rti: {same}; RTI stage {stage} SX; CPU per call, us {parts}", flush=True
-    )
-    del previous
+    # the builds before, in this run: the ratios are the measurement
+    row["rti_previous"] = variant_row(
+        arm, config, duration, result, row["rti"],
+        "rti as before (every state's sensitivity, -O0)", previous_rti(),
+    )  # fmt: skip
+    row["rti_per_sample_o0"] = variant_row(
+        arm, config, duration, result, row["rti"],
+        "rti, the EKF step and momentum sample at -O0, the objective inlined", per_sample_o0(),
+    )  # fmt: skip
     if not variants:
         return row
 

@@ -17,6 +17,9 @@ from toolbox.controllers.optimizers.bobyqa import BobyqaSettings
 from toolbox.controllers.optimizers.ipopt import IpoptSettings
 from toolbox.controllers.optimizers.rti import RtiSettings
 from toolbox.controllers.optimizers.sqp import SqpSettings
+from toolbox.diagnosers import Momentum, MomentumSettings, momentum
+from toolbox.estimators import ekf
+from toolbox.estimators.ekf import EKF, EKFSettings
 from toolbox.models import RobotArm2DOF
 from toolbox.predictors import AnalyticPredictor
 from toolbox.presets import PRESETS
@@ -32,12 +35,14 @@ def compiled(monkeypatch):
     """The (function name, flags, hot, options) of every compile_function call."""
     calls = []
 
-    def record(function, flags=DEFAULT_FLAGS, directory=None, options=None, hot=False):
-        calls.append((function.name(), tuple(flags), hot, options))
-        return function
+    class Calls(list):
+        def record(self, function, flags=DEFAULT_FLAGS, directory=None, options=None, hot=False):
+            self.append((function.name(), tuple(flags), hot, options))
+            return function
 
+    calls = Calls()
     for module in (bobyqa, ipopt, rti, sqp):
-        monkeypatch.setattr(module, "compile_function", record)
+        monkeypatch.setattr(module, "compile_function", calls.record)
     return calls
 
 
@@ -48,17 +53,18 @@ def built(optimizer, settings=SHORT):
 
 
 COST = ("nmpc_cost", DEFAULT_FLAGS, False, None)
+STAGED = ("staged_objective", DEFAULT_FLAGS, False, None)  # the RTI's: one stage in its C
 FD = {"enable_fd": True}  # IPOPT: finite differences, so that CasADi can build derivatives
 
 #: optimizer -> the compile_function calls it makes, in order
 CHOICES = {
     "rti condensed: the Gauss-Newton function hot": (
         lambda: Rti(RtiSettings(compile=True)),
-        [COST, ("nmpc_gauss_newton", FAST_FLAGS, True, None)],
+        [STAGED, ("nmpc_gauss_newton", FAST_FLAGS, True, None)],
     ),
     "rti multiple shooting: the stage linearization hot": (
         lambda: Rti(RtiSettings("multiple_shooting", compile=True)),
-        [COST, ("rti_stage", FAST_FLAGS, True, None)],
+        [STAGED, ("rti_stage", FAST_FLAGS, True, None)],
     ),
     "sqp: the Gauss-Newton function fast": (
         lambda: Sqp(SqpSettings(compile=True)),
@@ -89,3 +95,18 @@ def test_the_soft_sqp_compiles_its_merit_gauss_newton_and_linearization_fast(com
     names = [c[0] for c in compiled]
     assert len(names) == 3 and names[1] == "nmpc_gauss_newton"
     assert all(c[1:] == (FAST_FLAGS, False, None) for c in compiled)
+
+
+def test_the_ekf_step_and_the_momentum_sample_are_compiled_hot(monkeypatch, compiled):
+    """Each runs once per sample in a closed loop: hot, so that a large one (a 7-joint
+    arm's) gets the optimizing flags and its smaller machine code."""
+    for module in (ekf, momentum):
+        monkeypatch.setattr(module, "compile_function", compiled.record)
+    arm = RobotArm2DOF()
+    EKF(AnalyticPredictor(arm), [0, 1], [0, 1], [1e-6, 1e-6], EKFSettings(compile=True))
+    Momentum(arm, MomentumSettings(compile=True))
+    assert compiled == [
+        ("ekf_step", FAST_FLAGS, True, None),
+        ("momentum_sample", FAST_FLAGS, True, None),
+        ("momentum", FAST_FLAGS, False, None),
+    ]

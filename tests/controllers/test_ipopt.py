@@ -129,3 +129,18 @@ def test_a_solve_reports_ipopts_status_and_its_iterations(rng):
     assert result.success and result.status == "Solve_Succeeded" and not result.timed_out
     assert result.n_evals == stats["iter_count"] > 0 and result.solve_time > 0
     assert result.cost == pytest.approx(nmpc.solver_.evaluate(p, result.z), rel=1e-9)
+
+
+def test_an_answer_on_its_move_bounds_is_within_them_and_costs_what_is_reported():
+    """IPOPT relaxes its bounds by 1e-8 (bound_relax_factor): a far reference drives the
+    moves onto their bounds, and the answer is clipped into them with the cost of the
+    clipped moves."""
+    nmpc = bound(IpoptSettings(compile=False))
+    refs = np.tile(np.deg2rad([90.0, -90.0]), (SHORT.horizon, 1))
+    params = nmpc.pack(np.zeros(4), np.zeros(2), np.zeros(2), refs, np.ones(2))
+    problem, solver = nmpc.solver_.problem, nmpc.solver_
+    result = solver.solve(params, np.zeros(nmpc.n_z))
+    assert result.success
+    assert np.isclose(np.abs(result.z), problem.upper, rtol=1e-6).any()  # on its bounds
+    assert np.all(result.z >= problem.lower) and np.all(result.z <= problem.upper)
+    assert result.cost == pytest.approx(solver.evaluate(params, result.z), rel=1e-12)

@@ -92,6 +92,33 @@ def test_the_stages_sum_to_the_condensed_cost(arm_predictor, rng):
         assert total == pytest.approx(float(nmpc.cost_function(z, packed)), rel=1e-12)
 
 
+@pytest.mark.parametrize("limited", [False, True], ids=["cost", "cost and limits"])
+def test_the_staged_objective_is_the_objective(arm_predictor, rng, limited):
+    """Stage by stage (one stage in the generated C) the objective keeps its value, the
+    soft limits' penalty included; the condensed RTI evaluates it that way."""
+    limits = PositionLimits(lower_deg=(-90.0, -90.0), upper_deg=(18.0, 90.0)) if limited else None
+    settings = dataclasses.replace(SHORT, joint_limits=limits)
+    nmpc, packed = bound(arm_predictor, Rti(RtiSettings(compile=False)), settings=settings)
+    problem = nmpc.solver_.problem
+    staged = problem.staged_objective
+    assert staged.is_a("MXFunction")
+    assert any(f.name() == "nmpc_stage" for f in staged.find_functions())
+    penalties = []
+    for _ in range(5):
+        z = rng.uniform(-20, 20, nmpc.n_z)
+        objective = float(problem.objective(z, packed))
+        assert float(staged(z, packed)) == pytest.approx(objective, rel=1e-12)
+        penalties.append(objective - float(problem.cost(z, packed)))
+    assert (max(penalties) > 1.0) == limited  # the limits' penalty is in both
+    if not limited:  # with limits the condensed RTI iterates as the soft SQP
+        assert nmpc.solver_.cost_function_ is staged
+
+
+def test_without_the_shooting_form_the_staged_objective_is_the_objective(arm_predictor):
+    problem = NMPC(arm_predictor, Sqp(SqpSettings(compile=False)), SHORT).problem()
+    assert problem.shooting is None and problem.staged_objective is problem.objective
+
+
 @pytest.fixture(scope="module")
 def ipopt_optimum(arm_predictor):
     nmpc, packed = bound(arm_predictor, Ipopt(IpoptSettings(tol=1e-12, compile=False)))

@@ -74,13 +74,17 @@ one generated function, ``-O0`` compiles it in a fraction of the time."""
 LARGE_INSTRUCTIONS = 50_000
 
 HOT_FLAGS: tuple[str, ...] = ("-O1", "-fgcse")
-"""Flags for a large function a real-time step spends most of its CPU in (``hot``: the
-real-time iteration's Gauss-Newton function, its stage called 15 times per sample), up
-to :data:`HOT_INSTRUCTIONS` in its largest body. ``-O1`` with global common-subexpression
-elimination runs the UR5's (109,165 instructions) as fast as ``-O2``, 4.3x faster than
-``-O0``, for 3.3x the ``-O0`` compile time where ``-O2`` takes 6.5x (docs/robots.md)."""
+"""Flags for a large function that a real-time step runs in every sample (``hot``: the
+real-time iteration's Gauss-Newton function, its stage called 15 times per sample; the
+EKF's step; the momentum observer's sample), up to :data:`HOT_INSTRUCTIONS` in its
+largest body. ``-O1`` with global common-subexpression elimination runs the UR5's
+Gauss-Newton function (109,165 instructions) as fast as ``-O2``, 4.3x faster than
+``-O0``, for 3.3x the ``-O0`` compile time where ``-O2`` takes 6.5x. Its machine code is
+also 2.5 times smaller than ``-O0``'s, which keeps a closed loop's code in the caches:
+a 7-joint arm's EKF step at ``-O0`` (7.5 MB of code) took 0.5 to 4.4 ms per sample in
+the loop against 0.35 ms called repeatedly (docs/robots.md)."""
 
-HOT_INSTRUCTIONS = 250_000
+HOT_INSTRUCTIONS = 350_000
 """Above this, even a ``hot`` function gets :data:`LARGE_FLAGS`."""
 
 _COMPILE_TIMEOUT_S = 300.0

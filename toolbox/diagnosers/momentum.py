@@ -286,7 +286,7 @@ class Momentum(Diagnoser):
         sample = self._build_sample(plant.n_substeps if s.n_substeps is None else s.n_substeps)
         momentum = self._build_momentum()
         if s.compile:
-            sample = compile_function(sample, flags=FAST_FLAGS)
+            sample = compile_function(sample, flags=FAST_FLAGS, hot=True)  # once per sample
             momentum = compile_function(momentum, flags=FAST_FLAGS)
         self.sample_function = sample
         self.momentum_function = momentum

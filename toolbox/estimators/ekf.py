@@ -172,7 +172,7 @@ class EKF(Estimator):
         self.H[np.arange(len(self.index)), list(self.index)] = 1.0
         step = self._build_step()
         if s.compile:
-            step = compile_function(step, flags=FAST_FLAGS)
+            step = compile_function(step, flags=FAST_FLAGS, hot=True)  # once per sample
         self.step_function = step
         # one buffered call per sample on preallocated arrays (P is symmetric: its
         # row-major layout is CasADi's column-major one)

@@ -217,7 +217,8 @@ class IpoptSolver(Solver):
 
         With a deadline, a solver with an iteration callback (built on first
         use) stops IPOPT at its first iteration after it; the answer is then its
-        last iterate, which an interior point keeps within the bounds.
+        last iterate. IPOPT relaxes the bounds (``bound_relax_factor``, 1e-8): the answer
+        is clipped into them, with its cost evaluated again if that moved it.
         """
         start = time.perf_counter()
         n_z = self.problem.n_z
@@ -243,10 +244,12 @@ class IpoptSolver(Solver):
         stats = solver.stats()
         status = str(stats["return_status"])
         timed_out = deadline is not None and status == "User_Requested_Stop"
-        z = np.asarray(sol["x"]).ravel()[:n_z]
+        raw = np.asarray(sol["x"]).ravel()[:n_z]
+        z = np.clip(raw, self._lb[:n_z], self._ub[:n_z])  # IPOPT relaxes its bounds by 1e-8
+        exact = not self._n_g and np.array_equal(z, raw)  # IPOPT's cost is that of z
         return OptimizerResult(
             z,
-            float(sol["f"]) if not self._n_g else self.evaluate(params, z),
+            float(sol["f"]) if exact else self.evaluate(params, z),
             bool(stats["success"]),
             "deadline_reached" if timed_out else status,
             int(stats.get("iter_count", 0)),

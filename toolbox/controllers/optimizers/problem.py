@@ -239,6 +239,35 @@ class Problem:
         value = self.cost(z, p) + soft.penalty(soft.function(z, p))
         return ca.Function("objective", [z, p], [value], ["z", "P"], ["J"])
 
+    @cached_property
+    def staged_objective(self) -> ca.Function:
+        """:attr:`objective` evaluated stage by stage along :attr:`shooting`'s simulation.
+
+        An MX function that calls the stage (and its limits) N times: its generated C
+        holds one stage, where :attr:`objective` inlines N copies of the prediction
+        step (110,380 instructions on a 7-joint arm against 7,533 for one step), so it
+        compiles in seconds and its code stays small enough to run from the caches.
+        The same values as :attr:`objective` up to the order of the sums.
+        :attr:`objective` itself when there is no :attr:`shooting`.
+        """
+        shooting, soft = self.shooting, self.inequalities
+        if shooting is None:
+            return self.objective
+        z, p = ca.MX.sym("z", self.n_z), ca.MX.sym("P", self.n_p)
+        moves = ca.reshape(z, shooting.n_v, shooting.n_controlled)
+        stage_q, state = shooting.stage_params(p), shooting.initial(p)
+        rows, limits = [], []
+        for k in range(shooting.n_stages):
+            move = moves[:, k] if k < shooting.n_controlled else ca.DM.zeros(shooting.n_v)
+            state, rows_k = shooting.stage(state, move, stage_q[:, k])
+            rows.append(rows_k)
+            if shooting.limits is not None:
+                limits.append(shooting.limits(state, stage_q[:, k]))
+        value = ca.sumsqr(ca.vertcat(*rows))
+        if soft is not None:
+            value += soft.penalty(ca.vertcat(*limits))
+        return ca.Function("staged_objective", [z, p], [value], ["z", "P"], ["J"])
+
     @property
     def n_z(self) -> int:
         """Number of decision variables."""

@@ -139,7 +139,7 @@ class Rti(Optimizer):
     def uses(self) -> frozenset[str]:
         if self.settings.formulation == "multiple_shooting":
             return frozenset({"shooting"})
-        return frozenset({"residuals", "gauss_newton"})
+        return frozenset({"residuals", "gauss_newton", "shooting"})  # shooting: the objective
 
     def setup(self, problem: Problem) -> Solver:
         condensed = self.settings.formulation == "condensed"
@@ -171,13 +171,14 @@ class RtiSolver(Solver):
         multiple-shooting form) before and after the step, the decrease the
         Gauss-Newton model predicts and the step's largest move.
     cost_function_ : casadi.Function
-        The objective as evaluated (compiled, or on the VM).
+        The objective as evaluated (compiled, or on the VM): stage by stage
+        (:attr:`Problem.staged_objective`) when the problem has its multiple-shooting form.
     """
 
     def __init__(self, problem: Problem, settings: RtiSettings):
         self.problem, self.settings = problem, settings
         n_z, n_p = problem.n_z, problem.n_p
-        objective = problem.objective  # the cost itself without inequalities
+        objective = problem.staged_objective  # one stage in the generated C, not N
         self.cost_function_ = compile_function(objective) if settings.compile else objective
         # HPIPM crashes when called from an MX graph (casadi 3.8), not from an SX graph
         sym = ca.MX if settings.formulation == "condensed" else ca.SX
