@@ -370,7 +370,9 @@ def variant_row(
     cpu = children_cpu_s()
     with build or nullcontext():
         rig = assemble(config)
-        entry = {"compiled": compile_records(rig), "sx": sx_counts(rig)}  # built anew
+        entry = {"compiled": compile_records(rig)}
+        if build is not None:  # the shipped config built another way: its SX counts
+            entry["sx"] = sx_counts(rig)
     entry["compiled"]["compiler_cpu_s"] = children_cpu_s() - cpu
     run_row, variant_result = run(rig, duration)
     entry.update(run_row)
@@ -381,7 +383,8 @@ def variant_row(
     _print_identification(entry["identification"])
     parts = {k: round(v, 1) for k, v in entry["part_us"].items()}
     print(
-        f"    same run as rti: {entry['same_as_rti']}; SX {entry['sx']}; CPU per call, us {parts}",
+        f"    same run as rti: {entry['same_as_rti']}; SX {entry.get('sx')}; CPU per call, "
+        f"us {parts}",
         flush=True,
     )
     return entry
