@@ -10,7 +10,9 @@ fault alarms (all of them false) and the number per hour (docs/diagnosis.md).
 ``--gain-ekf``: the EKF also carries a gain state per actuator (not planned with).
 ``--diagnoser`` is a name or a YAML mapping (``'{type: momentum, compile: false}'``);
 ``--set KEY=VALUE`` (repeatable) sets a dotted config key to a YAML value first, as a
-sweep's ``set:`` does (the 3-DOF arm's noisy encoders, for example)::
+sweep's ``set:`` does (the 3-DOF arm's noisy encoders, for example);
+``--reference-as-is`` keeps the config's reference (a sine set with ``--set``) instead
+of its steps::
 
     python examples/diagnosis_endurance.py examples/configs/arm3dof_nominal.yaml \
         --duration 600 --diagnoser '{type: momentum, compile: false}' \
@@ -38,25 +40,31 @@ def endurance_config(
     diagnoser: str | dict,
     gain_ekf: bool = False,
     overrides: dict | None = None,
+    steps: bool = True,
 ) -> ExperimentConfig:
     """The config with ``overrides`` (dotted key -> value) set, without faults, its
-    reference repeated every 10 s, Adaptive(diagnoser)."""
-    data = ExperimentConfig.from_yaml(path).to_dict()
+    reference's steps repeated every 10 s (with ``steps``; else its reference as it is,
+    a sine for example), Adaptive(diagnoser)."""
+    base = ExperimentConfig.from_yaml(path)
+    data = base.to_dict()
     for key, value in (overrides or {}).items():
         set_path(data, key, value)
-    angles = data["reference"]["angles_deg"]
-    n = int(np.ceil(duration / 10.0))
-    data["reference"] = {
-        "times": [10.0 * i for i in range(n)],
-        "angles_deg": [angles[i % len(angles)] for i in range(n)],
-    }
+    if steps:
+        angles = data["reference"].get("angles_deg")
+        if not angles:
+            raise ConfigError("reference.angles_deg", "the steps to repeat (or --reference-as-is)")
+        n = int(np.ceil(duration / 10.0))
+        data["reference"] = {
+            "times": [10.0 * i for i in range(n)],
+            "angles_deg": [angles[i % len(angles)] for i in range(n)],
+        }
     data.update(duration=duration, faults=[])
-    n_u = len(angles[0])
+    n_u = ExperimentConfig.load(data, base_dir=base.base_dir).reference.n_y
     wrapper = {"type": "adaptive", "actuators": list(range(n_u)), "diagnoser": diagnoser}
     data["controller"]["wrappers"] = [wrapper]
     if gain_ekf:
         data["controller"]["estimator"].update(gains=list(range(n_u)), plan_with_gains=False)
-    return ExperimentConfig.load(data, base_dir=ExperimentConfig.from_yaml(path).base_dir)
+    return ExperimentConfig.load(data, base_dir=base.base_dir)
 
 
 def yaml_value(text: str, where: str):
@@ -75,6 +83,11 @@ def main() -> None:
     parser.add_argument("--diagnoser", default="momentum")
     parser.add_argument("--gain-ekf", action="store_true")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    parser.add_argument(
+        "--reference-as-is",
+        action="store_true",
+        help="keep the config's reference (after --set) instead of repeating its steps",
+    )
     args = parser.parse_args()
     overrides = {}
     for item in args.set:
@@ -85,7 +98,10 @@ def main() -> None:
     diagnoser = yaml_value(args.diagnoser, "--diagnoser")
     start = time.perf_counter()
     try:
-        config = endurance_config(args.config, args.duration, diagnoser, args.gain_ekf, overrides)
+        config = endurance_config(
+            args.config, args.duration, diagnoser, args.gain_ekf, overrides,
+            steps=not args.reference_as_is,
+        )  # fmt: skip
     except ConfigError as err:
         raise SystemExit(f"{args.config}: {err}") from None
     result = run_experiment(config)

@@ -7,6 +7,8 @@ from pathlib import Path
 
 import pytest
 
+from toolbox.config import ConfigError
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -70,6 +72,27 @@ def test_diagnosis_endurance_names_a_bad_key(monkeypatch, capsys):
     args = [config, "--duration", "0.3", "--diagnoser", "{type: momentum"]
     with pytest.raises(SystemExit, match="--diagnoser: not a YAML value"):
         run_script("diagnosis_endurance.py", args, monkeypatch, capsys)
+
+
+SINE = {
+    "type": "sine", "amplitude_deg": [10.0, 5.0], "frequency_hz": [0.5, 0.3],
+    "offset_deg": [0.0, 0.0], "phase_deg": [0.0, 0.0],
+}  # fmt: skip
+
+
+def test_diagnosis_endurance_repeats_the_steps_or_keeps_the_reference_as_is(monkeypatch):
+    monkeypatch.syspath_prepend(str(ROOT / "examples"))
+    from diagnosis_endurance import endurance_config
+
+    config = str(ROOT / "examples/configs/noise_ekf_sqp.yaml")
+    steps = endurance_config(config, 35.0, "momentum")
+    assert steps.reference.times == (0.0, 10.0, 20.0, 30.0) and steps.faults == ()
+    sine = endurance_config(config, 35.0, "momentum", overrides={"reference": SINE}, steps=False)
+    assert sine.reference.amplitude_deg == (10.0, 5.0) and sine.duration == 35.0
+    (wrapper,) = sine.to_dict()["controller"]["wrappers"]
+    assert wrapper["actuators"] == [0, 1] and wrapper["diagnoser"] == "momentum"
+    with pytest.raises(ConfigError, match="reference.angles_deg"):
+        endurance_config(config, 35.0, "momentum", overrides={"reference": SINE})
 
 
 def test_diagnosis_table_scores_saved_runs(tmp_path, monkeypatch, capsys):
