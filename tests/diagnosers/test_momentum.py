@@ -165,6 +165,68 @@ def test_glr_sees_a_step_in_differenced_noise_long_before_the_cusum_and_no_false
     assert delays["cusum"] > 40
 
 
+def test_the_broken_line_tests_spread_follows_the_inertia_of_the_posture():
+    """w is about M(q) times a velocity error's change: at a posture where joint 1's
+    inertia row is four times larger its noise is four times larger at once. The test's
+    spread, scaled by ||M_1(q)||, follows it: no alarm, where a spread in N m that
+    lags the posture change alarms; a step of two noise deviations still alarms."""
+    plant = RobotArm2DOF()
+    rng = np.random.default_rng(5)
+    noise = rng.standard_normal((6_003, 2))
+    w = (noise[1:] - noise[:-1]) / np.sqrt(2)
+    switch = 3000
+    inertia = np.where(np.arange(len(w))[:, None] < switch, 1.0, [1.0, 4.0])
+    scaled = w * inertia
+
+    def run(losses, follows):
+        diagnoser = Momentum(plant, MomentumSettings(compile=False, settle=0.0))
+        rows = iter(inertia)  # one per sample, as the state estimates come
+        p = np.zeros(2)
+        diagnoser._momentum = lambda x: (p, next(rows) if follows else np.ones(2))
+        return diagnoser, feed(diagnoser, losses, plant.dt)
+
+    follows, alarms = run(scaled, follows=True)
+    assert alarms == []
+    sigma = np.sqrt(follows._window_var[0]) * follows._inertia
+    np.testing.assert_allclose(follows._inertia, [1.0, 4.0])
+    assert 3.0 < sigma[1] / sigma[0] < 5.0  # the spread in N m, four times joint 0's
+    assert run(scaled, follows=False)[1] != []  # in N m it alarms after the switch
+    stepped = scaled[: switch + 400].copy()
+    stepped[switch + 200 :, 1] += 2 * 4.0  # two noise deviations of joint 1 at that posture
+    alarms = run(stepped, follows=True)[1]
+    assert [a["actuator"] for a in alarms] == [1] and alarms[0]["time"] > (switch + 200) * plant.dt
+
+
+def test_the_spread_is_held_per_unit_of_inertia_from_the_warm_up_on():
+    """Twice the inertia and twice the noise: the same spread per unit of inertia, from
+    the warm-up's first estimate to the tracked one."""
+    plant = RobotArm2DOF()
+    noise = np.random.default_rng(6).standard_normal((1_003, 2))
+    w = (noise[1:] - noise[:-1]) / np.sqrt(2)
+    spreads = []
+    for scale in (1.0, 2.0):
+        diagnoser = Momentum(plant, MomentumSettings(compile=False))
+        diagnoser._momentum = lambda x, scale=scale: (np.zeros(2), np.full(2, scale))
+        warm = None
+        for _ in samples(diagnoser, w * scale, plant.dt):
+            if warm is None and diagnoser._window_var is not None:
+                warm = diagnoser._window_var.copy()
+        spreads.append((warm, diagnoser._window_var.copy()))
+    for one, two in zip(*spreads):
+        np.testing.assert_allclose(two, one, rtol=1e-9)
+
+
+def test_the_momentum_function_gives_the_norms_of_the_inertia_rows():
+    plant = RobotArm2DOF()
+    diagnoser = Momentum(plant, MomentumSettings(compile=False))
+    x = np.array([0.3, -0.7, 0.5, 1.5])
+    mass = np.asarray(plant.rigid_body_terms()[0](x[:2]))
+    p, rows = (np.asarray(v).ravel() for v in diagnoser.momentum_function(x))
+    np.testing.assert_allclose(p, mass @ x[2:], rtol=1e-12)
+    np.testing.assert_allclose(rows, np.linalg.norm(mass, axis=1), rtol=1e-12)
+    np.testing.assert_allclose(diagnoser.momentum(x), p, rtol=1e-12)
+
+
 def test_cusum_threshold_gives_the_run_length_on_noise():
     run_length, shift = 400.0, 1.0
     h = cusum_threshold(shift, run_length)

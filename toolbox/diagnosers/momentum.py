@@ -34,6 +34,11 @@ only. Per joint:
   a ramp from the onset) estimates the lost torque T_W (N m); the test is
   ``|T_W| / sigma_W > h`` with sigma_W the measured spread of T_W without a
   fault (from the warm-up, then tracked on the samples that look fault-free).
+  The spread scales with the posture: w is about M(q) times the change of the
+  velocity estimate's error over a sample, so sigma_W,i = c_W,i ||M_i(q)||, with
+  ``||M_i(q)||`` the norm of the inertia matrix's row i at the current estimate and
+  c_W,i the spread measured in those units (a yaw joint's inertia changes
+  fourfold with the pitch joints' posture; a tracked spread in N m would lag it).
   The noise of ``w`` is not white: ``w`` is a difference of noisy momentum
   estimates, so its sums over a window stay bounded (on the 2-DOF arm with
   0.05 deg encoders and the EKF, the sum over 64 samples spreads 0.15 times
@@ -290,6 +295,7 @@ class Momentum(Diagnoser):
             momentum = compile_function(momentum, flags=FAST_FLAGS)
         self.sample_function = sample
         self.momentum_function = momentum
+        self._last_momentum = None  # (x, p, ||M_i(q)||) of the last evaluation
         self.ekf = None  # an EKF with gain states to inform (bind)
         self._refresh_samples = max(10, int(round(s.settle / self.dt)))
         rate = s.false_alarm_rate / (2 if s.innovation_test else 1)  # per hour, per test
@@ -361,11 +367,25 @@ class Momentum(Diagnoser):
     def _build_momentum(self) -> ca.Function:
         n = self.n_u
         x = ca.SX.sym("x", 2 * n)
-        return ca.Function("momentum", [x], [self._mass(x[:n]) @ x[n:]], ["x"], ["p"])
+        mass = self._mass(x[:n])
+        rows = ca.sqrt(ca.sum2(mass**2))  # ||M_i(q)||, kg m^2: the noise scale of w_i
+        return ca.Function(
+            "momentum", [x], [mass @ x[n:], rows], ["x"], ["p", "inertia"]
+        )  # fmt: skip
 
     def momentum(self, x) -> np.ndarray:
         """p = M(q) dq (n_u,), kg m^2/s, of a state x (n_x,)."""
-        return np.asarray(self.momentum_function(np.asarray(x, float))).ravel()
+        return self._momentum(x)[0]
+
+    def _momentum(self, x) -> tuple[np.ndarray, np.ndarray]:
+        """(p, ||M_i(q)||): the momentum and the norms of the inertia rows (n_u,), kg m^2,
+        of the last state asked for again without a second evaluation."""
+        x = np.asarray(x, float)
+        last = self._last_momentum
+        if last is None or not np.array_equal(last[0], x):
+            p, rows = self.momentum_function(x)
+            last = self._last_momentum = (x.copy(), np.asarray(p).ravel(), np.asarray(rows).ravel())
+        return last[1].copy(), last[2].copy()
 
     def unexplained(self, x, u, x_next, g=None, b=None) -> np.ndarray:
         """tau_d (n_u,), N m: the joint torque the model (with g, b) misses from x to x_next.
@@ -385,6 +405,7 @@ class Momentum(Diagnoser):
     def reset(self, x0) -> None:
         n = self.n_u
         self._x = np.asarray(x0, float).copy()
+        self._inertia = np.ones(n)  # ||M_i(q)|| at the current estimate, kg m^2
         self._k = 0
         self.residual = np.zeros(n)  # r, N m
         self.loss = np.zeros(n)  # w of the last sample, N m
@@ -407,8 +428,10 @@ class Momentum(Diagnoser):
             self.signatures.clear()
         if self.settings.test == "glr":
             self._warm_lost = [np.zeros(n)]  # P_0, P_1, ...: sum of w dt, N m s
+            self._warm_inertia: list[np.ndarray] = []  # ||M_i(q)|| at P_1, P_2, ...
             self._recent = None  # (longest span, n): the last P_k, once warm
-            self._window_var = None  # (n_windows, n): spread of T_W without a fault, N^2 m^2
+            # (n_windows, n): spread of T_W / ||M_i(q)|| without a fault, (N m / kg m^2)^2
+            self._window_var = None
             self._origin = np.zeros(n, int)  # per joint: the first sample a window may span
             self.statistic = np.zeros(n)  # max over windows of |T_W| / sigma_W
 
@@ -432,6 +455,7 @@ class Momentum(Diagnoser):
         u = np.asarray(u_applied, float)
         g_plan, b_plan = self.planned()
         tau_d = self.unexplained(self._x, u, x_hat, g_plan, b_plan)
+        self._inertia = self._momentum(x_hat)[1]  # the noise scale of w (evaluated above)
         self._x = x_hat.copy()
         self._k += 1
         loss = -(tau_d + (g_plan - 1) * u + b_plan)  # (1 - g) u - b, N m
@@ -509,6 +533,7 @@ class Momentum(Diagnoser):
         lost = latest + loss * self.dt  # P_k, N m s
         if self._window_var is None:  # warming up: keep every P_k
             self._warm_lost.append(lost)
+            self._warm_inertia.append(self._inertia)
             if t < s.warmup - 1e-9 or k < self._spans[0] + 9:  # ten fits of the shortest
                 return
             self._start_windows()
@@ -519,10 +544,11 @@ class Momentum(Diagnoser):
             self._origin = np.where(self.alarmed, self._origin, k)
         estimate = self._weights @ self._recent  # T_W, N m, (n_windows, n)
         valid = k - self._spans[:, None] + 1 >= self._origin[None, :]
-        sigma = np.maximum(np.sqrt(self._window_var), s.noise_floor)
+        sigma = np.maximum(np.sqrt(self._window_var) * self._inertia, s.noise_floor)
         z = np.where(valid, np.abs(estimate) / sigma, 0.0)
         calm = valid & (z < _GATE)
-        tracked = (1 - self._rates) * self._window_var + self._rates * estimate**2 / _GATE_VARIANCE
+        scaled = (estimate / self._inertia) ** 2 / _GATE_VARIANCE
+        tracked = (1 - self._rates) * self._window_var + self._rates * scaled
         self._window_var = np.where(calm, tracked, self._window_var)
         self.statistic = z.max(axis=0)
         for i in self.actuators:
@@ -535,19 +561,21 @@ class Momentum(Diagnoser):
     def _start_windows(self) -> None:
         """Noise of each window from the warm-up, then keep only the last samples.
 
-        The spread of T_W (N^2 m^2, (n_windows, n)) is measured (median of T_W^2 /
-        0.455, the chi^2(1) median) on the windows that the warm-up holds three times
-        over, and the shortest; each longer window starts at half the variance of the
-        one before it, as independent samples of w would give, and is then tracked.
+        The spread of T_W / ||M_i(q)|| ((n_windows, n), q at each fit's last sample) is
+        measured (median of its square / 0.455, the chi^2(1) median) on the windows that
+        the warm-up holds three times over, and the shortest; each longer window starts
+        at half the variance of the one before it, as independent samples of w would
+        give, and is then tracked.
         (Measured on the 2-DOF arm with noisy encoders and the EKF, the spread falls
         2 to 4 times per doubling, so these starts are cautious.)
         """
         history = np.asarray(self._warm_lost)  # (k + 1, n): P_0 .. P_k
+        inertia = np.asarray(self._warm_inertia)  # (k, n): at P_1 .. P_k
         variance = np.zeros((len(self.windows), self.n_u))
         for a, span in enumerate(self._spans):
             if a == 0 or len(history) >= 3 * span:
                 fits = np.lib.stride_tricks.sliding_window_view(history, span, axis=0)
-                slopes = fits @ self._weights[a, -span:]  # (fits, n)
+                slopes = fits @ self._weights[a, -span:] / inertia[span - 2 :]  # (fits, n)
                 variance[a] = np.median(slopes**2, axis=0) / 0.455
             else:
                 variance[a] = variance[a - 1] / 2
@@ -555,7 +583,7 @@ class Momentum(Diagnoser):
         longest = self._weights.shape[1]
         padded = np.vstack([np.repeat(history[:1], max(0, longest - len(history)), 0), history])
         self._recent = padded[-longest:].copy()  # P over the longest window's span
-        self._warm_lost = []
+        self._warm_lost, self._warm_inertia = [], []
 
     def _test(self, t: float, loss: np.ndarray) -> None:
         k = self.settings.shift / 2
