@@ -176,7 +176,7 @@ def previous_rti():
 
 @contextmanager
 def per_sample_o0():
-    """Build as on 2026-12-18: the EKF's step and the momentum observer's sample not
+    """Build with the per-sample functions at -O0: the EKF's step and the momentum sample not
     ``hot`` (``codegen.LARGE_FLAGS``, -O0, above ``codegen.LARGE_INSTRUCTIONS``) and the
     RTI's objective inlined over the horizon (``Problem.objective``, not
     ``Problem.staged_objective``). The same math, summed in another order."""
