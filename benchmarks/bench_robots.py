@@ -125,6 +125,8 @@ def make_config(
     """The arm's experiment: sine on every joint, 50 % loss on one joint at duration / 4,
     adaptive NMPC over every actuator. ``options``: ``substeps`` (the URDF arms'
     predictor's RK4 sub-steps per sample), ``diagnoser`` (the adaptive wrapper's),
+    ``identification`` (the momentum observer's, default ``momentum``: its fit to the
+    readings takes 10 to 100 ms in one sample on these arms, docs/robots.md),
     ``momentum_substeps`` (the URDF arms' momentum observer's model; 0 or None: the
     plant's)."""
     options = options or {}
@@ -148,6 +150,8 @@ def make_config(
         wrapper["compile"] = compile_
     else:
         wrapper["diagnoser"] = {"type": diagnoser, "compile": compile_}
+        if diagnoser == "momentum":  # the fit to the readings is a lump on 6 and 7 joints
+            wrapper["diagnoser"]["identification"] = options.get("identification", "momentum")
         if spec["plant"] is not None and options.get("momentum_substeps"):
             wrapper["diagnoser"]["n_substeps"] = options["momentum_substeps"]
     if spec["plant"] is not None:

@@ -42,4 +42,6 @@ controller:
   wrappers:
     - type: adaptive
       actuators: [0, 1, 2, 3, 4, 5, 6]   # every joint: which one failed is not known
-      diagnoser: {type: momentum, compile: true, n_substeps: 1}   # its model: one RK4 step
+      # its model: one RK4 step; its gain from the lost torque (identification: readings,
+      # the default, fits the readings instead: 10 to 100 ms in one sample on this arm)
+      diagnoser: {type: momentum, compile: true, n_substeps: 1, identification: momentum}

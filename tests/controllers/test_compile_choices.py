@@ -99,14 +99,20 @@ def test_the_soft_sqp_compiles_its_merit_gauss_newton_and_linearization_fast(com
 
 def test_the_ekf_step_and_the_momentum_sample_are_compiled_hot(monkeypatch, compiled):
     """Each runs once per sample in a closed loop: hot, so that a large one (a 7-joint
-    arm's) gets the optimizing flags and its smaller machine code."""
+    arm's) gets the optimizing flags and its smaller machine code; the fit to the
+    readings' sensitivity runs once per alarm, and the momentum observer builds it only
+    with ``identification: readings``."""
     for module in (ekf, momentum):
         monkeypatch.setattr(module, "compile_function", compiled.record)
     arm = RobotArm2DOF()
     EKF(AnalyticPredictor(arm), [0, 1], [0, 1], [1e-6, 1e-6], EKFSettings(compile=True))
     Momentum(arm, MomentumSettings(compile=True))
+    Momentum(arm, MomentumSettings(compile=True, identification="momentum"))
     assert compiled == [
         ("ekf_step", FAST_FLAGS, True, None),
+        ("momentum_sample", FAST_FLAGS, True, None),
+        ("momentum", FAST_FLAGS, False, None),
+        ("momentum_sensitivity", FAST_FLAGS, False, None),
         ("momentum_sample", FAST_FLAGS, True, None),
         ("momentum", FAST_FLAGS, False, None),
     ]

@@ -67,3 +67,57 @@ def test_momentum_on_a_plant_without_a_rigid_body_model_is_an_error():
     config = ExperimentConfig.from_dict(data)
     with pytest.raises(ConfigError, match=r"^controller\.diagnoser: the momentum observer needs"):
         build_stack(config, build_plant(config.plant, config.faults, config.base_dir))
+
+
+def test_behind_an_estimator_a_diagnoser_gets_the_readings_and_the_estimate():
+    """The readings reach the diagnoser as y, the estimate made from them as x_hat;
+    without an estimator, y is the outputs of the state given."""
+    from toolbox.controllers.adaptive import Monitor
+    from toolbox.controllers.base import Controller
+    from toolbox.controllers.estimated import Estimated
+    from toolbox.diagnosers.base import Diagnoser, Diagnosis
+    from toolbox.estimators.base import Estimator
+
+    class Still(Controller):
+        dt, output_index = 0.015, (0, 1)
+
+        def reset(self, x0, u0=None):
+            pass
+
+        def solve(self, x, ref, params, warm_plan=None, deadline=None):
+            raise NotImplementedError
+
+        def model_params(self):
+            return np.zeros(0)
+
+    class Recorder(Diagnoser):
+        def __init__(self):
+            self.seen = []
+
+        def reset(self, x0):
+            self.seen.clear()
+
+        def update(self, t, y, x_hat, u_applied):
+            self.seen.append((np.array(y), np.array(x_hat)))
+            return Diagnosis.healthy(2, 2)
+
+        def events(self):
+            return []
+
+    class Offset(Estimator):  # angles 1 rad off the readings, velocities 0
+        def reset(self, x0):
+            pass
+
+        def update(self, y, u, params):
+            return np.concatenate([np.asarray(y) + 1.0, np.zeros(2)])
+
+    recorder = Recorder()
+    monitor = Monitor(Still(), recorder)
+    stack = Estimated(monitor, Offset())
+    stack.reset(np.zeros(4))
+    stack.observe(np.array([0.1, 0.2]))
+    y, x_hat = recorder.seen[-1]
+    np.testing.assert_array_equal(y, [0.1, 0.2])
+    np.testing.assert_array_equal(x_hat, [1.1, 1.2, 0.0, 0.0])
+    monitor.observe(np.array([0.3, 0.4, 0.5, 0.6]))  # no estimator in front
+    np.testing.assert_array_equal(recorder.seen[-1][0], [0.3, 0.4])

@@ -344,9 +344,12 @@ def test_from_an_alarm_on_every_joints_gain_is_fused_into_an_ekf_with_gain_state
 
 def test_the_alarms_fit_is_refreshed_settle_seconds_later_over_the_samples_since_the_alarm():
     """The loss shows gradually over the first samples after the onset (a lagging
-    estimate): the fit at the alarm holds them, the refreshed one fewer."""
+    estimate): the fit at the alarm holds them, the refreshed one fewer (the fit of
+    the lost torque, ``identification: momentum``)."""
     plant = RobotArm2DOF()
-    settings = MomentumSettings(compile=False, noise_floor=0.01, settle=0.3, forgetting=1.0)
+    settings = MomentumSettings(
+        compile=False, noise_floor=0.01, settle=0.3, forgetting=1.0, identification="momentum"
+    )
     diagnoser = Momentum(plant, settings)
     samples = iter(range(10_000))
     rng = np.random.default_rng(1)
@@ -386,6 +389,8 @@ def test_the_alarms_fit_is_refreshed_settle_seconds_later_over_the_samples_since
         ("warmup", -0.1, "must be >= 0 s, got -0.1"),
         ("noise_floor", 0.0, "must be > 0 N m, got 0.0"),
         ("settle", -0.1, "must be >= 0 s, got -0.1"),
+        ("identification", "ekf", "expected one of momentum, readings, got 'ekf'"),
+        ("identification_window", 0.0, "must be > 0 s, got 0.0"),
         ("healthy_gain_std", 0.0, "must be > 0, got 0.0"),
         ("noise_window", 0.0, "must be > 0 s, got 0.0"),
         ("min_excitation", -0.1, "must be >= 0 N m"),
@@ -605,7 +610,12 @@ def test_the_alarm_fires_on_the_first_sample_above_the_threshold_and_holds_the_o
     once the hold (settle) is over."""
     plant = RobotArm2DOF()  # dt 15 ms
     settings = MomentumSettings(
-        compile=False, warmup=0.3, max_window=0.5, noise_window=0.6, settle=0.15
+        compile=False,
+        warmup=0.3,
+        max_window=0.5,
+        noise_window=0.6,
+        settle=0.15,
+        identification="momentum",  # the lost torque is given, there are no readings
     )
     diagnoser = Momentum(plant, settings)
     rng = np.random.default_rng(8)
@@ -905,3 +915,90 @@ def test_fewer_model_sub_steps_make_a_smaller_sample_with_a_small_model_error():
     assert 1e-6 < np.max(np.abs(losses)) < 0.05  # N m: the model's error, not a fault's size
     with pytest.raises(ConfigError, match="^n_substeps"):
         MomentumSettings(n_substeps=0)
+
+
+def lagging_estimate_of_a_loss(kept=0.5, onset=0.6, n=140, seed=2, faults=None):
+    """The 2-DOF arm tracking a sine by PD, its joint 0 keeping ``kept`` from ``onset``
+    s (or ``faults``): readings (angles with 0.05 deg noise), an estimate whose
+    velocities follow the true ones through a first-order lag of 3 samples, and the
+    torques."""
+    faults = faults or [ActuatorFault(actuator=0, gain=kept, start_time=onset)]
+    plant = RobotArm2DOF(faults=faults)
+    rng = np.random.default_rng(seed)
+    posture = np.array([0.8, 0.4])  # rad: the sine's centre, where gravity loads both joints
+    x = plant.reset(np.concatenate([posture, np.zeros(2)]))
+    readings, estimates, inputs = [], [], []
+    estimate = x.copy()
+    for k in range(n + 1):
+        readings.append(x[:2] + np.deg2rad(0.05) * rng.standard_normal(2))
+        estimate = np.concatenate([x[:2], estimate[2:] + (x[2:] - estimate[2:]) / 3])
+        estimates.append(estimate)
+        target = posture + np.array([0.3, -0.2]) * np.sin(np.pi * k * plant.dt)  # 0.5 Hz
+        u = plant.holding_torque(*target) + [100, 20] * (target - x[:2]) - [10, 2] * x[2:]
+        inputs.append(u)
+        x = plant.step(u)
+    return plant, np.array(readings), np.array(estimates), np.array(inputs)
+
+
+def identify(identification, readings, estimates, inputs, dt, joint=0):
+    """The planned gain of ``joint`` per sample, and the diagnoser."""
+    settings = MomentumSettings(compile=False, warmup=0.3, identification=identification)
+    diagnoser = Momentum(RobotArm2DOF(), settings)
+    diagnoser.reset(estimates[0])
+    gains = []
+    for k in range(len(readings)):
+        u = None if k == 0 else inputs[k - 1]
+        diagnoser.update(k * dt, readings[k], estimates[k], u)
+        gains.append(diagnoser.planned()[0][joint])
+    return np.array(gains), diagnoser
+
+
+def test_the_fit_to_the_readings_identifies_a_loss_that_a_lagging_estimate_biases():
+    """The momentum of a lagging velocity estimate misses part of the loss; the
+    output-error fit to the readings, from a fitted initial state, does not."""
+    plant, readings, estimates, inputs = lagging_estimate_of_a_loss()
+    lagging, by_momentum = identify("momentum", readings, estimates, inputs, plant.dt)
+    fitted, by_readings = identify("readings", readings, estimates, inputs, plant.dt)
+    first = by_readings.events()[0]
+    assert first["actuator"] == 0 and 0.6 < first["time"] < 0.7
+    alarm = round(first["time"] / plant.dt)
+    refit = alarm + by_readings._refresh_samples
+    assert np.all(np.abs(fitted[refit:] - 0.5) < 0.003)  # and the least squares go on
+    assert np.max(np.abs(lagging[refit:] - 0.5)) > 0.01  # the estimate's lag biases this one
+    assert by_readings.diagnostics()["gain_rls"][0] == fitted[-1]
+
+
+def test_a_fit_to_the_readings_over_too_few_samples_is_not_taken():
+    plant, readings, estimates, inputs = lagging_estimate_of_a_loss(n=10)
+    _, diagnoser = identify("readings", readings, estimates, inputs, plant.dt)
+    before = diagnoser._theta.copy()
+    assert not diagnoser._fit_readings(0, 1)  # 2 readings for 5 parameters
+    assert np.array_equal(diagnoser._theta, before)
+    assert diagnoser._fit_readings(0, 10)
+
+
+def test_a_second_fault_in_the_first_ones_window_is_fitted_together_with_it():
+    """Joint 1 fails 0.1 s after joint 0, within joint 0's first fit's window, before
+    its own alarm: that fit is far off; the fit at joint 1's alarm fits both joints
+    together and puts both right, whatever joint 0's estimate was."""
+    faults = [
+        ActuatorFault(actuator=0, gain=0.5, start_time=0.6),
+        ActuatorFault(actuator=1, gain=0.3, start_time=0.7),
+    ]
+    plant, readings, estimates, inputs = lagging_estimate_of_a_loss(n=200, faults=faults)
+    first, diagnoser = identify("readings", readings, estimates, inputs, plant.dt, joint=0)
+    second, _ = identify("readings", readings, estimates, inputs, plant.dt, joint=1)
+    events = diagnoser.events()
+    assert [e["actuator"] for e in events] == [0, 1]
+    refits = [round(e["time"] / plant.dt) + diagnoser._refresh_samples for e in events]
+    assert abs(first[refits[0]] - 0.5) > 0.1  # joint 1's loss is in its window
+    assert np.all(np.abs(first[refits[1] :] - 0.5) < 0.01)
+    assert np.all(np.abs(second[refits[1] :] - 0.3) < 0.01)
+    # the same fit from a joint 0 estimate far off
+    diagnoser = Momentum(RobotArm2DOF(), MomentumSettings(compile=False, warmup=0.3))
+    diagnoser.reset(estimates[0])
+    for k in range(refits[1]):
+        diagnoser.update(k * plant.dt, readings[k], estimates[k], None if k == 0 else inputs[k - 1])
+    diagnoser._theta[0, 0] = 0.9
+    assert diagnoser._fit_readings(1, refits[1] - diagnoser._onset[1])
+    np.testing.assert_allclose(diagnoser._theta[:, 0], [0.5, 0.3], atol=0.01)

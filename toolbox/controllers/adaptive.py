@@ -91,8 +91,10 @@ def _check_own_search(s: AdaptiveSettings) -> None:
 class Monitor(ControllerWrapper):
     """Run a diagnoser beside a controller and report it; the plans stay the inner's.
 
-    Each sample :meth:`observe` gives the diagnoser the state estimate, its
-    outputs and the input the plant held during the last sample (the innermost
+    Each sample :meth:`observe` gives the diagnoser the state estimate, the
+    readings it was made from (from :meth:`observe_readings`; without an
+    estimator, the state's outputs) and the input the plant held during the last
+    sample (the innermost
     controller's ``applied_input`` where it has one, :class:`NMPC`: with a
     one-sample input delay the previous one). Its events and diagnostics join
     the inner controller's. Built for ``controller.diagnoser`` in a config.
@@ -112,18 +114,26 @@ class Monitor(ControllerWrapper):
         self._dt = dt  # s per sample
         self._k = 0
         self._applied = None
+        self._readings = None  # this sample's, from observe_readings
 
     def reset(self, x0, u0=None) -> None:
         self.build()
         self.diagnoser.reset(np.asarray(x0, float))
         self._k = 0
         self._applied = None
+        self._readings = None
         self.inner.reset(x0, u0)
+
+    def observe_readings(self, y) -> None:
+        self._readings = np.asarray(y, float).copy()
+        self.inner.observe_readings(y)
 
     def observe(self, x) -> None:
         x = np.asarray(x, float)
         index = self.inner.output_index
         y = x if index is None else x[list(index)]
+        if self._readings is not None:
+            y, self._readings = self._readings, None
         self.diagnosed(self.diagnoser.update(self._k * self._dt, y, x, self._applied))
         self._k += 1
         self.inner.observe(x)

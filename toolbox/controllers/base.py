@@ -167,6 +167,11 @@ class Controller(ABC):
     def observe(self, x) -> None:  # noqa: B027 - optional hook
         """Take the measured state x (n_x,) at the start of a step."""
 
+    def observe_readings(self, y) -> None:  # noqa: B027 - optional hook
+        """Take the sensors' readings y (n_y,) behind the state that :meth:`observe`
+        gets next, when a state estimator stands between them
+        (:class:`~toolbox.controllers.estimated.Estimated` calls it)."""
+
     @abstractmethod
     def solve(self, x, ref, params, warm_plan=None, deadline=None) -> Solution:
         """Plan the input for state x, references ref (preview + 1, n_y), model params (n_p,).
@@ -265,6 +270,9 @@ class ControllerWrapper(Controller):
 
     def observe(self, x) -> None:
         self.inner.observe(x)
+
+    def observe_readings(self, y) -> None:
+        self.inner.observe_readings(y)
 
     def solve(self, x, ref, params, warm_plan=None, deadline=None) -> Solution:
         return self.inner.solve(x, ref, params, warm_plan, deadline)

@@ -60,6 +60,7 @@ class Estimated(ControllerWrapper):
         self._estimate = self.estimator.update(y, self._applied, own)
         self._plan_params = self.estimator.plan_params(own)
         self._time = time.perf_counter() - start
+        self.inner.observe_readings(y)
         self.inner.observe(self._estimate)
 
     def solve(self, x, ref, params, warm_plan=None, deadline=None) -> Solution:

@@ -87,6 +87,14 @@ HOUR = 3600.0
 #: Detection tests of the momentum observer (``test``).
 TESTS = ("glr", "cusum")
 
+#: What an alarmed joint's effectiveness is refitted from (``identification``).
+IDENTIFICATIONS = ("momentum", "readings")
+
+#: Gauss-Newton iterations of a fit to the readings, at most; it stops earlier once
+#: the gains move less than :data:`_FIT_TOLERANCE`.
+_FIT_ITERATIONS = 6
+_FIT_TOLERANCE = 1e-5
+
 #: A window's noise estimate is updated on samples whose statistic is below this many
 #: of its standard deviations (a slowly growing fault does not inflate it) ...
 _GATE = 3.0
@@ -143,6 +151,18 @@ class MomentumSettings:
         the fault's first samples leak into their residuals through the state
         estimate (which lags the fault) until the model and the estimator use the
         identified gain. A second fault is detected after it.
+    identification : {"momentum", "readings"}
+        What the fit of an alarmed joint ``settle`` s after its alarm is made from:
+        the lost torque of the momentum over the samples since the alarm
+        (``momentum``), or the readings themselves (``readings``): the output-error
+        least squares of the model's readings (one RK4 step per sample), simulated
+        from a fitted initial state with the held torques, to the readings since
+        the alarm's onset (at most ``identification_window`` s). The state
+        estimate's lag after a fault, which biases the lost torque while the
+        estimate catches up, does not enter that fit. Either way the least
+        squares on the lost torque go on from the fit.
+    identification_window : float
+        s (``readings``): the longest stretch of readings one fit uses.
     bias : bool
         Identify the additive torque b beside g (a second regressor).
     min_excitation : float
@@ -194,6 +214,8 @@ class MomentumSettings:
     noise_window: float = 2.0
     noise_floor: float = 0.05
     settle: float = 0.5
+    identification: str = "readings"
+    identification_window: float = 0.5
     bias: bool = False
     min_excitation: float = 2.0
     actuators: tuple[int, ...] | None = None
@@ -219,6 +241,16 @@ class MomentumSettings:
         require(self.warmup >= 0, "warmup", f"must be >= 0 s, got {self.warmup}")
         require(self.noise_floor > 0, "noise_floor", f"must be > 0 N m, got {self.noise_floor}")
         require(self.settle >= 0, "settle", f"must be >= 0 s, got {self.settle}")
+        require(
+            self.identification in IDENTIFICATIONS,
+            "identification",
+            f"expected one of {', '.join(IDENTIFICATIONS)}, got {self.identification!r}",
+        )
+        require(
+            self.identification_window > 0,
+            "identification_window",
+            f"must be > 0 s, got {self.identification_window}",
+        )
         require(
             self.healthy_gain_std > 0,
             "healthy_gain_std",
@@ -290,11 +322,16 @@ class Momentum(Diagnoser):
         self._mass, self._bias = terms
         sample = self._build_sample(plant.n_substeps if s.n_substeps is None else s.n_substeps)
         momentum = self._build_momentum()
+        sensitivity = self._build_sensitivity() if s.identification == "readings" else None
         if s.compile:
             sample = compile_function(sample, flags=FAST_FLAGS, hot=True)  # once per sample
             momentum = compile_function(momentum, flags=FAST_FLAGS)
+            if sensitivity is not None:
+                sensitivity = compile_function(sensitivity, flags=FAST_FLAGS)
         self.sample_function = sample
         self.momentum_function = momentum
+        self.sensitivity_function = sensitivity
+        self._fit_samples = max(2, int(round(s.identification_window / self.dt)))
         self._last_momentum = None  # (x, p, ||M_i(q)||) of the last evaluation
         self.ekf = None  # an EKF with gain states to inform (bind)
         self._refresh_samples = max(10, int(round(s.settle / self.dt)))
@@ -346,22 +383,41 @@ class Momentum(Diagnoser):
         return self
 
     # -- model -------------------------------------------------------------------
+    def _dynamics(self, state, torque):
+        """d[q, dq]/dt of the plant's M(q) and n(q, dq) under the joint torque."""
+        n = self.n_u
+        q, dq = state[:n], state[n:]
+        return ca.vertcat(dq, ca.solve(self._mass(q), torque - self._bias(state)))
+
     def _build_sample(self, n_substeps: int) -> ca.Function:
         """(x, u, g, b) -> (x_next, p_next, S_b): one sample of the model and its momentum."""
         n = self.n_u
         x = ca.SX.sym("x", 2 * n)
         u, g, b = (ca.SX.sym(name, n) for name in ("u", "g", "b"))
-
-        def rates(state, torque):
-            q, dq = state[:n], state[n:]
-            return ca.vertcat(dq, ca.solve(self._mass(q), torque - self._bias(state)))
-
         # the plant's rule (toolbox.models.base.rk4, its sub-steps) on the plant's M and n
-        x_next = rk4(rates, x, g * u + b, self.dt, n_substeps)
+        x_next = rk4(self._dynamics, x, g * u + b, self.dt, n_substeps)
         p_next = self._mass(x_next[:n]) @ x_next[n:]
         return ca.Function(
             "momentum_sample", [x, u, g, b], [x_next, p_next, ca.jacobian(p_next, b)],
             ["x", "u", "g", "b"], ["x_next", "p_next", "S_b"],
+        )  # fmt: skip
+
+    def _build_sensitivity(self) -> ca.Function:
+        """(x, u, g, b) -> (x_next, d x_next / d[x, g, b] (2 n, 4 n)): one RK4 step.
+
+        The model of the fit to the readings (``identification: readings``): one RK4
+        step over the sample instead of the plant's sub-steps, for a fraction of their
+        cost (on the 3-DOF URDF arm at 15 ms, one step instead of 20 moves a fitted
+        gain by about 0.002).
+        """
+        n = self.n_u
+        x = ca.SX.sym("x", 2 * n)
+        u, g, b = (ca.SX.sym(name, n) for name in ("u", "g", "b"))
+        x_next = rk4(self._dynamics, x, g * u + b, self.dt, 1)
+        return ca.Function(
+            "momentum_sensitivity", [x, u, g, b],
+            [x_next, ca.jacobian(x_next, ca.vertcat(x, g, b))],
+            ["x", "u", "g", "b"], ["x_next", "jac"],
         )  # fmt: skip
 
     def _build_momentum(self) -> ca.Function:
@@ -422,6 +478,8 @@ class Momentum(Diagnoser):
         self._torque_std = np.zeros(n)
         self._hold_until = -np.inf  # s: the other joints' tests wait after an alarm
         self._refresh_at = np.full(n, -1)  # per joint: the sample its alarm's fit is refreshed
+        self._onset = np.zeros(n, int)  # per joint: the sample its alarm's onset was put at
+        self._trace: list[tuple] = []  # (x_hat(k), u(k), y(k + 1)) of the last samples
         self._crossed = None  # sample of the innovation test's first crossing, until its alarm
         self.innovation_statistic = np.zeros(n)  # max over onsets of the loss statistic
         if self.signatures is not None:
@@ -455,6 +513,9 @@ class Momentum(Diagnoser):
         u = np.asarray(u_applied, float)
         g_plan, b_plan = self.planned()
         tau_d = self.unexplained(self._x, u, x_hat, g_plan, b_plan)
+        if s.identification == "readings":
+            self._trace.append((self._x.copy(), u.copy(), np.asarray(y, float).copy()))
+            del self._trace[: max(0, len(self._trace) - self._fit_samples)]
         self._inertia = self._momentum(x_hat)[1]  # the noise scale of w (evaluated above)
         self._x = x_hat.copy()
         self._k += 1
@@ -469,7 +530,11 @@ class Momentum(Diagnoser):
         del self._history[: max(0, len(self._history) - keep)]
         for i in range(n):
             self._rls(i, phi[i], target[i])
-            if self._refresh_at[i] == self._k:
+            if self._refresh_at[i] != self._k:
+                continue
+            if s.identification == "readings":
+                self._fit_readings(i, self._k - self._onset[i])
+            else:
                 self._refit(i, self._refresh_samples)
         self._noise(loss - previous)
         alarms = int(self.alarmed.sum())
@@ -510,6 +575,82 @@ class Momentum(Diagnoser):
         self._theta[i] = np.linalg.solve(info, (phi * weights[:, None]).T @ y)
         self._cov[i] = np.linalg.inv(info)
         self._torque_std[i] = float(np.std(phi[:, 0]))
+
+    def _fit_readings(self, i: int, samples: int) -> bool:
+        """Output-error least squares of the alarmed joints' g (and b) on the last readings.
+
+        Over the last ``samples`` samples (joint i's since its alarm's onset, at most
+        ``identification_window``), the initial state and g_j (b_j with ``bias``) of
+        joint i and every alarmed joint j are fitted by Gauss-Newton, with the step
+        halved until the squared error falls, so that the model (one RK4 step per
+        sample), run from that state with the held torques and the other joints'
+        (g, b) = (1, 0), gives the readings. Fitting the joints together keeps a second
+        fault, which started within the first one's window before its own alarm, from
+        biasing the first one's gain for good. The fit's variance is the residuals'
+        spread times (J^T J)^-1. Returns whether it was taken: a fit over fewer
+        readings than parameters, or one that finds no descent before converging,
+        leaves the estimates as they were. After :data:`_FIT_ITERATIONS` steps the fit
+        is taken where it stands.
+        """
+        trace = self._trace[-max(1, min(samples, self._fit_samples)) :]
+        n, n_theta = self.n_u, self._theta.shape[1]
+        joints = np.union1d(np.flatnonzero(self.alarmed), [i]).astype(int)
+        n_p = 2 * n + n_theta * len(joints)
+        full = len(trace[0][2]) == 2 * n  # readings of the whole state, or of the angles
+        rows = list(range(2 * n)) if full else list(self.output_index)
+        if len(trace) * len(rows) <= n_p:
+            return False
+        g, b = self.planned()
+        params = np.concatenate([trace[0][0], self._theta[joints].ravel()])  # x0, (g_j, b_j)
+        # their columns in d x_next / d[x, g, b]
+        columns = [c for j in joints for c in (2 * n + j, 3 * n + j)[:n_theta]]
+
+        def replay(params):
+            """(residuals, their Jacobian in params) of the readings, or None if not finite."""
+            theta = params[2 * n :].reshape(len(joints), n_theta)
+            g[joints] = theta[:, 0]
+            if n_theta == 2:
+                b[joints] = theta[:, 1]
+            x, sens = params[: 2 * n], np.hstack([np.eye(2 * n), np.zeros((2 * n, n_p - 2 * n))])
+            jacobian, residual = [], []
+            for _x_hat, u, y in trace:
+                x, step = self.sensitivity_function(x, u, g, b)
+                x, step = np.asarray(x).ravel(), np.asarray(step)
+                sens = step[:, : 2 * n] @ sens
+                sens[:, 2 * n :] += step[:, columns]
+                jacobian.append(sens[rows])
+                residual.append(y - x[rows])
+            residual, jacobian = np.concatenate(residual), np.vstack(jacobian)
+            if not (np.all(np.isfinite(residual)) and np.all(np.isfinite(jacobian))):
+                return None
+            return residual, jacobian
+
+        fit = replay(params)
+        if fit is None:
+            return False
+        for _ in range(_FIT_ITERATIONS):
+            residual, jacobian = fit
+            delta = np.linalg.lstsq(jacobian, residual, rcond=None)[0]
+            if np.max(np.abs(delta[2 * n :])) < _FIT_TOLERANCE:
+                break  # converged
+            for _halving in range(_FIT_ITERATIONS):
+                trial = replay(params + delta)
+                if trial is not None and trial[0] @ trial[0] < residual @ residual:
+                    break
+                delta = delta / 2
+            else:
+                return False
+            params, fit = params + delta, trial
+        residual, jacobian = fit
+        spread = residual @ residual / (len(residual) - n_p)
+        cov = spread * np.linalg.pinv(jacobian.T @ jacobian)[2 * n :, 2 * n :]
+        for a, j in enumerate(joints):
+            block = slice(a * n_theta, (a + 1) * n_theta)
+            noise = self._var[j] if np.isfinite(self._var[j]) and self._var[j] > 0 else 1.0
+            self._theta[j] = params[2 * n :][block]
+            self._cov[j] = cov[block, block] / noise  # the least squares' units
+            self._torque_std[j] = float(np.std([u[j] for _x, u, _y in trace]))
+        return True
 
     # -- detection ---------------------------------------------------------------
     def _noise(self, difference: np.ndarray) -> None:
@@ -653,6 +794,7 @@ class Momentum(Diagnoser):
         estimate's lag, and hold less of the loss than the later ones.
         """
         self.alarmed[i] = True
+        self._onset[i] = self._k - onset
         self._hold_until = t + self.settings.settle
         self._refit(i, onset)
         noise = self._var[i] if np.isfinite(self._var[i]) else 1.0
