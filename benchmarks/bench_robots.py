@@ -26,8 +26,10 @@ row has it on the plant's four). Per arm:
   (the EKF step and the momentum sample at -O0, the objective inlined over the
   horizon); ``rti`` with ``formulation:
   multiple_shooting`` (HPIPM), the dense ``sqp`` (compiled, same cache) and the other
-  diagnoser for the whole run, and ``rti`` on CasADi's virtual machine (compile off)
-  for the first ``--vm-steps`` steps (the ratio over the same steps).
+  diagnoser for the whole run, the momentum observer with its gain fitted to the
+  readings (``identification: readings``: a fit in one sample after the alarm, the
+  max and p99 rows), and ``rti`` on CasADi's virtual machine (compile off) for the
+  first ``--vm-steps`` steps (the ratio over the same steps).
 
 Run it at the default priority on a machine shared with other jobs: the CPU times and
 the ratios within one run are the numbers to compare.
@@ -455,6 +457,16 @@ def bench_arm(
     row[f"rti_{other}"]["identification"] = identification(other_result, ARMS[arm]["fault"], dt)
     _print_variant(arm, f"rti, adaptive with {other}", row[f"rti_{other}"], row["rti"])
     _print_identification(row[f"rti_{other}"]["identification"])
+
+    readings = {**options, "diagnoser": "momentum", "identification": "readings"}
+    row["rti_momentum_readings"] = variant_row(
+        arm,
+        make_config(arm, duration, options=readings),
+        duration,
+        result,
+        row["rti"],
+        "rti, the momentum's gain fitted to the readings",
+    )
 
     if ARMS[arm]["plant"] is not None and options.get("momentum_substeps"):
         plants = {**options, "momentum_substeps": None}  # the momentum on the plant's steps

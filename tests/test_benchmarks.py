@@ -48,3 +48,11 @@ def test_bench_robots_configs_load_for_every_arm_and_diagnoser(bench_robots, dia
         config = bench_robots.make_config(arm, 1.0, options=options)
         (wrapper,) = config.controller.wrappers
         assert wrapper.type == "adaptive" and config.duration == 1.0
+
+
+def test_bench_robots_momentum_fits_the_lost_torque_unless_asked_for_the_readings(bench_robots):
+    for arm in bench_robots.ARMS:
+        for asked, expected in ((None, "momentum"), ("readings", "readings")):
+            options = {"diagnoser": "momentum", **({"identification": asked} if asked else {})}
+            (wrapper,) = bench_robots.make_config(arm, 1.0, options=options).controller.wrappers
+            assert wrapper.diagnoser.identification == expected

@@ -1,12 +1,14 @@
 """The command line on bad input (exit 2, one line) and ``compare`` on any interval count."""
 
 import json
+import sys
 
 import pytest
 import yaml
 
 from tests.conftest import interrupt_after_first_outcome
 from toolbox.cli import main
+from toolbox.config import ExperimentConfig
 
 #: Three reference steps (0, 0.5, 1 s), fast components: three scoring intervals.
 THREE_STEPS = {
@@ -182,3 +184,28 @@ def test_an_interrupted_compare_prints_one_line(tmp_path, monkeypatch, capfd, jo
     done = [p.parent.name for p in (out / "runs").glob("*/metrics.json")]
     assert 1 <= len(done) and (len(done) == 1 or jobs == "2")  # the workers may have gone on
     assert not (out / "compare.md").exists()
+
+
+@pytest.mark.parametrize(
+    ("quiet", "terminal", "shown"),
+    [(False, True, True), (True, True, False), (False, False, False)],
+)
+def test_progress_bars_are_drawn_for_a_terminal_only_and_never_with_quiet(
+    monkeypatch, quiet, terminal, shown
+):
+    from toolbox.cli import progress_shown
+
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: terminal)
+    assert progress_shown(quiet) is shown
+
+
+def test_a_run_into_a_log_draws_no_progress_bar(tmp_path, capfd):
+    """``toolbox run`` without -q, its stderr not a terminal (as under pytest)."""
+    data = ExperimentConfig.from_yaml("examples/configs/nominal_fault_sqp.yaml").to_dict()
+    data["duration"] = 0.3
+    data["controller"]["sqp"]["compile"] = False
+    path = tmp_path / "short.yaml"
+    path.write_text(ExperimentConfig.from_dict(data).to_yaml())
+    assert main(["run", str(path), "--out", str(tmp_path / "o")]) == 0
+    err = capfd.readouterr().err
+    assert "step/s" not in err and "%|" not in err

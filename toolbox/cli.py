@@ -28,6 +28,12 @@ SUBCOMMANDS = (
 )
 
 
+def progress_shown(quiet: bool) -> bool:
+    """Whether a command draws progress bars: not with ``-q``, and only for a terminal
+    (into a log file or a pipe, a bar's redraws would be noise)."""
+    return not quiet and sys.stderr.isatty()
+
+
 def _run(args) -> int:
     from toolbox.config import ExperimentConfig
     from toolbox.runs import run_into
@@ -40,7 +46,8 @@ def _run(args) -> int:
             "controller.estimator: the EKF with its defaults ({type: ekf}), the estimator "
             "that nmpc.offset: disturbance_observer gets when none is given"
         )
-    run_into(Path(args.out) if args.out else Path("runs") / config.name, config, not args.quiet)
+    out = Path(args.out) if args.out else Path("runs") / config.name
+    run_into(out, config, progress_shown(args.quiet))
     return 0
 
 
@@ -54,7 +61,12 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("config", help="experiment YAML file")
     run.add_argument("--out", help="output folder (default runs/NAME)")
     run.add_argument("--duration", type=float, help="override the simulated time, s")
-    run.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    run.add_argument(
+        "-q",
+        "--quiet",
+        action="store_true",
+        help="no progress bar (none is drawn when stderr is not a terminal)",
+    )
     run.set_defaults(func=_run)
     for module in SUBCOMMANDS:
         __import__(module, fromlist=["add_subcommands"]).add_subcommands(sub)

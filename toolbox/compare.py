@@ -80,12 +80,14 @@ def run_compare(
 
 
 def _command(args) -> int:
+    from toolbox.cli import progress_shown
+
     _, failures = run_compare(
         args.configs,
         Path(args.out),
         duration=args.duration,
         jobs=args.jobs,
-        quiet=args.quiet,
+        quiet=not progress_shown(args.quiet),
     )
     print((Path(args.out) / "compare.md").read_text())
     print(f"wrote {args.out}/")
@@ -101,5 +103,10 @@ def add_subcommands(subparsers) -> None:
     p.add_argument("--out", default="runs/compare", help="output folder (default runs/compare)")
     p.add_argument("--duration", type=float, help="override every config's simulated time, s")
     add_jobs_option(p)
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    p.add_argument(
+        "-q",
+        "--quiet",
+        action="store_true",
+        help="no progress bar (none is drawn when stderr is not a terminal)",
+    )
     p.set_defaults(func=_command)

@@ -309,6 +309,8 @@ PRESET_WHY = {
 
 
 def _command(args) -> int:
+    from toolbox.cli import progress_shown
+
     why = PRESET_WHY.get(args.preset, "")
     print(f"preset {args.preset}" + (f": {why}" if why else ""))
     summary = run_paper(
@@ -319,7 +321,7 @@ def _command(args) -> int:
         duration=args.duration,
         jobs=args.jobs,
         preset=args.preset,
-        quiet=args.quiet,
+        quiet=not progress_shown(args.quiet),
     )
     print((Path(args.out) / "table.md").read_text())
     if not args.no_compare:
@@ -362,5 +364,10 @@ def add_subcommands(subparsers) -> None:
     p.add_argument("--duration", type=float, default=40.0, help="simulated time, s")
     add_jobs_option(p)
     p.add_argument("--no-compare", action="store_true", help="skip the other optimizer")
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    p.add_argument(
+        "-q",
+        "--quiet",
+        action="store_true",
+        help="no progress bar (none is drawn when stderr is not a terminal)",
+    )
     p.set_defaults(func=_command)

@@ -18,6 +18,7 @@ SUBCOMMANDS = ("show", "rerun")
 def _command(args) -> int:
     from toolbox.campaign import dry_run, load_sweep, run_sweep
     from toolbox.campaign.engine import check_scheduler
+    from toolbox.cli import progress_shown
 
     if args.scheduler:
         check_scheduler(args.scheduler, insecure=args.insecure)
@@ -50,6 +51,7 @@ def _command(args) -> int:
         workers=args.workers,
         scheduler=args.scheduler,
         retry_failed=args.retry_failed,
+        progress=progress_shown(args.quiet),
     )
     runs = outcome["summary"]["runs"]
     print(f"{runs['total']} runs: {runs['done']} done, {runs['failed']} failed")
@@ -69,6 +71,7 @@ def _show(args) -> int:
 
 def _rerun(args) -> int:
     from toolbox.campaign.table import index_records
+    from toolbox.cli import progress_shown
     from toolbox.config import ExperimentConfig
     from toolbox.runs import run_into
 
@@ -81,7 +84,7 @@ def _rerun(args) -> int:
         raise FileNotFoundError(f"{source}: the run never started (no config stored)")
     config = ExperimentConfig.from_yaml(source)
     out = Path(args.out) if args.out else Path(args.dir) / "rerun" / args.run_id
-    run_into(out, config, not args.quiet)
+    run_into(out, config, progress_shown(args.quiet))
     return 0
 
 
@@ -126,5 +129,10 @@ def add_subcommands(subparsers) -> None:
     p.add_argument("--dry-run", action="store_true", help="count the runs and estimate the time")
     p.add_argument("--worst", type=int, metavar="K", help="show: only the K worst runs")
     p.add_argument("--variant", metavar="V", help="show: only the runs of variant V")
-    p.add_argument("-q", "--quiet", action="store_true", help="rerun: no progress bar")
+    p.add_argument(
+        "-q",
+        "--quiet",
+        action="store_true",
+        help="no progress bar (none is drawn when stderr is not a terminal)",
+    )
     p.set_defaults(func=_dispatch)

@@ -2,7 +2,6 @@
 with ``sweep show`` and ``sweep rerun``."""
 
 import csv
-import importlib.util
 import json
 import subprocess
 import sys
@@ -28,13 +27,14 @@ def finished(tmp_path_factory):
     return proc, out
 
 
-def test_a_sweep_prints_no_line_from_distributed(finished):
+def test_a_sweep_into_a_log_prints_no_line_from_distributed_and_no_progress_bar(finished):
+    """stderr is a pipe here, as when a sweep's output goes to a log: no bar (and so no
+    dashboard link beside it), only the outcome."""
     proc, out = finished
     assert proc.returncode == 0, proc.stderr
     text = proc.stdout + proc.stderr
     assert "distributed" not in text and "INFO" not in text
-    bokeh = importlib.util.find_spec("bokeh") is not None
-    assert ("dask dashboard" in text) == bokeh
+    assert "run/s" not in text and "sweep:" not in text and "dask dashboard" not in text
     assert "2 runs: 2 done, 0 failed" in proc.stdout
 
 

@@ -26,7 +26,11 @@ def add_subcommands(subparsers) -> None:
     )
     train.add_argument("config", help="training config YAML (see examples/configs/train_fcc.yaml)")
     train.add_argument("--out", required=True, metavar="DIR", help="output directory")
-    train.add_argument("--quiet", action="store_true", help="no progress bar")
+    train.add_argument(
+        "--quiet",
+        action="store_true",
+        help="no progress bar (none is drawn when stderr is not a terminal)",
+    )
     train.set_defaults(func=run_train)
 
     validate = subparsers.add_parser(
@@ -94,6 +98,7 @@ def _history_summary(history: dict) -> dict:
 
 def run_train(args: argparse.Namespace) -> int:
     """``train CONFIG --out DIR``."""
+    from toolbox.cli import progress_shown
     from toolbox.config_loader import ConfigError
     from toolbox.training.config import TrainConfig
 
@@ -114,7 +119,7 @@ def run_train(args: argparse.Namespace) -> int:
     except OSError as err:
         return _error(f"cannot create output directory {out}: {err.strerror}")
     try:
-        result = train(config, progress=not args.quiet)
+        result = train(config, progress=progress_shown(args.quiet))
     except ConfigError as err:
         return _error(f"{args.config}: {err}")
     result.predictor.save(out / MODEL_FILE)
