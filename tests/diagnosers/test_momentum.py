@@ -1002,3 +1002,50 @@ def test_a_second_fault_in_the_first_ones_window_is_fitted_together_with_it():
     diagnoser._theta[0, 0] = 0.9
     assert diagnoser._fit_readings(1, refits[1] - diagnoser._onset[1])
     np.testing.assert_allclose(diagnoser._theta[:, 0], [0.5, 0.3], atol=0.01)
+
+
+def test_the_fit_to_the_readings_with_bias_reports_whether_the_torque_varied_enough():
+    """identifiable() compares the spread of the torque over the fit's window with
+    ``min_excitation``: the window is the one of the fit, since the alarm's onset."""
+    plant, readings, estimates, inputs = lagging_estimate_of_a_loss()
+    spreads = []
+    for excitation in (0.0, 1e3):
+        settings = MomentumSettings(compile=False, warmup=0.3, bias=True, min_excitation=excitation)
+        diagnoser = Momentum(RobotArm2DOF(), settings)
+        diagnoser.reset(estimates[0])
+        refit = len(readings)
+        for k in range(len(readings)):
+            u = None if k == 0 else inputs[k - 1]
+            diagnoser.update(k * plant.dt, readings[k], estimates[k], u)
+            if diagnoser.alarmed[0] and refit == len(readings):
+                refit = k + diagnoser._refresh_samples  # the update that fits joint 0
+            if k == refit:
+                break
+        window = min(refit - diagnoser._onset[0], diagnoser._fit_samples)
+        spreads.append(np.std(inputs[refit - window : refit, 0]))
+        assert diagnoser._torque_std[0] == pytest.approx(spreads[-1])
+        assert diagnoser.identifiable()[0] == (excitation == 0.0)
+    assert spreads[0] > 0.1
+
+
+def test_a_gauss_newton_step_that_raises_the_error_is_halved():
+    """With the gain's sensitivity taken 2.5 times too small, every full step overshoots
+    the gain by 2.5 times its error: taken, they diverge; halved, they converge."""
+    plant, readings, estimates, inputs = lagging_estimate_of_a_loss()
+    diagnoser = Momentum(RobotArm2DOF(), MomentumSettings(compile=False, warmup=0.3))
+    diagnoser.reset(estimates[0])
+    for k in range(70):
+        diagnoser.update(k * plant.dt, readings[k], estimates[k], None if k == 0 else inputs[k - 1])
+    assert diagnoser.alarmed[0] and not diagnoser.alarmed[1]
+    exact = diagnoser.sensitivity_function
+
+    def too_flat(x, u, g, b):
+        x_next, jac = exact(x, u, g, b)
+        jac = np.array(jac)
+        jac[:, 4:] *= 0.4  # d x_next / d(g, b)
+        return x_next, jac
+
+    diagnoser.sensitivity_function = too_flat
+    diagnoser._theta[0, 0] = 0.8
+    assert diagnoser._fit_readings(0, 70 - diagnoser._onset[0])
+    assert diagnoser._theta[0, 0] == pytest.approx(0.5, abs=0.01)
