@@ -55,12 +55,14 @@ only. Per joint:
   loop's EKF (:mod:`toolbox.diagnosers.signature`), which see a loss before the
   state estimate has followed it; the false-alarm rate is split between the tests;
 * identification: recursive least squares with forgetting on
-  ``tau_d,i + g_hat_i u_i + b_hat_i = g_i u_i (+ b_i)``; refit at the alarm
-  from the test's onset (the window's break, or the CUSUM's change point), so
-  that the estimate starts from the fault's samples only, and refit ``settle`` s
-  later over the samples since the alarm, when the state estimate has caught up
-  with the fault. b is estimated only
-  with ``bias``; it is separable from g only where the torque varies
+  ``tau_d,i + g_hat_i u_i + b_hat_i = g_i u_i (+ b_i)``; refit at the alarm from the
+  test's onset (the window's break, or the CUSUM's change point), so that the
+  estimate starts from the fault's samples only, and fitted again ``settle`` s later:
+  by default (``identification: readings``) to the readings since the onset, an
+  output-error fit of the model run from a fitted initial state with the held
+  torques, which the state estimate's lag after the fault does not bias; or
+  (``momentum``) by the least squares over the samples since the alarm. b is
+  estimated only with ``bias``; it is separable from g only where the torque varies
   (``identifiable``).
 
 The controller plans with g of the alarmed joints only; a joint without an
@@ -789,8 +791,9 @@ class Momentum(Diagnoser):
         ``gain`` (g, its Fisher information), from the innovation test, replaces that
         fit when its variance is the smaller.
 
-        The fit is refreshed ``settle`` s later (at least 10 samples) over the samples
-        since the alarm: the first samples after the onset carry the state
+        The fit is made again ``settle`` s later (at least 10 samples), from the
+        readings since the onset or the lost torque since the alarm
+        (``identification``): the first samples after the onset carry the state
         estimate's lag, and hold less of the loss than the later ones.
         """
         self.alarmed[i] = True
