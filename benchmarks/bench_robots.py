@@ -27,9 +27,10 @@ row has it on the plant's four). Per arm:
   horizon); ``rti`` with ``formulation:
   multiple_shooting`` (HPIPM), the dense ``sqp`` (compiled, same cache) and the other
   diagnoser for the whole run, the momentum observer with its gain fitted to the
-  readings (``identification: readings``: a fit in one sample after the alarm, the
-  max and p99 rows), and ``rti`` on CasADi's virtual machine (compile off) for the
-  first ``--vm-steps`` steps (the ratio over the same steps).
+  readings (``identification: readings``, :data:`FIT_STEPS` of its model steps per
+  sample: the samples after the alarm, in the p99 and max), and ``rti`` on CasADi's
+  virtual machine (compile off) for the first ``--vm-steps`` steps (the ratio over the
+  same steps).
 
 Run it at the default priority on a machine shared with other jobs: the CPU times and
 the ratios within one run are the numbers to compare.
@@ -94,6 +95,10 @@ def _sine(home_deg, amplitude_deg):
     }
 
 
+#: Model steps of the momentum observer's fit to the readings per sample in its row (a
+#: fit is about 100: three replays of a 0.5 s window at 15 ms), as in the robots' configs.
+FIT_STEPS = 4
+
 ARMS = {
     "arm2dof": {
         "plant": None,  # the paper's arm
@@ -127,8 +132,8 @@ def make_config(
     """The arm's experiment: sine on every joint, 50 % loss on one joint at duration / 4,
     adaptive NMPC over every actuator. ``options``: ``substeps`` (the URDF arms'
     predictor's RK4 sub-steps per sample), ``diagnoser`` (the adaptive wrapper's),
-    ``identification`` (the momentum observer's, default ``momentum``: its fit to the
-    readings takes 10 to 100 ms in one sample on these arms, docs/robots.md),
+    ``identification`` (the momentum observer's, default ``momentum``) and
+    ``fit_steps_per_sample`` (of its fit to the readings, docs/robots.md),
     ``momentum_substeps`` (the URDF arms' momentum observer's model; 0 or None: the
     plant's)."""
     options = options or {}
@@ -154,6 +159,8 @@ def make_config(
         wrapper["diagnoser"] = {"type": diagnoser, "compile": compile_}
         if diagnoser == "momentum":  # the fit to the readings is a lump on 6 and 7 joints
             wrapper["diagnoser"]["identification"] = options.get("identification", "momentum")
+            if options.get("fit_steps_per_sample"):
+                wrapper["diagnoser"]["fit_steps_per_sample"] = options["fit_steps_per_sample"]
         if spec["plant"] is not None and options.get("momentum_substeps"):
             wrapper["diagnoser"]["n_substeps"] = options["momentum_substeps"]
     if spec["plant"] is not None:
@@ -459,6 +466,7 @@ def bench_arm(
     _print_identification(row[f"rti_{other}"]["identification"])
 
     readings = {**options, "diagnoser": "momentum", "identification": "readings"}
+    readings["fit_steps_per_sample"] = FIT_STEPS
     row["rti_momentum_readings"] = variant_row(
         arm,
         make_config(arm, duration, options=readings),

@@ -39,6 +39,7 @@ controller:
   wrappers:
     - type: adaptive
       actuators: [0, 1, 2, 3, 4, 5]     # every joint: which one failed is not known
-      # its model: one RK4 step; its gain from the lost torque (identification: readings,
-      # the default, fits the readings instead: 10 to 100 ms in one sample on this arm)
+      # its model: one RK4 step; its gain from the lost torque: the fit to the readings
+      # (the default) gives the same 0.50 here and costs 20 to 40 ms of model steps
+      # (docs/robots.md; with it, fit_steps_per_sample: 4 spreads them over samples)
       diagnoser: {type: momentum, compile: true, n_substeps: 1, identification: momentum}

@@ -99,8 +99,9 @@ def test_the_soft_sqp_compiles_its_merit_gauss_newton_and_linearization_fast(com
 
 def test_the_ekf_step_and_the_momentum_sample_are_compiled_hot(monkeypatch, compiled):
     """Each runs once per sample in a closed loop: hot, so that a large one (a 7-joint
-    arm's) gets the optimizing flags and its smaller machine code; the fit to the
-    readings' sensitivity runs once per alarm, and the momentum observer builds it only
+    arm's) gets the optimizing flags and its smaller machine code. The fit to the
+    readings' sensitivity runs only in the samples of a fit: not hot (a 6-joint arm's
+    takes over a minute of gcc at the hot flags); the momentum observer builds it only
     with ``identification: readings``."""
     for module in (ekf, momentum):
         monkeypatch.setattr(module, "compile_function", compiled.record)

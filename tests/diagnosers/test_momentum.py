@@ -391,6 +391,7 @@ def test_the_alarms_fit_is_refreshed_settle_seconds_later_over_the_samples_since
         ("settle", -0.1, "must be >= 0 s, got -0.1"),
         ("identification", "ekf", "expected one of momentum, readings, got 'ekf'"),
         ("identification_window", 0.0, "must be > 0 s, got 0.0"),
+        ("fit_steps_per_sample", 0, "must be >= 1 (or null: the whole fit at once), got 0"),
         ("healthy_gain_std", 0.0, "must be > 0, got 0.0"),
         ("noise_window", 0.0, "must be > 0 s, got 0.0"),
         ("min_excitation", -0.1, "must be >= 0 N m"),
@@ -1039,13 +1040,58 @@ def test_a_gauss_newton_step_that_raises_the_error_is_halved():
     assert diagnoser.alarmed[0] and not diagnoser.alarmed[1]
     exact = diagnoser.sensitivity_function
 
-    def too_flat(x, u, g, b):
-        x_next, jac = exact(x, u, g, b)
+    def too_flat(x, tau):
+        x_next, jac = exact(x, tau)
         jac = np.array(jac)
-        jac[:, 4:] *= 0.4  # d x_next / d(g, b)
+        jac[:, 4:] *= 0.4  # d x_next / d tau, and so d x_next / d g
         return x_next, jac
 
     diagnoser.sensitivity_function = too_flat
     diagnoser._theta[0, 0] = 0.8
     assert diagnoser._fit_readings(0, 70 - diagnoser._onset[0])
     assert diagnoser._theta[0, 0] == pytest.approx(0.5, abs=0.01)
+
+
+def test_a_fit_spread_over_samples_ends_with_the_fit_made_at_once():
+    """Ten model steps per sample: the fit takes the samples of its steps and gives the
+    gain that the whole fit in one sample gives, from the same window."""
+    plant, readings, estimates, inputs = lagging_estimate_of_a_loss()
+    runs = {}
+    for steps in (None, 10):
+        settings = MomentumSettings(compile=False, warmup=0.3, fit_steps_per_sample=steps)
+        diagnoser = Momentum(RobotArm2DOF(), settings)
+        diagnoser.reset(estimates[0])
+        gains, busy = [], []
+        for k in range(len(readings)):
+            u = None if k == 0 else inputs[k - 1]
+            diagnoser.update(k * plant.dt, readings[k], estimates[k], u)
+            gains.append(diagnoser.planned()[0][0])
+            busy.append(diagnoser._fit is not None)
+        runs[steps] = np.array(gains), np.array(busy), diagnoser
+    at_once, never_busy, diagnoser = runs[None]
+    spread, busy, _ = runs[10]
+    refit = round(diagnoser.events()[0]["time"] / plant.dt) + diagnoser._refresh_samples
+    assert not never_busy.any()
+    assert busy[refit] and not busy[:refit].any()
+    done = refit + int(np.argmin(busy[refit:]))  # the sample its last replay ran in
+    window = min(refit - diagnoser._onset[0], diagnoser._fit_samples)
+    assert (done - refit) * 10 >= 2 * window  # two replays of the window at least
+    assert spread[done] == at_once[refit]  # the same fit, from the same window
+    assert np.array_equal(spread[:refit], at_once[:refit])
+    assert abs(spread[done - 1] - 0.5) > abs(spread[done] - 0.5)
+
+
+def test_a_fit_under_way_goes_on_through_another_alarm_and_ends_at_a_withdrawal():
+    plant, readings, estimates, inputs = lagging_estimate_of_a_loss()
+    settings = MomentumSettings(compile=False, warmup=0.3, fit_steps_per_sample=2)
+    diagnoser = Momentum(RobotArm2DOF(), settings)
+    diagnoser.reset(estimates[0])
+    k = 0
+    while diagnoser._fit is None:
+        diagnoser.update(k * plant.dt, readings[k], estimates[k], None if k == 0 else inputs[k - 1])
+        k += 1
+    diagnoser._raise(1, k * plant.dt, 3)
+    assert diagnoser._fit is not None
+    diagnoser.withdraw(0)
+    assert diagnoser._fit is None
+    assert diagnoser.planned()[0][0] == 1.0

@@ -165,6 +165,13 @@ class MomentumSettings:
         squares on the lost torque go on from the fit.
     identification_window : float
         s (``readings``): the longest stretch of readings one fit uses.
+    fit_steps_per_sample : int or None
+        (``readings``) Model steps of the fit run per sample: one RK4 step and its
+        Jacobian for one sample of the fit's window (a fit replays its window a few
+        times, once per Gauss-Newton step and step halving: about 100 steps for a 0.5 s
+        window at 15 ms). The fit's result is taken in the sample its last step runs
+        in. None: the whole fit in the sample it starts (6 to 8 ms on the 2-DOF and
+        3-DOF arms); a bound keeps the cost per sample down on a 6- or 7-joint arm.
     bias : bool
         Identify the additive torque b beside g (a second regressor).
     min_excitation : float
@@ -218,6 +225,7 @@ class MomentumSettings:
     settle: float = 0.5
     identification: str = "readings"
     identification_window: float = 0.5
+    fit_steps_per_sample: int | None = None
     bias: bool = False
     min_excitation: float = 2.0
     actuators: tuple[int, ...] | None = None
@@ -252,6 +260,11 @@ class MomentumSettings:
             self.identification_window > 0,
             "identification_window",
             f"must be > 0 s, got {self.identification_window}",
+        )
+        require(
+            self.fit_steps_per_sample is None or self.fit_steps_per_sample >= 1,
+            "fit_steps_per_sample",
+            f"must be >= 1 (or null: the whole fit at once), got {self.fit_steps_per_sample}",
         )
         require(
             self.healthy_gain_std > 0,
@@ -328,7 +341,7 @@ class Momentum(Diagnoser):
         if s.compile:
             sample = compile_function(sample, flags=FAST_FLAGS, hot=True)  # once per sample
             momentum = compile_function(momentum, flags=FAST_FLAGS)
-            if sensitivity is not None:
+            if sensitivity is not None:  # only in the samples of a fit: compiled for size
                 sensitivity = compile_function(sensitivity, flags=FAST_FLAGS)
         self.sample_function = sample
         self.momentum_function = momentum
@@ -405,21 +418,20 @@ class Momentum(Diagnoser):
         )  # fmt: skip
 
     def _build_sensitivity(self) -> ca.Function:
-        """(x, u, g, b) -> (x_next, d x_next / d[x, g, b] (2 n, 4 n)): one RK4 step.
+        """(x, tau) -> (x_next, d x_next / d[x, tau] (2 n, 3 n)): one RK4 step.
 
-        The model of the fit to the readings (``identification: readings``): one RK4
-        step over the sample instead of the plant's sub-steps, for a fraction of their
-        cost (on the 3-DOF URDF arm at 15 ms, one step instead of 20 moves a fitted
-        gain by about 0.002).
+        The model of the fit to the readings (``identification: readings``) under the
+        joint torque tau = g u + b: one RK4 step over the sample instead of the plant's
+        sub-steps, for a fraction of their cost (on the 3-DOF URDF arm at 15 ms, one
+        step instead of 20 moves a fitted gain by about 0.002). The sensitivity to g_j
+        is the one to tau_j times u_j, to b_j the one to tau_j.
         """
         n = self.n_u
-        x = ca.SX.sym("x", 2 * n)
-        u, g, b = (ca.SX.sym(name, n) for name in ("u", "g", "b"))
-        x_next = rk4(self._dynamics, x, g * u + b, self.dt, 1)
+        x, tau = ca.SX.sym("x", 2 * n), ca.SX.sym("tau", n)
+        x_next = rk4(self._dynamics, x, tau, self.dt, 1)
         return ca.Function(
-            "momentum_sensitivity", [x, u, g, b],
-            [x_next, ca.jacobian(x_next, ca.vertcat(x, g, b))],
-            ["x", "u", "g", "b"], ["x_next", "jac"],
+            "momentum_sensitivity", [x, tau], [x_next, ca.jacobian(x_next, ca.vertcat(x, tau))],
+            ["x", "tau"], ["x_next", "jac"],
         )  # fmt: skip
 
     def _build_momentum(self) -> ca.Function:
@@ -482,6 +494,7 @@ class Momentum(Diagnoser):
         self._refresh_at = np.full(n, -1)  # per joint: the sample its alarm's fit is refreshed
         self._onset = np.zeros(n, int)  # per joint: the sample its alarm's onset was put at
         self._trace: list[tuple] = []  # (x_hat(k), u(k), y(k + 1)) of the last samples
+        self._fit = None  # the fit to the readings under way (a generator), if any
         self._crossed = None  # sample of the innovation test's first crossing, until its alarm
         self.innovation_statistic = np.zeros(n)  # max over onsets of the loss statistic
         if self.signatures is not None:
@@ -535,9 +548,11 @@ class Momentum(Diagnoser):
             if self._refresh_at[i] != self._k:
                 continue
             if s.identification == "readings":
-                self._fit_readings(i, self._k - self._onset[i])
+                self._fit = self._fit_to_readings(i, self._k - self._onset[i])
             else:
                 self._refit(i, self._refresh_samples)
+        if self._fit is not None:
+            self._advance_fit(s.fit_steps_per_sample)
         self._noise(loss - previous)
         alarms = int(self.alarmed.sum())
         if s.test == "glr":
@@ -579,20 +594,41 @@ class Momentum(Diagnoser):
         self._torque_std[i] = float(np.std(phi[:, 0]))
 
     def _fit_readings(self, i: int, samples: int) -> bool:
+        """The whole fit of :meth:`_fit_to_readings` now; whether it was taken."""
+        self._fit = self._fit_to_readings(i, samples)
+        return self._advance_fit(None)
+
+    def _advance_fit(self, steps: int | None) -> bool:
+        """Run the fit under way for ``steps`` model steps (None: to its end); True once
+        it ended and was taken."""
+        for _ in iter(int, 1) if steps is None else range(steps):
+            try:
+                next(self._fit)
+            except StopIteration as done:
+                self._fit = None
+                return bool(done.value)
+        return False
+
+    def _fit_to_readings(self, i: int, samples: int):
         """Output-error least squares of the alarmed joints' g (and b) on the last readings.
 
-        Over the last ``samples`` samples (joint i's since its alarm's onset, at most
-        ``identification_window``), the initial state and g_j (b_j with ``bias``) of
-        joint i and every alarmed joint j are fitted by Gauss-Newton, with the step
-        halved until the squared error falls, so that the model (one RK4 step per
-        sample), run from that state with the held torques and the other joints'
-        (g, b) = (1, 0), gives the readings. Fitting the joints together keeps a second
-        fault, which started within the first one's window before its own alarm, from
-        biasing the first one's gain for good. The fit's variance is the residuals'
-        spread times (J^T J)^-1. Returns whether it was taken: a fit over fewer
-        readings than parameters, or one that finds no descent before converging,
-        leaves the estimates as they were. After :data:`_FIT_ITERATIONS` steps the fit
-        is taken where it stands.
+        A generator that yields after each model step (one sample of a replay of the
+        window) and returns whether the fit was taken. Over the last ``samples``
+        samples (joint i's since its alarm's onset, at most ``identification_window``),
+        the initial state and g_j
+        (b_j with ``bias``) of joint i and every alarmed joint j are fitted by
+        Gauss-Newton, with the step halved until the squared error falls, so that the
+        model (one RK4 step per sample), run from that state with the held torques and
+        the other joints' (g, b) = (1, 0), gives the readings. Fitting the joints
+        together keeps a second fault, which started within the first one's window
+        before its own alarm, from biasing the first one's gain for good. The fit's
+        variance is the residuals' spread times (J^T J)^-1. It is not taken over fewer
+        readings than parameters, or when it finds no descent before converging (the
+        estimates stay as they were); after :data:`_FIT_ITERATIONS` steps it is taken
+        where it stands. The window is the one of the sample the fit starts in; an
+        alarm meanwhile leaves it running (that joint's own fit, of every alarmed joint,
+        starts ``settle`` s later and takes its place if it is still running then), a
+        withdrawal ends it.
         """
         trace = self._trace[-max(1, min(samples, self._fit_samples)) :]
         n, n_theta = self.n_u, self._theta.shape[1]
@@ -604,11 +640,11 @@ class Momentum(Diagnoser):
             return False
         g, b = self.planned()
         params = np.concatenate([trace[0][0], self._theta[joints].ravel()])  # x0, (g_j, b_j)
-        # their columns in d x_next / d[x, g, b]
-        columns = [c for j in joints for c in (2 * n + j, 3 * n + j)[:n_theta]]
+        columns = 2 * n + joints  # of d x_next / d[x, tau]: tau_j of each fitted joint
 
         def replay(params):
-            """(residuals, their Jacobian in params) of the readings, or None if not finite."""
+            """(residuals, their Jacobian in params) of the readings, or None if not
+            finite; a generator that yields after each sample."""
             theta = params[2 * n :].reshape(len(joints), n_theta)
             g[joints] = theta[:, 0]
             if n_theta == 2:
@@ -616,18 +652,24 @@ class Momentum(Diagnoser):
             x, sens = params[: 2 * n], np.hstack([np.eye(2 * n), np.zeros((2 * n, n_p - 2 * n))])
             jacobian, residual = [], []
             for _x_hat, u, y in trace:
-                x, step = self.sensitivity_function(x, u, g, b)
+                x, step = self.sensitivity_function(x, g * u + b)
                 x, step = np.asarray(x).ravel(), np.asarray(step)
+                by_torque = step[:, columns]  # d x_next / d tau_j
                 sens = step[:, : 2 * n] @ sens
-                sens[:, 2 * n :] += step[:, columns]
+                if n_theta == 1:
+                    sens[:, 2 * n :] += by_torque * u[joints]
+                else:  # (g_j, b_j) side by side
+                    sens[:, 2 * n :: 2] += by_torque * u[joints]
+                    sens[:, 2 * n + 1 :: 2] += by_torque
                 jacobian.append(sens[rows])
                 residual.append(y - x[rows])
+                yield
             residual, jacobian = np.concatenate(residual), np.vstack(jacobian)
             if not (np.all(np.isfinite(residual)) and np.all(np.isfinite(jacobian))):
                 return None
             return residual, jacobian
 
-        fit = replay(params)
+        fit = yield from replay(params)
         if fit is None:
             return False
         for _ in range(_FIT_ITERATIONS):
@@ -636,7 +678,7 @@ class Momentum(Diagnoser):
             if np.max(np.abs(delta[2 * n :])) < _FIT_TOLERANCE:
                 break  # converged
             for _halving in range(_FIT_ITERATIONS):
-                trial = replay(params + delta)
+                trial = yield from replay(params + delta)
                 if trial is not None and trial[0] @ trial[0] < residual @ residual:
                     break
                 delta = delta / 2
@@ -831,6 +873,7 @@ class Momentum(Diagnoser):
         self._cov[i] = np.eye(n_theta) * 1e2
         self._hold_until = -np.inf
         self._refresh_at[i] = -1
+        self._fit = None  # a fit under way may hold this joint: it would put its gain back
         if self.settings.test == "glr":
             self._origin[i] = self._k
         mine = [k for k, e in enumerate(self._events) if e["actuator"] == i]
