@@ -28,6 +28,16 @@ SUBCOMMANDS = (
 )
 
 
+def add_quiet_option(parser, *flags: str) -> None:
+    """Add ``-q``/``--quiet`` (or ``flags``) to a command's parser; ``args.quiet`` then
+    goes through :func:`progress_shown`."""
+    parser.add_argument(
+        *(flags or ("-q", "--quiet")),
+        action="store_true",
+        help="no progress bar (none is drawn when stderr is not a terminal)",
+    )
+
+
 def progress_shown(quiet: bool) -> bool:
     """Whether a command draws progress bars: not with ``-q``, and only for a terminal
     (into a log file or a pipe, a bar's redraws would be noise)."""
@@ -61,12 +71,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("config", help="experiment YAML file")
     run.add_argument("--out", help="output folder (default runs/NAME)")
     run.add_argument("--duration", type=float, help="override the simulated time, s")
-    run.add_argument(
-        "-q",
-        "--quiet",
-        action="store_true",
-        help="no progress bar (none is drawn when stderr is not a terminal)",
-    )
+    add_quiet_option(run)
     run.set_defaults(func=_run)
     for module in SUBCOMMANDS:
         __import__(module, fromlist=["add_subcommands"]).add_subcommands(sub)

@@ -98,15 +98,12 @@ def _command(args) -> int:
 
 def add_subcommands(subparsers) -> None:
     """Register ``toolbox compare``."""
+    from toolbox.cli import add_quiet_option
+
     p = subparsers.add_parser("compare", help="run several configs; one table and overlay figures")
     p.add_argument("configs", nargs="+", help="experiment YAML files")
     p.add_argument("--out", default="runs/compare", help="output folder (default runs/compare)")
     p.add_argument("--duration", type=float, help="override every config's simulated time, s")
     add_jobs_option(p)
-    p.add_argument(
-        "-q",
-        "--quiet",
-        action="store_true",
-        help="no progress bar (none is drawn when stderr is not a terminal)",
-    )
+    add_quiet_option(p)
     p.set_defaults(func=_command)

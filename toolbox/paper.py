@@ -335,6 +335,8 @@ def _command(args) -> int:
 
 def add_subcommands(subparsers) -> None:
     """Register ``toolbox paper``."""
+    from toolbox.cli import add_quiet_option
+
     p = subparsers.add_parser("paper", help="reproduce the paper's experiment (Table 3, figs 5-8)")
     p.add_argument("--out", default="runs/paper", help="output folder (default runs/paper)")
     from toolbox import registry
@@ -364,10 +366,5 @@ def add_subcommands(subparsers) -> None:
     p.add_argument("--duration", type=float, default=40.0, help="simulated time, s")
     add_jobs_option(p)
     p.add_argument("--no-compare", action="store_true", help="skip the other optimizer")
-    p.add_argument(
-        "-q",
-        "--quiet",
-        action="store_true",
-        help="no progress bar (none is drawn when stderr is not a terminal)",
-    )
+    add_quiet_option(p)
     p.set_defaults(func=_command)

@@ -106,6 +106,8 @@ def _dispatch(args) -> int:
 
 def add_subcommands(subparsers) -> None:
     """Register ``toolbox sweep`` (a sweep file, or ``show`` / ``rerun`` a campaign folder)."""
+    from toolbox.cli import add_quiet_option
+
     p = subparsers.add_parser(
         "sweep",
         help="run a fault campaign (a sweep file) on Dask; sweep show DIR; sweep rerun DIR ID",
@@ -129,10 +131,5 @@ def add_subcommands(subparsers) -> None:
     p.add_argument("--dry-run", action="store_true", help="count the runs and estimate the time")
     p.add_argument("--worst", type=int, metavar="K", help="show: only the K worst runs")
     p.add_argument("--variant", metavar="V", help="show: only the runs of variant V")
-    p.add_argument(
-        "-q",
-        "--quiet",
-        action="store_true",
-        help="no progress bar (none is drawn when stderr is not a terminal)",
-    )
+    add_quiet_option(p)
     p.set_defaults(func=_dispatch)

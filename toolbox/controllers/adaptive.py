@@ -130,10 +130,10 @@ class Monitor(ControllerWrapper):
 
     def observe(self, x) -> None:
         x = np.asarray(x, float)
-        index = self.inner.output_index
-        y = x if index is None else x[list(index)]
-        if self._readings is not None:
-            y, self._readings = self._readings, None
+        y, self._readings = self._readings, None
+        if y is None:  # no estimator in front: the readings are the state's outputs
+            index = self.inner.output_index
+            y = x if index is None else x[list(index)]
         self.diagnosed(self.diagnoser.update(self._k * self._dt, y, x, self._applied))
         self._k += 1
         self.inner.observe(x)

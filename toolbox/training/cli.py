@@ -18,6 +18,8 @@ ONE_STEP_MODEL_FILE = "fcc_model_one_step.json"
 
 def add_subcommands(subparsers) -> None:
     """Register ``train`` and ``validate`` on an ``argparse`` subparsers object."""
+    from toolbox.cli import add_quiet_option
+
     train = subparsers.add_parser(
         "train",
         help="generate data, train the FCC predictor, validate it",
@@ -26,11 +28,7 @@ def add_subcommands(subparsers) -> None:
     )
     train.add_argument("config", help="training config YAML (see examples/configs/train_fcc.yaml)")
     train.add_argument("--out", required=True, metavar="DIR", help="output directory")
-    train.add_argument(
-        "--quiet",
-        action="store_true",
-        help="no progress bar (none is drawn when stderr is not a terminal)",
-    )
+    add_quiet_option(train, "--quiet")
     train.set_defaults(func=run_train)
 
     validate = subparsers.add_parser(
