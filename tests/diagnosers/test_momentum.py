@@ -918,6 +918,12 @@ def test_fewer_model_sub_steps_make_a_smaller_sample_with_a_small_model_error():
         MomentumSettings(n_substeps=0)
 
 
+def fit_now(diagnoser, i, samples):
+    """The whole fit to the readings of joint i over ``samples`` samples, now; taken?"""
+    diagnoser._fit = diagnoser._fit_to_readings(i, samples)
+    return diagnoser._advance_fit(None)
+
+
 def lagging_estimate_of_a_loss(kept=0.5, onset=0.6, n=140, seed=2, faults=None):
     """The 2-DOF arm tracking a sine by PD, its joint 0 keeping ``kept`` from ``onset``
     s (or ``faults``): readings (angles with 0.05 deg noise), an estimate whose
@@ -973,9 +979,9 @@ def test_a_fit_to_the_readings_over_too_few_samples_is_not_taken():
     plant, readings, estimates, inputs = lagging_estimate_of_a_loss(n=10)
     _, diagnoser = identify("readings", readings, estimates, inputs, plant.dt)
     before = diagnoser._theta.copy()
-    assert not diagnoser._fit_readings(0, 1)  # 2 readings for 5 parameters
+    assert not fit_now(diagnoser, 0, 1)  # 2 readings for 5 parameters
     assert np.array_equal(diagnoser._theta, before)
-    assert diagnoser._fit_readings(0, 10)
+    assert fit_now(diagnoser, 0, 10)
 
 
 def test_a_second_fault_in_the_first_ones_window_is_fitted_together_with_it():
@@ -1001,7 +1007,7 @@ def test_a_second_fault_in_the_first_ones_window_is_fitted_together_with_it():
     for k in range(refits[1]):
         diagnoser.update(k * plant.dt, readings[k], estimates[k], None if k == 0 else inputs[k - 1])
     diagnoser._theta[0, 0] = 0.9
-    assert diagnoser._fit_readings(1, refits[1] - diagnoser._onset[1])
+    assert fit_now(diagnoser, 1, refits[1] - diagnoser._onset[1])
     np.testing.assert_allclose(diagnoser._theta[:, 0], [0.5, 0.3], atol=0.01)
 
 
@@ -1048,7 +1054,7 @@ def test_a_gauss_newton_step_that_raises_the_error_is_halved():
 
     diagnoser.sensitivity_function = too_flat
     diagnoser._theta[0, 0] = 0.8
-    assert diagnoser._fit_readings(0, 70 - diagnoser._onset[0])
+    assert fit_now(diagnoser, 0, 70 - diagnoser._onset[0])
     assert diagnoser._theta[0, 0] == pytest.approx(0.5, abs=0.01)
 
 

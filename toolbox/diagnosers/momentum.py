@@ -71,6 +71,7 @@ alarm is planned healthy (its least-squares estimate is recorded as ``gain_rls``
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import casadi as ca
@@ -593,15 +594,10 @@ class Momentum(Diagnoser):
         self._cov[i] = np.linalg.inv(info)
         self._torque_std[i] = float(np.std(phi[:, 0]))
 
-    def _fit_readings(self, i: int, samples: int) -> bool:
-        """The whole fit of :meth:`_fit_to_readings` now; whether it was taken."""
-        self._fit = self._fit_to_readings(i, samples)
-        return self._advance_fit(None)
-
     def _advance_fit(self, steps: int | None) -> bool:
         """Run the fit under way for ``steps`` model steps (None: to its end); True once
         it ended and was taken."""
-        for _ in iter(int, 1) if steps is None else range(steps):
+        for _ in itertools.count() if steps is None else range(steps):
             try:
                 next(self._fit)
             except StopIteration as done:
@@ -615,11 +611,10 @@ class Momentum(Diagnoser):
         A generator that yields after each model step (one sample of a replay of the
         window) and returns whether the fit was taken. Over the last ``samples``
         samples (joint i's since its alarm's onset, at most ``identification_window``),
-        the initial state and g_j
-        (b_j with ``bias``) of joint i and every alarmed joint j are fitted by
-        Gauss-Newton, with the step halved until the squared error falls, so that the
-        model (one RK4 step per sample), run from that state with the held torques and
-        the other joints' (g, b) = (1, 0), gives the readings. Fitting the joints
+        the initial state and g_j (b_j with ``bias``) of joint i and every alarmed joint
+        j are fitted by Gauss-Newton, with the step halved until the squared error
+        falls, so that the model (one RK4 step per sample), run from that state with the
+        held torques and the other joints' (g, b) = (1, 0), gives the readings. Fitting the joints
         together keeps a second fault, which started within the first one's window
         before its own alarm, from biasing the first one's gain for good. The fit's
         variance is the residuals' spread times (J^T J)^-1. It is not taken over fewer
